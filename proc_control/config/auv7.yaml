@@ -1,0 +1,78 @@
+# AUV7 — values of SONIA's proc_control/config/AUV7.yaml and ../shared/reference/vehicles.md.
+# Controller, modes, safety and power sections are AUV8's (SONIA's AUV7 file gives no others).
+# sub_height is not in SONIA's AUV7 file: AUV8's 0.3 m is used for the plant's bounded buoyancy.
+name: auv7
+physics:
+  rho: 998.0
+  g: 9.81
+  mass: 43.78
+  volume: 0.04503
+  sub_height: 0.3
+  I: '1.613, 0.008, 0.004, 0.008, 1.613, -0.001, 0.004, -0.001, 2.9030'
+  rg: '-0.0035, 0.001, 0.008'
+  rb: '0.00, 0.00, -0.004'
+  cdl: '20, 20, 23.3, 3.33, 2.33, 5'
+  cdq: '1.17, 1.17, 0.756, 0.167, 0.1, 0.102'
+  added_mass: '-12.4686, -12.6156, -15.7695, 0, 0, 0'
+  dvl_rotation: '0, 0, 3.1415'
+  depth_pose: '0, 0, 0.160'
+  thrusters:
+    T1: ' 0.270,  0.225, 0.0, -45, -90, 0'
+    T2: '-0.270,  0.225, 0.0,  45, -90, 0'
+    T3: '-0.270, -0.225, 0.0, -45, -90, 0'
+    T4: ' 0.270, -0.225, 0.0,  45, -90, 0'
+    T5: ' 0.180,  0.180, 0.0,   0,   0, 0'
+    T6: '-0.180,  0.180, 0.0,   0, 180, 0'
+    T7: '-0.180, -0.180, 0.0,   0,   0, 0'
+    T8: ' 0.180, -0.180, 0.0,   0, 180, 0'
+mpc:
+  tmax: 30.0            # N
+  tmin: -25.0           # N
+  p: 10                 # prediction horizon (steps)
+  m: 1                  # control horizon (move blocking)
+  ts: 0.1               # s, controller sample time
+  max_linear_velocity: 1.0     # m/s, soft limit on |u|, |v|, |w|
+  max_angular_velocity: 0.2    # rad/s, soft limit on |p|, |q|, |r|
+  max_failures: 5              # consecutive solver failures before zero thrust
+  gains:
+    default: {ov: '70,60,70,90,90,90,90,0,0,0,0,0,0', mv: '0.2,0.2,0.2,0.2,0.2,0.2,0.2,0.2', mvr: '0.1,0.1,0.1,0.1,0.3,0.3,0.3,0.3'}
+    c10: {ov: '30,30,30,30,45,45,45,0,0,0,0,0,0', mv: '0,0,0,0,0,0,0,0', mvr: '0.4,0.4,0.4,0.4,0.5,0.5,0.5,0.5'}
+    c11: {ov: '30,30,30,45,45,45,45,0,0,0,0,0,0', mv: '0,0,0,0,0,0,0,0', mvr: '0.4,0.4,0.4,0.4,0.5,0.5,0.5,0.5'}
+    c19: {ov: '0,0,0,0,0,0,0,20,20,20,20,20,20', mv: '0.2,0.2,0.2,0.2,0.2,0.2,0.2,0.2', mvr: '0.1,0.1,0.1,0.1,0.3,0.3,0.3,0.3'}
+target_reached:
+  linear_tolerance: 0.2       # m
+  angular_tolerance: 0.3      # rad
+  time_in_tolerance: 3.0      # s
+trajectory:
+  max_depth: 5.0              # m
+  speed_profiles:             # SONIA's planner limits per axis
+    normal: {acceleration: 0.1, linear_speed: 0.5, angular_speed: 0.5}
+    fast: {acceleration: 0.15, linear_speed: 0.8, angular_speed: 0.8}
+    slow: {acceleration: 0.05, linear_speed: 0.2, angular_speed: 0.3}
+# Mode numbers -> behaviour and gain set. Both numberings: the seed's (1, 2) and SONIA's later one.
+modes:
+  0: {behaviour: idle}
+  1: {behaviour: spacenav, gains: c19}
+  2: {behaviour: trajectory, gains: default}
+  10: {behaviour: trajectory, gains: c10}
+  11: {behaviour: single_waypoint, gains: c11}
+  19: {behaviour: spacenav, gains: c19}
+  20: {behaviour: open_loop}
+  21: {behaviour: open_loop}
+  30: {behaviour: single_waypoint, gains: default}
+  31: {behaviour: trajectory, gains: runtime}
+safety:
+  imu_timeout: 0.2            # s without IMU -> neutral thrust
+  dvl_timeout: 0.3            # s without DVL -> hold on the model-predicted velocity
+  dvl_hold_time: 2.0          # s of model-predicted velocity before neutral thrust
+  dvl_max_speed: 10.0         # m/s, SONIA rejects |v| >= this
+estimation:
+  imu_rate: 100.0             # Hz expected
+  depth_gain: 0.2             # complementary-filter weight of a depth sample against dead reckoning (0..1]
+  dvl_gain: 1.0               # weight of a DVL sample against the model-predicted velocity (0..1]
+power:
+  voltage: 16.0               # V, battery voltage for the T-200 tables
+  current_limit: 120.0        # A, what the power boards deliver to the eight thrusters together (seed §3.3)
+  pwm_min: 1100
+  pwm_max: 1900
+  pwm_neutral: 1500

@@ -1,0 +1,81 @@
+# AUV8 — values of SONIA's proc_control/config/AUV8.yaml (2023) and ../shared/reference/vehicles.md.
+# Layout follows SONIA's parameter names (/proc_control/<section>/<key>); arrays may be YAML lists or
+# SONIA's comma-separated strings. SI units; angles in radians except thruster angles (degrees, as SONIA).
+name: auv8
+physics:
+  rho: 998.0            # kg/m³
+  g: 9.81               # m/s²
+  mass: 35.42           # kg
+  volume: 0.0365        # m³
+  sub_height: 0.3       # m, hull height for the plant's bounded buoyancy
+  I: '0.5020, -0.0013, -0.0094, -0.0013, 1.5266, -0.0021, -0.0094, -0.0021, 1.6682'   # kg·m², row-major
+  rg: '0.0028, 0.0001, 0.0222'        # m, centre of gravity
+  rb: '0.003, -0.0002, 0.021'         # m, centre of buoyancy
+  cdl: '15, 20, 23.3, 3.33, 2.33, 5'  # linear damping, N/(m/s) and N·m/(rad/s)
+  cdq: '1.17, 0.82, 0.756, 0.167, 0.1, 0.102'   # quadratic damping
+  added_mass: '-1.4648, -6.6156, -15.7695, -0.1164, -0.3493, -0.3493'   # SNAME sign (X_u̇ ... N_ṙ)
+  dvl_rotation: '0, 3.14159265359, 1.57079632679'   # rad, ZYX (yaw, pitch, roll) DVL -> body
+  depth_pose: '0.0, -0.136, 0.178'    # m, depth sensor position in body frame
+  hydro_pose: '0.160, 0.0, 0.155'
+  sonar_pose: '0.200, 0, -0.155'
+  # x, y, z (m); then SONIA's three angles (deg): rotation about z, then y, then x (ThrusterVector.m)
+  thrusters:
+    T1: ' 0.292,  0.173, 0.082, -45, -90, 0'
+    T2: '-0.292,  0.173, 0.082,  45, -90, 0'
+    T3: '-0.292, -0.173, 0.082, -45, -90, 0'
+    T4: ' 0.292, -0.173, 0.082,  45, -90, 0'
+    T5: ' 0.181,  0.159, 0.082,   0,   0, 0'
+    T6: '-0.181,  0.159, 0.082,   0, 180, 0'
+    T7: '-0.181, -0.159, 0.082,   0,   0, 0'
+    T8: ' 0.181, -0.159, 0.082,   0, 180, 0'
+mpc:
+  tmax: 30.0            # N
+  tmin: -25.0           # N
+  p: 10                 # prediction horizon (steps)
+  m: 1                  # control horizon (move blocking)
+  ts: 0.1               # s, controller sample time
+  max_linear_velocity: 1.0     # m/s, soft limit on |u|, |v|, |w|
+  max_angular_velocity: 0.2    # rad/s, soft limit on |p|, |q|, |r|
+  max_failures: 5              # consecutive solver failures before zero thrust
+  gains:
+    default: {ov: '70,60,70,90,90,90,90,0,0,0,0,0,0', mv: '0.2,0.2,0.2,0.2,0.2,0.2,0.2,0.2', mvr: '0.1,0.1,0.1,0.1,0.3,0.3,0.3,0.3'}
+    c10: {ov: '30,30,30,30,45,45,45,0,0,0,0,0,0', mv: '0,0,0,0,0,0,0,0', mvr: '0.4,0.4,0.4,0.4,0.5,0.5,0.5,0.5'}
+    c11: {ov: '30,30,30,45,45,45,45,0,0,0,0,0,0', mv: '0,0,0,0,0,0,0,0', mvr: '0.4,0.4,0.4,0.4,0.5,0.5,0.5,0.5'}
+    c19: {ov: '0,0,0,0,0,0,0,20,20,20,20,20,20', mv: '0.2,0.2,0.2,0.2,0.2,0.2,0.2,0.2', mvr: '0.1,0.1,0.1,0.1,0.3,0.3,0.3,0.3'}
+target_reached:
+  linear_tolerance: 0.2       # m
+  angular_tolerance: 0.3      # rad
+  time_in_tolerance: 3.0      # s
+trajectory:
+  max_depth: 5.0              # m
+  speed_profiles:             # SONIA's planner limits per axis
+    normal: {acceleration: 0.1, linear_speed: 0.5, angular_speed: 0.5}
+    fast: {acceleration: 0.15, linear_speed: 0.8, angular_speed: 0.8}
+    slow: {acceleration: 0.05, linear_speed: 0.2, angular_speed: 0.3}
+# Mode numbers -> behaviour and gain set. Both numberings: the seed's (1, 2) and SONIA's later one.
+modes:
+  0: {behaviour: idle}
+  1: {behaviour: spacenav, gains: c19}
+  2: {behaviour: trajectory, gains: default}
+  10: {behaviour: trajectory, gains: c10}
+  11: {behaviour: single_waypoint, gains: c11}
+  19: {behaviour: spacenav, gains: c19}
+  20: {behaviour: open_loop}
+  21: {behaviour: open_loop}
+  30: {behaviour: single_waypoint, gains: default}
+  31: {behaviour: trajectory, gains: runtime}
+safety:
+  imu_timeout: 0.2            # s without IMU -> neutral thrust
+  dvl_timeout: 0.3            # s without DVL -> hold on the model-predicted velocity
+  dvl_hold_time: 2.0          # s of model-predicted velocity before neutral thrust
+  dvl_max_speed: 10.0         # m/s, SONIA rejects |v| >= this
+estimation:
+  imu_rate: 100.0             # Hz expected
+  depth_gain: 0.2             # complementary-filter weight of a depth sample against dead reckoning (0..1]
+  dvl_gain: 1.0               # weight of a DVL sample against the model-predicted velocity (0..1]
+power:
+  voltage: 16.0               # V, battery voltage for the T-200 tables
+  current_limit: 120.0        # A, what the power boards deliver to the eight thrusters together (seed §3.3)
+  pwm_min: 1100
+  pwm_max: 1900
+  pwm_neutral: 1500

@@ -1,0 +1,37 @@
+"""ROS 1 message types, topic map, in-process bus and clocks. Imports nothing else of the project."""
+
+from proc_control.messages.bus import Bus, BusError, Envelope, Publisher, Subscription
+from proc_control.messages.clock import Clock, ClockError, SimClock, Timer, WallClock
+from proc_control.messages.convert import header, quat_from_ros, quat_to_ros, sec_to_stamp, stamp_to_sec
+from proc_control.messages.errors import MessageError, UnknownTypeError
+from proc_control.messages.executor import Executor
+from proc_control.messages.topics import TopicMap, TopicSpec, parse_remap_args
+from proc_control.messages.types import MessageTypes, default_types, ros1_name, store_name
+
+__all__ = [
+    'Bus',
+    'BusError',
+    'Clock',
+    'ClockError',
+    'Envelope',
+    'Executor',
+    'MessageError',
+    'MessageTypes',
+    'Publisher',
+    'SimClock',
+    'Subscription',
+    'Timer',
+    'TopicMap',
+    'TopicSpec',
+    'UnknownTypeError',
+    'WallClock',
+    'default_types',
+    'header',
+    'parse_remap_args',
+    'quat_from_ros',
+    'quat_to_ros',
+    'ros1_name',
+    'sec_to_stamp',
+    'stamp_to_sec',
+    'store_name',
+]

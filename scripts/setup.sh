@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Set up a virtual environment in .venv with the project installed (editable).
+#   scripts/setup.sh          runtime only
+#   scripts/setup.sh test     + test tools, and (as root) the Debian packages of real ROS 1 used as test peers
+# The Dockerfile runs this same script: one source of truth for installation.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PYTHON=${PYTHON:-python3}
+VENV=${VENV:-.venv}
+ROS1_DEBS="python3-rospy python3-rosmaster python3-rostopic python3-rosbag python3-genpy python3-std-msgs \
+python3-geometry-msgs python3-sensor-msgs python3-nav-msgs python3-rosgraph-msgs python3-roslaunch"
+
+if ! "$PYTHON" -c 'import venv, ensurepip' >/dev/null 2>&1; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-venv python3-pip >/dev/null
+    else
+        echo "setup: $PYTHON lacks venv/ensurepip; install python3-venv" >&2; exit 1
+    fi
+fi
+[ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
+"$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null
+if [ "${1:-}" = test ]; then
+    "$VENV/bin/python" -m pip install -q -e '.[test]'
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        missing=""
+        for p in $ROS1_DEBS; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
+        if [ -n "$missing" ]; then
+            echo "setup: installing real ROS 1 test peers from Debian:$missing" >&2
+            apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null
+        fi
+    elif [ "${CI:-}" = true ]; then
+        echo "setup: CI=true needs the ROS 1 Debian packages ($ROS1_DEBS); run as root" >&2; exit 1
+    else
+        echo "setup: not root: ROS 1 interoperability tests will skip unless $ROS1_DEBS are installed" >&2
+    fi
+else
+    "$VENV/bin/python" -m pip install -q -e .
+fi

@@ -1,0 +1,1 @@
+"""Simulator: plant (model + bounded buoyancy + disturbances), sensor emulation, scenarios, HIL harness."""
