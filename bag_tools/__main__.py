@@ -3,10 +3,10 @@
 from proc_control.cli_support import run_cli
 
 COMMANDS = {
-    "info": ("topics, types, counts, rates, gaps and validity of a .bag or .mcap", "bag_tools.cmd_info"),
-    "convert": ("convert between .bag and .mcap (compression, topic and time filters)", "bag_tools.cmd_convert"),
-    "replay": ("replay a recording through the control process and report", "bag_tools.cmd_replay"),
+    'info': ('topics, types, counts, rates, gaps and validity of a .bag or .mcap', 'bag_tools.cmd_info'),
+    'convert': ('convert between .bag and .mcap (compression, topic and time filters)', 'bag_tools.cmd_convert'),
+    'replay': ('replay a recording through the control process and report', 'bag_tools.cmd_replay'),
 }
 
-if __name__ == "__main__":
-    raise SystemExit(run_cli("bag_tools", "S.O.N.I.A. bag tools", COMMANDS))
+if __name__ == '__main__':
+    raise SystemExit(run_cli('bag_tools', 'S.O.N.I.A. bag tools', COMMANDS))

@@ -3,17 +3,17 @@
 from proc_control.cli_support import run_cli
 
 COMMANDS = {
-    "run": (
-        "run the control process (inproc or ROS 1 transport, optionally against the simulator)",
-        "proc_control.cmd_run",
+    'run': (
+        'run the control process (inproc or ROS 1 transport, optionally against the simulator)',
+        'proc_control.cmd_run',
     ),
-    "analyze": (
-        "thruster matrix, trim, equilibrium, linearisation, poles, ranks (seed §6)",
-        "proc_control.model.cmd_analyze",
+    'analyze': (
+        'thruster matrix, trim, equilibrium, linearisation, poles, ranks (seed §6)',
+        'proc_control.model.cmd_analyze',
     ),
-    "trajectory": ("generate a trajectory from a waypoints YAML", "proc_control.trajectory.cmd_trajectory"),
-    "status": ("health of the running control process (exit 0 healthy, 1 otherwise)", "proc_control.cmd_status"),
+    'trajectory': ('generate a trajectory from a waypoints YAML', 'proc_control.trajectory.cmd_trajectory'),
+    'status': ('health of the running control process (exit 0 healthy, 1 otherwise)', 'proc_control.cmd_status'),
 }
 
-if __name__ == "__main__":
-    raise SystemExit(run_cli("proc_control", "S.O.N.I.A. control process", COMMANDS))
+if __name__ == '__main__':
+    raise SystemExit(run_cli('proc_control', 'S.O.N.I.A. control process', COMMANDS))

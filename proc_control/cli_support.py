@@ -20,16 +20,16 @@ class CommandError(Exception):
 
 def print_json(obj: Any) -> None:
     """One JSON object on stdout (the ``--json`` contract)."""
-    json.dump(obj, sys.stdout, separators=(",", ":"), allow_nan=False, default=_jsonable)
-    sys.stdout.write("\n")
+    json.dump(obj, sys.stdout, separators=(',', ':'), allow_nan=False, default=_jsonable)
+    sys.stdout.write('\n')
     sys.stdout.flush()
 
 
 def _jsonable(obj: Any) -> Any:
-    tolist = getattr(obj, "tolist", None)
+    tolist = getattr(obj, 'tolist', None)
     if tolist is not None:
         return tolist()
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+    raise TypeError(f'not JSON serialisable: {type(obj).__name__}')
 
 
 def run_cli(
@@ -37,10 +37,10 @@ def run_cli(
 ) -> int:
     """``commands``: name -> (one-line help, module path)."""
     parser = argparse.ArgumentParser(prog=prog, description=description)
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND')
     modules: dict[str, Any] = {}
     argv = list(sys.argv[1:] if argv is None else argv)
-    chosen = next((a for a in argv if not a.startswith("-")), None)
+    chosen = next((a for a in argv if not a.startswith('-')), None)
     for name, (help_text, module_path) in commands.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         if name == chosen:
@@ -59,12 +59,12 @@ def run_cli(
         return 0
     module = modules.get(args.command)
     if module is None:
-        print(f"{prog} {args.command}: not yet available", file=sys.stderr)
+        print(f'{prog} {args.command}: not yet available', file=sys.stderr)
         return 2
     try:
         return int(module.run(args) or 0)
     except CommandError as exc:
-        print(f"{prog} {args.command}: {exc}", file=sys.stderr)
+        print(f'{prog} {args.command}: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

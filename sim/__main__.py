@@ -3,9 +3,9 @@
 from proc_control.cli_support import run_cli
 
 COMMANDS = {
-    "run": ("closed-loop simulation of a scenario: bag, plots and metrics in --out", "sim.cmd_run"),
-    "hil": ("hardware-in-the-loop: the simulator speaks the sensors' serial protocols", "sim.cmd_hil"),
+    'run': ('closed-loop simulation of a scenario: bag, plots and metrics in --out', 'sim.cmd_run'),
+    'hil': ("hardware-in-the-loop: the simulator speaks the sensors' serial protocols", 'sim.cmd_hil'),
 }
 
-if __name__ == "__main__":
-    raise SystemExit(run_cli("sim", "S.O.N.I.A. simulator", COMMANDS))
+if __name__ == '__main__':
+    raise SystemExit(run_cli('sim', 'S.O.N.I.A. simulator', COMMANDS))

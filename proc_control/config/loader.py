@@ -19,11 +19,11 @@ from typing import Any
 import numpy as np
 import yaml
 
-SHIPPED_VEHICLES = ("auv8", "auv7")
-SHIPPED_PROFILES = ("seed2021",)
+SHIPPED_VEHICLES = ('auv8', 'auv7')
+SHIPPED_PROFILES = ('seed2021',)
 N_OUTPUTS = 13  # x y z qw qx qy qz u v w p q r
-BEHAVIOURS = ("idle", "trajectory", "single_waypoint", "spacenav", "open_loop")
-SPEED_PROFILE_NAMES = ("normal", "fast", "slow")  # index = AddPose.speed
+BEHAVIOURS = ('idle', 'trajectory', 'single_waypoint', 'spacenav', 'open_loop')
+SPEED_PROFILE_NAMES = ('normal', 'fast', 'slow')  # index = AddPose.speed
 
 
 class ConfigError(ValueError):
@@ -170,15 +170,15 @@ class _Reader:
         self.source = source
 
     def fail(self, key: str, problem: str) -> ConfigError:
-        return ConfigError(f"{self.source}: {key}: {problem}")
+        return ConfigError(f'{self.source}: {key}: {problem}')
 
     def raw(self, key: str, default: Any = ...) -> Any:
         node: Any = self.data
-        for part in key.split("/"):
+        for part in key.split('/'):
             if not isinstance(node, Mapping) or part not in node:
                 if default is not ...:
                     return default
-                raise self.fail(key, "missing")
+                raise self.fail(key, 'missing')
             node = node[part]
         return node
 
@@ -188,22 +188,22 @@ class _Reader:
             try:
                 value = float(str(value).strip())
             except ValueError:
-                raise self.fail(key, f"expected a number, got {value!r}") from None
+                raise self.fail(key, f'expected a number, got {value!r}') from None
         value = float(value)
         if not math.isfinite(value):
-            raise self.fail(key, f"must be finite, got {value!r}")
+            raise self.fail(key, f'must be finite, got {value!r}')
         if positive and value <= 0:
-            raise self.fail(key, f"must be positive, got {value:g}")
+            raise self.fail(key, f'must be positive, got {value:g}')
         if minimum is not None and value < minimum:
-            raise self.fail(key, f"must be >= {minimum:g}, got {value:g}")
+            raise self.fail(key, f'must be >= {minimum:g}, got {value:g}')
         return value
 
     def integer(self, key: str, default: Any = ..., minimum: int | None = None) -> int:
         value = self.number(key, default)
         if value != int(value):
-            raise self.fail(key, f"expected an integer, got {value:g}")
+            raise self.fail(key, f'expected an integer, got {value:g}')
         if minimum is not None and value < minimum:
-            raise self.fail(key, f"must be >= {minimum}, got {int(value)}")
+            raise self.fail(key, f'must be >= {minimum}, got {int(value)}')
         return int(value)
 
     def array(self, key: str, length: int | None = None, default: Any = ...) -> np.ndarray:
@@ -213,21 +213,21 @@ class _Reader:
 def parse_array(value: Any, length: int | None, fail: Any) -> np.ndarray:
     """A YAML list or a SONIA comma string -> read-only float array of ``length`` (if given)."""
     if isinstance(value, str):
-        parts = [p.strip() for p in value.replace(";", ",").split(",") if p.strip()]
+        parts = [p.strip() for p in value.replace(';', ',').split(',') if p.strip()]
     elif isinstance(value, (list, tuple)):
         parts = list(value)
     elif isinstance(value, (int, float)) and not isinstance(value, bool):
         parts = [value]
     else:
-        raise fail(f"expected a list or a comma-separated string, got {value!r}")
+        raise fail(f'expected a list or a comma-separated string, got {value!r}')
     try:
         arr = np.array([float(p) for p in parts], dtype=float)
     except (TypeError, ValueError):
-        raise fail(f"non-numeric element in {value!r}") from None
+        raise fail(f'non-numeric element in {value!r}') from None
     if length is not None and arr.size != length:
-        raise fail(f"expected {length} values, got {arr.size}")
+        raise fail(f'expected {length} values, got {arr.size}')
     if not np.all(np.isfinite(arr)):
-        raise fail("values must be finite")
+        raise fail('values must be finite')
     return _frozen(arr)
 
 
@@ -236,16 +236,16 @@ def _unflatten(data: Mapping[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in data.items():
         key = str(key)
-        if key.startswith("/"):
-            parts = [p for p in key.split("/") if p]
-            if parts and parts[0] == "proc_control":
+        if key.startswith('/'):
+            parts = [p for p in key.split('/') if p]
+            if parts and parts[0] == 'proc_control':
                 parts = parts[1:]
             node = out
             for part in parts[:-1]:
                 node = node.setdefault(part, {})
             node[parts[-1]] = value
         else:
-            out[key] = _unflatten(value) if isinstance(value, Mapping) and key != "modes" else value
+            out[key] = _unflatten(value) if isinstance(value, Mapping) and key != 'modes' else value
     return out
 
 
@@ -262,37 +262,37 @@ def merge(base: Mapping[str, Any], overlay: Mapping[str, Any]) -> dict[str, Any]
 
 def _read_yaml(path: Path | Any, source: str) -> dict[str, Any]:
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = yaml.safe_load(path.read_text(encoding='utf-8'))
     except FileNotFoundError:
-        raise ConfigError(f"{source}: no such file") from None
+        raise ConfigError(f'{source}: no such file') from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" line {mark.line + 1}" if mark else ""
-        raise ConfigError(f"{source}:{where}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' line {mark.line + 1}' if mark else ''
+        raise ConfigError(f'{source}:{where}: not valid YAML ({getattr(exc, "problem", exc)})') from None
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
-        raise ConfigError(f"{source}: top level must be a mapping, got {type(data).__name__}")
+        raise ConfigError(f'{source}: top level must be a mapping, got {type(data).__name__}')
     return _unflatten(data)
 
 
 def _shipped(name: str) -> Any:
-    return resources.files("proc_control.config") / f"{name}.yaml"
+    return resources.files('proc_control.config') / f'{name}.yaml'
 
 
 def resolve_vehicle(vehicle: str | Path) -> tuple[dict[str, Any], str]:
     """A shipped vehicle name or a path -> (raw nested data, source label)."""
     text = str(vehicle)
     if text.lower() in SHIPPED_VEHICLES:
-        return _read_yaml(_shipped(text.lower()), f"{text.lower()}.yaml"), f"{text.lower()}.yaml"
+        return _read_yaml(_shipped(text.lower()), f'{text.lower()}.yaml'), f'{text.lower()}.yaml'
     path = Path(text)
     if not path.suffix and not path.exists():
-        raise ConfigError(f"{text}: unknown vehicle (shipped: {', '.join(SHIPPED_VEHICLES)}; or give a YAML path)")
+        raise ConfigError(f'{text}: unknown vehicle (shipped: {", ".join(SHIPPED_VEHICLES)}; or give a YAML path)')
     data = _read_yaml(path, text)
-    base_name = data.get("base")
+    base_name = data.get('base')
     if base_name:  # a SONIA parameter file that only overrides: base: auv8
         base, _ = resolve_vehicle(str(base_name))
-        data = merge(base, {k: v for k, v in data.items() if k != "base"})
+        data = merge(base, {k: v for k, v in data.items() if k != 'base'})
     return data, text
 
 
@@ -304,67 +304,67 @@ def load_vehicle(
     if profile:
         ptext = str(profile)
         if ptext in SHIPPED_PROFILES:
-            pdata = _read_yaml(resources.files("proc_control.config") / "profiles" / f"{ptext}.yaml", ptext)
+            pdata = _read_yaml(resources.files('proc_control.config') / 'profiles' / f'{ptext}.yaml', ptext)
         else:
             pdata = _read_yaml(Path(ptext), ptext)
         data = merge(data, pdata)
-        source = f"{source}+{ptext}"
+        source = f'{source}+{ptext}'
     if overrides:
         data = merge(data, _unflatten(overrides))
     return build_config(data, source)
 
 
-def build_config(data: Mapping[str, Any], source: str = "<config>") -> VehicleConfig:
+def build_config(data: Mapping[str, Any], source: str = '<config>') -> VehicleConfig:
     r = _Reader(data, source)
     physics = _physics(r)
     n = len(physics.thrusters)
     mpc = _mpc(r, n)
     tr = TargetReached(
-        r.number("target_reached/linear_tolerance", positive=True),
-        r.number("target_reached/angular_tolerance", positive=True),
-        r.number("target_reached/time_in_tolerance", minimum=0.0),
+        r.number('target_reached/linear_tolerance', positive=True),
+        r.number('target_reached/angular_tolerance', positive=True),
+        r.number('target_reached/time_in_tolerance', minimum=0.0),
     )
     profiles = []
     for pname in SPEED_PROFILE_NAMES:
-        key = f"trajectory/speed_profiles/{pname}"
+        key = f'trajectory/speed_profiles/{pname}'
         profiles.append(
             SpeedProfile(
-                r.number(f"{key}/acceleration", positive=True),
-                r.number(f"{key}/linear_speed", positive=True),
-                r.number(f"{key}/angular_speed", positive=True),
+                r.number(f'{key}/acceleration', positive=True),
+                r.number(f'{key}/linear_speed', positive=True),
+                r.number(f'{key}/angular_speed', positive=True),
             )
         )
-    traj = TrajectoryConfig(r.number("trajectory/max_depth", positive=True), tuple(profiles))
+    traj = TrajectoryConfig(r.number('trajectory/max_depth', positive=True), tuple(profiles))
     modes = _modes(r, mpc)
     safety = Safety(
-        r.number("safety/imu_timeout", positive=True),
-        r.number("safety/dvl_timeout", positive=True),
-        r.number("safety/dvl_hold_time", minimum=0.0),
-        r.number("safety/dvl_max_speed", positive=True),
+        r.number('safety/imu_timeout', positive=True),
+        r.number('safety/dvl_timeout', positive=True),
+        r.number('safety/dvl_hold_time', minimum=0.0),
+        r.number('safety/dvl_max_speed', positive=True),
     )
     est = Estimation(
-        r.number("estimation/imu_rate", positive=True),
-        r.number("estimation/depth_gain", positive=True),
-        r.number("estimation/dvl_gain", positive=True),
+        r.number('estimation/imu_rate', positive=True),
+        r.number('estimation/depth_gain', positive=True),
+        r.number('estimation/dvl_gain', positive=True),
     )
-    for key, value in (("estimation/depth_gain", est.depth_gain), ("estimation/dvl_gain", est.dvl_gain)):
+    for key, value in (('estimation/depth_gain', est.depth_gain), ('estimation/dvl_gain', est.dvl_gain)):
         if value > 1:
-            raise r.fail(key, f"must be in (0, 1], got {value:g}")
+            raise r.fail(key, f'must be in (0, 1], got {value:g}')
     power = Power(
-        r.number("power/voltage", positive=True),
-        r.number("power/current_limit", positive=True),
-        r.integer("power/pwm_min", minimum=0),
-        r.integer("power/pwm_max", minimum=0),
-        r.integer("power/pwm_neutral", minimum=0),
+        r.number('power/voltage', positive=True),
+        r.number('power/current_limit', positive=True),
+        r.integer('power/pwm_min', minimum=0),
+        r.integer('power/pwm_max', minimum=0),
+        r.integer('power/pwm_neutral', minimum=0),
     )
     if not power.pwm_min < power.pwm_neutral < power.pwm_max:
-        raise r.fail("power/pwm_neutral", f"must lie strictly between pwm_min and pwm_max, got {power.pwm_neutral}")
+        raise r.fail('power/pwm_neutral', f'must lie strictly between pwm_min and pwm_max, got {power.pwm_neutral}')
     if not 10.0 <= power.voltage <= 20.0:
-        raise r.fail("power/voltage", f"T-200 tables cover 10-20 V, got {power.voltage:g}")
-    topics = r.raw("topics", {}) or {}
+        raise r.fail('power/voltage', f'T-200 tables cover 10-20 V, got {power.voltage:g}')
+    topics = r.raw('topics', {}) or {}
     if not isinstance(topics, Mapping) or not all(isinstance(v, str) for v in topics.values()):
-        raise r.fail("topics", "must map topic keys or names to topic names")
-    name = str(r.raw("name", Path(source.split("+")[0]).stem))
+        raise r.fail('topics', 'must map topic keys or names to topic names')
+    name = str(r.raw('name', Path(source.split('+')[0]).stem))
     return VehicleConfig(
         name=name,
         source=source,
@@ -381,107 +381,107 @@ def build_config(data: Mapping[str, Any], source: str = "<config>") -> VehicleCo
 
 
 def _physics(r: _Reader) -> Physics:
-    inertia = r.array("physics/I", 9).reshape(3, 3)
+    inertia = r.array('physics/I', 9).reshape(3, 3)
     if not np.allclose(inertia, inertia.T, atol=1e-9):
-        raise r.fail("physics/I", "inertia matrix is not symmetric")
+        raise r.fail('physics/I', 'inertia matrix is not symmetric')
     if np.min(np.linalg.eigvalsh(inertia)) <= 0:
-        raise r.fail("physics/I", "inertia matrix is not positive definite")
-    raw = r.raw("physics/thrusters")
+        raise r.fail('physics/I', 'inertia matrix is not positive definite')
+    raw = r.raw('physics/thrusters')
     if isinstance(raw, Mapping):
         rows = [(str(k), v) for k, v in raw.items()]
     elif isinstance(raw, list):
-        rows = [(f"T{i + 1}", v) for i, v in enumerate(raw)]
+        rows = [(f'T{i + 1}', v) for i, v in enumerate(raw)]
     else:
-        raise r.fail("physics/thrusters", "expected a mapping T1..Tn or a list of rows")
+        raise r.fail('physics/thrusters', 'expected a mapping T1..Tn or a list of rows')
     if len(rows) != 8:
-        raise r.fail("physics/thrusters", f"expected 8 thrusters (T1..T8), got {len(rows)}")
+        raise r.fail('physics/thrusters', f'expected 8 thrusters (T1..T8), got {len(rows)}')
     thrusters = []
     for tname, row in rows:
-        key = f"physics/thrusters/{tname}"
-        arr = parse_array(row, 6, lambda p, key=key: r.fail(key, f"thruster row malformed: {p}"))
+        key = f'physics/thrusters/{tname}'
+        arr = parse_array(row, 6, lambda p, key=key: r.fail(key, f'thruster row malformed: {p}'))
         thrusters.append(Thruster(tname, _frozen(arr[:3]), _frozen(arr[3:])))
-    added = r.array("physics/added_mass", 6)
+    added = r.array('physics/added_mass', 6)
     if np.any(added > 0):
-        raise r.fail("physics/added_mass", "SNAME sign: added-mass derivatives must be <= 0")
-    cdl = r.array("physics/cdl", 6)
-    cdq = r.array("physics/cdq", 6)
-    for key, arr in (("physics/cdl", cdl), ("physics/cdq", cdq)):
+        raise r.fail('physics/added_mass', 'SNAME sign: added-mass derivatives must be <= 0')
+    cdl = r.array('physics/cdl', 6)
+    cdq = r.array('physics/cdq', 6)
+    for key, arr in (('physics/cdl', cdl), ('physics/cdq', cdq)):
         if np.any(arr < 0):
-            raise r.fail(key, "damping coefficients must be >= 0")
+            raise r.fail(key, 'damping coefficients must be >= 0')
     return Physics(
-        rho=r.number("physics/rho", positive=True),
-        g=r.number("physics/g", positive=True),
-        mass=r.number("physics/mass", positive=True),
-        volume=r.number("physics/volume", positive=True),
-        sub_height=r.number("physics/sub_height", positive=True),
+        rho=r.number('physics/rho', positive=True),
+        g=r.number('physics/g', positive=True),
+        mass=r.number('physics/mass', positive=True),
+        volume=r.number('physics/volume', positive=True),
+        sub_height=r.number('physics/sub_height', positive=True),
         inertia=_frozen(inertia),
-        rg=r.array("physics/rg", 3),
-        rb=r.array("physics/rb", 3),
+        rg=r.array('physics/rg', 3),
+        rb=r.array('physics/rb', 3),
         cdl=cdl,
         cdq=cdq,
         added_mass=added,
-        dvl_rotation=r.array("physics/dvl_rotation", 3),
-        depth_pose=r.array("physics/depth_pose", 3),
+        dvl_rotation=r.array('physics/dvl_rotation', 3),
+        depth_pose=r.array('physics/depth_pose', 3),
         thrusters=tuple(thrusters),
     )
 
 
 def _gains(r: _Reader, key: str, n: int) -> Gains:
-    g = Gains(r.array(f"{key}/ov", N_OUTPUTS), r.array(f"{key}/mv", n), r.array(f"{key}/mvr", n))
-    for part, arr in (("ov", g.ov), ("mv", g.mv), ("mvr", g.mvr)):
+    g = Gains(r.array(f'{key}/ov', N_OUTPUTS), r.array(f'{key}/mv', n), r.array(f'{key}/mvr', n))
+    for part, arr in (('ov', g.ov), ('mv', g.mv), ('mvr', g.mvr)):
         if np.any(arr < 0):
-            raise r.fail(f"{key}/{part}", "weights must be >= 0")
+            raise r.fail(f'{key}/{part}', 'weights must be >= 0')
     return g
 
 
 def _mpc(r: _Reader, n: int) -> MpcConfig:
-    tmax = r.number("mpc/tmax")
-    tmin = r.number("mpc/tmin")
+    tmax = r.number('mpc/tmax')
+    tmin = r.number('mpc/tmin')
     if not tmin < 0 < tmax:
-        raise r.fail("mpc/tmin", f"thrust bounds must satisfy tmin < 0 < tmax, got [{tmin:g}, {tmax:g}]")
-    p = r.integer("mpc/p", minimum=1)
-    m = r.integer("mpc/m", minimum=1)
+        raise r.fail('mpc/tmin', f'thrust bounds must satisfy tmin < 0 < tmax, got [{tmin:g}, {tmax:g}]')
+    p = r.integer('mpc/p', minimum=1)
+    m = r.integer('mpc/m', minimum=1)
     if m > p:
-        raise r.fail("mpc/m", f"control horizon m={m} exceeds prediction horizon p={p}")
-    raw_gains = r.raw("mpc/gains")
-    if not isinstance(raw_gains, Mapping) or "default" not in raw_gains:
-        raise r.fail("mpc/gains/default", "missing")
+        raise r.fail('mpc/m', f'control horizon m={m} exceeds prediction horizon p={p}')
+    raw_gains = r.raw('mpc/gains')
+    if not isinstance(raw_gains, Mapping) or 'default' not in raw_gains:
+        raise r.fail('mpc/gains/default', 'missing')
     gains = {}
     for gname, gdata in raw_gains.items():
-        if not isinstance(gdata, Mapping) or not {"ov", "mv", "mvr"} <= set(gdata):
+        if not isinstance(gdata, Mapping) or not {'ov', 'mv', 'mvr'} <= set(gdata):
             continue  # SONIA's partial sets (noDvl: mv only) are not full gain sets
-        gains[str(gname)] = _gains(r, f"mpc/gains/{gname}", n)
+        gains[str(gname)] = _gains(r, f'mpc/gains/{gname}', n)
     return MpcConfig(
         tmax=tmax,
         tmin=tmin,
         p=p,
         m=m,
-        ts=r.number("mpc/ts", 0.1, positive=True),
-        max_linear_velocity=r.number("mpc/max_linear_velocity", 1.0, positive=True),
-        max_angular_velocity=r.number("mpc/max_angular_velocity", 0.2, positive=True),
-        max_failures=r.integer("mpc/max_failures", 5, minimum=1),
+        ts=r.number('mpc/ts', 0.1, positive=True),
+        max_linear_velocity=r.number('mpc/max_linear_velocity', 1.0, positive=True),
+        max_angular_velocity=r.number('mpc/max_angular_velocity', 0.2, positive=True),
+        max_failures=r.integer('mpc/max_failures', 5, minimum=1),
         gains=MappingProxyType(gains),
     )
 
 
 def _modes(r: _Reader, mpc: MpcConfig) -> Mapping[int, Mode]:
-    raw = r.raw("modes")
+    raw = r.raw('modes')
     if not isinstance(raw, Mapping) or not raw:
-        raise r.fail("modes", "expected a non-empty mapping of mode number -> {behaviour, gains}")
+        raise r.fail('modes', 'expected a non-empty mapping of mode number -> {behaviour, gains}')
     modes: dict[int, Mode] = {}
     for key, spec in raw.items():
         try:
             number = int(key)
         except (TypeError, ValueError):
-            raise r.fail(f"modes/{key}", "mode numbers must be integers") from None
+            raise r.fail(f'modes/{key}', 'mode numbers must be integers') from None
         if not 0 <= number <= 255:
-            raise r.fail(f"modes/{key}", "mode numbers are std_msgs/UInt8 (0..255)")
-        if not isinstance(spec, Mapping) or spec.get("behaviour") not in BEHAVIOURS:
-            raise r.fail(f"modes/{key}/behaviour", f"expected one of {', '.join(BEHAVIOURS)}")
-        gains = spec.get("gains")
-        if gains is not None and gains != "runtime" and gains not in mpc.gains:
-            raise r.fail(f"modes/{key}/gains", f"unknown gain set {gains!r} (have: {', '.join(mpc.gains)})")
-        modes[number] = Mode(number, str(spec["behaviour"]), None if gains is None else str(gains))
-    if 0 not in modes or modes[0].behaviour != "idle":
-        raise r.fail("modes/0", "mode 0 must exist and be idle")
+            raise r.fail(f'modes/{key}', 'mode numbers are std_msgs/UInt8 (0..255)')
+        if not isinstance(spec, Mapping) or spec.get('behaviour') not in BEHAVIOURS:
+            raise r.fail(f'modes/{key}/behaviour', f'expected one of {", ".join(BEHAVIOURS)}')
+        gains = spec.get('gains')
+        if gains is not None and gains != 'runtime' and gains not in mpc.gains:
+            raise r.fail(f'modes/{key}/gains', f'unknown gain set {gains!r} (have: {", ".join(mpc.gains)})')
+        modes[number] = Mode(number, str(spec['behaviour']), None if gains is None else str(gains))
+    if 0 not in modes or modes[0].behaviour != 'idle':
+        raise r.fail('modes/0', 'mode 0 must exist and be idle')
     return MappingProxyType(modes)

@@ -49,7 +49,7 @@ class _Topic:
 class Subscription:
     def __init__(self, bus: Bus, topic: str, callback: Callable[[Any], None] | None, queue_size: int | None) -> None:
         if queue_size is not None and queue_size < 1:
-            raise BusError(f"queue_size must be >= 1 or None, got {queue_size}")
+            raise BusError(f'queue_size must be >= 1 or None, got {queue_size}')
         self.topic = topic
         self.callback = callback
         self.queue: deque[Envelope] = deque(maxlen=queue_size)
@@ -105,7 +105,7 @@ class Bus:
                 self.types.cls(typename)
                 top = self._topics[name] = _Topic(name, typename, latched)
             elif top.typename != typename:
-                raise BusError(f"topic {name} carries {top.typename}, not {typename}")
+                raise BusError(f'topic {name} carries {top.typename}, not {typename}')
             top.latched = top.latched or latched
             return top
 
@@ -154,7 +154,7 @@ class Bus:
     def publish(self, topic: str, msg: Any, typename: str | None = None) -> None:
         typename = ros1_name(typename or msg.__msgtype__)
         if ros1_name(msg.__msgtype__) != typename:
-            raise BusError(f"message of type {ros1_name(msg.__msgtype__)} published on {topic} as {typename}")
+            raise BusError(f'message of type {ros1_name(msg.__msgtype__)} published on {topic} as {typename}')
         with self.lock:
             top = self._topic(topic, typename)
             env = Envelope(topic, top.typename, msg, self.clock.now(), next(self._seq))

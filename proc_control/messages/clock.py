@@ -54,7 +54,7 @@ class Clock:
     def add_timer(self, period: float, callback: Callable[[float], None], start: float | None = None) -> Timer:
         """Call ``callback(t)`` every ``period`` seconds, first at ``start`` (default: now + period)."""
         if not period > 0:
-            raise ClockError(f"timer period must be positive, got {period!r}")
+            raise ClockError(f'timer period must be positive, got {period!r}')
         due = self.now() + period if start is None else start
         entry = _Timer(due, next(self._order), period, callback)
         heapq.heappush(self._timers, entry)
@@ -97,5 +97,5 @@ class SimClock(Clock):
 
     def set(self, t: float) -> None:
         if t < self._now - 1e-12:
-            raise ClockError(f"simulated time cannot go backwards ({t:.9f} < {self._now:.9f})")
+            raise ClockError(f'simulated time cannot go backwards ({t:.9f} < {self._now:.9f})')
         self._now = max(self._now, float(t))

@@ -20,7 +20,7 @@ class Executor:
         """Simulated time: deliver messages and fire every timer due up to ``t_end``, in time order."""
         clock = self.clock
         if not isinstance(clock, SimClock):
-            raise ClockError("run_until needs a SimClock; use spin() with a WallClock")
+            raise ClockError('run_until needs a SimClock; use spin() with a WallClock')
         self.bus.spin_once()
         while True:
             due = clock.next_due()

@@ -19,52 +19,52 @@ class TopicSpec:
     name: str
     typename: str
     latched: bool = False
-    direction: str = "in"  # 'in' = the control process subscribes, 'out' = it publishes
+    direction: str = 'in'  # 'in' = the control process subscribes, 'out' = it publishes
 
 
-def _s(key: str, name: str, typename: str, direction: str = "in", latched: bool = False) -> TopicSpec:
+def _s(key: str, name: str, typename: str, direction: str = 'in', latched: bool = False) -> TopicSpec:
     return TopicSpec(key, name, typename, latched, direction)
 
 
 _DEFAULTS: tuple[TopicSpec, ...] = (
     # sensors and commands the control process subscribes to (sonia-interface.md)
-    _s("imu", "/provider_imu/imu_info", "sensor_msgs/Imu"),
-    _s("dvl", "/provider_dvl/dvl_velocity", "sonia_common/BodyVelocityDVL"),
-    _s("depth", "/provider_depth/depth", "std_msgs/Float32"),
-    _s("odometry_in", "/proc_navigation/odom", "nav_msgs/Odometry"),
-    _s("ping", "/proc_hydro/ping", "sonia_common/PingAngles"),
-    _s("set_mode", "/proc_control/set_mode", "std_msgs/UInt8"),
-    _s("kill_switch", "/provider_kill_mission/kill_switch_msg", "std_msgs/Bool", latched=True),
-    _s("mission_switch", "/provider_kill_mission/mission_switch_msg", "std_msgs/Bool", latched=True),
-    _s("reset_pos", "/proc_nav/reset_pos", "std_msgs/Bool"),
-    _s("dry_run", "/telemetry/dry_run", "std_msgs/Bool"),
-    _s("reset_trajectory", "/proc_control/reset_trajectory", "std_msgs/Bool"),
-    _s("start_simulation", "/proc_simulation/start_simulation", "geometry_msgs/Pose"),
-    _s("initial_condition", "/initial_condition", "geometry_msgs/Pose"),
-    _s("spacenav", "/spacenav/twist", "geometry_msgs/Twist"),
-    _s("send_trajectory_list", "/proc_planner/send_trajectory_list", "trajectory_msgs/MultiDOFJointTrajectoryPoint"),
-    _s("add_pose", "/proc_control/add_pose", "sonia_common/AddPose"),
-    _s("multi_addpose", "/proc_planner/send_multi_addpose", "sonia_common/MultiAddPose"),
-    _s("set_mpc_gains", "/proc_control/set_mpc_gains", "sonia_common/MpcGains"),
+    _s('imu', '/provider_imu/imu_info', 'sensor_msgs/Imu'),
+    _s('dvl', '/provider_dvl/dvl_velocity', 'sonia_common/BodyVelocityDVL'),
+    _s('depth', '/provider_depth/depth', 'std_msgs/Float32'),
+    _s('odometry_in', '/proc_navigation/odom', 'nav_msgs/Odometry'),
+    _s('ping', '/proc_hydro/ping', 'sonia_common/PingAngles'),
+    _s('set_mode', '/proc_control/set_mode', 'std_msgs/UInt8'),
+    _s('kill_switch', '/provider_kill_mission/kill_switch_msg', 'std_msgs/Bool', latched=True),
+    _s('mission_switch', '/provider_kill_mission/mission_switch_msg', 'std_msgs/Bool', latched=True),
+    _s('reset_pos', '/proc_nav/reset_pos', 'std_msgs/Bool'),
+    _s('dry_run', '/telemetry/dry_run', 'std_msgs/Bool'),
+    _s('reset_trajectory', '/proc_control/reset_trajectory', 'std_msgs/Bool'),
+    _s('start_simulation', '/proc_simulation/start_simulation', 'geometry_msgs/Pose'),
+    _s('initial_condition', '/initial_condition', 'geometry_msgs/Pose'),
+    _s('spacenav', '/spacenav/twist', 'geometry_msgs/Twist'),
+    _s('send_trajectory_list', '/proc_planner/send_trajectory_list', 'trajectory_msgs/MultiDOFJointTrajectoryPoint'),
+    _s('add_pose', '/proc_control/add_pose', 'sonia_common/AddPose'),
+    _s('multi_addpose', '/proc_planner/send_multi_addpose', 'sonia_common/MultiAddPose'),
+    _s('set_mpc_gains', '/proc_control/set_mpc_gains', 'sonia_common/MpcGains'),
     # the seed's (2021) MATLAB node topics
-    _s("seed_add_pose", "/proc_control_matlab/add_pose", "sonia_common/AddPose"),
-    _s("compute_trajectory", "/proc_control_matlab/compute_trajectory", "std_msgs/Bool"),
-    _s("clear_waypoints", "/proc_control_matlab/clear_waypoints", "std_msgs/Bool"),
+    _s('seed_add_pose', '/proc_control_matlab/add_pose', 'sonia_common/AddPose'),
+    _s('compute_trajectory', '/proc_control_matlab/compute_trajectory', 'std_msgs/Bool'),
+    _s('clear_waypoints', '/proc_control_matlab/clear_waypoints', 'std_msgs/Bool'),
     # what the control process publishes
-    _s("auv_states", "/proc_nav/auv_states", "nav_msgs/Odometry", "out"),
-    _s("thruster_pwm", "/provider_thruster/thruster_pwm", "std_msgs/UInt16MultiArray", "out"),
-    _s("thruster_newton", "/telemetry/thruster_newton", "std_msgs/Int8MultiArray", "out"),
-    _s("controller_info", "/proc_control/controller_info", "sonia_common/MpcInfo", "out"),
-    _s("current_target", "/proc_control/current_target", "geometry_msgs/Pose", "out"),
-    _s("sensor_on", "/proc_control/sensor_on", "std_msgs/Bool", "out"),
-    _s("target_reached", "/proc_control/target_reached", "std_msgs/Bool", "out"),
-    _s("seed_target_reached", "/proc_control_matlab/target_reached", "std_msgs/Bool", "out"),
-    _s("status", "/proc_control/status", "std_msgs/String", "out", latched=True),
-    _s("pos_rot", "/pos_rot", "geometry_msgs/Pose", "out"),
-    _s("gazebo_model_state", "/gazebo/set_model_state", "gazebo_msgs/ModelState", "out"),
+    _s('auv_states', '/proc_nav/auv_states', 'nav_msgs/Odometry', 'out'),
+    _s('thruster_pwm', '/provider_thruster/thruster_pwm', 'std_msgs/UInt16MultiArray', 'out'),
+    _s('thruster_newton', '/telemetry/thruster_newton', 'std_msgs/Int8MultiArray', 'out'),
+    _s('controller_info', '/proc_control/controller_info', 'sonia_common/MpcInfo', 'out'),
+    _s('current_target', '/proc_control/current_target', 'geometry_msgs/Pose', 'out'),
+    _s('sensor_on', '/proc_control/sensor_on', 'std_msgs/Bool', 'out'),
+    _s('target_reached', '/proc_control/target_reached', 'std_msgs/Bool', 'out'),
+    _s('seed_target_reached', '/proc_control_matlab/target_reached', 'std_msgs/Bool', 'out'),
+    _s('status', '/proc_control/status', 'std_msgs/String', 'out', latched=True),
+    _s('pos_rot', '/pos_rot', 'geometry_msgs/Pose', 'out'),
+    _s('gazebo_model_state', '/gazebo/set_model_state', 'gazebo_msgs/ModelState', 'out'),
     # drivers and simulator
-    _s("rs485_tx", "/interface_rs485/dataRx", "sonia_common/SendRS485Msg", "out"),
-    _s("sim_truth", "/proc_simulation/true_state", "nav_msgs/Odometry", "out"),
+    _s('rs485_tx', '/interface_rs485/dataRx', 'sonia_common/SendRS485Msg', 'out'),
+    _s('sim_truth', '/proc_simulation/true_state', 'nav_msgs/Odometry', 'out'),
 )
 
 
@@ -82,7 +82,7 @@ class TopicMap:
         try:
             return self.specs[key]
         except KeyError:
-            raise MessageError(f"unknown topic key {key!r}; known: {', '.join(sorted(self.specs))}") from None
+            raise MessageError(f'unknown topic key {key!r}; known: {", ".join(sorted(self.specs))}') from None
 
     def __iter__(self) -> Iterator[TopicSpec]:
         return iter(self.specs.values())
@@ -97,11 +97,11 @@ class TopicMap:
         """Remap by logical key (``imu``) or by current name (``/provider_imu/imu_info``) to a new name."""
         specs = dict(self.specs)
         for src, dst in remaps.items():
-            if not isinstance(dst, str) or not dst.startswith("/"):
-                raise MessageError(f"topic remap {src!r}: target must be an absolute name, got {dst!r}")
+            if not isinstance(dst, str) or not dst.startswith('/'):
+                raise MessageError(f'topic remap {src!r}: target must be an absolute name, got {dst!r}')
             spec = specs.get(src) or self.by_name(src)
             if spec is None:
-                raise MessageError(f"topic remap {src!r}: no such topic key or name")
+                raise MessageError(f'topic remap {src!r}: no such topic key or name')
             specs[spec.key] = replace(spec, name=dst)
         return TopicMap(MappingProxyType(specs))
 
@@ -110,8 +110,8 @@ def parse_remap_args(args: list[str]) -> dict[str, str]:
     """``['/a:=/b', 'imu:=/x']`` -> ``{'/a': '/b', 'imu': '/x'}`` with a clear error on a malformed pair."""
     out: dict[str, str] = {}
     for arg in args:
-        src, sep, dst = arg.partition(":=")
+        src, sep, dst = arg.partition(':=')
         if not sep or not src or not dst:
-            raise MessageError(f"malformed remap {arg!r}: expected FROM:=TO")
+            raise MessageError(f'malformed remap {arg!r}: expected FROM:=TO')
         out[src] = dst
     return out

@@ -18,47 +18,47 @@ from rosbags.typesys.store import Typestore
 from proc_control.messages.errors import MessageError, UnknownTypeError
 
 _NUMPY_BASE = {
-    "bool": np.bool_,
-    "int8": np.int8,
-    "uint8": np.uint8,
-    "byte": np.uint8,
-    "char": np.uint8,
-    "int16": np.int16,
-    "uint16": np.uint16,
-    "int32": np.int32,
-    "uint32": np.uint32,
-    "int64": np.int64,
-    "uint64": np.uint64,
-    "float32": np.float32,
-    "float64": np.float64,
+    'bool': np.bool_,
+    'int8': np.int8,
+    'uint8': np.uint8,
+    'byte': np.uint8,
+    'char': np.uint8,
+    'int16': np.int16,
+    'uint16': np.uint16,
+    'int32': np.int32,
+    'uint32': np.uint32,
+    'int64': np.int64,
+    'uint64': np.uint64,
+    'float32': np.float32,
+    'float64': np.float64,
 }
-_SHIPPED_PACKAGES = ("sonia_common", "gazebo_msgs")
+_SHIPPED_PACKAGES = ('sonia_common', 'gazebo_msgs')
 
 
 def store_name(typename: str) -> str:
     """``pkg/Name`` or ``pkg/msg/Name`` -> rosbags' ``pkg/msg/Name``."""
-    parts = typename.strip("/").split("/")
+    parts = typename.strip('/').split('/')
     if len(parts) == 2:
-        return f"{parts[0]}/msg/{parts[1]}"
-    if len(parts) == 3 and parts[1] == "msg":
-        return typename.strip("/")
-    raise UnknownTypeError(f"malformed message type name {typename!r} (expected package/Name)")
+        return f'{parts[0]}/msg/{parts[1]}'
+    if len(parts) == 3 and parts[1] == 'msg':
+        return typename.strip('/')
+    raise UnknownTypeError(f'malformed message type name {typename!r} (expected package/Name)')
 
 
 def ros1_name(typename: str) -> str:
     """``pkg/msg/Name`` or ``pkg/Name`` -> ROS 1's ``pkg/Name``."""
-    pkg, _, name = store_name(typename).split("/")
-    return f"{pkg}/{name}"
+    pkg, _, name = store_name(typename).split('/')
+    return f'{pkg}/{name}'
 
 
 def shipped_definitions() -> dict[str, str]:
     """The .msg files shipped inside this package, keyed by ``pkg/msg/Name``."""
-    root = resources.files("proc_control.messages") / "msg"
+    root = resources.files('proc_control.messages') / 'msg'
     defs: dict[str, str] = {}
     for pkg in _SHIPPED_PACKAGES:
         for entry in sorted((root / pkg).iterdir(), key=lambda e: e.name):
-            if entry.name.endswith(".msg"):
-                defs[f"{pkg}/msg/{entry.name[:-4]}"] = entry.read_text(encoding="utf-8")
+            if entry.name.endswith('.msg'):
+                defs[f'{pkg}/msg/{entry.name[:-4]}'] = entry.read_text(encoding='utf-8')
     return defs
 
 
@@ -80,7 +80,7 @@ class MessageTypes:
         try:
             return self.store.types[name]
         except KeyError:
-            raise UnknownTypeError(f"unknown message type {ros1_name(name)!r}") from None
+            raise UnknownTypeError(f'unknown message type {ros1_name(name)!r}') from None
 
     def md5sum(self, typename: str) -> str:
         return self._msgdef(typename)[1]
@@ -92,7 +92,7 @@ class MessageTypes:
     def _msgdef(self, typename: str) -> tuple[str, str]:
         name = store_name(typename)
         if name not in self.store.types:
-            raise UnknownTypeError(f"unknown message type {ros1_name(name)!r}")
+            raise UnknownTypeError(f'unknown message type {ros1_name(name)!r}')
         return self.store.generate_msgdef(name, ros_version=1)
 
     # -- wire ---------------------------------------------------------------------------------------------
@@ -101,7 +101,7 @@ class MessageTypes:
         try:
             return bytes(self.store.serialize_ros1(msg, name))
         except (AttributeError, TypeError, ValueError, KeyError) as exc:
-            raise MessageError(f"cannot serialise {ros1_name(name)}: {exc}") from exc
+            raise MessageError(f'cannot serialise {ros1_name(name)}: {exc}') from exc
 
     def deserialize(self, data: bytes | memoryview, typename: str) -> Any:
         name = store_name(typename)
@@ -109,7 +109,7 @@ class MessageTypes:
         try:
             return self.store.deserialize_ros1(bytes(data), name)
         except Exception as exc:  # rosbags raises several kinds on truncated or garbage bytes
-            raise MessageError(f"cannot deserialise {len(data)} bytes as {ros1_name(name)}: {exc}") from exc
+            raise MessageError(f'cannot deserialise {len(data)} bytes as {ros1_name(name)}: {exc}') from exc
 
     # -- construction -------------------------------------------------------------------------------------
     def new(self, typename: str, **fields: Any) -> Any:
@@ -120,7 +120,7 @@ class MessageTypes:
         names = {fname for fname, _ in fielddefs}
         unknown = set(fields) - names
         if unknown:
-            raise MessageError(f"{ros1_name(name)} has no field(s) {', '.join(sorted(unknown))}")
+            raise MessageError(f'{ros1_name(name)} has no field(s) {", ".join(sorted(unknown))}')
         values = {fname: fields[fname] if fname in fields else self._default(desc) for fname, desc in fielddefs}
         return cls(**values)
 
@@ -133,11 +133,11 @@ class MessageTypes:
         kind = int(kind)
         if kind == 1:  # BASE
             base = detail[0]
-            if base == "string":
-                return ""
-            if base == "bool":
+            if base == 'string':
+                return ''
+            if base == 'bool':
                 return False
-            if base.startswith("float"):
+            if base.startswith('float'):
                 return 0.0
             return 0
         if kind == 2:  # NAME (nested message, also time/duration)
@@ -159,7 +159,7 @@ class MessageTypes:
 
     @property
     def _extra(self) -> dict[str, str]:
-        return dict(getattr(self.store, "_sonia_extra", {}))
+        return dict(getattr(self.store, '_sonia_extra', {}))
 
 
 def _build_store(extra: dict[str, str]) -> Typestore:
@@ -170,7 +170,7 @@ def _build_store(extra: dict[str, str]) -> Typestore:
     try:
         store.register(types)
     except Exception as exc:
-        raise MessageError(f"cannot register message definitions: {exc}") from exc
+        raise MessageError(f'cannot register message definitions: {exc}') from exc
     store._sonia_extra = dict(extra)  # type: ignore[attr-defined]  # remembered for with_definitions()
     return store
 
