@@ -60,6 +60,10 @@ _DEFAULTS: tuple[TopicSpec, ...] = (
     _s('target_reached', '/proc_control/target_reached', 'std_msgs/Bool', 'out'),
     _s('seed_target_reached', '/proc_control_matlab/target_reached', 'std_msgs/Bool', 'out'),
     _s('status', '/proc_control/status', 'std_msgs/String', 'out', latched=True),
+    # this stack's own diagnostics: the exact (unrounded) thrust, the reference sample, the solver time
+    _s('thrust_command', '/proc_control/thrust_command', 'std_msgs/Float64MultiArray', 'out'),
+    _s('reference', '/proc_control/reference', 'nav_msgs/Odometry', 'out'),
+    _s('mpc_solve_time', '/proc_control/mpc_solve_time', 'std_msgs/Float32', 'out'),
     _s('pos_rot', '/pos_rot', 'geometry_msgs/Pose', 'out'),
     _s('gazebo_model_state', '/gazebo/set_model_state', 'gazebo_msgs/ModelState', 'out'),
     # drivers and simulator
