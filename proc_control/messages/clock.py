@@ -21,9 +21,11 @@ class ClockError(Exception):
 @dataclass(order=True)
 class _Timer:
     due: float
-    order: int
+    order: int  # registration order: timers due at the same time fire in the order they were added
     period: float = field(compare=False)
     callback: Callable[[float], None] = field(compare=False)
+    start: float = field(default=0.0, compare=False)
+    count: int = field(default=0, compare=False)
     cancelled: bool = field(default=False, compare=False)
 
 
@@ -56,7 +58,7 @@ class Clock:
         if not period > 0:
             raise ClockError(f'timer period must be positive, got {period!r}')
         due = self.now() + period if start is None else start
-        entry = _Timer(due, next(self._order), period, callback)
+        entry = _Timer(due, next(self._order), period, callback, start=due)
         heapq.heappush(self._timers, entry)
         return Timer(entry)
 
@@ -71,9 +73,9 @@ class Clock:
         if due is None or due > t + 1e-12:
             return None
         entry = heapq.heappop(self._timers)
-        # Reschedule from the nominal due time so periods do not drift.
-        entry.due = due + entry.period
-        entry.order = next(self._order)
+        # start + k·period rather than repeated addition: no drift, and 10 Hz and 4 Hz timers meet exactly at 0.5 s.
+        entry.count += 1
+        entry.due = entry.start + entry.count * entry.period
         heapq.heappush(self._timers, entry)
         return due, entry.callback
 
