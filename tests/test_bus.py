@@ -109,8 +109,13 @@ def test_sim_clock_timers_fire_in_time_order_and_never_go_back() -> None:
     clock.add_timer(0.25, lambda t: fired.append(('slow', round(t, 6))))
     Executor(bus).run_until(0.5)
     assert fired == [
-        ('fast', 0.1), ('fast', 0.2), ('slow', 0.25), ('fast', 0.3), ('fast', 0.4),
-        ('fast', 0.5), ('slow', 0.5),
+        ('fast', 0.1),
+        ('fast', 0.2),
+        ('slow', 0.25),
+        ('fast', 0.3),
+        ('fast', 0.4),
+        ('fast', 0.5),
+        ('slow', 0.5),
     ]
     assert clock.now() == 0.5
     with pytest.raises(ClockError, match='backwards'):
@@ -168,7 +173,9 @@ def test_topic_map_defaults_and_remaps() -> None:
     assert tm['thruster_pwm'].typename == 'std_msgs/UInt16MultiArray' and tm['thruster_pwm'].direction == 'out'
     assert tm['kill_switch'].latched
     re = tm.remapped({'imu': '/vn100/imu', '/provider_depth/depth': '/depth'})
-    assert re.name('imu') == '/vn100/imu' and re.name('depth') == '/depth' and tm.name('imu') == '/provider_imu/imu_info'
+    assert (
+        re.name('imu') == '/vn100/imu' and re.name('depth') == '/depth' and tm.name('imu') == '/provider_imu/imu_info'
+    )
     assert len({s.name for s in tm}) == len(list(tm)), 'two keys share a topic name'
     with pytest.raises(MessageError, match='no such topic'):
         tm.remapped({'/nope': '/x'})

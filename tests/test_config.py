@@ -1,4 +1,4 @@
-"""Vehicle configuration: shipped files load with vehicles.md values; each malformed case fails in one line naming the key."""
+"""Vehicle configuration: shipped files load with vehicles.md values; malformed cases fail in one line naming the key."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def test_config_is_immutable() -> None:
 def test_sonia_flat_parameter_file_with_base(tmp_path: Path) -> None:
     path = tmp_path / 'AUV8.yaml'
     path.write_text(
-        "base: auv8\n/proc_control/mpc/tmax : 40.0\n/proc_control/mpc/tmin : -30.0\n"
+        'base: auv8\n/proc_control/mpc/tmax : 40.0\n/proc_control/mpc/tmin : -30.0\n'
         "/proc_control/mpc/gains/default/ov : '30,30,30,45,45,45,45,0,0,0,0,0,0'\n"
         '/proc_control/mpc/gains/noDvl/mv : "0.2,0.2,0.2,0.2,0.2,0.2,0.2,0.2"\n'
     )
@@ -115,7 +115,9 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize(('key', 'value', 'message'), CASES, ids=[c[2].split(':')[0] + '-' + str(i) for i, c in enumerate(CASES)])
+@pytest.mark.parametrize(
+    ('key', 'value', 'message'), CASES, ids=[c[2].split(':')[0] + '-' + str(i) for i, c in enumerate(CASES)]
+)
 def test_malformed_configuration_fails_with_one_line_naming_the_key(key: str, value, message: str) -> None:
     data = _set(_base(), key, value)
     with pytest.raises(ConfigError) as info:

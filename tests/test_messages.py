@@ -28,7 +28,7 @@ STANDARD = sorted(
     | {'rosgraph_msgs/Log', 'std_msgs/Header', 'geometry_msgs/PoseStamped', 'sensor_msgs/Imu'}
 )
 
-_GENPY_SCRIPT = r'''
+_GENPY_SCRIPT = r"""
 import json, sys, importlib
 import genpy.dynamic
 req = json.load(sys.stdin)
@@ -41,12 +41,26 @@ for name in req["installed"]:
     cls = getattr(importlib.import_module(pkg + ".msg"), msg)
     out[name] = {"md5": cls._md5sum, "full": cls._full_text}
 json.dump(out, sys.stdout)
-'''
+"""
 
 
 _BUILTINS = {
-    'bool', 'byte', 'char', 'int8', 'uint8', 'int16', 'uint16', 'int32', 'uint32', 'int64', 'uint64',
-    'float32', 'float64', 'string', 'time', 'duration',
+    'bool',
+    'byte',
+    'char',
+    'int8',
+    'uint8',
+    'int16',
+    'uint16',
+    'int32',
+    'uint32',
+    'int64',
+    'uint64',
+    'float32',
+    'float64',
+    'string',
+    'time',
+    'duration',
 }
 
 
@@ -79,7 +93,9 @@ def _strip(text: str) -> list[str]:
 def genpy_answers(ros1: str) -> dict:
     req = {'dynamic': {n: TYPES.definition(n) for n in SHIPPED}, 'installed': STANDARD}
     # the first block of a full text has no MSG: line; its package is the type's own
-    proc = subprocess.run([ros1, '-c', _GENPY_SCRIPT], input=json.dumps(req), capture_output=True, text=True, check=False)
+    proc = subprocess.run(
+        [ros1, '-c', _GENPY_SCRIPT], input=json.dumps(req), capture_output=True, text=True, check=False
+    )
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout)
 
@@ -97,7 +113,7 @@ def test_standard_md5_and_definition_equal_debian_genpy(genpy_answers: dict, typ
     assert _strip(pkg_line + TYPES.definition(typename)) == _strip(pkg_line + genpy_answers[typename]['full'])
 
 
-_GENPY_BYTES = r'''
+_GENPY_BYTES = r"""
 import json, sys, genpy.dynamic
 req = json.load(sys.stdin)
 mods = genpy.dynamic.generate_dynamic("sonia_common/MpcInfo", req["full"])
@@ -107,7 +123,7 @@ info.thrusters_status = [True, False, True]; info.mpc_status = -3; info.mpc_mode
 info.currentGains.OV = [70.0, 60.5]; info.currentGains.MV = [0.2]; info.currentGains.MVR = []
 info.currentGains.max_thrust = 30.0; info.currentGains.min_thrust = -25.0
 import io; b = io.BytesIO(); info.serialize(b); print(b.getvalue().hex())
-'''
+"""
 
 
 def _mpc_info():
