@@ -1,4 +1,4 @@
-"""Vehicle configuration: shipped files load with vehicles.md values; malformed cases fail in one line naming the key."""
+"""Vehicle configuration: shipped files load with vehicles.md values; bad cases fail in one line naming the key."""
 
 from __future__ import annotations
 
