@@ -73,6 +73,9 @@ estimation:
   imu_rate: 100.0             # Hz expected
   depth_gain: 0.2             # complementary-filter weight of a depth sample against dead reckoning (0..1]
   dvl_gain: 1.0               # weight of a DVL sample against the model-predicted velocity (0..1]
+manual:                       # SpaceNav open-loop modes 20/21: full stick = this force / torque
+  max_force: 20.0             # N
+  max_torque: 5.0             # N·m
 power:
   voltage: 16.0               # V, battery voltage for the T-200 tables
   current_limit: 120.0        # A, what the power boards deliver to the eight thrusters together (seed §3.3)

@@ -134,6 +134,14 @@ class Estimation:
 
 
 @dataclass(frozen=True)
+class Manual:
+    """SpaceNav open-loop modes (20/21): a twist component of 1 asks for this force (N) or torque (N·m)."""
+
+    max_force: float
+    max_torque: float
+
+
+@dataclass(frozen=True)
 class Power:
     voltage: float
     current_limit: float
@@ -154,6 +162,7 @@ class VehicleConfig:
     safety: Safety
     estimation: Estimation
     power: Power
+    manual: Manual
     topics: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
 
     @property
@@ -361,6 +370,9 @@ def build_config(data: Mapping[str, Any], source: str = '<config>') -> VehicleCo
         raise r.fail('power/pwm_neutral', f'must lie strictly between pwm_min and pwm_max, got {power.pwm_neutral}')
     if not 10.0 <= power.voltage <= 20.0:
         raise r.fail('power/voltage', f'T-200 tables cover 10-20 V, got {power.voltage:g}')
+    manual = Manual(
+        r.number('manual/max_force', 20.0, positive=True), r.number('manual/max_torque', 5.0, positive=True)
+    )
     topics = r.raw('topics', {}) or {}
     if not isinstance(topics, Mapping) or not all(isinstance(v, str) for v in topics.values()):
         raise r.fail('topics', 'must map topic keys or names to topic names')
@@ -376,6 +388,7 @@ def build_config(data: Mapping[str, Any], source: str = '<config>') -> VehicleCo
         safety=safety,
         estimation=est,
         power=power,
+        manual=manual,
         topics=MappingProxyType({str(k): v for k, v in topics.items()}),
     )
 
