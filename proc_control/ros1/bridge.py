@@ -1,0 +1,140 @@
+"""The bus <-> ROS 1 bridge: chosen bus topics go out over TCPROS, chosen ROS topics come in onto the bus.
+
+Outgoing messages are seen by a bus tap (synchronous, in the publishing thread): it serialises only when a ROS
+subscriber is connected or the topic is latched, then hands the bytes to per-connection queues drained by their own
+threads, so the control loop never waits on a socket. Incoming messages are deserialised in the connection's thread
+and published on the bus (thread-safe); the bus's own queues and drop policy apply from there.
+Messages the bridge itself put on the bus are never sent back out (no echo when a topic is bridged both ways).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
+
+from proc_control.messages import Bus, Envelope, TopicMap, TopicSpec
+from proc_control.ros1.node import Publisher, Ros1Node
+from proc_control.ros1.params import read_parameters
+from proc_control.ros1.rosout import RosoutHandler
+
+log = logging.getLogger(__name__)
+
+
+def split_directions(specs: Iterable[TopicSpec]) -> tuple[list[TopicSpec], list[TopicSpec]]:
+    """(publish, subscribe) for the bridge of the control process: its outputs ('out') go to ROS, its inputs
+    ('in') come from ROS."""
+    specs = list(specs)
+    return [s for s in specs if s.direction == 'out'], [s for s in specs if s.direction == 'in']
+
+
+def control_topics(topics: TopicMap | None = None) -> tuple[list[TopicSpec], list[TopicSpec]]:
+    """The default bridge: every topic of the map (default TopicMap) by direction -> (publish, subscribe)."""
+    return split_directions(topics or TopicMap.default())
+
+
+class Ros1Bridge:
+    """Join a ROS 1 graph as node ``node_name`` and bridge ``publish`` (bus -> ROS) and ``subscribe`` (ROS -> bus).
+
+    ``argv`` may carry ROS arguments (``__name:=x``, ``/a:=/b`` remappings); ``master_uri`` overrides
+    ROS_MASTER_URI; ``env`` replaces os.environ for ROS_* variables. The bus topic keeps the spec's name; the ROS
+    topic is that name after ROS remapping. ``queue_size`` is per ROS connection (oldest dropped when full).
+    """
+
+    def __init__(
+        self,
+        bus: Bus,
+        node_name: str = 'proc_control',
+        publish: Sequence[TopicSpec] = (),
+        subscribe: Sequence[TopicSpec] = (),
+        master_uri: str | None = None,
+        *,
+        argv: Sequence[str] = (),
+        env: Mapping[str, str] | None = None,
+        queue_size: int = 100,
+        master_poll: float = 1.0,
+        on_shutdown: Callable[[str], None] | None = None,
+    ) -> None:
+        self.bus = bus
+        self.node = Ros1Node(
+            node_name,
+            bus.types,
+            argv=argv,
+            env=env,
+            master_uri=master_uri,
+            master_poll=master_poll,
+            on_shutdown=on_shutdown,
+        )
+        self.publish_specs = tuple(publish)
+        self.subscribe_specs = tuple(subscribe)
+        self.queue_size = queue_size
+        self._out: dict[str, Publisher] = {}
+        self._inbound = threading.local()  # set while the bridge publishes onto the bus
+        self._started = False
+
+    # -- lifecycle ----------------------------------------------------------------------------------------
+    def start(self, wait_master: float = 0.0) -> bool:
+        """Advertise and subscribe everything, start the node; True when the master has registered us.
+
+        See Ros1Node.start for ``wait_master`` (the master being down is logged and retried, never silent).
+        """
+        if self._started:
+            return self.node.registered
+        self._started = True
+        for spec in self.publish_specs:
+            self._out[spec.name] = self.node.advertise(spec.name, spec.typename, spec.latched, self.queue_size)
+        for spec in self.subscribe_specs:
+            bus_pub = self.bus.advertise(spec.name, spec.typename, spec.latched)
+            self.node.subscribe(spec.name, spec.typename, self._make_inbound(bus_pub.publish), self.queue_size)
+        self.bus.add_tap(self._tap)
+        for spec in self.publish_specs:  # a latched output published before we started
+            if spec.latched:
+                sub = self.bus.subscribe(spec.name, spec.typename, queue_size=1)
+                for env in sub.take():
+                    self._tap(env)
+                sub.close()
+        return self.node.start(wait_master)
+
+    def close(self) -> None:
+        """Stop bridging, unregister from the master, close every connection."""
+        self.bus.remove_tap(self._tap)
+        self.node.close()
+
+    def __enter__(self) -> Ros1Bridge:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- helpers for the process ------------------------------------------------------------------------
+    def parameters(self, namespace: str = '/proc_control') -> dict[str, Any]:
+        """Flat SONIA parameters from the parameter server, for ``load_vehicle(..., overrides=...)``."""
+        return read_parameters(self.node.master, namespace)
+
+    def rosout_handler(self, level: int = logging.INFO) -> RosoutHandler:
+        """A logging.Handler publishing on /rosout from this node (attach it to the loggers you want)."""
+        return RosoutHandler(self.node, level)
+
+    # -- data paths -----------------------------------------------------------------------------------------
+    def _tap(self, env: Envelope) -> None:
+        pub = self._out.get(env.topic)
+        if pub is None or getattr(self._inbound, 'on', False):
+            return
+        try:
+            pub.publish(env.msg)
+        except Exception as exc:  # a message we cannot serialise must not break the publisher's loop
+            log.error('cannot send %s to ROS: %s', env.topic, exc)
+
+    def _make_inbound(self, publish: Callable[[Any], None]) -> Callable[[Any], None]:
+        local = self._inbound
+
+        def inbound(msg: Any) -> None:
+            local.on = True
+            try:
+                publish(msg)
+            finally:
+                local.on = False
+
+        return inbound
