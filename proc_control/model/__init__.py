@@ -1,0 +1,48 @@
+"""Fossen 6-DOF vehicle model (seed §4): quaternion and Euler forms, thruster matrix, Jacobians, linear analysis."""
+
+from proc_control.model.dynamics import C_A, C_RB, C, D, f, g, generalized_force, kinetic_energy, rk4_step
+from proc_control.model.jacobians import jacobians
+from proc_control.model.kinematics import (
+    KinematicsError,
+    attitude_error_angle,
+    euler_from_quat,
+    quat_angle,
+    quat_conj,
+    quat_error,
+    quat_from_euler,
+    quat_from_rotvec,
+    quat_mul,
+    quat_normalize,
+    rotation_matrix,
+)
+from proc_control.model.vehicle import M_A, M_RB, ModelError, VehicleModel, thruster_column, thruster_matrix
+
+__all__ = [
+    'C_A',
+    'C_RB',
+    'M_A',
+    'M_RB',
+    'C',
+    'D',
+    'KinematicsError',
+    'ModelError',
+    'VehicleModel',
+    'attitude_error_angle',
+    'euler_from_quat',
+    'f',
+    'g',
+    'generalized_force',
+    'jacobians',
+    'kinetic_energy',
+    'quat_angle',
+    'quat_conj',
+    'quat_error',
+    'quat_from_euler',
+    'quat_from_rotvec',
+    'quat_mul',
+    'quat_normalize',
+    'rk4_step',
+    'rotation_matrix',
+    'thruster_column',
+    'thruster_matrix',
+]

@@ -1,0 +1,146 @@
+"""Analytic Jacobians A = ∂f/∂x (13 × 13) and B = ∂f/∂u (13 × n) of the quaternion model (seed §6.2, §7.2).
+
+Used by the MPC to linearise at every sample. Derived by hand from the vectors evaluated in `dynamics.nu_dot`
+(Newton–Euler form, Fossen 2011 eq. 3.49–3.50, 6.43, 4.6); checked against central differences in the tests.
+The quaternion is treated as four free coordinates (no projection on the unit sphere), exactly as `f` does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from proc_control.model.dynamics import N_STATES, _vector
+from proc_control.model.vehicle import ModelError, VehicleModel
+
+
+def coriolis_damping_jacobian(model: VehicleModel, nu: Sequence[float]) -> list[list[float]]:
+    """∂/∂ν of C(ν)·ν + D(ν)·ν (6 × 6 nested lists), with
+
+    rigid body   ∂F1/∂ν1 = m·S(ω)        ∂F1/∂ω = m·(−S(ν1) + ω·rgᵀ + (ω·rg)·I − 2·rg·ωᵀ)
+                 ∂F2/∂ν1 = m·S(rg)·S(ω)  ∂F2/∂ω = S(ω)·I − S(I·ω) − m·S(rg)·S(ν1)
+    added mass   ∂/∂ν1 [ω×A1ν1; ν1×A1ν1] = [S(ω)·A1; S(ν1)·A1 − S(A1ν1)]
+                 ∂/∂ω  [ω×A1ν1; ω×A2ω]   = [−S(A1ν1); S(ω)·A2 − S(A2ω)]
+    damping      diag(cdl + 2·cdq·|ν|)
+    using S(a)·S(b) = b·aᵀ − (a·b)·I.
+    """
+    m, rg, Ib, a, dl, dq, *_ = model.consts
+    u, v, w, p, q, r = nu
+    lin, om = (u, v, w), (p, q, r)
+    S_om = ((0.0, -r, q), (r, 0.0, -p), (-q, p, 0.0))
+    S_v = ((0.0, -w, v), (w, 0.0, -u), (-v, u, 0.0))
+    a1, a2 = a[:3], a[3:]
+    av = (a1[0] * u, a1[1] * v, a1[2] * w)
+    aw = (a2[0] * p, a2[1] * q, a2[2] * r)
+    S_av = ((0.0, -av[2], av[1]), (av[2], 0.0, -av[0]), (-av[1], av[0], 0.0))
+    S_aw = ((0.0, -aw[2], aw[1]), (aw[2], 0.0, -aw[0]), (-aw[1], aw[0], 0.0))
+    h = (Ib[0] * p + Ib[1] * q + Ib[2] * r, Ib[3] * p + Ib[4] * q + Ib[5] * r, Ib[6] * p + Ib[7] * q + Ib[8] * r)
+    S_h = ((0.0, -h[2], h[1]), (h[2], 0.0, -h[0]), (-h[1], h[0], 0.0))
+    og = om[0] * rg[0] + om[1] * rg[1] + om[2] * rg[2]
+    vg = lin[0] * rg[0] + lin[1] * rg[1] + lin[2] * rg[2]
+    # I' = I + A2 (added rotational inertia on the diagonal)
+    Ip = ((Ib[0] + a2[0], Ib[1], Ib[2]), (Ib[3], Ib[4] + a2[1], Ib[5]), (Ib[6], Ib[7], Ib[8] + a2[2]))
+    rows: list[list[float]] = []
+    for i in range(3):
+        so, sv, sav = S_om[i], S_v[i], S_av[i]
+        top_left = [so[j] * (m + a1[j]) for j in range(3)]
+        top_right = [m * (-sv[j] + om[i] * rg[j] - 2.0 * rg[i] * om[j]) - sav[j] for j in range(3)]
+        top_right[i] += m * og
+        rows.append(top_left + top_right)
+    for i in range(3):
+        sv, sav, saw, sh = S_v[i], S_av[i], S_aw[i], S_h[i]
+        so = S_om[i]
+        bottom_left = [m * om[i] * rg[j] + sv[j] * a1[j] - sav[j] for j in range(3)]
+        bottom_left[i] -= m * og
+        bottom_right = [
+            so[0] * Ip[0][j] + so[1] * Ip[1][j] + so[2] * Ip[2][j] - sh[j] - saw[j] - m * lin[i] * rg[j]
+            for j in range(3)
+        ]
+        bottom_right[i] += m * vg
+        rows.append(bottom_left + bottom_right)
+    for i, x in enumerate(nu):
+        rows[i][i] += dl[i] + 2.0 * dq[i] * abs(x)
+    return rows
+
+
+def restoring_jacobian_rows(model: VehicleModel, dk: Sequence[Sequence[float]], B: float) -> list[list[float]]:
+    """−∂g/∂ξ (6 × len(ξ)) from ∂k/∂ξ (3 rows), k = R(q)ᵀ·[0 0 1]ᵀ: −g = [(W − B)·k; (W·rg − B·rb) × k]."""
+    _, _, _, _, _, _, W, (wx, wy, wz), (bx, by, bz), _, _ = model.consts
+    rx, ry, rz = wx - B * bx, wy - B * by, wz - B * bz
+    wb = W - B
+    k0, k1, k2 = dk
+    return [
+        [wb * c for c in k0],
+        [wb * c for c in k1],
+        [wb * c for c in k2],
+        [ry * c2 - rz * c1 for c1, c2 in zip(k1, k2, strict=True)],
+        [rz * c0 - rx * c2 for c0, c2 in zip(k0, k2, strict=True)],
+        [rx * c1 - ry * c0 for c0, c1 in zip(k0, k1, strict=True)],
+    ]
+
+
+def jacobians(
+    model: VehicleModel,
+    x: Sequence[float] | np.ndarray,
+    u: Sequence[float] | np.ndarray,
+    tau_ext: Sequence[float] | np.ndarray | None = None,
+    buoyancy: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) = (∂f/∂x (13 × 13), ∂f/∂u (13 × n)) of `dynamics.f(model, x, u)`; new arrays.
+
+    f is affine in u and τ_ext, so B = [0; M⁻¹·T] is constant and τ_ext does not change A; `buoyancy` (N, a
+    constant) is the same option as in `f`. The current is not part of the linearisation.
+    """
+    xs = _vector(x, N_STATES, 'x')
+    ua = np.asarray(u, dtype=float)
+    if ua.shape != (model.n_thrusters,):
+        raise ModelError(f'u: expected {model.n_thrusters} thrusts, got shape {ua.shape}')
+    if tau_ext is not None:
+        _vector(tau_ext, 6, 'tau_ext')
+    if callable(buoyancy):
+        raise ModelError('buoyancy: jacobians take a constant buoyant force (N)')
+    Bf = model.B if buoyancy is None else float(buoyancy)
+    _, _, _, qw, qx, qy, qz, u1, v1, w1, p, q, r = xs
+    xx, yy, zz = qx * qx, qy * qy, qz * qz
+    xy, xz, yz, wx, wy, wz = qx * qy, qx * qz, qy * qz, qw * qx, qw * qy, qw * qz
+    # ∂(R(q)·ν1)/∂q: η column 2·ε×ν1; ε columns 2·(−η·S(ν1) + (ε·ν1)·I + ε·ν1ᵀ − 2·ν1·εᵀ)
+    ev = qx * u1 + qy * v1 + qz * w1
+    e, n1 = (qx, qy, qz), (u1, v1, w1)
+    S_n1 = ((0.0, -w1, v1), (w1, 0.0, -u1), (-v1, u1, 0.0))
+    cross = (qy * w1 - qz * v1, qz * u1 - qx * w1, qx * v1 - qy * u1)
+    R = (
+        (1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)),
+        (2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)),
+        (2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)),
+    )
+    A = np.zeros((N_STATES, N_STATES))
+    top = []
+    for i in range(3):
+        row = [0.0, 0.0, 0.0, 2.0 * cross[i]]
+        row += [2.0 * (-qw * S_n1[i][j] + e[i] * n1[j] - 2.0 * n1[i] * e[j]) for j in range(3)]
+        row[4 + i] += 2.0 * ev
+        row += R[i]
+        row += (0.0, 0.0, 0.0)
+        top.append(row)
+    hp, hq, hr = 0.5 * p, 0.5 * q, 0.5 * r
+    hw, hx, hy, hz = 0.5 * qw, 0.5 * qx, 0.5 * qy, 0.5 * qz
+    z6 = [0.0] * 6
+    top += [
+        [0.0, 0.0, 0.0, 0.0, -hp, -hq, -hr, *z6[:3], -hx, -hy, -hz],
+        [0.0, 0.0, 0.0, hp, 0.0, hr, -hq, *z6[:3], hw, -hz, hy],
+        [0.0, 0.0, 0.0, hq, -hr, 0.0, hp, *z6[:3], hz, hw, -hx],
+        [0.0, 0.0, 0.0, hr, hq, -hp, 0.0, *z6[:3], -hy, hx, hw],
+    ]
+    A[:7] = top
+    dk = (
+        (-2.0 * qy, 2.0 * qz, -2.0 * qw, 2.0 * qx),
+        (2.0 * qx, 2.0 * qw, 2.0 * qz, 2.0 * qy),
+        (0.0, -4.0 * qx, -4.0 * qy, 0.0),
+    )
+    G = restoring_jacobian_rows(model, dk, Bf)
+    N = coriolis_damping_jacobian(model, (u1, v1, w1, p, q, r))
+    A[7:, 3:] = model.M_inv @ np.array([gi + [-c for c in ni] for gi, ni in zip(G, N, strict=True)])
+    Bm = np.zeros((N_STATES, model.n_thrusters))
+    Bm[7:] = model.M_inv_T
+    return A, Bm
