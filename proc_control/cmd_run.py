@@ -1,0 +1,117 @@
+"""python -m proc_control run: the control process on an in-process bus or joined to a ROS 1 graph.
+
+The command is the composition root: it picks the clock, the transport and (with --sim) the simulator's plant, and
+hands the node a bus. The node itself never imports a transport, a driver or the simulator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import signal
+import threading
+import time
+
+from proc_control.cli_support import CommandError
+from proc_control.config import ConfigError, load_vehicle
+from proc_control.health import HealthServer, health_port
+from proc_control.messages import Bus, Executor, TopicMap, WallClock, default_types, parse_remap_args
+from proc_control.messages.errors import MessageError
+from proc_control.node import ControlNode, NodeOptions
+
+LOG = logging.getLogger('proc_control')
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--vehicle', default='auv8', help='auv8, auv7 or a YAML path (default auv8)')
+    parser.add_argument('--profile', default=None, help='controller profile overlay, e.g. seed2021')
+    parser.add_argument('--transport', choices=('inproc', 'ros1'), default='inproc')
+    parser.add_argument('--sim', metavar='SCENARIO', default=None, help='the simulator plant replaces the sensors')
+    parser.add_argument('--seed', type=int, default=0, help='simulator seed (with --sim)')
+    parser.add_argument('--state-from', choices=('sensors', 'odometry'), default='sensors')
+    parser.add_argument('--duration', type=float, default=None, help='stop after this many seconds')
+    parser.add_argument('--health-port', type=int, default=None, help='local health endpoint port (0: off)')
+    parser.add_argument('--unity-bridge', action='store_true', help='publish /pos_rot for Unity')
+    parser.add_argument('--gazebo-bridge', action='store_true', help='publish /gazebo/set_model_state')
+    parser.add_argument('--log-level', default='INFO')
+    parser.add_argument('ros_args', nargs='*', help='ROS arguments: __name:=NAME, /from:=/to remappings')
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=args.log_level.upper(), format='%(asctime)s %(levelname)s %(name)s: %(message)s')
+    types = default_types()
+    bus = Bus(types, WallClock())
+    try:
+        cfg = load_vehicle(args.vehicle, args.profile)
+        topics = TopicMap.default().remapped(cfg.topics)
+        if args.transport == 'inproc':  # with ros1 the bridge applies ROS remappings on the graph side
+            topics = topics.remapped(parse_remap_args([a for a in args.ros_args if not a.startswith('__')]))
+    except (ConfigError, MessageError) as exc:
+        raise CommandError(str(exc)) from None
+    closers = []
+    node_name = 'proc_control'
+    try:
+        if args.transport == 'ros1':
+            from proc_control.ros1 import Ros1Bridge, control_topics
+
+            publish, subscribe = control_topics(topics)
+            bridge = Ros1Bridge(bus, node_name, publish, subscribe, argv=args.ros_args)
+            closers.append(bridge.close)
+            bridge.start(wait_master=0.0)
+            node_name = bridge.node.name.lstrip('/')
+            logging.getLogger('proc_control').addHandler(bridge.rosout_handler())
+            overrides = bridge.parameters()
+            if overrides:
+                LOG.info('vehicle parameters from the parameter server: %d values under /proc_control', len(overrides))
+                try:
+                    cfg = load_vehicle(args.vehicle, args.profile, overrides)
+                except ConfigError as exc:
+                    raise CommandError(f'parameter server: {exc}') from None
+        node = ControlNode(
+            cfg,
+            bus,
+            topics,
+            NodeOptions(
+                state_from=args.state_from,
+                unity_bridge=args.unity_bridge,
+                gazebo_bridge=args.gazebo_bridge,
+                node_name=node_name,
+            ),
+        )
+        closers.append(node.close)
+        if args.sim:
+            closers.append(_attach_sim(cfg, bus, args.sim, args.seed))
+        port = health_port(args.health_port)
+        if port:
+            server = HealthServer(node.health, port).start()
+            closers.append(server.close)
+            LOG.info('health on 127.0.0.1:%d', server.port)
+        stop = threading.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+        if args.duration is not None:
+            threading.Timer(args.duration, stop.set).start()
+        LOG.info('%s running: vehicle %s, transport %s', node_name, cfg.name, args.transport)
+        started = time.monotonic()
+        Executor(bus).spin(stop)
+        LOG.info('%s stopped after %.1f s', node_name, time.monotonic() - started)
+    finally:
+        for close in reversed(closers):
+            try:
+                close()
+            except Exception:
+                LOG.exception('error while shutting down')
+    return 0
+
+
+def _attach_sim(cfg, bus: Bus, scenario: str, seed: int):
+    """The simulator's plant on the bus, in wall time (the sim package provides ``attach_live``)."""
+    try:
+        live = importlib.import_module('sim.live')
+    except ModuleNotFoundError:
+        raise CommandError('--sim: the simulator has no live mode (sim.live) yet') from None
+    try:
+        return live.attach_live(cfg, bus, scenario, seed)
+    except (ConfigError, ValueError, FileNotFoundError) as exc:
+        raise CommandError(f'--sim {scenario}: {exc}') from None

@@ -1,0 +1,470 @@
+"""The control process (seed §8–9, sonia-interface.md): modes, estimation, trajectory, MPC, safety, outputs.
+
+It talks only through the bus, so the same node runs live, in simulation, in bag replay and in hardware-in-the-loop;
+what differs is what is plugged into the bus and which clock drives it. Construction subscribes the inputs,
+advertises the outputs and registers the timers on ``bus.clock``; nothing runs until the executor does.
+
+Safety rules (each one checked at every control step, in this order):
+1. killed (kill switch data false) -> mode 0 and neutral thrust at once; released -> mode stays 0 until set again;
+2. mode 0 (idle) -> 0 N (1500 µs);
+3. no IMU for ``safety.imu_timeout`` s -> neutral thrust, status IMU_TIMEOUT, closed loop resumes when data returns;
+4. no DVL for ``safety.dvl_timeout`` s -> velocity predicted by the model for ``safety.dvl_hold_time`` s (DVL_HOLD),
+   then neutral thrust (DVL_LOST) until data returns;
+5. the MPC's output is checked: a non-finite value or an exception gives neutral thrust (never NaN, never out of
+   bounds); thrusts are clipped to [tmin, tmax] and scaled to the power boards' current budget.
+Dry run: newtons are published, PWM is not. set_mode is refused while killed, before sensor_on (IMU and DVL both
+seen, or odometry) and for numbers not in the configuration's mode table; a refusal is logged and the mode stays.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from proc_control.actuation import T200
+from proc_control.config import Gains, VehicleConfig
+from proc_control.estimation import StateEstimator
+from proc_control.messages import Bus, TopicMap, header, quat_from_ros, quat_to_ros
+from proc_control.model import VehicleModel, f
+from proc_control.mpc import MpcController
+from proc_control.trajectory import TargetReachedDetector, TrajectoryManager
+
+LOG = logging.getLogger('proc_control.node')
+AUV_STATES_RATE = 50.0  # Hz, as SONIA's proc_control
+INFO_RATE = 1.0  # Hz: controller_info, current_target, sensor_on, status
+
+
+class NodeStatus(enum.IntEnum):
+    """MpcInfo.mpc_status values set by the node itself (the MPC's own codes are in proc_control.mpc)."""
+
+    IDLE = 10
+    KILLED = 11
+    WAITING_FOR_SENSORS = 12
+    IMU_TIMEOUT = 13
+    DVL_HOLD = 14
+    DVL_LOST = 15
+    CONTROLLER_ERROR = 16
+    OPEN_LOOP = 17
+
+
+@dataclass(frozen=True)
+class NodeOptions:
+    state_from: str = 'sensors'  # or 'odometry': take the whole state from the odometry_in topic
+    unity_bridge: bool = False  # publish /pos_rot (seed §9.3)
+    gazebo_bridge: bool = False  # publish /gazebo/set_model_state
+    node_name: str = 'proc_control'
+
+
+def _pose_row(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
+    row = np.zeros(13)
+    row[0:3] = position
+    row[3:7] = quaternion
+    return row
+
+
+class ControlNode:
+    def __init__(
+        self,
+        cfg: VehicleConfig,
+        bus: Bus,
+        topics: TopicMap | None = None,
+        options: NodeOptions | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.types = bus.types
+        self.topics = topics or TopicMap.default().remapped(cfg.topics)
+        self.options = options or NodeOptions()
+        if self.options.state_from not in ('sensors', 'odometry'):
+            raise ValueError(f"state_from must be 'sensors' or 'odometry', got {self.options.state_from!r}")
+        self.model = VehicleModel.from_physics(cfg.physics)
+        self.mpc = MpcController(cfg, self.model)
+        self.t200 = T200.from_power(cfg.power)
+        self.estimator = StateEstimator(cfg)
+        self.trajectory = TrajectoryManager(cfg, ts=cfg.mpc.ts)
+        self.target = TargetReachedDetector(cfg.target_reached)
+        self._alloc = np.linalg.pinv(self.model.T)
+        n = cfg.n_thrusters
+        self.mode = 0
+        self.killed = False
+        self.dry_run = False
+        self.thrust = np.zeros(n)
+        self.status = int(NodeStatus.IDLE)
+        self.mpc_status = 0
+        self.target_reached = False
+        self.hold: np.ndarray | None = None
+        self.runtime_gains: Gains | None = None
+        self.twist = np.zeros(6)
+        self.pending_waypoints: list[Any] = []
+        self.errors = 0
+        self.refusals = 0
+        self.last_solve_ms = math.nan
+        self._subs = []
+        self._pubs: dict[str, Any] = {}
+        self._timers = []
+        self._subscribe_inputs()
+        for spec in self.topics:
+            if spec.direction == 'out' and spec.key not in ('rs485_tx', 'sim_truth'):
+                self._pubs[spec.key] = bus.advertise(spec.name, spec.typename, spec.latched)
+        clock = bus.clock
+        self._timers.append(clock.add_timer(cfg.mpc.ts, self._safe(self.control_step, 'control step')))
+        self._timers.append(clock.add_timer(1.0 / AUV_STATES_RATE, self._safe(self._publish_state, 'auv_states')))
+        self._timers.append(clock.add_timer(1.0 / INFO_RATE, self._safe(self._publish_info, 'info')))
+
+    # ------------------------------------------------------------------------------------------------------------
+    # wiring
+    def _subscribe_inputs(self) -> None:
+        handlers: dict[str, Callable[[Any], None]] = {
+            'set_mode': self._on_set_mode,
+            'kill_switch': self._on_kill,
+            'reset_pos': lambda m: m.data and self.estimator.reset_position(),
+            'dry_run': self._on_dry_run,
+            'reset_trajectory': lambda m: m.data and self._clear_trajectory(),
+            'start_simulation': self._on_initial_condition,
+            'initial_condition': self._on_initial_condition,
+            'spacenav': self._on_twist,
+            'send_trajectory_list': self._on_trajectory_point,
+            'add_pose': lambda m: self._add_poses([m], 0),
+            'multi_addpose': lambda m: self._add_poses(list(m.pose), int(m.interpolation_method)),
+            'set_mpc_gains': self._on_gains,
+            'seed_add_pose': self.pending_waypoints.append,
+            'compute_trajectory': self._on_compute_trajectory,
+            'clear_waypoints': self._on_clear_waypoints,
+        }
+        if self.options.state_from == 'odometry':
+            handlers['odometry_in'] = lambda m: self.estimator.on_odometry(m, self.bus.clock.now())
+        else:
+            handlers['imu'] = lambda m: self.estimator.on_imu(m, self.bus.clock.now())
+            handlers['dvl'] = lambda m: self.estimator.on_dvl(m, self.bus.clock.now())
+            handlers['depth'] = lambda m: self.estimator.on_depth(m, self.bus.clock.now())
+        for key, handler in handlers.items():
+            spec = self.topics[key]
+            self._subs.append(self.bus.subscribe(spec.name, spec.typename, self._safe(handler, spec.name)))
+
+    def _safe(self, fn: Callable[[Any], Any], what: str) -> Callable[[Any], None]:
+        """A corrupted message or a bug in one handler is logged and counted; the control loop goes on."""
+
+        def run(arg: Any) -> None:
+            try:
+                fn(arg)
+            except Exception:
+                self.errors += 1
+                LOG.exception('%s: error handling %s', self.options.node_name, what)
+
+        return run
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.close()
+        for timer in self._timers:
+            timer.cancel()
+        self._subs.clear()
+
+    def _publish(self, key: str, msg: Any) -> None:
+        self._pubs[key].publish(msg)
+
+    # ------------------------------------------------------------------------------------------------------------
+    # inputs
+    @property
+    def sensor_on(self) -> bool:
+        e = self.estimator
+        if self.options.state_from == 'odometry':
+            return e.last_odometry is not None
+        return e.last_imu is not None and e.last_dvl is not None
+
+    def _refuse(self, why: str) -> None:
+        self.refusals += 1
+        LOG.warning('%s: %s', self.options.node_name, why)
+
+    def _on_set_mode(self, msg: Any) -> None:
+        number = int(msg.data)
+        if self.killed:
+            return self._refuse(f'set_mode {number} refused: killed')
+        if number not in self.cfg.modes:
+            return self._refuse(f'set_mode {number} refused: not in the mode table ({sorted(self.cfg.modes)})')
+        if number != 0 and not self.sensor_on:
+            return self._refuse(f'set_mode {number} refused: IMU and DVL not both seen yet (sensor_on false)')
+        self._enter_mode(number)
+
+    def _enter_mode(self, number: int) -> None:
+        self.mode = number
+        self._clear_trajectory()
+        self.mpc.reset()
+        LOG.info('%s: mode %d (%s)', self.options.node_name, number, self.cfg.modes[number].behaviour)
+
+    def _clear_trajectory(self) -> None:
+        self.trajectory.clear()
+        self.target.reset()
+        self.target_reached = False
+        x = self.estimator.state()
+        self.hold = _pose_row(x[0:3], x[3:7])
+
+    def _on_kill(self, msg: Any) -> None:
+        killed = not bool(msg.data)  # SONIA: data true means NOT killed
+        if killed and not self.killed:
+            LOG.warning('%s: kill switch: thrusters neutral, mode 0', self.options.node_name)
+            self.killed = True
+            self.mode = 0
+            self._clear_trajectory()
+            self._output(np.zeros(self.cfg.n_thrusters), int(NodeStatus.KILLED))
+        elif not killed and self.killed:
+            LOG.info('%s: kill switch released; mode stays 0', self.options.node_name)
+            self.killed = False
+
+    def _on_dry_run(self, msg: Any) -> None:
+        self.dry_run = bool(msg.data)
+
+    def _on_initial_condition(self, msg: Any) -> None:
+        p = msg.position
+        self.estimator.set_pose(np.array([p.x, p.y, p.z]), quat_from_ros(msg.orientation))
+        self._clear_trajectory()
+
+    def _on_twist(self, msg: Any) -> None:
+        tw = np.array([msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.x, msg.angular.y, msg.angular.z])
+        self.twist = np.clip(tw, -1.0, 1.0) if np.all(np.isfinite(tw)) else np.zeros(6)
+
+    def _on_gains(self, msg: Any) -> None:
+        n = self.cfg.n_thrusters
+        ov, mv, mvr = (np.asarray(a, dtype=float) for a in (msg.OV, msg.MV, msg.MVR))
+        if ov.size != 13 or mv.size != n or mvr.size != n:
+            sizes = f'{ov.size}, {mv.size}, {mvr.size}'
+            return self._refuse(f'set_mpc_gains refused: need OV 13, MV {n}, MVR {n}; got {sizes}')
+        if not all(np.all(np.isfinite(a)) and np.all(a >= 0) for a in (ov, mv, mvr)):
+            return self._refuse('set_mpc_gains refused: weights must be finite and >= 0')
+        self.runtime_gains = Gains(ov, mv, mvr)
+
+    def _start_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        x = self.estimator.state()
+        return x[0:3], x[3:7]
+
+    def _add_poses(self, poses: list[Any], interpolation: int) -> None:
+        position, quaternion = self._start_pose()
+        status, message = self.trajectory.add_poses(position, quaternion, poses, interpolation)
+        if status < 0:
+            self._refuse(f'waypoints refused (status {status}): {message}')
+        else:
+            self.target.reset()
+            self.target_reached = False
+
+    def _on_trajectory_point(self, msg: Any) -> None:
+        self.trajectory.add_points([msg])
+        self.target.reset()
+        self.target_reached = False
+
+    def _on_compute_trajectory(self, msg: Any) -> None:
+        if msg.data and self.pending_waypoints:
+            poses, self.pending_waypoints[:] = list(self.pending_waypoints), []
+            self._add_poses(poses, 0)
+
+    def _on_clear_waypoints(self, msg: Any) -> None:
+        if msg.data:
+            self.pending_waypoints.clear()
+            self._clear_trajectory()
+
+    # ------------------------------------------------------------------------------------------------------------
+    # control
+    def _gains(self) -> Gains | None:
+        name = self.cfg.modes[self.mode].gains
+        if name == 'runtime':
+            return self.runtime_gains or self.cfg.mpc.gains['default']
+        return self.cfg.mpc.gains.get(name or 'default')
+
+    def _reference(self, behaviour: str, x: np.ndarray) -> tuple[np.ndarray, bool]:
+        """(p, 13) reference and whether it comes from the trajectory buffer."""
+        p = self.cfg.mpc.p
+        if behaviour == 'spacenav':
+            mpc = self.cfg.mpc
+            scale = np.array([mpc.max_linear_velocity] * 3 + [mpc.max_angular_velocity] * 3)
+            # SONIA: velocity = (lin.x, lin.y, lin.z, −ang.x, −ang.y, −ang.z) over the horizon
+            vel = self.twist * np.array([1, 1, 1, -1, -1, -1]) * scale
+            row = _pose_row(x[0:3], x[3:7])
+            row[7:13] = vel
+            return np.tile(row, (p, 1)), False
+        ref = self.trajectory.horizon(p)
+        if ref is not None:
+            return ref, True
+        if self.hold is None:
+            self.hold = _pose_row(x[0:3], x[3:7])
+        return np.tile(self.hold, (p, 1)), False
+
+    def control_step(self, t: float) -> None:
+        est = self.estimator
+        est.propagate(t)
+        n = self.cfg.n_thrusters
+        behaviour = self.cfg.modes[self.mode].behaviour
+        zero = np.zeros(n)
+        if self.killed:
+            return self._output(zero, int(NodeStatus.KILLED))
+        if behaviour == 'idle':
+            return self._output(zero, int(NodeStatus.IDLE if self.sensor_on else NodeStatus.WAITING_FOR_SENSORS))
+        if not self.sensor_on:
+            return self._output(zero, int(NodeStatus.WAITING_FOR_SENSORS))
+        safety = self.cfg.safety
+        if est.age(est.last_imu, t) > safety.imu_timeout:
+            return self._output(zero, int(NodeStatus.IMU_TIMEOUT))
+        status_override = None
+        dvl_age = est.age(est.last_dvl, t)
+        if dvl_age > safety.dvl_timeout:
+            if dvl_age > safety.dvl_timeout + safety.dvl_hold_time:
+                return self._output(zero, int(NodeStatus.DVL_LOST))
+            thrust = self.thrust.copy()
+            est.predict_velocity(lambda xs: f(self.model, xs, thrust), t, self.cfg.mpc.ts)
+            status_override = int(NodeStatus.DVL_HOLD)
+        x = est.state()
+        if behaviour == 'open_loop':
+            man = self.cfg.manual
+            tau = self.twist * np.array([man.max_force] * 3 + [man.max_torque] * 3)
+            return self._output(self._alloc @ tau, int(NodeStatus.OPEN_LOOP))
+        ref, from_buffer = self._reference(behaviour, x)
+        try:
+            result = self.mpc.step(x, ref, self._gains())
+            thrust = np.asarray(result.thrust, dtype=float)
+            status = int(result.status)
+            self.last_solve_ms = 1e3 * float(result.solve_time_s)
+        except Exception:
+            self.errors += 1
+            LOG.exception('%s: controller failed; neutral thrust', self.options.node_name)
+            thrust, status = zero, int(NodeStatus.CONTROLLER_ERROR)
+        self.mpc_status = status
+        if from_buffer:
+            self.trajectory.advance()
+        last = self.trajectory.last_sample if from_buffer else ref[-1]
+        if behaviour in ('trajectory', 'single_waypoint') and last is not None:
+            self.target_reached = bool(
+                self.target.update(t, x[0:3], x[3:7], last[0:3], last[3:7], self.trajectory.is_done)
+            )
+            self._publish('target_reached', self.types.new('std_msgs/Bool', data=self.target_reached))
+            self._publish('seed_target_reached', self.types.new('std_msgs/Bool', data=self.target_reached))
+        self._publish_reference(t, ref[0])
+        self._output(thrust, status if status_override is None else status_override)
+
+    def _output(self, thrust: np.ndarray, status: int) -> None:
+        """The one place thrust leaves the node: sanitised, bounded, budgeted, converted."""
+        mpc = self.cfg.mpc
+        thrust = np.asarray(thrust, dtype=float)
+        if thrust.shape != (self.cfg.n_thrusters,) or not np.all(np.isfinite(thrust)):
+            thrust = np.zeros(self.cfg.n_thrusters)
+            status = int(NodeStatus.CONTROLLER_ERROR)
+        thrust = np.clip(self.t200.limit_current(np.clip(thrust, mpc.tmin, mpc.tmax)), mpc.tmin, mpc.tmax)
+        self.thrust = thrust
+        self.status = status
+        t = self.types
+        self._publish('thrust_command', t.new('std_msgs/Float64MultiArray', data=thrust.astype(np.float64)))
+        rounded = np.clip(np.rint(thrust), -128, 127).astype(np.int8)
+        self._publish('thruster_newton', t.new('std_msgs/Int8MultiArray', data=rounded))
+        if not math.isnan(self.last_solve_ms):
+            self._publish('mpc_solve_time', t.new('std_msgs/Float32', data=float(self.last_solve_ms)))
+        if not self.dry_run:
+            pwm = np.asarray(self.t200.thrust_to_pwm(thrust), dtype=np.uint16)
+            self._publish('thruster_pwm', t.new('std_msgs/UInt16MultiArray', data=pwm))
+
+    # ------------------------------------------------------------------------------------------------------------
+    # periodic outputs
+    def _odometry(self, t: float, row: np.ndarray, frame: str) -> Any:
+        tp = self.types
+        pose = tp.new(
+            'geometry_msgs/Pose',
+            position=tp.new('geometry_msgs/Point', x=float(row[0]), y=float(row[1]), z=float(row[2])),
+            orientation=quat_to_ros(tp, row[3:7]),
+        )
+        twist = tp.new(
+            'geometry_msgs/Twist',
+            linear=tp.new('geometry_msgs/Vector3', x=float(row[7]), y=float(row[8]), z=float(row[9])),
+            angular=tp.new('geometry_msgs/Vector3', x=float(row[10]), y=float(row[11]), z=float(row[12])),
+        )
+        return tp.new(
+            'nav_msgs/Odometry',
+            header=header(tp, max(t, 0.0), frame),
+            child_frame_id='base_link',
+            pose=tp.new('geometry_msgs/PoseWithCovariance', pose=pose),
+            twist=tp.new('geometry_msgs/TwistWithCovariance', twist=twist),
+        )
+
+    def _publish_reference(self, t: float, row: np.ndarray) -> None:
+        self._publish('reference', self._odometry(t, row, 'odom'))
+
+    def _publish_state(self, t: float) -> None:
+        x = self.estimator.state()
+        odom = self._odometry(t, x, 'odom')
+        self._publish('auv_states', odom)
+        if self.options.unity_bridge:
+            self._publish('pos_rot', odom.pose.pose)
+        if self.options.gazebo_bridge:
+            self._publish(
+                'gazebo_model_state',
+                self.types.new(
+                    'gazebo_msgs/ModelState',
+                    model_name=self.cfg.name,
+                    pose=odom.pose.pose,
+                    twist=odom.twist.twist,
+                    reference_frame='world',
+                ),
+            )
+
+    def current_target(self) -> np.ndarray | None:
+        last = self.trajectory.last_sample
+        return last if last is not None else self.hold
+
+    def _publish_info(self, t: float) -> None:
+        tp = self.types
+        gains = self._gains() or self.cfg.mpc.gains['default']
+        mpc_gains = tp.new(
+            'sonia_common/MpcGains',
+            OV=np.array(gains.ov, dtype=np.float64),
+            MV=np.array(gains.mv, dtype=np.float64),
+            MVR=np.array(gains.mvr, dtype=np.float64),
+            max_thrust=float(self.cfg.mpc.tmax),
+            min_thrust=float(self.cfg.mpc.tmin),
+        )
+        closed_loop = self.status < int(NodeStatus.IDLE) or self.status == int(NodeStatus.DVL_HOLD)
+        info = tp.new(
+            'sonia_common/MpcInfo',
+            is_mpc_alive=bool(closed_loop),
+            target_reached=self.target_reached,
+            is_trajectory_done=bool(self.trajectory.is_done),
+            thrusters_status=np.ones(self.cfg.n_thrusters, dtype=bool),
+            mpc_status=int(np.clip(self.status, -128, 127)),
+            mpc_mode=self.mode,
+            currentGains=mpc_gains,
+        )
+        self._publish('controller_info', info)
+        self._publish('sensor_on', tp.new('std_msgs/Bool', data=self.sensor_on))
+        target = self.current_target()
+        if target is not None:
+            self._publish('current_target', self._odometry(t, target, 'odom').pose.pose)
+        self._publish('status', tp.new('std_msgs/String', data=json.dumps(self.health(t), allow_nan=False)))
+
+    def health(self, t: float | None = None) -> dict[str, Any]:
+        """What `python -m proc_control status` reports; healthy = no controller error and fresh sensors."""
+        now = self.bus.clock.now() if t is None else t
+        e = self.estimator
+
+        def age(last: float | None) -> float | None:
+            return None if last is None else round(now - last, 3)
+
+        stale = self.status in (NodeStatus.IMU_TIMEOUT, NodeStatus.DVL_LOST, NodeStatus.CONTROLLER_ERROR)
+        return {
+            'node': self.options.node_name,
+            'vehicle': self.cfg.name,
+            't': round(now, 3),
+            'healthy': not stale,
+            'mode': self.mode,
+            'killed': self.killed,
+            'dry_run': self.dry_run,
+            'sensor_on': self.sensor_on,
+            'status': NodeStatus(self.status).name if self.status in NodeStatus._value2member_map_ else self.status,
+            'mpc_status': self.mpc_status,
+            'imu_age_s': age(e.last_imu),
+            'dvl_age_s': age(e.last_dvl),
+            'errors': self.errors,
+            'refusals': self.refusals,
+            'sensor_counters': e.counters.__dict__,
+        }
+
