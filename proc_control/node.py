@@ -247,7 +247,7 @@ class ControlNode:
     def _add_poses(self, poses: list[Any], interpolation: int) -> None:
         position, quaternion = self._start_pose()
         status, message = self.trajectory.add_poses(position, quaternion, poses, interpolation)
-        if status < 0:
+        if status != 0:  # the manager applies nothing unless the status is 0 (valid)
             self._refuse(f'waypoints refused (status {status}): {message}')
         else:
             self.target.reset()
@@ -467,4 +467,3 @@ class ControlNode:
             'refusals': self.refusals,
             'sensor_counters': e.counters.__dict__,
         }
-

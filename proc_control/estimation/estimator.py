@@ -105,11 +105,7 @@ class StateEstimator:
 
     def on_dvl(self, msg: Any, t: float) -> bool:
         v = np.array([msg.xVelBtm, msg.yVelBtm, msg.zVelBtm], dtype=float)
-        if (
-            not np.all(np.isfinite(v))
-            or np.any(np.abs(v) >= self._dvl_max)
-            or np.any(np.isclose(v, INVALID_DVL_M_S))
-        ):
+        if not np.all(np.isfinite(v)) or np.any(np.abs(v) >= self._dvl_max) or np.any(np.isclose(v, INVALID_DVL_M_S)):
             self._counts['rejected_dvl'] += 1
             return False
         self.propagate(t)

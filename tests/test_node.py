@@ -1,0 +1,277 @@
+"""The control process driven through the bus only: modes, kill switch, dry run, sensor timeouts, odometry input.
+
+The plant here is the model integrated with RK4 and the sensors are the simulator's emulation (sim.sensors), on a
+simulated clock: the node cannot tell it from the vehicle.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from proc_control.config import load_vehicle
+from proc_control.messages import Bus, Executor, SimClock, TopicMap, default_types
+from proc_control.model import VehicleModel, rk4_step
+from proc_control.node import ControlNode, NodeOptions, NodeStatus
+from sim.sensors import EmulatedSensors
+
+TYPES = default_types()
+CFG = load_vehicle('auv8')
+TOPICS = TopicMap.default()
+START_DEPTH = 0.5
+PLANT_DT = 0.01  # 100 Hz plant and IMU; DVL and depth every 5 ticks (20 Hz)
+
+
+@dataclass
+class Rig:
+    """Plant + emulated sensors + node on one simulated clock; ``silent`` mutes sensors by name."""
+
+    node: ControlNode
+    bus: Bus
+    x: np.ndarray
+    silent: set = field(default_factory=set)
+    outputs: dict = field(default_factory=dict)
+    k: int = 0
+
+    def run_for(self, seconds: float) -> None:
+        Executor(self.bus).run_until(self.bus.clock.now() + seconds)
+
+    def send(self, key: str, msg) -> None:
+        self.bus.publish(TOPICS.name(key), msg)
+        self.bus.spin_once()
+
+    def mode(self, n: int) -> None:
+        self.send('set_mode', TYPES.new('std_msgs/UInt8', data=n))
+
+    def kill(self, killed: bool) -> None:
+        self.send('kill_switch', TYPES.new('std_msgs/Bool', data=not killed))
+
+    def last(self, key: str):
+        return self.outputs[key][-1] if self.outputs.get(key) else None
+
+
+def make_rig(state_from: str = 'sensors', x0: np.ndarray | None = None) -> Rig:
+    clock = SimClock(0.0)
+    bus = Bus(TYPES, clock)
+    node = ControlNode(CFG, bus, TOPICS, NodeOptions(state_from=state_from))
+    model = VehicleModel.from_physics(CFG.physics)
+    x = np.zeros(13)
+    x[2], x[3] = START_DEPTH, 1.0  # below the surface: a trajectory that starts above it is refused (status 1)
+    if x0 is not None:
+        x = x0.copy()
+    rig = Rig(node, bus, x)
+    thrust = {'u': np.zeros(8)}
+    for key in ('thruster_pwm', 'thrust_command', 'controller_info', 'target_reached', 'status', 'auv_states'):
+        spec = TOPICS[key]
+        rig.outputs[key] = []
+        bus.subscribe(spec.name, spec.typename, rig.outputs[key].append, queue_size=None)
+    bus.subscribe(
+        TOPICS.name('thrust_command'), 'std_msgs/Float64MultiArray', lambda m: thrust.update(u=np.array(m.data))
+    )
+    sensors = EmulatedSensors(CFG, bus, TOPICS, (1, 5, 5), PLANT_DT)
+    odom = bus.advertise(TOPICS.name('odometry_in'), 'nav_msgs/Odometry')
+
+    def step(t: float) -> None:
+        x_prev = rig.x
+        rig.x = rk4_step(model, rig.x, thrust['u'], PLANT_DT)
+        rig.k += 1
+        if state_from == 'odometry':
+            if rig.k % 2 == 0:
+                odom.publish(node._odometry(t, rig.x, 'odom'))
+            return
+        if 'imu' not in rig.silent:
+            bus.publish(TOPICS.name('imu'), sensors.imu_message(t, rig.x, x_prev))
+        if rig.k % 5 == 0 and 'dvl' not in rig.silent:
+            bus.publish(TOPICS.name('dvl'), sensors.dvl_message(t, rig.x))
+        if rig.k % 5 == 0 and 'depth' not in rig.silent:
+            bus.publish(TOPICS.name('depth'), sensors.depth_message(rig.x))
+
+    clock.add_timer(PLANT_DT, step)
+    return rig
+
+
+def _all_neutral(msg) -> bool:
+    return list(msg.data) == [1500] * 8
+
+
+def test_idle_until_sensors_and_set_mode_before_sensor_on_is_refused() -> None:
+    rig = make_rig()
+    rig.silent |= {'imu', 'dvl', 'depth'}
+    rig.mode(10)
+    assert rig.node.mode == 0 and rig.node.refusals == 1
+    rig.run_for(0.5)
+    assert rig.node.status == NodeStatus.WAITING_FOR_SENSORS
+    assert all(_all_neutral(m) for m in rig.outputs['thruster_pwm'])
+    rig.silent.clear()
+    rig.run_for(0.5)
+    assert rig.node.sensor_on
+    rig.mode(10)
+    assert rig.node.mode == 10
+
+
+def test_mode_sequence_and_unknown_mode_is_refused(caplog: pytest.LogCaptureFixture) -> None:
+    x0 = np.zeros(13)
+    x0[2], x0[3] = 1.0, 1.0
+    rig = make_rig(x0=x0)
+    rig.run_for(0.5)
+    for number in (0, 2, 1, 2):
+        rig.mode(number)
+        assert rig.node.mode == number
+        assert (
+            rig.node.cfg.modes[number].behaviour
+            == ('idle', 'trajectory', 'spacenav', 'trajectory')[(0, 2, 1, 2).index(number)]
+        )
+        rig.run_for(0.5)
+    # trajectory mode with no trajectory holds the pose it entered with
+    held = rig.node.hold[0:3].copy()
+    rig.run_for(5.0)
+    assert np.linalg.norm(rig.x[0:3] - held) < 0.03
+    with caplog.at_level(logging.WARNING, logger='proc_control.node'):
+        rig.mode(7)
+    assert rig.node.mode == 2
+    assert any('set_mode 7 refused: not in the mode table' in r.getMessage() for r in caplog.records)
+
+
+def _submerge_waypoint(z: float = 1.0, yaw: float = 0.0):
+    return TYPES.new(
+        'sonia_common/AddPose',
+        position=TYPES.new('geometry_msgs/Point', x=0.0, y=0.0, z=z),
+        orientation=TYPES.new('geometry_msgs/Vector3', x=0.0, y=0.0, z=yaw),
+        frame=0,
+        speed=0,
+        fine=0.0,
+        rotation=True,
+    )
+
+
+def test_kill_mid_trajectory_neutralises_on_next_output_and_release_keeps_mode_0() -> None:
+    rig = make_rig()
+    rig.run_for(0.3)
+    rig.mode(11)
+    rig.send('add_pose', _submerge_waypoint(1.0))
+    rig.run_for(3.0)
+    assert rig.x[2] > START_DEPTH + 0.05, 'the vehicle should have started down'
+    assert not _all_neutral(rig.last('thruster_pwm'))
+    n_before = len(rig.outputs['thruster_pwm'])
+    rig.kill(True)
+    assert _all_neutral(rig.outputs['thruster_pwm'][n_before]), 'the very next PWM output is neutral'
+    rig.run_for(1.0)
+    assert all(_all_neutral(m) for m in rig.outputs['thruster_pwm'][n_before:])
+    assert rig.node.mode == 0
+    rig.mode(11)
+    assert rig.node.mode == 0, 'set_mode is refused while killed'
+    rig.kill(False)
+    rig.run_for(1.0)
+    assert rig.node.mode == 0 and all(_all_neutral(m) for m in rig.outputs['thruster_pwm'][n_before:])
+    rig.mode(11)
+    assert rig.node.mode == 11
+
+
+def test_single_waypoint_reaches_target_and_reports_it() -> None:
+    rig = make_rig()
+    rig.run_for(0.3)
+    rig.mode(11)
+    rig.send('add_pose', _submerge_waypoint(1.0, 90.0))
+    rig.run_for(40.0)
+    assert abs(rig.x[2] - 1.0) < 0.05
+    yaw = math.atan2(2 * (rig.x[3] * rig.x[6] + rig.x[4] * rig.x[5]), 1 - 2 * (rig.x[5] ** 2 + rig.x[6] ** 2))
+    assert abs(math.degrees(yaw) - 90.0) < 3.0
+    assert rig.node.target_reached and rig.last('target_reached').data
+    info = rig.last('controller_info')
+    assert info.target_reached and info.mpc_mode == 11 and info.is_mpc_alive
+
+
+def test_imu_silence_gives_neutral_thrust_and_status_then_resumes() -> None:
+    rig = make_rig()
+    rig.run_for(0.3)
+    rig.mode(11)
+    rig.send('add_pose', _submerge_waypoint(1.0))
+    rig.run_for(2.0)
+    rig.silent.add('imu')
+    n0 = len(rig.outputs['thruster_pwm'])
+    rig.run_for(0.5)
+    late = rig.outputs['thruster_pwm'][n0 + 3 :]  # imu_timeout is 0.2 s: from the third step on
+    assert late and all(_all_neutral(m) for m in late)
+    assert rig.node.status == NodeStatus.IMU_TIMEOUT
+    assert not rig.node.health()['healthy']
+    rig.silent.clear()
+    rig.run_for(0.5)
+    assert rig.node.status != NodeStatus.IMU_TIMEOUT and not _all_neutral(rig.last('thruster_pwm'))
+
+
+def test_dvl_silence_holds_on_the_model_then_goes_neutral() -> None:
+    rig = make_rig()
+    rig.run_for(0.3)
+    rig.mode(11)
+    rig.send('add_pose', _submerge_waypoint(1.0))
+    rig.run_for(2.0)
+    rig.silent.add('dvl')
+    rig.run_for(1.0)
+    assert rig.node.status == NodeStatus.DVL_HOLD and not _all_neutral(rig.last('thruster_pwm'))
+    rig.run_for(CFG.safety.dvl_hold_time + 0.2)
+    assert rig.node.status == NodeStatus.DVL_LOST and _all_neutral(rig.last('thruster_pwm'))
+    rig.silent.clear()
+    rig.run_for(0.5)
+    assert rig.node.status not in (NodeStatus.DVL_LOST, NodeStatus.DVL_HOLD)
+
+
+def test_invalid_dvl_sample_is_ignored() -> None:
+    rig = make_rig()
+    rig.run_for(0.5)
+    before = rig.node.estimator.state()[7:10].copy()
+    for bad in (12.0, float('nan'), -32.768):
+        rig.send('dvl', TYPES.new('sonia_common/BodyVelocityDVL', xVelBtm=bad, yVelBtm=0.0, zVelBtm=0.0))
+    assert np.allclose(rig.node.estimator.state()[7:10], before)
+    assert rig.node.estimator.counters.rejected_dvl == 3
+
+
+def test_dry_run_publishes_newtons_but_no_pwm() -> None:
+    rig = make_rig()
+    rig.run_for(0.3)
+    rig.send('dry_run', TYPES.new('std_msgs/Bool', data=True))
+    rig.mode(11)
+    rig.send('add_pose', _submerge_waypoint(1.0))
+    n_pwm, n_newton = len(rig.outputs['thruster_pwm']), len(rig.outputs['thrust_command'])
+    rig.run_for(1.0)
+    assert len(rig.outputs['thruster_pwm']) == n_pwm
+    assert len(rig.outputs['thrust_command']) - n_newton == 10
+    assert np.any(np.abs(rig.last('thrust_command').data) > 0.5)
+
+
+def test_odometry_input_instead_of_sensors() -> None:
+    rig = make_rig(state_from='odometry')
+    rig.run_for(0.3)
+    assert rig.node.sensor_on
+    rig.mode(11)
+    rig.send('add_pose', _submerge_waypoint(1.0))
+    rig.run_for(25.0)
+    assert abs(rig.x[2] - 1.0) < 0.05
+
+
+def test_thrust_is_always_finite_and_within_bounds() -> None:
+    rig = make_rig()
+    rig.run_for(0.3)
+    rig.mode(11)
+    rig.send('add_pose', _submerge_waypoint(2.0, 170.0))
+    rig.run_for(10.0)
+    thrusts = np.array([m.data for m in rig.outputs['thrust_command']])
+    assert np.all(np.isfinite(thrusts))
+    assert thrusts.max() <= CFG.mpc.tmax + 1e-9 and thrusts.min() >= CFG.mpc.tmin - 1e-9
+    pwm = np.array([m.data for m in rig.outputs['thruster_pwm']])
+    assert pwm.min() >= 1100 and pwm.max() <= 1900
+
+
+def test_two_runs_are_identical() -> None:
+    def run() -> list[bytes]:
+        rig = make_rig()
+        rig.run_for(0.3)
+        rig.mode(11)
+        rig.send('add_pose', _submerge_waypoint(1.0, 45.0))
+        rig.run_for(5.0)
+        return [TYPES.serialize(m) for m in rig.outputs['thrust_command']]
+
+    assert run() == run()
