@@ -1,0 +1,376 @@
+"""Closed-loop scenarios: what the simulated vehicle is asked to do, loaded once from YAML and frozen.
+
+A scenario names the vehicle's start pose, the waypoints it is sent (SONIA's AddPose fields, seed §9, as
+proc_control.trajectory.Waypoint), the mode
+that follows them (the vehicle's mode table: 10 trajectory, 11 single waypoint), when the kill switch, the mode and
+the waypoints are published, the disturbances, the water current, the sensor noise and rates, the run's length
+and seed, and optionally a gate and a pole (RoboSub pre-qualification, seed §10.2) and acceptance thresholds.
+
+Shipped scenarios live in ``sim/scenarios/<name>.yaml``; ``load_scenario`` takes a shipped name or a path.
+Every problem is one line naming the file, the key and what is wrong (``ScenarioError``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+import yaml
+
+from proc_control.trajectory import TrajectoryError, Waypoint
+from proc_control.trajectory.waypoint import validate_waypoint
+
+INTERPOLATIONS = (0, 1, 2)  # MultiAddPose.interpolation_method: pchip, cubic spline, fifth order
+METRIC_THRESHOLDS = (
+    'rms_position_error_m',
+    'max_position_error_m',
+    'final_position_error_m',
+    'rms_attitude_error_deg',
+    'final_attitude_error_deg',
+    'max_thrust_violation_n',
+    'max_velocity_violation',
+)
+
+
+class ScenarioError(ValueError):
+    """A scenario file is missing, malformed or inconsistent."""
+
+
+def _frozen(values: Any) -> np.ndarray:
+    a = np.array(values, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def addpose_msg(types: Any, wp: Waypoint) -> Any:
+    """The sonia_common/AddPose message of a waypoint (types: proc_control.messages.MessageTypes)."""
+    px, py, pz = (float(v) for v in wp.position)
+    ox, oy, oz = (float(v) for v in wp.orientation)
+    return types.new(
+        'sonia_common/AddPose',
+        position=types.new('geometry_msgs/Point', x=px, y=py, z=pz),
+        orientation=types.new('geometry_msgs/Vector3', x=ox, y=oy, z=oz),
+        frame=wp.frame,
+        speed=wp.speed,
+        fine=float(wp.fine),
+        rotation=bool(wp.rotation),
+    )
+
+
+@dataclass(frozen=True)
+class StartPose:
+    position: np.ndarray  # m, NED
+    orientation_deg: np.ndarray  # roll, pitch, yaw (deg), ZYX
+
+
+@dataclass(frozen=True)
+class Events:
+    """Simulated times (s) at which the runner publishes the kill switch (not killed), the mode, the waypoints."""
+
+    kill_switch: float = 0.0
+    set_mode: float = 0.5
+    waypoints: float = 1.0
+
+
+@dataclass(frozen=True)
+class Rates:
+    """Plant step and sensor rates (Hz). Sensor rates divide the plant rate so emission times are exact ticks."""
+
+    plant: float = 100.0
+    imu: float = 100.0
+    dvl: float = 20.0
+    depth: float = 20.0
+    truth: float = 50.0
+
+    def divider(self, name: str) -> int:
+        return round(self.plant / getattr(self, name))
+
+
+@dataclass(frozen=True)
+class Gate:
+    """A gate the vehicle must pass: a vertical plane x = position[0] (NED), open over |y - position[1]| ≤ width/2."""
+
+    position: np.ndarray  # m, centre of the opening
+    width: float  # m
+    height: float | None = None  # m, opening height about position[2] (None: not checked)
+
+
+@dataclass(frozen=True)
+class Pole:
+    position: np.ndarray  # m, (x, y) NED of the vertical pole
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    source: str
+    description: str
+    duration: float  # s of simulated time
+    seed: int
+    start: StartPose
+    mode: int
+    waypoints: tuple[Waypoint, ...]
+    interpolation_method: int = 0
+    events: Events = field(default_factory=Events)
+    rates: Rates = field(default_factory=Rates)
+    disturbances: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({'enabled': True}))
+    current_ned: np.ndarray = field(default_factory=lambda: _frozen([0.0, 0.0, 0.0]))  # m/s
+    noise: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({'enabled': True}))
+    gate: Gate | None = None
+    pole: Pole | None = None
+    acceptance: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+
+    @property
+    def disturbances_enabled(self) -> bool:
+        return bool(self.disturbances.get('enabled', True))
+
+    @property
+    def noise_enabled(self) -> bool:
+        return bool(self.noise.get('enabled', True))
+
+    def with_options(
+        self, seed: int | None = None, duration: float | None = None, disturbances: bool | None = None
+    ) -> Scenario:
+        """A copy with the command line's overrides applied (this one is unchanged)."""
+        out = self
+        if seed is not None:
+            out = replace(out, seed=int(seed))
+        if duration is not None:
+            if not (math.isfinite(duration) and duration > 0):
+                raise ScenarioError(f'{self.source}: duration must be positive, got {duration!r}')
+            out = replace(out, duration=float(duration))
+        if disturbances is not None:
+            out = replace(out, disturbances=MappingProxyType({**out.disturbances, 'enabled': bool(disturbances)}))
+        return out
+
+
+# ------------------------------------------------------------------------------------------------------------
+def shipped_scenarios() -> tuple[str, ...]:
+    root = resources.files('sim') / 'scenarios'
+    return tuple(sorted(e.name[:-5] for e in root.iterdir() if e.name.endswith('.yaml')))
+
+
+def load_scenario(scenario: str | Path) -> Scenario:
+    """A shipped scenario name (``simulation1``) or a path to a YAML file -> frozen Scenario."""
+    text = str(scenario)
+    if text in shipped_scenarios():
+        entry = resources.files('sim') / 'scenarios' / f'{text}.yaml'
+        return parse_scenario(_read(entry, f'{text}.yaml'), f'{text}.yaml')
+    path = Path(text)
+    if not path.suffix and not path.exists():
+        shipped = ', '.join(shipped_scenarios())
+        raise ScenarioError(f'{text}: unknown scenario (shipped: {shipped}; or give a YAML path)')
+    return parse_scenario(_read(path, text), text)
+
+
+def _read(entry: Any, source: str) -> dict[str, Any]:
+    try:
+        data = yaml.safe_load(entry.read_text(encoding='utf-8'))
+    except (FileNotFoundError, IsADirectoryError):
+        raise ScenarioError(f'{source}: no such file') from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f'{source}: not a UTF-8 text file') from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' line {mark.line + 1}:' if mark else ''
+        raise ScenarioError(f'{source}:{where} not valid YAML ({getattr(exc, "problem", exc)})') from None
+    if not isinstance(data, Mapping):
+        raise ScenarioError(f'{source}: top level must be a mapping, got {type(data).__name__}')
+    return dict(data)
+
+
+class _Reader:
+    """Typed access with errors naming the file and the key."""
+
+    def __init__(self, data: Mapping[str, Any], source: str, prefix: str = '') -> None:
+        self.data = data
+        self.source = source
+        self.prefix = prefix
+
+    def fail(self, key: str, problem: str) -> ScenarioError:
+        return ScenarioError(f'{self.source}: {self.prefix}{key}: {problem}')
+
+    def has(self, key: str) -> bool:
+        return key in self.data and self.data[key] is not None
+
+    def sub(self, key: str) -> _Reader:
+        value = self.data.get(key, {})
+        if value is None:
+            value = {}
+        if not isinstance(value, Mapping):
+            raise self.fail(key, f'expected a mapping, got {value!r}')
+        return _Reader(value, self.source, f'{self.prefix}{key}.')
+
+    def number(self, key: str, default: Any = ..., positive: bool = False, minimum: float | None = None) -> float:
+        if key not in self.data:
+            if default is ...:
+                raise self.fail(key, 'missing')
+            return default
+        value = self.data[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(key, f'expected a number, got {value!r}')
+        value = float(value)
+        if not math.isfinite(value):
+            raise self.fail(key, f'must be finite, got {value!r}')
+        if positive and value <= 0:
+            raise self.fail(key, f'must be positive, got {value:g}')
+        if minimum is not None and value < minimum:
+            raise self.fail(key, f'must be >= {minimum:g}, got {value:g}')
+        return value
+
+    def integer(self, key: str, default: Any = ..., choices: tuple[int, ...] | None = None) -> int:
+        value = self.number(key, default)
+        if value != int(value):
+            raise self.fail(key, f'expected an integer, got {value:g}')
+        if choices is not None and int(value) not in choices:
+            raise self.fail(key, f'must be one of {", ".join(map(str, choices))}, got {int(value)}')
+        return int(value)
+
+    def boolean(self, key: str, default: bool) -> bool:
+        value = self.data.get(key, default)
+        if not isinstance(value, bool):
+            raise self.fail(key, f'expected true or false, got {value!r}')
+        return value
+
+    def vector(self, key: str, length: int, default: Any = ...) -> np.ndarray:
+        if key not in self.data:
+            if default is ...:
+                raise self.fail(key, 'missing')
+            return _frozen(default)
+        value = self.data[key]
+        if not isinstance(value, (list, tuple)) or len(value) != length:
+            raise self.fail(key, f'expected a list of {length} numbers, got {value!r}')
+        if any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in value):
+            raise self.fail(key, f'expected finite numbers, got {value!r}')
+        return _frozen(value)
+
+    def unknown(self, known: set[str]) -> None:
+        extra = sorted(str(k) for k in self.data if k not in known)
+        if extra:
+            raise self.fail(extra[0], f'unknown key (known: {", ".join(sorted(known))})')
+
+
+def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scenario:
+    """Validate a scenario mapping (as loaded from YAML) and freeze it."""
+    r = _Reader(data, source)
+    r.unknown(
+        {
+            'name', 'description', 'duration', 'seed', 'start', 'mode', 'waypoints', 'interpolation_method',
+            'events', 'rates', 'disturbances', 'current', 'noise', 'gate', 'pole', 'acceptance',
+        }
+    )  # fmt: skip
+    name = data.get('name', Path(source).stem)
+    if not isinstance(name, str) or not name:
+        raise r.fail('name', f'expected a non-empty string, got {name!r}')
+    description = data.get('description', '')
+    if not isinstance(description, str):
+        raise r.fail('description', 'expected a string')
+
+    s = r.sub('start')
+    s.unknown({'position', 'orientation'})
+    start = StartPose(s.vector('position', 3, [0.0, 0.0, 0.0]), s.vector('orientation', 3, [0.0, 0.0, 0.0]))
+
+    waypoints = _waypoints(r, data.get('waypoints'))
+    mode = r.integer('mode')
+    if mode < 0 or mode > 255:
+        raise r.fail('mode', f'a mode is a uint8, got {mode}')
+
+    e = r.sub('events')
+    e.unknown({'kill_switch', 'set_mode', 'waypoints'})
+    events = Events(
+        e.number('kill_switch', 0.0, minimum=0.0), e.number('set_mode', 0.5, minimum=0.0),
+        e.number('waypoints', 1.0, minimum=0.0),
+    )  # fmt: skip
+    if not events.kill_switch <= events.set_mode <= events.waypoints:
+        raise e.fail('set_mode', 'events must come in the order kill_switch <= set_mode <= waypoints')
+
+    rates = _rates(r.sub('rates'))
+    duration = r.number('duration', positive=True)
+    if duration <= events.waypoints:
+        raise r.fail('duration', f'must exceed events.waypoints ({events.waypoints:g} s), got {duration:g}')
+
+    disturbances = _passthrough(r, 'disturbances')
+    noise = _passthrough(r, 'noise')
+    gate = None
+    if r.has('gate'):
+        g = r.sub('gate')
+        g.unknown({'position', 'width', 'height'})
+        gate = Gate(g.vector('position', 3), g.number('width', positive=True), g.number('height', None, positive=True))
+    pole = None
+    if r.has('pole'):
+        p = r.sub('pole')
+        p.unknown({'position'})
+        pole = Pole(p.vector('position', 2))
+    a = r.sub('acceptance')
+    a.unknown({*METRIC_THRESHOLDS, 'target_reached', 'gate_passed_both_ways'})
+    acceptance = {k: a.number(k, minimum=0.0) for k in METRIC_THRESHOLDS if k in a.data}
+    for flag in ('target_reached', 'gate_passed_both_ways'):
+        if flag in a.data:
+            acceptance[flag] = a.boolean(flag, False)
+    if acceptance.get('gate_passed_both_ways') and gate is None:
+        raise a.fail('gate_passed_both_ways', 'needs a gate')
+
+    return Scenario(
+        name=name,
+        source=source,
+        description=description.strip(),
+        duration=duration,
+        seed=r.integer('seed', 0),
+        start=start,
+        mode=mode,
+        waypoints=waypoints,
+        interpolation_method=r.integer('interpolation_method', 0, INTERPOLATIONS),
+        events=events,
+        rates=rates,
+        disturbances=disturbances,
+        current_ned=r.vector('current', 3, [0.0, 0.0, 0.0]),
+        noise=noise,
+        gate=gate,
+        pole=pole,
+        acceptance=MappingProxyType(acceptance),
+    )
+
+
+def _waypoints(r: _Reader, value: Any) -> tuple[Waypoint, ...]:
+    """AddPose mappings, parsed and checked by the trajectory package (one definition of a waypoint)."""
+    if not isinstance(value, list) or not value:
+        raise r.fail('waypoints', 'expected a non-empty list of AddPose mappings')
+    out = []
+    for i, item in enumerate(value):
+        try:
+            wp = Waypoint.from_mapping(dict(item) if isinstance(item, Mapping) else item, f'waypoints[{i}]')
+            validate_waypoint(wp, i)
+        except TrajectoryError as exc:
+            raise r.fail(f'waypoints[{i}]', str(exc)) from None
+        out.append(wp)
+    return tuple(out)
+
+
+def _rates(r: _Reader) -> Rates:
+    r.unknown({'plant', 'imu', 'dvl', 'depth', 'truth'})
+    d = Rates()
+    rates = Rates(
+        plant=r.number('plant', d.plant, positive=True),
+        imu=r.number('imu', d.imu, positive=True),
+        dvl=r.number('dvl', d.dvl, positive=True),
+        depth=r.number('depth', d.depth, positive=True),
+        truth=r.number('truth', d.truth, positive=True),
+    )
+    for name in ('imu', 'dvl', 'depth', 'truth'):
+        ratio = rates.plant / getattr(rates, name)
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise r.fail(name, f'{getattr(rates, name):g} Hz must divide the plant rate {rates.plant:g} Hz')
+    return rates
+
+
+def _passthrough(r: _Reader, key: str) -> Mapping[str, Any]:
+    """Settings handed to another module (disturbances, noise): a mapping with an optional ``enabled`` flag."""
+    sub = r.sub(key)
+    sub.boolean('enabled', True)
+    return MappingProxyType({'enabled': True, **sub.data})

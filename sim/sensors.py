@@ -1,0 +1,151 @@
+"""Sensor emulation: the plant's true state as the messages of SONIA's real sensors, on their topics.
+
+- IMU (VN-100, sensor_msgs/Imu): orientation = the body's attitude in NED, (x, y, z, w) on the message;
+  angular_velocity = body rates p, q, r (rad/s); linear_acceleration = specific force in the body frame,
+  f = ν̇1 + ω × ν1 − R(q)ᵀ·[0, 0, g] (m/s², so −g on z at rest, z down), with ν̇1 from consecutive plant states.
+- DVL (PathFinder, sonia_common/BodyVelocityDVL): bottom-track velocity (over ground) in the DVL's own frame,
+  v_dvl = R_dvlᵀ·ν1, the inverse of the control node's R_dvl·v_dvl (physics.dvl_rotation: SONIA's ZYX angles,
+  z angle first). The DVL is taken at the body origin (the configuration has no DVL lever arm). The beam
+  velocities velocity1..4 and eVelBtm are left at 0.
+- Depth (ISD4000, std_msgs/Float32): the depth of the sensor itself, z + (R(q)·r_depth)_z with r_depth =
+  physics.depth_pose, so the node must remove the lever arm.
+
+Noise (sim.noise) is applied to the true values before the messages are built; without a noise model the
+messages carry the exact values. Emission times are plant ticks (``Rates.divider``), so a run is deterministic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from proc_control.config import VehicleConfig
+from proc_control.messages.bus import Bus
+from proc_control.messages.convert import header, quat_to_ros
+from proc_control.messages.topics import TopicMap
+from proc_control.model.kinematics import rotation_from_euler, rotation_matrix
+
+IMU_FRAME = 'imu'
+DVL_FRAME = 'dvl'
+
+
+class SensorNoise(Protocol):
+    """What the emulation needs of a noise model (sim.noise): each returns new noisy values."""
+
+    def imu(self, q: np.ndarray, omega: np.ndarray, accel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+
+    def dvl(self, v: np.ndarray) -> np.ndarray: ...
+
+    def depth(self, d: float) -> float: ...
+
+
+def dvl_rotation(cfg: VehicleConfig) -> np.ndarray:
+    """R_dvl (DVL -> body) from physics.dvl_rotation, SONIA's ZYX triplet (yaw, pitch, roll) in rad."""
+    yaw, pitch, roll = (float(a) for a in cfg.physics.dvl_rotation)
+    return rotation_from_euler(roll, pitch, yaw)
+
+
+def imu_values(x: np.ndarray, x_prev: np.ndarray | None, dt: float, g: float) -> tuple[np.ndarray, ...]:
+    """(q [w x y z], ω (rad/s), specific force (m/s²)) of the true state ``x``; ``x_prev`` one tick before."""
+    q = np.array(x[3:7], dtype=float)
+    nu1 = np.array(x[7:10], dtype=float)
+    omega = np.array(x[10:13], dtype=float)
+    nu1_dot = np.zeros(3) if x_prev is None or dt <= 0 else (nu1 - np.asarray(x_prev[7:10], dtype=float)) / dt
+    accel = nu1_dot + np.cross(omega, nu1) - rotation_matrix(q).T @ np.array([0.0, 0.0, g])
+    return q, omega, accel
+
+
+def dvl_values(x: np.ndarray, r_dvl: np.ndarray) -> np.ndarray:
+    """Body velocity ν1 of ``x`` expressed in the DVL frame: R_dvlᵀ·ν1 (m/s)."""
+    return r_dvl.T @ np.asarray(x[7:10], dtype=float)
+
+
+def depth_value(x: np.ndarray, depth_pose: np.ndarray) -> float:
+    """Depth (m, positive down) of the sensor at ``depth_pose`` (body frame) on the vehicle in state ``x``."""
+    return float(x[2] + (rotation_matrix(x[3:7]) @ np.asarray(depth_pose, dtype=float))[2])
+
+
+@dataclass(frozen=True)
+class SensorCounts:
+    imu: int
+    dvl: int
+    depth: int
+
+
+class EmulatedSensors:
+    """Publishes the three sensors' messages on the bus at their rates; call ``tick`` after every plant step."""
+
+    def __init__(
+        self,
+        cfg: VehicleConfig,
+        bus: Bus,
+        topics: TopicMap,
+        dividers: tuple[int, int, int],
+        plant_dt: float,
+        noise: SensorNoise | None = None,
+    ) -> None:
+        if any(d < 1 for d in dividers):
+            raise ValueError(f'sensor dividers must be >= 1 plant tick, got {dividers}')
+        self.types = bus.types
+        self._g = cfg.physics.g
+        self._r_dvl = dvl_rotation(cfg)
+        self._depth_pose = np.array(cfg.physics.depth_pose, dtype=float)
+        self._div_imu, self._div_dvl, self._div_depth = dividers
+        self._dt = float(plant_dt)
+        self._noise = noise
+        self._imu = bus.advertise(topics.name('imu'), topics['imu'].typename)
+        self._dvl = bus.advertise(topics.name('dvl'), topics['dvl'].typename)
+        self._depth = bus.advertise(topics.name('depth'), topics['depth'].typename)
+        self._counts = [0, 0, 0]
+        self._seq = 0
+
+    @property
+    def counts(self) -> SensorCounts:
+        return SensorCounts(*self._counts)
+
+    def tick(self, k: int, t: float, x: np.ndarray, x_prev: np.ndarray | None) -> None:
+        """Plant tick number ``k`` at time ``t`` (s) with true state ``x``: emit the sensors due at this tick."""
+        if k % self._div_imu == 0:
+            self._imu.publish(self.imu_message(t, x, x_prev))
+            self._counts[0] += 1
+        if k % self._div_dvl == 0:
+            self._dvl.publish(self.dvl_message(t, x))
+            self._counts[1] += 1
+        if k % self._div_depth == 0:
+            self._depth.publish(self.depth_message(x))
+            self._counts[2] += 1
+
+    def imu_message(self, t: float, x: np.ndarray, x_prev: np.ndarray | None) -> Any:
+        q, omega, accel = imu_values(x, x_prev, self._dt, self._g)
+        if self._noise is not None:
+            q, omega, accel = self._noise.imu(q, omega, accel)
+        T = self.types
+        self._seq += 1
+        return T.new(
+            'sensor_msgs/Imu',
+            header=header(T, t, IMU_FRAME, self._seq),
+            orientation=quat_to_ros(T, q),
+            angular_velocity=T.new('geometry_msgs/Vector3', x=float(omega[0]), y=float(omega[1]), z=float(omega[2])),
+            linear_acceleration=T.new('geometry_msgs/Vector3', x=float(accel[0]), y=float(accel[1]), z=float(accel[2])),
+        )
+
+    def dvl_message(self, t: float, x: np.ndarray) -> Any:
+        v = dvl_values(x, self._r_dvl)
+        if self._noise is not None:
+            v = self._noise.dvl(v)
+        T = self.types
+        return T.new(
+            'sonia_common/BodyVelocityDVL',
+            header=header(T, t, DVL_FRAME),
+            xVelBtm=float(v[0]),
+            yVelBtm=float(v[1]),
+            zVelBtm=float(v[2]),
+        )
+
+    def depth_message(self, x: np.ndarray) -> Any:
+        d = depth_value(x, self._depth_pose)
+        if self._noise is not None:
+            d = self._noise.depth(d)
+        return self.types.new('std_msgs/Float32', data=float(d))
