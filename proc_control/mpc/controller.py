@@ -1,0 +1,416 @@
+"""Linear time-varying MPC on OSQP for the 8-thruster AUV (seed §7, SONIA's weights and limits).
+
+Each `step(x, reference)`:
+
+1. **Disturbance estimate (offset-free tracking).** A constant body-frame generalized force d̂ (6,) (N, N·m) is
+   estimated from the one-step prediction error of the nonlinear model: the previous state and command are integrated
+   over Ts with RK4 (with d̂), and the velocity error updates d̂ ← d̂ + L·M·(ν_measured − ν_predicted)/Ts. For a
+   constant disturbance this converges geometrically (rate 1 − L) to the force that makes the model reproduce the
+   vehicle; it does not wind up under saturation (it observes forces, it does not integrate position errors). At
+   steady state the model with d̂ is exact, and the thrust target of the mv weights is the thrust that holds the
+   reference against d̂ and the restoring forces, so a constant buoyancy error, current or drift leaves no offset.
+2. **Linearisation** about the current estimate x0 and the last command u_prev (the model's analytic Jacobians),
+   reduced to 12 error states [δp, φ, ν] with the attitude as a rotation vector about q0 (see `attitude`), then
+   discretised exactly with a zero-order hold (`discretize.zoh`).
+3. **Cost** in MATLAB MPC form (weights are squared, outputs at stages 1..p, inputs at 0..p−1):
+   Σ ov²·(y − r)² + Σ mv²·(u − u_ss)² + Σ mvr²·Δu² + slack penalty. The quaternion weights ov[3:7] are mapped to a
+   3 × 3 attitude weight with the same second-order meaning (`attitude.attitude_weights`); the attitude error is the
+   shortest rotation to the reference (no unwinding, q ≡ −q). u_ss is the minimum-norm thrust that holds the last
+   reference row (its velocity included) against the restoring forces and d̂; with no restoring force and no
+   disturbance it is zero, as MATLAB's default target.
+4. **Constraints**: thrust bounds [tmin, tmax] (hard), |u, v, w| ≤ max_linear_velocity and |p, q, r| ≤
+   max_angular_velocity (soft, one slack per axis shared over the horizon, so the QP is always feasible).
+5. **Solve** one sparse QP with OSQP, set up once; each step updates q, l, u and the values of P and A in place
+   (same sparsity), warm-started from the previous solution.
+
+Failure handling: if the data are not finite or OSQP does not return a usable solution (infeasible, iteration or
+time limit, non-finite), the previous plan shifted by one stage is applied; after `cfg.mpc.max_failures`
+consecutive failures the command is zero thrust. The returned thrust is always finite and within [tmin, tmax].
+
+`MpcResult.status` (for sonia_common/MpcInfo.mpc_status, int8) is an `MpcStatus`:
+    1 solved, 2 solved inaccurately (used), -1 iteration limit, -2 time limit, -3 infeasible, -4 non-finite data
+    or solution, -5 other solver error (each of these reuses the shifted plan), -10 zero thrust after
+    max_failures consecutive failures. `ok` is True for 1 and 2.
+
+The controller's model is the constant-volume model (buoyancy ρ·g·V, no surface effect).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import osqp
+
+from proc_control.model import ModelError, VehicleModel, f, jacobians, rk4_step
+from proc_control.mpc.attitude import T_q_rows, attitude_weights, canonical, conj_mul, mul_exp, rotvec
+from proc_control.mpc.discretize import zoh
+from proc_control.mpc.qp import NS, NX, QpLayout
+
+N_STATES = 13
+
+
+class MpcError(ValueError):
+    """Invalid controller input: wrong shape of the state, reference or gains, or an invalid configuration."""
+
+
+class MpcStatus(enum.IntEnum):
+    """Controller status, the value of sonia_common/MpcInfo.mpc_status."""
+
+    SOLVED = 1
+    SOLVED_INACCURATE = 2
+    MAX_ITERATIONS = -1
+    TIME_LIMIT = -2
+    INFEASIBLE = -3
+    NON_FINITE = -4
+    SOLVER_ERROR = -5
+    ZERO_THRUST = -10
+
+
+_OSQP_STATUS = {
+    osqp.SolverStatus.OSQP_SOLVED: MpcStatus.SOLVED,
+    osqp.SolverStatus.OSQP_SOLVED_INACCURATE: MpcStatus.SOLVED_INACCURATE,
+    osqp.SolverStatus.OSQP_MAX_ITER_REACHED: MpcStatus.MAX_ITERATIONS,
+    osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED: MpcStatus.TIME_LIMIT,
+    osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE: MpcStatus.INFEASIBLE,
+    osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE: MpcStatus.INFEASIBLE,
+    osqp.SolverStatus.OSQP_DUAL_INFEASIBLE: MpcStatus.INFEASIBLE,
+    osqp.SolverStatus.OSQP_DUAL_INFEASIBLE_INACCURATE: MpcStatus.INFEASIBLE,
+}
+
+# Tuned for this problem's size (≈130 variables, ≈250 rows): accuracy well below a millimetre / a tenth of a newton
+# at the optimum, with few iterations thanks to the warm start.
+DEFAULT_SOLVER_SETTINGS: Mapping[str, Any] = {
+    'verbose': False,
+    'warm_starting': True,
+    'polishing': False,
+    'eps_abs': 1e-4,
+    'eps_rel': 1e-4,
+    'max_iter': 4000,
+    'check_termination': 10,
+    'adaptive_rho': True,
+    'scaling': 10,
+}
+
+
+@dataclass(frozen=True)
+class MpcResult:
+    """One control step. thrust (n,) N, always finite and within [tmin, tmax]; status an `MpcStatus`; ok True when
+    this step's QP was solved; failures the count of consecutive failed steps; solve_time_s the wall time of the
+    whole step (estimate update, linearisation, update and solve); iterations OSQP's count (0 when not solved);
+    predicted (p, 13) the predicted states of the solved plan (unit quaternions), None when the plan was not solved."""
+
+    thrust: np.ndarray
+    status: int
+    ok: bool
+    failures: int
+    solve_time_s: float
+    iterations: int
+    predicted: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class _Weights:
+    """Squared weights, as the cost uses them."""
+
+    pos: np.ndarray  # 3
+    quat: np.ndarray  # 4 (not squared: attitude_weights squares them)
+    vel: np.ndarray  # 6
+    mv: np.ndarray  # n
+    mvr: np.ndarray  # n
+
+
+def _weights(gains: Any, n_u: int) -> _Weights:
+    arrays = {}
+    for name, n in (('ov', N_STATES), ('mv', n_u), ('mvr', n_u)):
+        a = np.asarray(getattr(gains, name, None), dtype=float)
+        if a.shape != (n,) or not np.all(np.isfinite(a)) or np.any(a < 0):
+            raise MpcError(f'gains.{name}: expected {n} finite non-negative weights, got {np.asarray(a).tolist()}')
+        arrays[name] = a
+    ov = arrays['ov']
+    return _Weights(ov[:3] ** 2, ov[3:7].copy(), ov[7:] ** 2, arrays['mv'] ** 2, arrays['mvr'] ** 2)
+
+
+class MpcController:
+    """The LTV MPC of the module docstring. `cfg` is a `VehicleConfig` (uses cfg.mpc), `model` the controller's
+    `VehicleModel`. Optional: `gains` (a Gains, default cfg.mpc.gains['default']), `disturbance_gain` L in (0, 1]
+    of the disturbance estimate (0 disables it), `slack_weights` (linear, quadratic) penalty per unit of velocity
+    limit violation, `solver_settings` overriding OSQP's settings (`DEFAULT_SOLVER_SETTINGS`; the default time
+    limit is half the sample time)."""
+
+    def __init__(
+        self,
+        cfg: Any,
+        model: VehicleModel,
+        gains: Any = None,
+        disturbance_gain: float = 0.3,
+        slack_weights: tuple[float, float] = (1e3, 1e5),
+        solver_settings: Mapping[str, Any] | None = None,
+    ) -> None:
+        mpc = cfg.mpc
+        self.model = model
+        self.p, self.m, self.ts = int(mpc.p), int(mpc.m), float(mpc.ts)
+        self.tmin, self.tmax = float(mpc.tmin), float(mpc.tmax)
+        self.max_failures = int(mpc.max_failures)
+        n_u = model.n_thrusters
+        if self.p < 1 or not 1 <= self.m <= self.p:
+            raise MpcError(f'mpc: need p ≥ 1 and 1 ≤ m ≤ p, got p={self.p}, m={self.m}')
+        if not self.ts > 0 or not self.tmin < self.tmax:
+            raise MpcError(f'mpc: need ts > 0 and tmin < tmax, got ts={self.ts}, tmin={self.tmin}, tmax={self.tmax}')
+        if not 0.0 <= disturbance_gain <= 1.0:
+            raise MpcError(f'disturbance_gain: expected a value in [0, 1], got {disturbance_gain}')
+        self.n_u = n_u
+        self.v_max = np.array([mpc.max_linear_velocity] * 3 + [mpc.max_angular_velocity] * 3, dtype=float)
+        self.disturbance_gain = float(disturbance_gain)
+        self.slack_linear, self.slack_quadratic = (float(w) for w in slack_weights)
+        self._zero_thrust = np.clip(np.zeros(n_u), self.tmin, self.tmax)
+        self._T_pinv = np.linalg.pinv(model.T)
+        # bound of the disturbance estimate: what the thrusters can produce, with margin
+        self._d_max = 2.0 * np.abs(model.T) @ np.full(n_u, max(abs(self.tmin), abs(self.tmax)))
+
+        lay = self.layout = QpLayout(self.p, self.m, n_u)
+        self._a_pattern = lay.a_pattern()
+        self._p_pattern = lay.p_pattern()
+        self._A = lay.a_fixed()
+        self._P = np.zeros((lay.n, lay.n))
+        self._l = np.zeros(lay.n_rows)
+        self._u = np.zeros(lay.n_rows)
+        for j in range(self.m):
+            rows = slice(lay.r_thrust + n_u * j, lay.r_thrust + n_u * (j + 1))
+            self._l[rows], self._u[rows] = self.tmin, self.tmax
+        self._l[lay.r_slack : lay.r_slack + NS] = 0.0
+        self._u[lay.r_slack : lay.r_slack + NS] = np.inf
+        for k in range(1, self.p + 1):
+            upper, lower = lay.vel_rows(k)
+            self._l[upper], self._u[lower] = -np.inf, np.inf
+        self._vel_upper = np.concatenate(
+            [np.arange(lay.vel_rows(k)[0].start, lay.vel_rows(k)[0].stop) for k in range(1, self.p + 1)]
+        )
+        self._vel_lower = self._vel_upper + NS
+        self._dyn_rows = np.arange(0, NX * self.p)
+
+        self._weights = _weights(mpc.gains['default'] if gains is None else gains, n_u)
+        self._gains = mpc.gains['default'] if gains is None else gains
+        settings = {**DEFAULT_SOLVER_SETTINGS, 'time_limit': 0.5 * self.ts, **(solver_settings or {})}
+        self._solver = osqp.OSQP()
+        # set up once on the full pattern (zeros stored explicitly); every step overwrites all the values
+        self._solver.setup(
+            P=self._p_pattern.matrix(np.eye(lay.n)),
+            q=np.zeros(lay.n),
+            A=self._a_pattern.matrix(self._A),
+            l=self._l.copy(),
+            u=self._u.copy(),
+            **settings,
+        )
+        self.reset()
+
+    # --- public API ---------------------------------------------------------------------------------------------
+
+    @property
+    def solver(self) -> osqp.OSQP:
+        """The OSQP object, created once in the constructor."""
+        return self._solver
+
+    @property
+    def gains(self) -> Any:
+        return self._gains
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """Current estimate of the constant body-frame disturbance (6,) in N and N·m (a copy)."""
+        return self._d.copy()
+
+    def set_gains(self, gains: Any) -> None:
+        """Replace the weights (a Gains with ov (13), mv (n), mvr (n) in SONIA's format). Never rebuilds OSQP:
+        the next step writes the new values into the fixed pattern. Raises MpcError for invalid weights."""
+        self._weights = _weights(gains, self.n_u)
+        self._gains = gains
+
+    def reset(self) -> None:
+        """Forget the plan, the last command, the disturbance estimate and the failure count (e.g. on a mode
+        change: the estimate assumes that every command returned by `step` was applied for Ts)."""
+        self._d = np.zeros(6)
+        self._u_prev = self._zero_thrust.copy()
+        self._x_prev: np.ndarray | None = None
+        self._plan: np.ndarray | None = None
+        self._failures = 0
+        self._solver.warm_start(x=np.zeros(self.layout.n), y=np.zeros(self.layout.n_rows))
+
+    def step(self, x: Any, reference: Any, gains: Any = None) -> MpcResult:
+        """One control step: x (13,) state estimate [x y z qw qx qy qz u v w p q r]; reference (p, 13) rows of the
+        same layout for stages 1..p (fewer rows are padded with the last one, more are cut; a single (13,) row is a
+        set point); gains a Gains to use from now on, or None to keep the current ones."""
+        t0 = time.perf_counter()
+        if gains is not None and gains is not self._gains:
+            self.set_gains(gains)
+        x = np.asarray(x, dtype=float)
+        if x.shape != (N_STATES,):
+            raise MpcError(f'x: expected shape ({N_STATES},), got {x.shape}')
+        ref = self._reference(reference)
+        qn = math.sqrt(float(x[3:7] @ x[3:7])) if np.all(np.isfinite(x)) else math.nan
+        ref_qn = np.linalg.norm(ref[:, 3:7], axis=1) if np.all(np.isfinite(ref)) else np.array([math.nan])
+        if not (qn > 1e-9 and np.all(ref_qn > 1e-9)):
+            self._x_prev = None
+            return self._fallback(MpcStatus.NON_FINITE, t0)
+        x0 = x.copy()
+        x0[3:7] = canonical(x[3:7])
+        ref = ref.copy()
+        ref[:, 3:7] = ref[:, 3:7] / ref_qn[:, None]
+        try:
+            self._update_disturbance(x0)
+            status, iterations, z = self._solve(x0, ref)
+        except (ModelError, FloatingPointError, ValueError, np.linalg.LinAlgError):
+            status, iterations, z = MpcStatus.NON_FINITE, 0, None
+        self._x_prev = x0
+        if z is None:
+            return self._fallback(status, t0, iterations)
+        lay = self.layout
+        moves = np.clip(z[lay.u0 : lay.s0].reshape(self.m, self.n_u), self.tmin, self.tmax)
+        self._plan = moves[lay.block_of]
+        self._failures = 0
+        thrust = self._plan[0].copy()
+        self._u_prev = thrust
+        predicted = self._predicted(x0, z)
+        return MpcResult(thrust, int(status), True, 0, time.perf_counter() - t0, iterations, predicted)
+
+    # --- internals ----------------------------------------------------------------------------------------------
+
+    def _reference(self, reference: Any) -> np.ndarray:
+        ref = np.asarray(reference, dtype=float)
+        if ref.ndim == 1:
+            ref = ref[None, :]
+        if ref.ndim != 2 or ref.shape[1] != N_STATES or ref.shape[0] < 1:
+            raise MpcError(f'reference: expected shape (p, {N_STATES}) or ({N_STATES},), got {ref.shape}')
+        if ref.shape[0] < self.p:
+            ref = np.vstack([ref, np.repeat(ref[-1:], self.p - ref.shape[0], axis=0)])
+        return ref[: self.p]
+
+    def _update_disturbance(self, x0: np.ndarray) -> None:
+        if self._x_prev is None or self.disturbance_gain == 0.0:
+            return
+        predicted = rk4_step(self.model, self._x_prev, self._u_prev, self.ts, tau_ext=self._d)
+        innovation = x0[7:] - predicted[7:]
+        d = self._d + self.disturbance_gain * (self.model.M @ innovation) / self.ts
+        if np.all(np.isfinite(d)):
+            self._d = np.clip(d, -self._d_max, self._d_max)
+
+    def _steady_thrust(self, x_ref: np.ndarray) -> np.ndarray:
+        """Minimum-norm thrust holding x_ref (its velocity included) against restoring forces and d̂."""
+        acc = f(self.model, x_ref, np.zeros(self.n_u), tau_ext=self._d)[7:]
+        return np.clip(self._T_pinv @ (-(self.model.M @ acc)), self.tmin, self.tmax)
+
+    def _solve(self, x0: np.ndarray, ref: np.ndarray) -> tuple[MpcStatus, int, np.ndarray | None]:
+        lay, w, p = self.layout, self._weights, self.p
+        u_prev = self._u_prev
+        q0 = x0[3:7]
+        # linearisation, reduced to the error state [δp, φ, ν]: x = x0 ⊕ δ, ∂q/∂φ = T_q(q0), φ = 4·T_q(q0)ᵀ·δq
+        A13, B13 = jacobians(self.model, x0, u_prev, tau_ext=self._d)
+        f0 = f(self.model, x0, u_prev, tau_ext=self._d)
+        tq = T_q_rows(q0[None, :])[0]
+        Ar = np.empty((NX, NX))
+        Ar[:, :3] = self._reduce_rows(A13[:, :3], tq)
+        Ar[:, 3:6] = self._reduce_rows(A13[:, 3:7] @ tq, tq)
+        Ar[:, 6:] = self._reduce_rows(A13[:, 7:], tq)
+        Br = self._reduce_rows(B13, tq)
+        cr = self._reduce_rows(f0[:, None], tq)[:, 0] - Br @ u_prev
+        Ad, Bd, cd = zoh(Ar, Br, cr, self.ts)
+        if not (np.all(np.isfinite(Ad)) and np.all(np.isfinite(Bd)) and np.all(np.isfinite(cd))):
+            return MpcStatus.NON_FINITE, 0, None
+
+        # dynamics blocks and bounds
+        A = self._A
+        for k in range(p):
+            rows = lay.dyn_rows(k)
+            if k > 0:
+                A[rows, lay.x(k)] = -Ad
+            A[rows, lay.u(int(lay.block_of[k]))] = -Bd
+        self._l[self._dyn_rows] = np.tile(cd, p)
+        self._u[self._dyn_rows] = self._l[self._dyn_rows]
+        nu0 = np.tile(x0[7:], p)
+        self._u[self._vel_upper] = np.tile(self.v_max, p) - nu0
+        self._l[self._vel_lower] = -np.tile(self.v_max, p) - nu0
+
+        # cost
+        P, qv = self._P, np.zeros(lay.n)
+        q_rel = canonical(conj_mul(q0, ref[:, 3:7]))
+        phi_ref = rotvec(q_rel)
+        Q_att = attitude_weights(w.quat, ref[:, 3:7])
+        for k in range(1, p + 1):
+            c = lay.x(k).start
+            r = ref[k - 1]
+            P[c : c + 3, c : c + 3] = 2.0 * np.diag(w.pos)
+            qv[c : c + 3] = -2.0 * w.pos * (r[:3] - x0[:3])
+            P[c + 3 : c + 6, c + 3 : c + 6] = 2.0 * Q_att[k - 1]
+            qv[c + 3 : c + 6] = -2.0 * Q_att[k - 1] @ phi_ref[k - 1]
+            P[c + 6 : c + 12, c + 6 : c + 12] = 2.0 * np.diag(w.vel)
+            qv[c + 6 : c + 12] = -2.0 * w.vel * (r[7:] - x0[7:])
+        u_ss = self._steady_thrust(ref[-1])
+        P[lay.u0 : lay.s0, lay.u0 : lay.s0] = 0.0
+        for j in range(self.m):
+            uj = lay.u(j)
+            diag = 2.0 * lay.counts[j] * w.mv + 2.0 * w.mvr * (2.0 if j < self.m - 1 else 1.0)
+            P[uj, uj] = np.diag(diag)
+            qv[uj] = -2.0 * lay.counts[j] * w.mv * u_ss
+            if j > 0:
+                prev = lay.u(j - 1)
+                P[prev, uj] = P[uj, prev] = -2.0 * np.diag(w.mvr)
+        qv[lay.u(0)] -= 2.0 * w.mvr * u_prev
+        P[lay.s, lay.s] = 2.0 * self.slack_quadratic * np.eye(NS)
+        qv[lay.s] = self.slack_linear
+
+        Px, Ax = self._p_pattern.values(P), self._a_pattern.values(A)
+        if not (
+            np.all(np.isfinite(Px))
+            and np.all(np.isfinite(Ax))
+            and np.all(np.isfinite(qv))
+            and np.all(np.isfinite(self._l[self._dyn_rows]))
+        ):
+            return MpcStatus.NON_FINITE, 0, None
+        self._solver.update(q=qv, l=self._l, u=self._u, Px=Px, Ax=Ax)
+        res = self._solver.solve(raise_error=False)
+        status = _OSQP_STATUS.get(res.info.status_val, MpcStatus.SOLVER_ERROR)
+        iterations = int(res.info.iter)
+        if status not in (MpcStatus.SOLVED, MpcStatus.SOLVED_INACCURATE):
+            return status, iterations, None
+        z = np.asarray(res.x, dtype=float)
+        if z.shape != (lay.n,) or not np.all(np.isfinite(z)):
+            return MpcStatus.NON_FINITE, iterations, None
+        return status, iterations, z
+
+    @staticmethod
+    def _reduce_rows(M13: np.ndarray, tq: np.ndarray) -> np.ndarray:
+        """Rows of a 13-row matrix mapped to the 12 error-state rows: the quaternion rows by 4·T_q(q0)ᵀ."""
+        out = np.empty((NX, M13.shape[1]))
+        out[:3] = M13[:3]
+        out[3:6] = 4.0 * tq.T @ M13[3:7]
+        out[6:] = M13[7:]
+        return out
+
+    def _predicted(self, x0: np.ndarray, z: np.ndarray) -> np.ndarray:
+        dx = z[: self.layout.n_x_vars].reshape(self.p, NX)
+        out = np.empty((self.p, N_STATES))
+        out[:, :3] = x0[:3] + dx[:, :3]
+        out[:, 3:7] = canonical(mul_exp(x0[3:7], dx[:, 3:6]))
+        out[:, 7:] = x0[7:] + dx[:, 6:]
+        return out
+
+    def _fallback(self, status: MpcStatus, t0: float, iterations: int = 0) -> MpcResult:
+        """Failed step: the previous plan shifted by one stage, or zero thrust after max_failures failures."""
+        self._failures += 1
+        if self._plan is not None:
+            self._plan = np.vstack([self._plan[1:], self._plan[-1:]])
+        if self._failures >= self.max_failures:
+            thrust, status = self._zero_thrust.copy(), MpcStatus.ZERO_THRUST
+        elif self._plan is None:
+            thrust = self._zero_thrust.copy()  # nothing to reuse yet
+        else:
+            thrust = np.clip(self._plan[0], self.tmin, self.tmax)
+        # a failed solve may leave OSQP's iterates anywhere: restart the next solve from zero
+        self._solver.warm_start(x=np.zeros(self.layout.n), y=np.zeros(self.layout.n_rows))
+        self._u_prev = thrust
+        return MpcResult(thrust, int(status), False, self._failures, time.perf_counter() - t0, iterations, None)
