@@ -1,0 +1,112 @@
+"""Which message types of a file this project can decode, and how.
+
+Per connection, compared with the project's typestore by md5sum:
+- ``current``: same type and md5sum as the project's: decoded with the project's classes (what the node expects);
+- ``file-definition``: a type the project does not know: decoded with the definition stored in the file
+  (``MessageTypes.with_definitions``) and passed through unchanged on output;
+- ``different``: a known name with another md5sum (an older or newer definition): not decoded, passed through
+  raw, reported;
+- ``undecodable``: no usable definition stored (or it does not reproduce the stored md5sum): passed through raw.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from proc_control.messages import MessageError, MessageTypes, UnknownTypeError
+from proc_control.recording import ConnectionInfo
+
+_SEPARATOR = '=' * 80
+
+
+@dataclass(frozen=True)
+class TypeCheck:
+    typename: str
+    md5_file: str
+    md5_current: str | None
+    status: str  # current | file-definition | different | undecodable
+    detail: str = ''
+
+
+def split_definition(typename: str, msgdef: str) -> dict[str, str]:
+    """A full ROS 1 definition (main text + ``MSG: pkg/Name`` sections) -> {pkg/Name: text}."""
+    out: dict[str, str] = {}
+    name = typename
+    lines: list[str] = []
+    for line in msgdef.splitlines():
+        if line.strip() == _SEPARATOR:
+            out[name] = '\n'.join(lines) + '\n'
+            name, lines = '', []
+            continue
+        if not name and line.startswith('MSG: '):
+            name = line[5:].strip()
+            continue
+        lines.append(line)
+    if name:
+        out[name] = '\n'.join(lines) + '\n'
+    return out
+
+
+class Decoder:
+    """Deserialises the messages of one file's connections (see the module docstring for the statuses)."""
+
+    def __init__(self, types: MessageTypes, connections: Mapping[int, ConnectionInfo]) -> None:
+        self.base = types
+        self.checks: dict[int, TypeCheck] = {}
+        unknown: dict[str, str] = {}
+        for conn in connections.values():
+            if conn.typename and not types.has(conn.typename) and conn.msgdef:
+                for name, text in split_definition(conn.typename, conn.msgdef).items():
+                    if not types.has(name):
+                        unknown.setdefault(name, text)
+        self.types = types
+        if unknown:
+            try:
+                self.types = types.with_definitions(unknown)
+            except MessageError as exc:
+                self._definition_error = str(exc)
+        for cid, conn in connections.items():
+            self.checks[cid] = self._check(conn)
+        self._ok = {cid for cid, c in self.checks.items() if c.status in ('current', 'file-definition')}
+        self._names = {cid: connections[cid].typename for cid in self._ok}
+
+    def _check(self, conn: ConnectionInfo) -> TypeCheck:
+        name = conn.typename
+        if not name:
+            return TypeCheck(name, conn.md5sum, None, 'undecodable', 'no schema stored')
+        if self.base.has(name):
+            current = self.base.md5sum(name)
+            if not conn.md5sum or conn.md5sum == current:
+                return TypeCheck(name, conn.md5sum or current, current, 'current')
+            return TypeCheck(
+                name,
+                conn.md5sum,
+                current,
+                'different',
+                f'{name} in the file has md5 {conn.md5sum}, the current definition {current}: another definition',
+            )
+        try:
+            md5 = self.types.md5sum(name)
+        except (UnknownTypeError, MessageError):
+            reason = getattr(self, '_definition_error', 'no definition stored')
+            return TypeCheck(name, conn.md5sum, None, 'undecodable', f'{name}: unknown type ({reason})')
+        if conn.md5sum and md5 != conn.md5sum:
+            return TypeCheck(
+                name, conn.md5sum, None, 'undecodable', f'{name}: stored definition gives md5 {md5}, not {conn.md5sum}'
+            )
+        return TypeCheck(
+            name, conn.md5sum or md5, None, 'file-definition', f'{name}: unknown type, definition from file'
+        )
+
+    def can_decode(self, cid: int) -> bool:
+        return cid in self._ok
+
+    def decode(self, cid: int, data: bytes | memoryview) -> Any:
+        """The message, or raise MessageError (undecodable type or bytes that do not match the definition)."""
+        name = self._names.get(cid)
+        if name is None:
+            check = self.checks.get(cid)
+            raise MessageError(check.detail if check else f'unknown connection {cid}')
+        return self.types.deserialize(data, name)
