@@ -91,7 +91,9 @@ def run(args: argparse.Namespace) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
         if args.duration is not None:
-            threading.Timer(args.duration, stop.set).start()
+            timer = threading.Timer(args.duration, stop.set)
+            timer.daemon = True  # a signal must not wait for it
+            timer.start()
         LOG.info('%s running: vehicle %s, transport %s', node_name, cfg.name, args.transport)
         started = time.monotonic()
         Executor(bus).spin(stop)
