@@ -1,0 +1,179 @@
+"""The trajectory buffer the controller reads (seed §9.1 "TrajectoryManager").
+
+Holds sampled reference rows [x y z qw qx qy qz u v w p q r] at the controller period, hands out the next p of them
+(padded with the last), appends trajectories that arrive while one runs, and keeps the seed's pending-waypoint list
+(add_pose accumulates, compute_trajectory generates, clear_waypoints empties).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+
+from proc_control.trajectory.generator import generate
+from proc_control.trajectory.status import Status, TrajectoryError
+from proc_control.trajectory.waypoint import Waypoint, as_waypoint, validate_waypoint
+
+N_REF = 13
+
+
+class TrajectoryManager:
+    """``cfg``: the VehicleConfig (uses cfg.trajectory and, by default, cfg.mpc.ts)."""
+
+    def __init__(self, cfg: Any, ts: float | None = None) -> None:
+        self._cfg = cfg
+        self.ts = float(cfg.mpc.ts if ts is None else ts)
+        self._buffer: np.ndarray | None = None
+        self._index = 0
+        self._pending: list[Waypoint] = []
+
+    # ---- input -------------------------------------------------------------------------------------------------
+    def add_poses(
+        self,
+        start_position: Sequence[float],
+        start_quaternion: Sequence[float],
+        poses: Iterable[Any],
+        interpolation: int = 0,
+    ) -> tuple[int, str]:
+        """Generate from waypoints (AddPose messages or Waypoint) and append; returns (status, message).
+
+        Relative frames start from the given pose, or from the end of the running trajectory when one runs.
+        Invalid input -> SONIA's non-zero code, a message naming the waypoint, and nothing applied."""
+        try:
+            wps = [as_waypoint(p) for p in poses]
+        except (AttributeError, TypeError, ValueError) as exc:
+            return int(Status.INTERPOLATION), f'malformed waypoint: {exc}'
+        if self.running:
+            last = self._buffer[-1]  # type: ignore[index]
+            start_position, start_quaternion = last[0:3], last[3:7]
+        try:
+            traj = generate(start_position, start_quaternion, wps, interpolation, self._cfg.trajectory, self.ts)
+        except TrajectoryError as exc:
+            return int(exc.status), str(exc)
+        self._append(traj.reference())
+        return int(Status.VALID), f'{len(wps)} waypoint(s), {traj.duration:.1f} s, {len(traj.t)} samples'
+
+    def add_points(self, points: Any) -> tuple[int, str]:
+        """Append planner samples: trajectory_msgs/MultiDOFJointTrajectoryPoint (one or a list), one sample per
+        transform at the controller period; velocities[j] (if present) is taken as body twist (u v w, p q r)."""
+        if not isinstance(points, (list, tuple)):
+            points = [points]
+        rows = []
+        try:
+            for point in points:
+                velocities = list(point.velocities)
+                for j, tf in enumerate(point.transforms):
+                    tr, rq = tf.translation, tf.rotation
+                    row = [tr.x, tr.y, tr.z, rq.w, rq.x, rq.y, rq.z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+                    if j < len(velocities):
+                        lin, ang = velocities[j].linear, velocities[j].angular
+                        row[7:] = [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]
+                    rows.append(row)
+        except (AttributeError, TypeError) as exc:
+            return int(Status.INTERPOLATION), f'malformed trajectory point: {exc}'
+        if not rows:
+            return int(Status.INTERPOLATION), 'no sample in the trajectory points'
+        ref = np.array(rows, dtype=float)
+        bad = ~np.all(np.isfinite(ref), axis=1)
+        if np.any(bad):
+            return int(Status.INTERPOLATION), f'sample {int(np.argmax(bad))}: non-finite value'
+        norm = np.linalg.norm(ref[:, 3:7], axis=1)
+        if np.any(norm < 0.5):
+            return int(Status.INTERPOLATION), f'sample {int(np.argmax(norm < 0.5))}: quaternion norm {norm.min():.3g}'
+        ref[:, 3:7] /= norm[:, None]
+        z = ref[:, 2]
+        max_depth = self._cfg.trajectory.max_depth
+        if np.any(z > max_depth):
+            return int(Status.MAX_DEPTH), f'sample {int(np.argmax(z))}: depth {z.max():.3f} m beyond {max_depth:g} m'
+        if np.any(z < 0):
+            return int(Status.MAY_SURFACE), f'sample {int(np.argmin(z))}: depth {z.min():.3f} m above the surface'
+        # No hemisphere flips: each quaternion takes the sign closest to its predecessor's.
+        prev = self._buffer[-1, 3:7] if self.running else ref[0, 3:7]  # type: ignore[index]
+        for k in range(len(ref)):
+            if np.dot(ref[k, 3:7], prev) < 0:
+                ref[k, 3:7] *= -1
+            prev = ref[k, 3:7]
+        self._append(ref, skip_first=False)
+        return int(Status.VALID), f'{len(ref)} planner samples'
+
+    def add_pending(self, pose: Any) -> tuple[int, str]:
+        """Seed's add_pose: queue one waypoint for the next compute()."""
+        try:
+            wp = as_waypoint(pose)
+            validate_waypoint(wp, len(self._pending))
+        except TrajectoryError as exc:
+            return int(exc.status), str(exc)
+        except (AttributeError, TypeError, ValueError) as exc:
+            return int(Status.INTERPOLATION), f'malformed waypoint: {exc}'
+        self._pending.append(wp)
+        return int(Status.VALID), f'{len(self._pending)} waypoint(s) pending'
+
+    def compute(
+        self, start_position: Sequence[float], start_quaternion: Sequence[float], interpolation: int = 0
+    ) -> tuple[int, str]:
+        """Seed's compute_trajectory: generate from the pending waypoints, which are then dropped (as the seed does)."""
+        pending, self._pending = self._pending, []
+        return self.add_poses(start_position, start_quaternion, pending, interpolation)
+
+    def clear_waypoints(self) -> None:
+        self._pending = []
+
+    @property
+    def pending(self) -> tuple[Waypoint, ...]:
+        return tuple(self._pending)
+
+    # ---- output ------------------------------------------------------------------------------------------------
+    def horizon(self, p: int) -> np.ndarray | None:
+        """(p, 13) next samples from the current one, padded with the last; None when empty."""
+        if self._buffer is None:
+            return None
+        rows = self._buffer[self._index : self._index + p]
+        if len(rows) < p:
+            rows = np.vstack((rows, np.repeat(self._buffer[-1:], p - len(rows), axis=0)))
+        return rows.copy()
+
+    def advance(self) -> None:
+        if self._buffer is not None:
+            self._index = min(self._index + 1, len(self._buffer) - 1)
+
+    def clear(self) -> None:
+        """Drop the trajectory and the pending waypoints (clear_waypoints / reset_trajectory / new mode)."""
+        self._buffer = None
+        self._index = 0
+        self._pending = []
+
+    def reset(self) -> None:
+        self.clear()
+
+    @property
+    def is_done(self) -> bool:
+        return self._buffer is None or self._index >= len(self._buffer) - 1
+
+    @property
+    def running(self) -> bool:
+        return not self.is_done
+
+    @property
+    def remaining(self) -> int:
+        """Samples left after the current one."""
+        return 0 if self._buffer is None else len(self._buffer) - 1 - self._index
+
+    @property
+    def current(self) -> np.ndarray | None:
+        return None if self._buffer is None else self._buffer[self._index].copy()
+
+    @property
+    def last_sample(self) -> np.ndarray | None:
+        return None if self._buffer is None else self._buffer[-1].copy()
+
+    def _append(self, ref: np.ndarray, skip_first: bool = True) -> None:
+        if self.running:
+            # The new trajectory starts at the running one's last sample: drop that duplicate and the consumed rows.
+            tail = ref[1:] if skip_first else ref
+            self._buffer = np.vstack((self._buffer[self._index :], tail))  # type: ignore[index]
+        else:
+            self._buffer = np.array(ref, dtype=float)
+        self._index = 0
+        self._buffer.setflags(write=False)
