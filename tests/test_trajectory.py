@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from proc_control.config import load_vehicle
+from proc_control.model.kinematics import quat_from_euler
 from proc_control.trajectory import Status, TrajectoryError, Waypoint, generate
-from proc_control.trajectory.quaternion import quat_from_euler, quat_mul, rotation_matrix
+from proc_control.trajectory.quaternion import quat_mul_batch, rotation_matrix_batch
 
 CFG = load_vehicle('auv8')
 TS = CFG.mpc.ts
@@ -91,7 +92,7 @@ def test_position_velocity_and_attitude_are_continuous(interpolation: int) -> No
     np.testing.assert_allclose(tr.world_velocity[[0, -1]], 0.0, atol=1e-12)
     # Body velocity is Rᵀ ṗ of the sampled attitude.
     np.testing.assert_allclose(
-        np.einsum('nji,nj->ni', rotation_matrix(tr.quaternion), tr.world_velocity), tr.linear_velocity
+        np.einsum('nji,nj->ni', rotation_matrix_batch(tr.quaternion), tr.world_velocity), tr.linear_velocity
     )
     # No hemisphere flip, unit norm, and ω integrates the attitude: q_{k+1} ≈ q_k ⊗ exp(ω ts / 2).
     assert np.all(np.sum(tr.quaternion[1:] * tr.quaternion[:-1], axis=1) > 0.99)
@@ -100,7 +101,7 @@ def test_position_velocity_and_attitude_are_continuous(interpolation: int) -> No
     half = np.linalg.norm(w_mid, axis=1, keepdims=True) * TS / 2
     axis = w_mid / np.where(half > 0, 2 * half / TS, 1.0)
     step = np.hstack((np.cos(half), np.sin(half) * axis))
-    predicted = quat_mul(tr.quaternion[:-1], step)
+    predicted = quat_mul_batch(tr.quaternion[:-1], step)
     assert np.max(np.abs(predicted - tr.quaternion[1:])) < 1e-3
 
 

@@ -22,8 +22,8 @@ import yaml
 
 from proc_control.cli_support import CommandError, print_json
 from proc_control.config import ConfigError, load_vehicle
+from proc_control.model.kinematics import quat_from_euler
 from proc_control.trajectory.generator import generate
-from proc_control.trajectory.quaternion import quat_from_euler
 from proc_control.trajectory.status import TrajectoryError
 from proc_control.trajectory.waypoint import Waypoint
 

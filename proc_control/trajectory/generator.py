@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline, PchipInterpolator, make_interp_spline
 
-from proc_control.trajectory.quaternion import quat_exp, quat_mul, rotation_matrix
+from proc_control.trajectory.quaternion import quat_exp_batch, quat_mul_batch, rotation_matrix_batch
 from proc_control.trajectory.status import Status, TrajectoryError
 from proc_control.trajectory.waypoint import ResolvedPose, as_waypoint, resolve, validate_start, validate_waypoint
 
@@ -277,14 +277,14 @@ def _sample(
     phi = np.array([p.rotation_vector for p in poses])
     accel = np.array([r[1] for r in rot])
     s, sd, sdd = _timing_law(t - tau[seg], (tau[1:] - tau[:-1])[seg], accel[seg])
-    quaternion = quat_mul(q_start[seg], quat_exp(s[:, None] * phi[seg]))
+    quaternion = quat_mul_batch(q_start[seg], quat_exp_batch(s[:, None] * phi[seg]))
     after = t >= tau[-1] - 1e-9
     quaternion[after] = poses[-1].quaternion
     omega = sd[:, None] * phi[seg]
     domega = sdd[:, None] * phi[seg]
     omega[after] = domega[after] = 0.0
 
-    R = rotation_matrix(quaternion)
+    R = rotation_matrix_batch(quaternion)
     nu = np.einsum('nji,nj->ni', R, dp)
     dnu = np.einsum('nji,nj->ni', R, ddp) - np.cross(omega, nu)
     z = position[:, 2]
