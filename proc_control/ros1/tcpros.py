@@ -78,6 +78,15 @@ class _OutConnection:
         self._pub._remove(self)
         self._shut()
 
+    def alive(self) -> bool:
+        """False once the subscriber has closed its end (seen without waiting for the next write to fail)."""
+        try:
+            return self.sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) != b''
+        except BlockingIOError:
+            return True
+        except OSError:
+            return False
+
     def _shut(self) -> None:
         with contextlib.suppress(OSError):
             self.sock.shutdown(socket.SHUT_RDWR)
@@ -119,8 +128,15 @@ class Publication:
 
     @property
     def connections(self) -> list[_OutConnection]:
+        """Live connections (closed ones are noticed and dropped here, not only when a write fails)."""
         with self._lock:
-            return list(self._conns)
+            conns = list(self._conns)
+        dead = [c for c in conns if not c.alive()]
+        for conn in dead:
+            log.info('subscriber %s left %s', conn.peer, self.topic)
+            self._remove(conn)
+            conn.close()
+        return [c for c in conns if c not in dead]
 
     def publish(self, payload: bytes) -> None:
         """Send one serialised message to every connected subscriber (queued; never blocks)."""
