@@ -89,19 +89,6 @@ def T_q_rows(q: np.ndarray) -> np.ndarray:
     )
 
 
-def rotation_rows(q: np.ndarray) -> np.ndarray:
-    """R(q) (n, 3, 3) for rows of unit quaternions (seed §4.5.2, Fossen 2011 eq. 2.72)."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1),
-        ],
-        axis=1,
-    )
-
-
 def attitude_weights(w_q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
     """Attitude cost matrices (n, 3, 3) for SONIA's quaternion weights w_q (4,) at the reference attitudes q_ref (n, 4).
 

@@ -20,8 +20,9 @@ Each `step(x, reference)`:
    disturbance it is zero, as MATLAB's default target.
 4. **Constraints**: thrust bounds [tmin, tmax] (hard), |u, v, w| ≤ max_linear_velocity and |p, q, r| ≤
    max_angular_velocity (soft, one slack per axis shared over the horizon, so the QP is always feasible).
-5. **Solve** one sparse QP with OSQP, set up once; each step updates q, l, u and the values of P and A in place
-   (same sparsity), warm-started from the previous solution.
+5. **Solve** one QP with OSQP, condensed over the predicted states (`qp`: 8·m + 6 variables, a sparse matrix
+   with a pattern fixed at set-up), set up once; each step updates q, l, u and the values of P and A in place,
+   warm-started from the previous solution (OSQP keeps it).
 
 Failure handling: if the data are not finite or OSQP does not return a usable solution (infeasible, iteration or
 time limit, non-finite), the previous plan shifted by one stage is applied; after `cfg.mpc.max_failures`
@@ -83,8 +84,8 @@ _OSQP_STATUS = {
     osqp.SolverStatus.OSQP_DUAL_INFEASIBLE_INACCURATE: MpcStatus.INFEASIBLE,
 }
 
-# Tuned for this problem's size (≈130 variables, ≈250 rows): accuracy well below a millimetre / a tenth of a newton
-# at the optimum, with few iterations thanks to the warm start.
+# Measured on simulation1 (benchmarks/bench_mpc.py): eps 1e-4 keeps the command within a few 0.01 N of the
+# optimum; the warm start brings the median to ~10–30 iterations; max_iter bounds the cold first steps.
 DEFAULT_SOLVER_SETTINGS: Mapping[str, Any] = {
     'verbose': False,
     'warm_starting': True,
@@ -149,7 +150,7 @@ class MpcController:
         model: VehicleModel,
         gains: Any = None,
         disturbance_gain: float = 0.3,
-        slack_weights: tuple[float, float] = (1e3, 1e5),
+        slack_weights: tuple[float, float] = (1e4, 1e6),
         solver_settings: Mapping[str, Any] | None = None,
     ) -> None:
         mpc = cfg.mpc
@@ -178,21 +179,12 @@ class MpcController:
         self._p_pattern = lay.p_pattern()
         self._A = lay.a_fixed()
         self._P = np.zeros((lay.n, lay.n))
-        self._l = np.zeros(lay.n_rows)
-        self._u = np.zeros(lay.n_rows)
-        for j in range(self.m):
-            rows = slice(lay.r_thrust + n_u * j, lay.r_thrust + n_u * (j + 1))
-            self._l[rows], self._u[rows] = self.tmin, self.tmax
-        self._l[lay.r_slack : lay.r_slack + NS] = 0.0
-        self._u[lay.r_slack : lay.r_slack + NS] = np.inf
-        for k in range(1, self.p + 1):
-            upper, lower = lay.vel_rows(k)
-            self._l[upper], self._u[lower] = -np.inf, np.inf
-        self._vel_upper = np.concatenate(
-            [np.arange(lay.vel_rows(k)[0].start, lay.vel_rows(k)[0].stop) for k in range(1, self.p + 1)]
-        )
-        self._vel_lower = self._vel_upper + NS
-        self._dyn_rows = np.arange(0, NX * self.p)
+        self._l = np.full(lay.n_rows, -np.inf)
+        self._u = np.full(lay.n_rows, np.inf)
+        self._l[lay.U], self._u[lay.U] = self.tmin, self.tmax
+        self._l[lay.r_slack : lay.r_vel] = 0.0
+        self._G: np.ndarray | None = None
+        self._xi: np.ndarray | None = None
 
         self._weights = _weights(mpc.gains['default'] if gains is None else gains, n_u)
         self._gains = mpc.gains['default'] if gains is None else gains
@@ -270,7 +262,7 @@ class MpcController:
         if z is None:
             return self._fallback(status, t0, iterations)
         lay = self.layout
-        moves = np.clip(z[lay.u0 : lay.s0].reshape(self.m, self.n_u), self.tmin, self.tmax)
+        moves = np.clip(z[lay.U].reshape(self.m, self.n_u), self.tmin, self.tmax)
         self._plan = moves[lay.block_of]
         self._failures = 0
         thrust = self._plan[0].copy()
@@ -319,57 +311,50 @@ class MpcController:
         Br = self._reduce_rows(B13, tq)
         cr = self._reduce_rows(f0[:, None], tq)[:, 0] - Br @ u_prev
         Ad, Bd, cd = zoh(Ar, Br, cr, self.ts)
-        if not (np.all(np.isfinite(Ad)) and np.all(np.isfinite(Bd)) and np.all(np.isfinite(cd))):
+        G, xi = lay.predictions(Ad, Bd, cd)
+        if not (np.all(np.isfinite(G)) and np.all(np.isfinite(xi))):
             return MpcStatus.NON_FINITE, 0, None
+        self._G, self._xi = G, xi
 
-        # dynamics blocks and bounds
-        A = self._A
-        for k in range(p):
-            rows = lay.dyn_rows(k)
-            if k > 0:
-                A[rows, lay.x(k)] = -Ad
-            A[rows, lay.u(int(lay.block_of[k]))] = -Bd
-        self._l[self._dyn_rows] = np.tile(cd, p)
-        self._u[self._dyn_rows] = self._l[self._dyn_rows]
-        nu0 = np.tile(x0[7:], p)
-        self._u[self._vel_upper] = np.tile(self.v_max, p) - nu0
-        self._l[self._vel_lower] = -np.tile(self.v_max, p) - nu0
-
-        # cost
+        # stage targets in error coordinates and their weights
+        target = np.empty((p, NX))
+        target[:, :3] = ref[:, :3] - x0[:3]
+        target[:, 3:6] = rotvec(canonical(conj_mul(q0, ref[:, 3:7])))  # shortest rotation q0 -> q_ref
+        target[:, 6:] = ref[:, 7:] - x0[7:]
+        Q = np.zeros((p, NX, NX))
+        Q[:, [0, 1, 2], [0, 1, 2]] = w.pos
+        Q[:, 3:6, 3:6] = attitude_weights(w.quat, ref[:, 3:7])
+        Q[:, [6, 7, 8, 9, 10, 11], [6, 7, 8, 9, 10, 11]] = w.vel
+        GtQ = np.transpose(G, (0, 2, 1)) @ Q  # (p, n_U, 12)
         P, qv = self._P, np.zeros(lay.n)
-        q_rel = canonical(conj_mul(q0, ref[:, 3:7]))
-        phi_ref = rotvec(q_rel)
-        Q_att = attitude_weights(w.quat, ref[:, 3:7])
-        for k in range(1, p + 1):
-            c = lay.x(k).start
-            r = ref[k - 1]
-            P[c : c + 3, c : c + 3] = 2.0 * np.diag(w.pos)
-            qv[c : c + 3] = -2.0 * w.pos * (r[:3] - x0[:3])
-            P[c + 3 : c + 6, c + 3 : c + 6] = 2.0 * Q_att[k - 1]
-            qv[c + 3 : c + 6] = -2.0 * Q_att[k - 1] @ phi_ref[k - 1]
-            P[c + 6 : c + 12, c + 6 : c + 12] = 2.0 * np.diag(w.vel)
-            qv[c + 6 : c + 12] = -2.0 * w.vel * (r[7:] - x0[7:])
+        P[lay.U, lay.U] = 2.0 * np.einsum('kij,kjl->il', GtQ, G)
+        qv[lay.U] = 2.0 * np.einsum('kij,kj->i', GtQ, xi - target)
+        # mv: Σ_i mv²·(u_b(i) − u_ss)²; mvr: mvr²·((u_0 − u_prev)² + Σ_j (u_j − u_{j−1})²)
         u_ss = self._steady_thrust(ref[-1])
-        P[lay.u0 : lay.s0, lay.u0 : lay.s0] = 0.0
         for j in range(self.m):
             uj = lay.u(j)
-            diag = 2.0 * lay.counts[j] * w.mv + 2.0 * w.mvr * (2.0 if j < self.m - 1 else 1.0)
-            P[uj, uj] = np.diag(diag)
-            qv[uj] = -2.0 * lay.counts[j] * w.mv * u_ss
+            P[uj, uj] += np.diag(2.0 * lay.counts[j] * w.mv + 2.0 * w.mvr * (2.0 if j < self.m - 1 else 1.0))
+            qv[uj] -= 2.0 * lay.counts[j] * w.mv * u_ss
             if j > 0:
                 prev = lay.u(j - 1)
-                P[prev, uj] = P[uj, prev] = -2.0 * np.diag(w.mvr)
+                P[prev, uj] -= np.diag(2.0 * w.mvr)
+                P[uj, prev] -= np.diag(2.0 * w.mvr)
         qv[lay.u(0)] -= 2.0 * w.mvr * u_prev
         P[lay.s, lay.s] = 2.0 * self.slack_quadratic * np.eye(NS)
         qv[lay.s] = self.slack_linear
 
+        # soft velocity limits: ν0 + G_ν·U + ξ_ν ∓ s within ±v_max
+        A = self._A
+        G_nu = G[:, 6:, :].reshape(p * NS, lay.n_U)
+        A[lay.vel_upper, lay.U] = G_nu
+        A[lay.vel_lower, lay.U] = G_nu
+        free = (x0[7:] + xi[:, 6:]).ravel()
+        v_max = np.tile(self.v_max, p)
+        self._u[lay.vel_upper] = v_max - free
+        self._l[lay.vel_lower] = -v_max - free
+
         Px, Ax = self._p_pattern.values(P), self._a_pattern.values(A)
-        if not (
-            np.all(np.isfinite(Px))
-            and np.all(np.isfinite(Ax))
-            and np.all(np.isfinite(qv))
-            and np.all(np.isfinite(self._l[self._dyn_rows]))
-        ):
+        if not (np.all(np.isfinite(Px)) and np.all(np.isfinite(Ax)) and np.all(np.isfinite(qv))):
             return MpcStatus.NON_FINITE, 0, None
         self._solver.update(q=qv, l=self._l, u=self._u, Px=Px, Ax=Ax)
         res = self._solver.solve(raise_error=False)
@@ -392,7 +377,7 @@ class MpcController:
         return out
 
     def _predicted(self, x0: np.ndarray, z: np.ndarray) -> np.ndarray:
-        dx = z[: self.layout.n_x_vars].reshape(self.p, NX)
+        dx = self._G @ z[self.layout.U] + self._xi
         out = np.empty((self.p, N_STATES))
         out[:, :3] = x0[:3] + dx[:, :3]
         out[:, 3:7] = canonical(mul_exp(x0[3:7], dx[:, 3:6]))
