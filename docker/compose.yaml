@@ -1,0 +1,82 @@
+# sonia-control beside SONIA's containers, declared as sonia-deploy's docker-compose.auv8.yml declares theirs.
+# On the sub (SONIA's ros-master already runs there):
+#   ADRESS_IP=$(hostname -I | cut -d' ' -f1) AUV=AUV8 docker compose -f docker/compose.yaml --profile sub up -d
+# On a laptop, with a ros-master:   ADRESS_IP=127.0.0.1 AUV=LOCAL docker compose -f docker/compose.yaml --profile local up
+# Closed loop against the simulator: ADRESS_IP=127.0.0.1 AUV=LOCAL docker compose -f docker/compose.yaml --profile simulation up
+name: sonia-control
+
+x-sonia-env: &sonia-env
+  ROS_MASTER_URI: http://${ADRESS_IP:-127.0.0.1}:11311
+  ROS_IP: ${ADRESS_IP:-127.0.0.1}
+  AUV: ${AUV:-LOCAL}
+  LOCAL_AUV: ${LOCAL_AUV:-AUV8}
+
+x-sonia-image: &sonia-image
+  image: sonia-control:latest
+  build:
+    context: ..
+    dockerfile: docker/Dockerfile
+
+services:
+  proc_control:
+    <<: *sonia-image
+    container_name: proc_control
+    network_mode: host
+    environment: *sonia-env
+    restart: unless-stopped
+    profiles: ["sub", "local"]
+
+  provider_imu:
+    <<: *sonia-image
+    container_name: provider_imu
+    network_mode: host
+    environment: *sonia-env
+    privileged: true
+    devices:
+      - /dev/IMU:/dev/IMU
+    entrypoint: ["python", "-m", "drivers", "stream", "vn100", "--port", "/dev/IMU", "--baud", "115200"]
+    restart: unless-stopped
+    profiles: ["sub"]
+
+  provider_depth:
+    <<: *sonia-image
+    container_name: provider_depth
+    network_mode: host
+    environment: *sonia-env
+    privileged: true
+    devices:
+      - /dev/DEPTH:/dev/DEPTH
+    entrypoint: ["python", "-m", "drivers", "stream", "depth", "--port", "/dev/DEPTH", "--baud", "115200"]
+    restart: unless-stopped
+    profiles: ["sub"]
+
+  provider_thruster:
+    <<: *sonia-image
+    container_name: provider_thruster
+    network_mode: host
+    environment: *sonia-env
+    privileged: true
+    devices:
+      - /dev/RS485:/dev/RS485
+    entrypoint: ["python", "-m", "drivers", "stream", "rs485", "--port", "/dev/RS485", "--baud", "115200"]
+    restart: unless-stopped
+    profiles: ["sub"]
+
+  ros-master:
+    image: ros:noetic-ros-core
+    container_name: ros-master
+    network_mode: host
+    command: ["roscore"]
+    restart: unless-stopped
+    profiles: ["local", "simulation"]
+
+  proc_control_sim:
+    <<: *sonia-image
+    container_name: proc_control_sim
+    network_mode: host
+    environment:
+      <<: *sonia-env
+      SIM_SCENARIO: ${SIM_SCENARIO:-simulation1}
+    depends_on:
+      - ros-master
+    profiles: ["simulation"]
