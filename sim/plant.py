@@ -1,0 +1,105 @@
+"""The simulation plant: the quaternion Fossen model with bounded buoyancy, τ_E disturbances and a current.
+
+    M·ν̇_r + C(ν_r)·ν_r + D(ν_r)·ν_r + g_b(q, z) = T·u + τ_E(t)      (seed §4.7, §4.15)
+
+integrated with `proc_control.model.rk4_step`. Never used by the controller: the controller's model keeps the
+volume constant and knows nothing of τ_E or the current.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from proc_control.model import VehicleModel, rk4_step
+from proc_control.model.buoyancy import submerged_volume
+from sim.disturbances import Disturbances
+
+
+class PlantError(ValueError):
+    """A bad thrust vector, time step or initial state given to the plant."""
+
+
+class Plant:
+    """Keeps the true state x (13, NED, quaternion scalar first) and time t (s); `step(u, dt)` advances both.
+
+    `physics` (proc_control.config.Physics) gives the hull's ρ, g, ∇ and height H for the bounded buoyancy
+    ρ·g·∇(z) (seed §4.11); with `bounded_buoyancy=False` the buoyancy is the model's constant B. τ_E(t) is held
+    over each step at its mid-point value; `current_ned` (m/s) is a constant current.
+    """
+
+    def __init__(
+        self,
+        model: VehicleModel,
+        physics: Any,
+        x0: Sequence[float] | np.ndarray,
+        disturbances: Disturbances | None = None,
+        current_ned: Sequence[float] | np.ndarray | None = None,
+        bounded_buoyancy: bool = True,
+        t0: float = 0.0,
+    ) -> None:
+        x = np.array(x0, dtype=float)
+        if x.shape != (13,) or not np.all(np.isfinite(x)):
+            raise PlantError(f'x0: expected 13 finite values, got {np.shape(x0)}')
+        n = float(np.linalg.norm(x[3:7]))
+        if n < 1e-9:
+            raise PlantError('x0: zero quaternion')
+        x[3:7] /= n
+        self.model = model
+        self.disturbances = disturbances
+        self.current_ned = None
+        if current_ned is not None:
+            c = np.array(current_ned, dtype=float)
+            if c.shape != (3,) or not np.all(np.isfinite(c)):
+                raise PlantError(f'current_ned: expected 3 finite values (m/s), got {np.shape(current_ned)}')
+            self.current_ned = c if np.any(c) else None
+        self._buoyancy: Any = None
+        if bounded_buoyancy:
+            rho_g, volume, height = (
+                float(physics.rho) * float(physics.g),
+                float(physics.volume),
+                float(physics.sub_height),
+            )
+
+            def buoyancy(z: float) -> float:
+                return rho_g * submerged_volume(z, volume, height)
+
+            self._buoyancy = buoyancy
+        self._x = x
+        self._t = float(t0)
+        self.last_disturbance = np.zeros(6)  # τ_E applied over the last step (N, N·m)
+
+    @property
+    def state(self) -> np.ndarray:
+        """A copy of the true state."""
+        return self._x.copy()
+
+    @property
+    def t(self) -> float:
+        return self._t
+
+    def buoyancy(self, z: float | None = None) -> float:
+        """Buoyant force (N) at depth z (default: the current depth)."""
+        if self._buoyancy is None:
+            return self.model.B
+        return self._buoyancy(self._x[2] if z is None else z)
+
+    def step(self, u: Sequence[float] | np.ndarray, dt: float) -> np.ndarray:
+        """Advance by dt (s) with thrusts u (N, held); returns a copy of the new state."""
+        ua = np.asarray(u, dtype=float)
+        if ua.shape != (self.model.n_thrusters,) or not np.all(np.isfinite(ua)):
+            raise PlantError(f'u: expected {self.model.n_thrusters} finite thrusts (N), got {np.asarray(u).tolist()}')
+        if not (math.isfinite(dt) and dt > 0):
+            raise PlantError(f'dt: expected a positive time step (s), got {dt}')
+        tau = None
+        if self.disturbances is not None:
+            tau = self.disturbances.tau(self._t + 0.5 * dt)
+            self.last_disturbance = tau
+        self._x = rk4_step(
+            self.model, self._x, ua, dt, tau_ext=tau, buoyancy=self._buoyancy, current_ned=self.current_ned
+        )
+        self._t += dt
+        return self._x.copy()
