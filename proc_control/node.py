@@ -33,7 +33,7 @@ from proc_control.config import Gains, VehicleConfig
 from proc_control.estimation import StateEstimator
 from proc_control.messages import Bus, TopicMap, header, quat_from_ros, quat_to_ros
 from proc_control.model import VehicleModel, f
-from proc_control.mpc import MpcController
+from proc_control.mpc import MpcController, MpcStatus
 from proc_control.trajectory import TargetReachedDetector, TrajectoryManager
 
 LOG = logging.getLogger('proc_control.node')
@@ -42,7 +42,8 @@ INFO_RATE = 1.0  # Hz: controller_info, current_target, sensor_on, status
 
 
 class NodeStatus(enum.IntEnum):
-    """MpcInfo.mpc_status values set by the node itself (the MPC's own codes are in proc_control.mpc)."""
+    """MpcInfo.mpc_status values set by the node itself; the MPC's own codes (proc_control.mpc.MpcStatus) are
+    1, 2 when solved and negative on failure, so the two ranges never meet."""
 
     IDLE = 10
     KILLED = 11
@@ -449,7 +450,12 @@ class ControlNode:
         def age(last: float | None) -> float | None:
             return None if last is None else round(now - last, 3)
 
-        stale = self.status in (NodeStatus.IMU_TIMEOUT, NodeStatus.DVL_LOST, NodeStatus.CONTROLLER_ERROR)
+        stale = self.status in (
+            NodeStatus.IMU_TIMEOUT,
+            NodeStatus.DVL_LOST,
+            NodeStatus.CONTROLLER_ERROR,
+            MpcStatus.ZERO_THRUST,
+        )
         return {
             'node': self.options.node_name,
             'vehicle': self.cfg.name,
