@@ -1,0 +1,258 @@
+"""Throughput and latency of sensor_msgs/Imu over TCPROS: ours -> rospy, rospy -> ours, rospy -> rospy (baseline).
+
+One run starts its own rosmaster on 127.0.0.1 (real Debian ROS 1; peers under /usr/bin/python3) and stops everything
+it started. Throughput: N messages published back to back, rate measured at the receiver from first to last
+message (median over REPEATS runs). Latency: receive time minus header.stamp (set just before publish, same host
+clock) at a steady RATE; p50 and p99. Publisher and subscriber sides are compared against rospy's own:
+ours -> rospy vs rospy -> rospy measures our publisher, rospy -> ours vs rospy -> rospy our subscriber.
+
+    .venv/bin/python benchmarks/bench_ros1.py [--count 20000] [--repeats 3] [--rate 500] [--latency-count 1500]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from proc_control.messages import default_types
+from proc_control.ros1 import Ros1Node
+
+ROS_PYTHON = '/usr/bin/python3'
+TOPIC_A = '/bench/imu_a'
+TOPIC_B = '/bench/imu_b'
+
+PUB = """
+import sys, time, rospy
+from sensor_msgs.msg import Imu
+topic, count, rate, subs = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
+rospy.init_node('bench_pub', anonymous=True, disable_signals=True)
+pub = rospy.Publisher(topic, Imu, queue_size=max(count, 1))
+while pub.get_num_connections() < subs:
+    time.sleep(0.01)
+time.sleep(0.5)
+msg = Imu()
+msg.orientation.w = 1.0
+period = 1.0 / rate if rate > 0 else 0.0
+t_next = time.time()
+for i in range(count):
+    if period:
+        t_next += period
+        delay = t_next - time.time()
+        if delay > 0:
+            time.sleep(delay)
+    msg.linear_acceleration.x = float(i)
+    msg.header.stamp = rospy.Time.from_sec(time.time())
+    pub.publish(msg)
+print('DONE', flush=True)
+while not rospy.is_shutdown():
+    time.sleep(0.1)
+"""
+
+SUB = """
+import sys, json, time, rospy
+from sensor_msgs.msg import Imu
+topic, count = sys.argv[1], int(sys.argv[2])
+rospy.init_node('bench_sub', anonymous=True, disable_signals=True)
+times, lat = [], []
+def cb(msg):
+    now = time.time()
+    times.append(now)
+    lat.append(now - msg.header.stamp.to_sec())
+rospy.Subscriber(topic, Imu, cb, queue_size=max(count, 1), tcp_nodelay=True)
+print('READY', flush=True)
+last = None
+while len(times) < count:
+    time.sleep(0.02)
+    if times and last == len(times) and time.time() - times[-1] > 3.0:
+        break
+    last = len(times)
+print('RESULT', json.dumps({'n': len(times), 'elapsed': times[-1] - times[0] if len(times) > 1 else 0.0,
+                           'lat': lat}), flush=True)
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+class Rig:
+    """rosmaster + rospy peers on 127.0.0.1; everything started here is stopped by close()."""
+
+    def __init__(self, tmp: Path) -> None:
+        port = _free_port()
+        self.env = {
+            **os.environ,
+            'ROS_MASTER_URI': f'http://127.0.0.1:{port}/',
+            'ROS_IP': '127.0.0.1',
+            'ROS_HOME': str(tmp / 'home'),
+            'ROS_LOG_DIR': str(tmp / 'log'),
+            'PYTHONUNBUFFERED': '1',
+        }
+        self.env.pop('ROS_HOSTNAME', None)
+        self.procs: list[subprocess.Popen[str]] = []
+        self.master = subprocess.Popen(
+            ['rosmaster', '--core', '-p', str(port)], env=self.env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            with socket.socket() as s:
+                if s.connect_ex(('127.0.0.1', port)) == 0:
+                    return
+            time.sleep(0.05)
+        raise RuntimeError('rosmaster did not start')
+
+    def peer(self, code: str, *args: str) -> subprocess.Popen[str]:
+        proc = subprocess.Popen(
+            [ROS_PYTHON, '-c', code, *args], env=self.env, text=True, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL
+        )
+        self.procs.append(proc)
+        return proc
+
+    @staticmethod
+    def expect(proc: subprocess.Popen[str], prefix: str) -> str:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if line.startswith(prefix):
+                return line[len(prefix) :].strip()
+        raise RuntimeError(f'peer exited without {prefix!r}')
+
+    def stop(self, proc: subprocess.Popen[str]) -> None:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+    def close(self) -> None:
+        for proc in self.procs:
+            self.stop(proc)
+        self.stop(self.master)  # type: ignore[arg-type]
+
+
+def rospy_to_rospy(rig: Rig, count: int, rate: float) -> dict[str, Any]:
+    sub = rig.peer(SUB, TOPIC_B, str(count))
+    rig.expect(sub, 'READY')
+    pub = rig.peer(PUB, TOPIC_B, str(count), str(rate), '1')
+    result = json.loads(rig.expect(sub, 'RESULT'))
+    rig.stop(pub)
+    rig.stop(sub)
+    return result
+
+
+def ours_to_rospy(rig: Rig, count: int, rate: float) -> dict[str, Any]:
+    types = default_types()
+    with Ros1Node('bench_ours_pub', types, env=rig.env) as node:
+        pub = node.advertise(TOPIC_A, 'sensor_msgs/Imu', queue_size=max(count, 1))
+        sub = rig.peer(SUB, TOPIC_A, str(count))
+        rig.expect(sub, 'READY')
+        while pub.subscriber_count < 1:
+            time.sleep(0.01)
+        time.sleep(0.5)
+        msg = types.new('sensor_msgs/Imu')
+        msg.orientation.w = 1.0
+        period = 1.0 / rate if rate > 0 else 0.0
+        t_next = time.time()
+        for i in range(count):
+            if period:
+                t_next += period
+                delay = t_next - time.time()
+                if delay > 0:
+                    time.sleep(delay)
+            msg.linear_acceleration.x = float(i)
+            now = time.time()
+            msg.header.stamp.sec = int(now)
+            msg.header.stamp.nanosec = int((now - int(now)) * 1e9)
+            pub.publish(msg)
+        result = json.loads(rig.expect(sub, 'RESULT'))
+        rig.stop(sub)
+    return result
+
+
+def rospy_to_ours(rig: Rig, count: int, rate: float) -> dict[str, Any]:
+    times: list[float] = []
+    lat: list[float] = []
+    done = threading.Event()
+
+    def cb(msg: Any) -> None:
+        now = time.time()
+        times.append(now)
+        lat.append(now - (msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9))
+        if len(times) >= count:
+            done.set()
+
+    with Ros1Node('bench_ours_sub', default_types(), env=rig.env) as node:
+        node.subscribe(TOPIC_A, 'sensor_msgs/Imu', cb, queue_size=max(count, 1))
+        pub = rig.peer(PUB, TOPIC_A, str(count), str(rate), '1')
+        rig.expect(pub, 'DONE')
+        last = -1
+        while not done.wait(1.0) and last != len(times):  # stop early only if nothing arrives for a second
+            last = len(times)
+        rig.stop(pub)
+    return {'n': len(times), 'elapsed': times[-1] - times[0] if len(times) > 1 else 0.0, 'lat': lat}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--count', type=int, default=20000, help='messages per throughput run')
+    parser.add_argument('--repeats', type=int, default=3, help='throughput runs per direction (median reported)')
+    parser.add_argument('--rate', type=float, default=500.0, help='Hz for the latency runs')
+    parser.add_argument('--latency-count', type=int, default=1500, help='messages per latency run')
+    args = parser.parse_args()
+    cases = {'ours -> rospy': ours_to_rospy, 'rospy -> ours': rospy_to_ours, 'rospy -> rospy': rospy_to_rospy}
+    thr: dict[str, list[float]] = {k: [] for k in cases}
+    loss: dict[str, int] = {k: 0 for k in cases}
+    lat: dict[str, np.ndarray] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        rig = Rig(Path(tmp))
+        try:
+            for _ in range(args.repeats):
+                for name, case in cases.items():  # interleaved so load changes hit every case alike
+                    r = case(rig, args.count, 0.0)
+                    thr[name].append((r['n'] - 1) / r['elapsed'] if r['elapsed'] else 0.0)
+                    loss[name] += args.count - r['n']
+            for name, case in cases.items():
+                r = case(rig, args.latency_count, args.rate)
+                lat[name] = np.array(r['lat'][50:]) * 1e3  # skip the warm-up
+        finally:
+            rig.close()
+    print(
+        f'sensor_msgs/Imu over TCPROS, 127.0.0.1; throughput: {args.count} msgs x {args.repeats} runs back to back; '
+        f'latency: {args.latency_count} msgs at {args.rate:g} Hz'
+    )
+    print(f'{"direction":<16}{"thr median msg/s":>18}{"runs":>30}{"lost":>7}{"lat p50 ms":>12}{"lat p99 ms":>12}')
+    for name in cases:
+        runs = ', '.join(f'{v:,.0f}' for v in thr[name])
+        print(
+            f'{name:<16}{statistics.median(thr[name]):>18,.0f}{runs:>30}{loss[name]:>7}'
+            f'{np.percentile(lat[name], 50):>12.3f}{np.percentile(lat[name], 99):>12.3f}'
+        )
+    base = statistics.median(thr['rospy -> rospy'])
+    print(f'ratio ours->rospy / rospy->rospy (our publisher):  {statistics.median(thr["ours -> rospy"]) / base:.2f}')
+    print(f'ratio rospy->ours / rospy->rospy (our subscriber): {statistics.median(thr["rospy -> ours"]) / base:.2f}')
+    print(
+        f'latency p50 ratio ours->rospy / rospy->rospy: '
+        f'{np.percentile(lat["ours -> rospy"], 50) / np.percentile(lat["rospy -> rospy"], 50):.2f}; '
+        f'rospy->ours / rospy->rospy: '
+        f'{np.percentile(lat["rospy -> ours"], 50) / np.percentile(lat["rospy -> rospy"], 50):.2f}'
+    )
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
