@@ -150,7 +150,7 @@ class MpcController:
         model: VehicleModel,
         gains: Any = None,
         disturbance_gain: float = 0.3,
-        slack_weights: tuple[float, float] = (1e4, 1e6),
+        slack_weights: tuple[float, float] = (1e5, 1e7),
         solver_settings: Mapping[str, Any] | None = None,
     ) -> None:
         mpc = cfg.mpc
@@ -216,6 +216,11 @@ class MpcController:
     def disturbance(self) -> np.ndarray:
         """Current estimate of the constant body-frame disturbance (6,) in N and N·m (a copy)."""
         return self._d.copy()
+
+    @property
+    def plan(self) -> np.ndarray | None:
+        """The current plan (p, n): the thrust of each stage of the last solved QP, shifted once per failed step."""
+        return None if self._plan is None else self._plan.copy()
 
     def set_gains(self, gains: Any) -> None:
         """Replace the weights (a Gains with ov (13), mv (n), mvr (n) in SONIA's format). Never rebuilds OSQP:
