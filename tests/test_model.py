@@ -11,6 +11,8 @@ from scipy.integrate import solve_ivp
 
 from proc_control.config import load_vehicle
 from proc_control.model import (
+    C_A,
+    C_RB,
     C,
     D,
     ModelError,
@@ -319,3 +321,29 @@ def test_jacobians_with_constant_buoyancy(model):
     A_fd = central_differences(lambda xx: f(model, xx, u, buoyancy=300.0), x)
     assert max_relative_error(A, A_fd) <= 1e-5
     assert not np.allclose(A, jacobians(model, x, u)[0])
+
+
+def test_coriolis_matrices_match_the_seed_expansion(model):
+    """C_RB and C_A entry by entry as written out in seed §4.9 (SNAME added-mass derivatives, negative)."""
+    u, v, w, p, q, r = nu = np.array([0.3, -0.2, 0.1, 0.05, -0.07, 0.02])
+    m, (x, y, z), Ib = model.m, model.rg, model.I_b
+    i1, i2, i3 = Ib[0] @ nu[3:], Ib[1] @ nu[3:], Ib[2] @ nu[3:]
+    seed_rb = [
+        [0, 0, 0, m * (y * q + z * r), m * (w - x * q), -m * (v + x * r)],
+        [0, 0, 0, -m * (w + y * p), m * (x * p + z * r), m * (u - y * r)],
+        [0, 0, 0, m * (v - z * p), -m * (u + z * q), m * (x * p + y * q)],
+        [-m * (y * q + z * r), m * (w + y * p), -m * (v - z * p), 0, i3, -i2],
+        [-m * (w - x * q), -m * (x * p + z * r), m * (u + z * q), -i3, 0, i1],
+        [m * (v + x * r), -m * (u - y * r), -m * (x * p + y * q), i2, -i1, 0],
+    ]
+    np.testing.assert_allclose(C_RB(model, nu), seed_rb, atol=1e-14)
+    Xu, Yv, Zw, Kp, Mq, Nr = -model.added  # SNAME signs
+    seed_a = [
+        [0, 0, 0, 0, -Zw * w, Yv * v],
+        [0, 0, 0, Zw * w, 0, -Xu * u],
+        [0, 0, 0, -Yv * v, Xu * u, 0],
+        [0, -Zw * w, Yv * v, 0, -Nr * r, Mq * q],
+        [Zw * w, 0, -Xu * u, Nr * r, 0, -Kp * p],
+        [-Yv * v, Xu * u, 0, -Mq * q, Kp * p, 0],
+    ]
+    np.testing.assert_allclose(C_A(model, nu), seed_a, atol=1e-14)

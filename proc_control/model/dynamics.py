@@ -32,20 +32,19 @@ N_STATES = 13
 
 
 def C_RB(model: VehicleModel, nu: np.ndarray) -> np.ndarray:
-    """Rigid-body Coriolis-centripetal matrix, skew-symmetric (Fossen 2011 eq. 3.60, seed §4.9):
-    [[0, −m·S(ν1) − m·S(S(ν2)·rg)], [−m·S(ν1) − m·S(S(ν2)·rg), m·S(S(ν1)·rg) − S(I·ν2)]].
+    """Rigid-body Coriolis-centripetal matrix as the seed expands it (§4.9), skew-symmetric:
+    [[0, −m·S(ν1) − m·S(ν2)·S(rg)], [−m·S(ν1) + m·S(rg)·S(ν2), −S(I_b·ν2)]].
 
-    The seed's expanded matrix omits the term m·S(S(ν1)·rg) of the lower-right block (it is the 1994 textbook
-    form); with it, C_RB(ν)·ν equals the Newton–Euler inertial forces exactly.
+    C_RB(ν)·ν equals the Newton–Euler inertial forces m·(ω × ν1 + ω × (ω × rg)), ω × (I_b·ω) + m·rg × (ω × ν1)
+    (Fossen 2011 eq. 3.49–3.50), which is what `nu_dot` evaluates.
     """
     nu = np.asarray(nu, dtype=float)
     v1, v2 = nu[:3], nu[3:]
-    m, rg = model.m, model.rg
-    c12 = -m * skew(v1) - m * skew(np.cross(v2, rg))
+    m, S_rg, S_v2 = model.m, skew(model.rg), skew(v2)
     out = np.zeros((6, 6))
-    out[:3, 3:] = c12
-    out[3:, :3] = c12
-    out[3:, 3:] = m * skew(np.cross(v1, rg)) - skew(model.I_b @ v2)
+    out[:3, 3:] = -m * skew(v1) - m * S_v2 @ S_rg
+    out[3:, :3] = -m * skew(v1) + m * S_rg @ S_v2
+    out[3:, 3:] = -skew(model.I_b @ v2)
     return out
 
 
