@@ -186,3 +186,19 @@ def test_planner_quaternions_do_not_flip_hemisphere() -> None:
     mgr.add_points([point])
     h = mgr.horizon(2)
     assert np.dot(h[0, 3:7], h[1, 3:7]) > 0.99
+
+
+def test_multi_addpose_message_from_the_wire() -> None:
+    multi = TYPES.new(
+        'sonia_common/MultiAddPose',
+        interpolation_method=1,
+        pose=[_addpose(1.0, 0.0, 1.0), _addpose(1.0, 1.0, 1.5, 90.0), _addpose(0.0, 0.0, 0.0, 350.0, frame=1)],
+    )
+    multi = TYPES.deserialize(TYPES.serialize(multi), 'sonia_common/MultiAddPose')
+    mgr = TrajectoryManager(CFG)
+    status, message = mgr.add_multi(P0, Q0, multi)
+    assert status == 0, message
+    expected = generate(P0, Q0, list(multi.pose), 1, CFG.trajectory, TS).reference()
+    np.testing.assert_allclose(mgr.horizon(len(expected)), expected)
+    multi.interpolation_method = 4
+    assert mgr.add_multi(P0, Q0, multi)[0] == int(Status.INTERPOLATION)

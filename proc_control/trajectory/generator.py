@@ -46,6 +46,8 @@ class Trajectory:
     world_velocity: np.ndarray  # (n, 3) NED ṗ, m/s
     world_acceleration: np.ndarray  # (n, 3) NED p̈, m/s²
     waypoint_index: np.ndarray  # (number of waypoints,) sample at which each waypoint's attitude is reached
+    linear_profile: np.ndarray  # (n,) speed profile (AddPose.speed) bounding each sample's ṗ and p̈
+    angular_profile: np.ndarray  # (n,) speed profile bounding each sample's ω and ω̇
     waypoints: tuple[ResolvedPose, ...]
     status: int = 0
 
@@ -68,7 +70,8 @@ def _spline(t: np.ndarray, y: np.ndarray, interpolation: int) -> Any:
     """A piecewise polynomial through (t, y) per axis, at rest at both ends."""
     zero = np.zeros(y.shape[1])
     if interpolation == 0:
-        slopes = PchipInterpolator(t, y, axis=0).derivative()(t)
+        with np.errstate(over='ignore', divide='ignore'):  # scipy's harmonic mean of near-zero secants; handled there
+            slopes = PchipInterpolator(t, y, axis=0).derivative()(t)
         slopes[0] = slopes[-1] = 0.0
         return CubicHermiteSpline(t, y, slopes, axis=0)
     if interpolation == 1:
@@ -150,7 +153,9 @@ def generate(
     ts: float,
 ) -> Trajectory:
     """Validate and generate. ``waypoints``: Waypoint or sonia_common/AddPose; ``cfg``: the vehicle's
-    TrajectoryConfig (max_depth, speed_profiles). Raises TrajectoryError (SONIA's status code) on invalid input."""
+    TrajectoryConfig (max_depth, speed_profiles) or the VehicleConfig holding it. Raises TrajectoryError (SONIA's
+    status code) on invalid input."""
+    cfg = getattr(cfg, 'trajectory', cfg)
     p0, q0 = validate_start(start_position, start_quaternion)
     if not (math.isfinite(ts) and ts > 0):
         raise TrajectoryError(Status.INITIAL_CONDITION, f'sample time must be positive, got {ts!r}')
@@ -177,7 +182,7 @@ def generate(
     steps = np.diff(knots, axis=0)
     durations = np.maximum(np.max(_trap_time(steps, vmax[:, None], amax[:, None]), axis=1), ts)
     durations = _fit_durations(knots, durations, pairs, rot_min, vmax, amax, interpolation, ts)
-    return _sample(knots, durations, pairs, poses, rot, q0, interpolation, ts, cfg.max_depth)
+    return _sample(knots, durations, speeds, pairs, poses, rot, q0, interpolation, ts, cfg.max_depth)
 
 
 def _check_depth(z: float, max_depth: float, where: str) -> None:
@@ -252,6 +257,7 @@ def _fit_durations(
 def _sample(
     knots: np.ndarray,
     durations: np.ndarray,
+    speeds: Sequence[int],
     pairs: Sequence[tuple[int, int]],
     poses: Sequence[ResolvedPose],
     rot: Sequence[tuple[float, float]],
@@ -264,6 +270,8 @@ def _sample(
     spline = _spline(tk, knots, interpolation)
     n = round(tk[-1] / ts) + 1
     t = np.arange(n) * ts
+    t[np.round(tk / ts).astype(int)] = tk  # knots are samples: same float, so the same spline piece is used
+    piece = np.clip(np.searchsorted(tk, t, side='right') - 1, 0, len(tk) - 2)
     position = spline(t)
     position[-1] = knots[-1]
     dp = spline.derivative(1)(t)
@@ -287,9 +295,15 @@ def _sample(
     R = rotation_matrix_batch(quaternion)
     nu = np.einsum('nji,nj->ni', R, dp)
     dnu = np.einsum('nji,nj->ni', R, ddp) - np.cross(omega, nu)
+    if not all(np.all(np.isfinite(a)) for a in (position, quaternion, nu, dnu, omega, domega)):
+        raise TrajectoryError(Status.INTERPOLATION, 'interpolation produced non-finite samples')
     z = position[:, 2]
     if np.any(z > max_depth + 1e-9) or np.any(z < -1e-9):
         k = int(np.argmax(z)) if np.any(z > max_depth + 1e-9) else int(np.argmin(z))
         _check_depth(float(z[k]), max_depth, f'interpolated path at t = {t[k]:.1f} s')
     index = np.array([round(tt / ts) for tt in tau[1:]])
-    return Trajectory(t, position, quaternion, nu, omega, dnu, domega, dp, ddp, index, tuple(poses))
+    linear_profile = np.array(speeds)[piece + 1]
+    angular_profile = np.array([p.speed for p in poses])[seg]
+    return Trajectory(
+        t, position, quaternion, nu, omega, dnu, domega, dp, ddp, index, linear_profile, angular_profile, tuple(poses)
+    )

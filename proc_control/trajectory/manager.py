@@ -55,6 +55,12 @@ class TrajectoryManager:
         self._append(traj.reference())
         return int(Status.VALID), f'{len(wps)} waypoint(s), {traj.duration:.1f} s, {len(traj.t)} samples'
 
+    def add_multi(
+        self, start_position: Sequence[float], start_quaternion: Sequence[float], msg: Any
+    ) -> tuple[int, str]:
+        """sonia_common/MultiAddPose: its waypoint list with its interpolation_method."""
+        return self.add_poses(start_position, start_quaternion, list(msg.pose), int(msg.interpolation_method))
+
     def add_points(self, points: Any) -> tuple[int, str]:
         """Append planner samples: trajectory_msgs/MultiDOFJointTrajectoryPoint (one or a list), one sample per
         transform at the controller period; velocities[j] (if present) is taken as body twist (u v w, p q r)."""
