@@ -347,3 +347,24 @@ def test_coriolis_matrices_match_the_seed_expansion(model):
         [-Yv * v, Xu * u, 0, -Mq * q, Kp * p, 0],
     ]
     np.testing.assert_allclose(C_A(model, nu), seed_a, atol=1e-14)
+
+
+def test_restoring_vector_matches_the_seed_quaternion_expansion(model):
+    rng = np.random.default_rng(12)
+    gr, mass, rv = model.gravity, model.m, model.rho * model.volume
+    (g1, g2, g3), (b1, b2, b3) = model.rg, model.rb
+    for _ in range(5):
+        q = rng.normal(size=4)
+        n, e1, e2, e3 = q = q / np.linalg.norm(q)
+        a = 2 * e1**2 + 2 * e2**2 - 1
+        bq = 2 * e2 * e3 + 2 * e1 * n
+        c = 2 * e1 * e3 - 2 * e2 * n
+        seed = [
+            -2 * gr * (mass - rv) * (e1 * e3 - e2 * n),
+            -2 * gr * (mass - rv) * (e2 * e3 + e1 * n),
+            gr * (mass - rv) * a,
+            g2 * gr * mass * a + g3 * gr * mass * bq - b2 * gr * rv * a - b3 * gr * rv * bq,
+            b1 * gr * rv * a - g3 * gr * mass * c - g1 * gr * mass * a + b3 * gr * rv * c,
+            g2 * gr * mass * c - g1 * gr * mass * bq + b1 * gr * rv * bq - b2 * gr * rv * c,
+        ]
+        np.testing.assert_allclose(g(model, q), seed, atol=1e-12)
