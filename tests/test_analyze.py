@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 from proc_control.config import load_vehicle
-from proc_control.model import VehicleModel, g, quat_from_euler
+from proc_control.model import ModelError, VehicleModel, g, quat_from_euler
 from proc_control.model.analysis import ZERO_POLE_TOLERANCE, floating_equilibrium, linear_study
 from proc_control.model.buoyancy import bounded_buoyancy, submerged_volume
 from proc_control.model.euler import f_euler
@@ -106,3 +107,14 @@ def test_cli_readable_report_and_errors():
     bad = run_analyze('--vehicle', 'no_such_vehicle')
     assert bad.returncode == 2
     assert 'no_such_vehicle' in bad.stderr and 'Traceback' not in bad.stderr and bad.stderr.count('\n') == 1
+
+
+def test_sinking_vehicle_has_no_floating_equilibrium():
+    physics = load_vehicle('auv8').physics
+    heavy = VehicleModel.from_physics(dataclasses.replace(physics, volume=0.027))  # seed §5.2: 27 L, it sinks
+    with pytest.raises(ModelError, match='does not float'):
+        floating_equilibrium(heavy)
+    s = linear_study(heavy)
+    assert s.floating_equilibrium is None and s.to_json()['floating_equilibrium'] is None
+    assert (heavy.T @ s.trim_thrust)[2] < 0  # trim pushes up
+    assert s.zero_poles == 4 and s.controllability_rank == 12
