@@ -3,9 +3,11 @@
 Definitions (all errors are between the TRUE plant state and the controller's reference; never the estimate):
 
 - Samples: one per reference message (topic key ``reference``, nav_msgs/Odometry, published by the control node
-  at each control step, stamped with the time the reference is for). The true state at that time is the
-  ``sim_truth`` topic (nav_msgs/Odometry, plant state at the plant's ticks) interpolated linearly in time for
-  the position, and taken at the nearest tick for the attitude.
+  at each control step t_c with header stamp t_c). That row is the MPC's target for its first predicted stage
+  (proc_control.mpc: outputs at stages 1..p), i.e. for time t_k = t_c + Ts: ``reference_lead_s`` = cfg.mpc.ts.
+  The true state at t_k is the ``sim_truth`` topic (nav_msgs/Odometry, plant state at the plant's ticks)
+  interpolated linearly in time for the position, and taken at the nearest tick for the attitude. Samples whose
+  t_k lies after the last truth sample are dropped.
 - Position error e_k = ‖p_true(t_k) − p_ref(t_k)‖₂ (m, NED). ``rms_position_error_m`` = sqrt(mean e_k²) over
   every sample; ``max_position_error_m`` = max e_k; ``final_position_error_m`` = e at the last sample.
 - Attitude error θ_k = angle of q_e = q_ref* ⊗ q_true, 2·atan2(‖ε_e‖, |η_e|) (deg, in [0, 180]; q and −q are the
@@ -15,6 +17,9 @@ Definitions (all errors are between the TRUE plant state and the controller's re
 - ``max_velocity_violation``: max over the true body velocities (every truth sample) of
   max(|u|, |v|, |w|)/v_max − 1 and max(|p|, |q|, |r|)/ω_max − 1, floored at 0: the relative excess over the
   soft limits (0.05 = 5 % above the limit).
+- ``final_navigation_error_m``: ‖p_est − p_true‖ at the node's last state estimate (topic ``auv_states``): how far
+  the node's dead reckoning has drifted from the truth (a controller cannot correct what it cannot see); null
+  without estimates.
 - ``target_reached``: the last value on the ``target_reached`` topic (false if none); ``target_reached_t``: the
   first time it became true (null if never).
 - ``mpc_solve_ms``: p50, p99 and max of the solve times the node reports on ``mpc_solve_time`` (ms).
@@ -213,20 +218,22 @@ def _stats_ms(values: np.ndarray) -> dict[str, float | None]:
     }
 
 
-def tracking_errors(log: RunLog) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def tracking_errors(log: RunLog, reference_lead_s: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t_k, position error e_k in m, attitude error θ_k in deg) at every reference sample (see module docstring)."""
     if len(log.t_truth) < 2:
         raise MetricsError('no true state recorded (sim_truth): at least two samples are needed')
-    if len(log.t_ref) == 0:
-        raise MetricsError('no reference recorded: the controller never published one')
     order = np.argsort(log.t_truth, kind='stable')
     tt, xt = log.t_truth[order], log.x_truth[order]
-    t_ref = log.t_ref
+    t_ref = log.t_ref + reference_lead_s
+    keep = t_ref <= tt[-1] + 1e-9
+    t_ref, x_ref = t_ref[keep], log.x_ref[keep]
+    if len(t_ref) == 0:
+        raise MetricsError('no reference recorded: the controller never published one')
     p_true = np.column_stack([np.interp(t_ref, tt, xt[:, i]) for i in range(3)])
-    e_pos = np.linalg.norm(p_true - log.x_ref[:, :3], axis=1)
+    e_pos = np.linalg.norm(p_true - x_ref[:, :3], axis=1)
     nearest = np.clip(np.searchsorted(tt, t_ref), 1, len(tt) - 1)
     nearest = np.where(np.abs(tt[nearest - 1] - t_ref) <= np.abs(tt[nearest] - t_ref), nearest - 1, nearest)
-    pairs = zip(xt[nearest, 3:7], log.x_ref[:, 3:7], strict=True)
+    pairs = zip(xt[nearest, 3:7], x_ref[:, 3:7], strict=True)
     e_att = np.array([math.degrees(attitude_error_angle(q, q_ref)) for q, q_ref in pairs])
     return t_ref, e_pos, e_att
 
@@ -251,6 +258,14 @@ def velocity_violation(x: np.ndarray, max_linear: float, max_angular: float) -> 
     return float(max(0.0, lin, ang))
 
 
+def _navigation_error(log: RunLog) -> float | None:
+    if len(log.t_est) == 0 or len(log.t_truth) < 2:
+        return None
+    t = float(log.t_est[-1])
+    p_true = np.array([np.interp(t, log.t_truth, log.x_truth[:, i]) for i in range(3)])
+    return _r(float(np.linalg.norm(log.x_est[-1, :3] - p_true)))
+
+
 def _r(v: float, digits: int = 5) -> float:
     return round(float(v), digits)
 
@@ -262,9 +277,11 @@ def compute_metrics(
     duration_s: float,
     gate: Any | None = None,
     realtime_factor: float | None = None,
+    reference_lead_s: float = 0.0,
 ) -> dict[str, Any]:
-    """The metrics dictionary (JSON-ready, no NaN) of one run; ``gate``: a sim.scenario.Gate or None."""
-    _, e_pos, e_att = tracking_errors(log)
+    """The metrics dictionary (JSON-ready, no NaN) of one run; ``gate``: a sim.scenario.Gate or None;
+    ``reference_lead_s``: how far ahead of its stamp a reference row is meant (cfg.mpc.ts for the node's)."""
+    _, e_pos, e_att = tracking_errors(log, reference_lead_s)
     first_true = np.flatnonzero(log.target)
     out: dict[str, Any] = {
         'scenario': scenario,
@@ -278,6 +295,7 @@ def compute_metrics(
         'max_velocity_violation': _r(
             velocity_violation(log.x_truth, limits.max_linear_velocity, limits.max_angular_velocity)
         ),
+        'final_navigation_error_m': _navigation_error(log),
         'target_reached': bool(log.target[-1]) if len(log.target) else False,
         'target_reached_t': _r(float(log.t_target[first_true[0]]), 3) if first_true.size else None,
         'mpc_solve_ms': _stats_ms(log.solve_ms),

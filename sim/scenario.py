@@ -67,6 +67,7 @@ def addpose_msg(types: Any, wp: Waypoint) -> Any:
 class StartPose:
     position: np.ndarray  # m, NED
     orientation_deg: np.ndarray  # roll, pitch, yaw (deg), ZYX
+    at_surface: bool = False  # start floating at rest: depth = the plant's floating depth, position[2] ignored
 
 
 @dataclass(frozen=True)
@@ -273,8 +274,12 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
         raise r.fail('description', 'expected a string')
 
     s = r.sub('start')
-    s.unknown({'position', 'orientation'})
-    start = StartPose(s.vector('position', 3, [0.0, 0.0, 0.0]), s.vector('orientation', 3, [0.0, 0.0, 0.0]))
+    s.unknown({'position', 'orientation', 'at_surface'})
+    start = StartPose(
+        s.vector('position', 3, [0.0, 0.0, 0.0]),
+        s.vector('orientation', 3, [0.0, 0.0, 0.0]),
+        s.boolean('at_surface', False),
+    )
 
     waypoints = _waypoints(r, data.get('waypoints'))
     mode = r.integer('mode')

@@ -23,9 +23,8 @@ import numpy as np
 
 from proc_control.config import VehicleConfig
 from proc_control.messages.bus import Bus
-from proc_control.messages.convert import header, quat_to_ros
 from proc_control.messages.topics import TopicMap
-from proc_control.model.kinematics import rotation_from_euler, rotation_matrix
+from proc_control.model.kinematics import rotation_from_euler
 
 IMU_FRAME = 'imu'
 DVL_FRAME = 'dvl'
@@ -49,12 +48,15 @@ def dvl_rotation(cfg: VehicleConfig) -> np.ndarray:
 
 def imu_values(x: np.ndarray, x_prev: np.ndarray | None, dt: float, g: float) -> tuple[np.ndarray, ...]:
     """(q [w x y z], ω (rad/s), specific force (m/s²)) of the true state ``x``; ``x_prev`` one tick before."""
-    q = np.array(x[3:7], dtype=float)
-    nu1 = np.array(x[7:10], dtype=float)
-    omega = np.array(x[10:13], dtype=float)
-    nu1_dot = np.zeros(3) if x_prev is None or dt <= 0 else (nu1 - np.asarray(x_prev[7:10], dtype=float)) / dt
-    accel = nu1_dot + np.cross(omega, nu1) - rotation_matrix(q).T @ np.array([0.0, 0.0, g])
-    return q, omega, accel
+    _, _, _, qw, qx, qy, qz, u, v, w, p, q, r = (float(a) for a in x)
+    if x_prev is None or dt <= 0:
+        du = dv = dw = 0.0
+    else:
+        du, dv, dw = (u - float(x_prev[7])) / dt, (v - float(x_prev[8])) / dt, (w - float(x_prev[9])) / dt
+    # R(q)ᵀ·[0, 0, g] is g times the third row of R(q) (plain floats: this runs at the IMU rate)
+    gx, gy, gz = g * 2.0 * (qx * qz - qw * qy), g * 2.0 * (qy * qz + qw * qx), g * (1.0 - 2.0 * (qx * qx + qy * qy))
+    accel = np.array([du + q * w - r * v - gx, dv + r * u - p * w - gy, dw + p * v - q * u - gz])
+    return np.array([qw, qx, qy, qz]), np.array([p, q, r]), accel
 
 
 def dvl_values(x: np.ndarray, r_dvl: np.ndarray) -> np.ndarray:
@@ -64,7 +66,10 @@ def dvl_values(x: np.ndarray, r_dvl: np.ndarray) -> np.ndarray:
 
 def depth_value(x: np.ndarray, depth_pose: np.ndarray) -> float:
     """Depth (m, positive down) of the sensor at ``depth_pose`` (body frame) on the vehicle in state ``x``."""
-    return float(x[2] + (rotation_matrix(x[3:7]) @ np.asarray(depth_pose, dtype=float))[2])
+    _, _, z, qw, qx, qy, qz = (float(a) for a in x[:7])
+    rx, ry, rz = (float(a) for a in depth_pose)
+    # z + (R(q)·r)_z with the third row of R(q)
+    return z + 2.0 * (qx * qz - qw * qy) * rx + 2.0 * (qy * qz + qw * qx) * ry + (1.0 - 2.0 * (qx * qx + qy * qy)) * rz
 
 
 @dataclass(frozen=True)
@@ -100,6 +105,12 @@ class EmulatedSensors:
         self._depth = bus.advertise(topics.name('depth'), topics['depth'].typename)
         self._counts = [0, 0, 0]
         self._seq = 0
+        # Message classes looked up once: building messages at 140 Hz is a large share of a run's time.
+        T = bus.types
+        self._Imu, self._Dvl = T.cls(topics['imu'].typename), T.cls(topics['dvl'].typename)
+        self._Float32 = T.cls(topics['depth'].typename)
+        self._Header, self._Time = T.cls('std_msgs/Header'), T.cls('builtin_interfaces/Time')
+        self._Quaternion, self._Vector3 = T.cls('geometry_msgs/Quaternion'), T.cls('geometry_msgs/Vector3')
 
     @property
     def counts(self) -> SensorCounts:
@@ -117,35 +128,46 @@ class EmulatedSensors:
             self._depth.publish(self.depth_message(x))
             self._counts[2] += 1
 
+    def _header(self, t: float, frame: str, seq: int = 0) -> Any:
+        ns = round(t * 1e9)
+        return self._Header(
+            seq=seq, stamp=self._Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000), frame_id=frame
+        )
+
     def imu_message(self, t: float, x: np.ndarray, x_prev: np.ndarray | None) -> Any:
         q, omega, accel = imu_values(x, x_prev, self._dt, self._g)
         if self._noise is not None:
             q, omega, accel = self._noise.imu(q, omega, accel)
-        T = self.types
         self._seq += 1
-        return T.new(
-            'sensor_msgs/Imu',
-            header=header(T, t, IMU_FRAME, self._seq),
-            orientation=quat_to_ros(T, q),
-            angular_velocity=T.new('geometry_msgs/Vector3', x=float(omega[0]), y=float(omega[1]), z=float(omega[2])),
-            linear_acceleration=T.new('geometry_msgs/Vector3', x=float(accel[0]), y=float(accel[1]), z=float(accel[2])),
+        V, z9 = self._Vector3, np.zeros(9)
+        return self._Imu(
+            header=self._header(t, IMU_FRAME, self._seq),
+            orientation=self._Quaternion(x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0])),
+            orientation_covariance=z9,
+            angular_velocity=V(x=float(omega[0]), y=float(omega[1]), z=float(omega[2])),
+            angular_velocity_covariance=z9.copy(),
+            linear_acceleration=V(x=float(accel[0]), y=float(accel[1]), z=float(accel[2])),
+            linear_acceleration_covariance=z9.copy(),
         )
 
     def dvl_message(self, t: float, x: np.ndarray) -> Any:
         v = dvl_values(x, self._r_dvl)
         if self._noise is not None:
             v = self._noise.dvl(v)
-        T = self.types
-        return T.new(
-            'sonia_common/BodyVelocityDVL',
-            header=header(T, t, DVL_FRAME),
+        return self._Dvl(
+            header=self._header(t, DVL_FRAME),
             xVelBtm=float(v[0]),
             yVelBtm=float(v[1]),
             zVelBtm=float(v[2]),
+            eVelBtm=0.0,
+            velocity1=0.0,
+            velocity2=0.0,
+            velocity3=0.0,
+            velocity4=0.0,
         )
 
     def depth_message(self, x: np.ndarray) -> Any:
         d = depth_value(x, self._depth_pose)
         if self._noise is not None:
             d = self._noise.depth(d)
-        return self.types.new('std_msgs/Float32', data=float(d))
+        return self._Float32(data=float(d))

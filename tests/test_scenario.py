@@ -34,7 +34,7 @@ def test_shipped_scenario_trajectory_is_valid_for_auv8(name):
 
 def test_simulation1_is_seed_10_1():
     s = load_scenario('simulation1')
-    assert s.start.position[2] == 0.0  # from the surface
+    assert s.start.at_surface and s.start.position[2] == 0.0  # from the surface, floating
     last = s.waypoints[-1]
     assert last.position == (0.0, 2.0, 1.0)  # 1 m down, then 2 m forward after a 90° turn: east
     assert last.orientation[2] == 90.0

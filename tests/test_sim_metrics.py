@@ -255,3 +255,29 @@ def test_collector_from_the_bus_equals_messages_read_back():
     assert compute_metrics(back, LIMITS, 's', 10.0) == live
     assert live['final_position_error_m'] == pytest.approx(0.01, abs=1e-9)
     assert live['mpc_solve_ms']['p50'] == 2.5 and live['samples'] == 101
+
+
+def test_reference_lead_compares_the_row_with_the_truth_one_step_later():
+    # The node publishes at t the MPC's target for t + Ts: a vehicle exactly on that schedule has zero error
+    # with the lead, and a lag error v·Ts without it.
+    t_truth = np.arange(0.0, 10.0 + 1e-9, 0.02)
+    t_ref = np.arange(0.0, 9.9 + 1e-9, 0.1)
+    speed, ts = 0.3, 0.1
+    x_truth = _states(t_truth, np.column_stack([speed * t_truth, 0 * t_truth, 1 + 0 * t_truth]), 0 * t_truth)
+    x_ref = _states(t_ref, np.column_stack([speed * (t_ref + ts), 0 * t_ref, 1 + 0 * t_ref]), 0 * t_ref)
+    log = RunLog(t_truth=t_truth, x_truth=x_truth, t_ref=t_ref, x_ref=x_ref)
+    assert compute_metrics(log, LIMITS, 's', 10.0, reference_lead_s=ts)['max_position_error_m'] == pytest.approx(0)
+    assert compute_metrics(log, LIMITS, 's', 10.0)['rms_position_error_m'] == pytest.approx(speed * ts, abs=1e-9)
+    # A row whose target time is after the last truth sample is dropped.
+    late = RunLog(t_truth=t_truth, x_truth=x_truth, t_ref=np.r_[t_ref, 9.95], x_ref=np.vstack([x_ref, x_ref[-1]]))
+    assert compute_metrics(late, LIMITS, 's', 10.0, reference_lead_s=ts)['samples'] == len(t_ref)
+
+
+def test_navigation_error_is_estimate_against_truth():
+    log = _log()
+    est = log.x_truth[::5].copy()
+    est[:, 0] += np.linspace(0.0, 0.06, len(est))  # a dead-reckoning drift of 6 cm at the end
+    drifted = RunLog(log.t_truth, log.x_truth, log.t_ref, log.x_ref, t_est=log.t_truth[::5], x_est=est)
+    m = compute_metrics(drifted, LIMITS, 's', 10.0)
+    assert m['final_navigation_error_m'] == pytest.approx(0.06, abs=1e-9)
+    assert compute_metrics(log, LIMITS, 's', 10.0)['final_navigation_error_m'] is None

@@ -14,6 +14,9 @@ events: {kill_switch: 0.0, set_mode: 0.5, waypoints: 1.0}
 rates: {plant: 100.0, imu: 100.0, dvl: 20.0, depth: 20.0, truth: 50.0}
 disturbances: {enabled: true}
 current: [0.0707107, 0.0707107, 0.0]   # m/s, NED: 0.1 m/s towards the north-east
-noise: {enabled: true}
+noise:                    # sim.noise defaults (VN-100, PathFinder, ISD4000 orders of magnitude), but:
+  enabled: true
+  dvl_bias_std: 0.0       # the DVL bias is taken as calibrated out: dead reckoning integrates it into a drift
+                          # (1 mm/s -> 6 cm/min) no controller can see; final_navigation_error_m reports the drift
 acceptance:               # issue #4
   final_position_error_m: 0.03

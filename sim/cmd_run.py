@@ -1,0 +1,119 @@
+"""``python -m sim run SCENARIO --vehicle auv8 --out DIR``: one closed-loop run, its bag, plots and metrics.
+
+DIR receives ``<scenario>.bag`` (ROS 1 bag of every bus message: sensor inputs, /proc_nav/auv_states, references,
+thrust and PWM, and the true state on /proc_simulation/true_state), ``metrics.json`` and the PNG figures of
+sim.report. ``--json`` prints the metrics as one JSON object on stdout. ``--check`` exits with 1 when one of the
+scenario's acceptance items fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+from proc_control.cli_support import CommandError, print_json
+from proc_control.config import ConfigError, load_vehicle
+
+SUMMARY_KEYS = (
+    'duration_s',
+    'rms_position_error_m',
+    'max_position_error_m',
+    'final_position_error_m',
+    'rms_attitude_error_deg',
+    'final_attitude_error_deg',
+    'max_thrust_violation_n',
+    'max_velocity_violation',
+    'target_reached',
+    'target_reached_t',
+    'realtime_factor',
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('scenario', help='shipped scenario (simulation1, prequalification, station_keeping) or a YAML')
+    parser.add_argument('--vehicle', default='auv8', help='auv8, auv7 or a vehicle YAML (default auv8)')
+    parser.add_argument('--profile', default=None, help='controller profile overlaid on the vehicle, e.g. seed2021')
+    parser.add_argument('--out', required=True, type=Path, help='output folder (created if missing)')
+    parser.add_argument('--seed', type=int, default=None, help="random seed (default: the scenario's)")
+    parser.add_argument('--duration', type=float, default=None, help="simulated seconds (default: the scenario's)")
+    parser.add_argument('--no-disturbance', action='store_true', help='switch the disturbances off')
+    parser.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
+    parser.add_argument('--json', action='store_true', help='print the metrics as one JSON object')
+    parser.add_argument('--check', action='store_true', help='exit 1 when an acceptance item of the scenario fails')
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    tmp = path.with_name(f'.{path.name}.tmp')
+    tmp.write_text(json.dumps(obj, indent=2, allow_nan=False) + '\n', encoding='utf-8')
+    os.replace(tmp, path)
+
+
+def run(args: argparse.Namespace) -> int:
+    from sim.metrics import Limits, MetricsError
+    from sim.scenario import ScenarioError, load_scenario
+
+    try:
+        cfg = load_vehicle(args.vehicle, profile=args.profile)
+    except ConfigError as exc:
+        raise CommandError(str(exc)) from None
+    try:
+        scenario = load_scenario(args.scenario).with_options(
+            seed=args.seed, duration=args.duration, disturbances=False if args.no_disturbance else None
+        )
+    except ScenarioError as exc:
+        raise CommandError(str(exc)) from None
+    if args.seed is not None and args.seed < 0:
+        raise CommandError(f'--seed must be >= 0, got {args.seed}')
+    if scenario.mode not in cfg.modes:
+        modes = sorted(cfg.modes)
+        raise CommandError(f'{scenario.source}: mode {scenario.mode} is not in {cfg.source} (modes {modes})')
+    out: Path = args.out
+    if out.exists() and not out.is_dir():
+        raise CommandError(f'--out {out}: exists and is not a folder')
+    out.mkdir(parents=True, exist_ok=True)
+
+    from sim.disturbances import DisturbanceError
+    from sim.noise import NoiseError
+    from sim.plant import PlantError
+    from sim.runner import SimulationError, run_scenario
+
+    try:
+        result = run_scenario(cfg, scenario, out / f'{scenario.name}.bag')
+    except (SimulationError, MetricsError, DisturbanceError, NoiseError, PlantError) as exc:
+        raise CommandError(f'{scenario.name}: {exc}') from None
+    metrics = dict(result.metrics)
+    metrics['profile'] = args.profile
+    metrics['bag'] = str(result.bag) if result.bag else None
+    if not args.no_plots:
+        from sim.report import write_plots
+
+        plots = write_plots(
+            result.log, out, scenario.name, Limits.from_mpc(cfg.mpc), cfg.mpc.ts, scenario, result.metrics
+        )
+        metrics['plots'] = [p.name for p in plots]
+    _write_json(out / 'metrics.json', metrics)
+
+    if args.json:
+        print_json(metrics)
+    else:
+        _print_summary(metrics, out)
+    if args.check and not metrics.get('accepted', True):
+        return 1
+    return 0
+
+
+def _print_summary(metrics: dict[str, Any], out: Path) -> None:
+    w = sys.stdout.write
+    w(f'{metrics["scenario"]} ({metrics["vehicle"]}, seed {metrics["seed"]}, disturbances {metrics["disturbances"]})\n')
+    for key in SUMMARY_KEYS:
+        w(f'  {key:26s} {metrics.get(key)}\n')
+    w(f'  {"mpc_solve_ms":26s} {metrics["mpc_solve_ms"]}\n')
+    for c in metrics.get('gate_crossings', []):
+        w(f'  gate crossing {c["direction"]:8s} t={c["t"]:.1f} s offset {c["offset_m"]:+.3f} m inside={c["inside"]}\n')
+    for key, check in metrics.get('acceptance', {}).items():
+        w(f'  [{"pass" if check["passed"] else "FAIL"}] {key} = {check["value"]} (limit {check["threshold"]})\n')
+    w(f'  output: {out}\n')
