@@ -218,3 +218,13 @@ def test_arrival_times_are_no_slower_than_needed_by_much() -> None:
     tr = generate(P0, Q0, [Waypoint((4.0, 0.0, 1.0))], 0, CFG.trajectory, TS)
     seed_estimate = 4.0 / 0.5  # the seed's linear-distance time
     assert seed_estimate < tr.duration < 2.0 * 13.0
+
+
+def test_start_slightly_above_the_surface_is_not_held_against_the_path() -> None:
+    # Depth-sensor noise at the surface: the vehicle reads −2 cm; going down to 1 m is valid.
+    tr = generate(np.array([0.0, 0.0, -0.02]), Q0, [Waypoint((1.0, 0.0, 1.0))], 1, CFG.trajectory, TS)
+    assert tr.position[0, 2] == pytest.approx(-0.02) and tr.position[-1, 2] == pytest.approx(1.0)
+    # ... but a waypoint above the surface still is refused.
+    with pytest.raises(TrajectoryError) as err:
+        generate(np.array([0.0, 0.0, -0.02]), Q0, [Waypoint((1.0, 0.0, -0.01))], 0, CFG.trajectory, TS)
+    assert err.value.status == Status.MAY_SURFACE

@@ -4,10 +4,11 @@ Positions: one spline per NED axis through the knots (0 pchip, 1 cubic spline, 2
 Attitude: per segment, slerp from the previous attitude along the segment's body rotation vector φ,
 q(t) = q_prev ⊗ exp(s(t)·φ/2), with a rest-to-rest trapezoidal timing law s(t) on [0, 1], so the body angular velocity
 ω = ṡ·φ is continuous and no hemisphere flip can happen.
-Timing: the seed estimated arrival times per axis from linear distances; here each segment starts from the per-axis
-rest-to-rest bang-coast-bang time, then segment durations are rescaled until no NED axis exceeds the profile's speed
-or acceleration on the spline and every attitude segment is long enough for its rotation; all knots fall on the
-sample grid (multiples of ts), so every waypoint is a sample.
+Timing: the seed estimated arrival times per axis from linear distances (speed only); here each segment starts from
+the slowest axis's rest-to-rest bang-coast-bang time (speed and acceleration), then the durations are stretched
+together while a limit is exceeded and shrunk where there is slack, until no NED axis exceeds its segment's profile
+on the spline and every attitude segment is long enough for its rotation. Knots fall on the sample grid (multiples
+of ts), so every sharp waypoint is a sample.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from proc_control.trajectory.waypoint import ResolvedPose, as_waypoint, resolve,
 INTERPOLATIONS = {0: 'pchip', 1: 'cubic spline', 2: 'fifth order'}
 _DENSE = 24  # evaluation points per segment when measuring the spline's peak speed and acceleration
 _MIN_CORNER = 1e-6  # m; a smaller corner radius is a sharp corner
-_LOCAL_ITER = 12  # per-segment rescaling passes before the global fallback
+_LOCAL_ITER = 12  # stretch/shrink passes before the plain global stretching
 _MAX_ITER = 40
 
 
@@ -166,8 +167,6 @@ def generate(
         raise TrajectoryError(Status.INTERPOLATION, 'no waypoint')
     for i, wp in enumerate(wps):
         validate_waypoint(wp, i)
-    if p0[2] > cfg.max_depth:
-        raise TrajectoryError(Status.INITIAL_CONDITION, f'start depth {p0[2]:g} m is beyond {cfg.max_depth:g} m')
     poses = resolve(p0, q0, wps)
     for i, pose in enumerate(poses):
         _check_depth(float(pose.position[2]), cfg.max_depth, f'waypoint {i}')
@@ -182,7 +181,15 @@ def generate(
     steps = np.diff(knots, axis=0)
     durations = np.maximum(np.max(_trap_time(steps, vmax[:, None], amax[:, None]), axis=1), ts)
     durations = _fit_durations(knots, durations, pairs, rot_min, vmax, amax, interpolation, ts)
-    return _sample(knots, durations, speeds, pairs, poses, rot, q0, interpolation, ts, cfg.max_depth)
+    traj = _sample(knots, durations, speeds, pairs, poses, rot, q0, interpolation, ts)
+    # The path between waypoints (a spline may overshoot) stays in the water column; a start slightly above the
+    # surface or below the limit (sensor noise at the surface) is not held against the path leaving it.
+    z = traj.position[:, 2]
+    lo, hi = min(0.0, float(p0[2])), max(cfg.max_depth, float(p0[2]))
+    if np.any(z > hi + 1e-9) or np.any(z < lo - 1e-9):
+        k = int(np.argmax(z)) if np.any(z > hi + 1e-9) else int(np.argmin(z))
+        _check_depth(float(z[k]), cfg.max_depth, f'interpolated path at t = {traj.t[k]:.1f} s')
+    return traj
 
 
 def _check_depth(z: float, max_depth: float, where: str) -> None:
@@ -264,7 +271,6 @@ def _sample(
     q0: np.ndarray,
     interpolation: int,
     ts: float,
-    max_depth: float,
 ) -> Trajectory:
     tk = np.concatenate(([0.0], np.cumsum(durations)))
     spline = _spline(tk, knots, interpolation)
@@ -297,10 +303,6 @@ def _sample(
     dnu = np.einsum('nji,nj->ni', R, ddp) - np.cross(omega, nu)
     if not all(np.all(np.isfinite(a)) for a in (position, quaternion, nu, dnu, omega, domega)):
         raise TrajectoryError(Status.INTERPOLATION, 'interpolation produced non-finite samples')
-    z = position[:, 2]
-    if np.any(z > max_depth + 1e-9) or np.any(z < -1e-9):
-        k = int(np.argmax(z)) if np.any(z > max_depth + 1e-9) else int(np.argmin(z))
-        _check_depth(float(z[k]), max_depth, f'interpolated path at t = {t[k]:.1f} s')
     index = np.array([round(tt / ts) for tt in tau[1:]])
     linear_profile = np.array(speeds)[piece + 1]
     angular_profile = np.array([p.speed for p in poses])[seg]
