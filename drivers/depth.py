@@ -1,0 +1,116 @@
+"""ISD4000 depth sensor as SONIA reads it: ``$ISDPT,<depth>,M,<pressure>,B,<temperature>`` (sonia-interface.md).
+
+Depth in metres (positive down), pressure in bar, temperature in °C. The sentence may end with ``,C`` (the
+temperature unit) and an NMEA ``*XX`` checksum (XOR of the bytes between ``$`` and ``*``); when a checksum is
+present it is checked, and ``require_checksum`` refuses sentences without one. Pure parser and encoder.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from drivers.framing import NEED, FrameError, Need, StreamDecoder, hex_checksum, xor8
+
+SYNC = b'$'
+TALKER = 'ISDPT'
+MAX_SENTENCE = 128
+BAR = 1e5  # Pa
+
+
+@dataclass(frozen=True, slots=True)
+class IsdDepth:
+    """One ``$ISDPT`` sentence, values as sent."""
+
+    depth: float  # m, positive down
+    pressure: float  # bar
+    temperature: float  # °C
+    checksum: str  # 'xor' or 'none' (sentence without *XX)
+    kind: str = 'ISDPT'
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            'type': self.kind,
+            'checksum': self.checksum,
+            'depth': self.depth,
+            'pressure': self.pressure,
+            'temperature': self.temperature,
+            'si': {'depth_m': self.depth, 'pressure_pa': self.pressure * BAR, 'temperature_c': self.temperature},
+        }
+
+
+def parse_isdpt(line: bytes | bytearray, require_checksum: bool = False) -> IsdDepth:
+    """One sentence (end of line optional); FrameError says what is wrong."""
+    text = bytes(line).rstrip(b'\r\n')
+    if not text.startswith(SYNC):
+        raise FrameError('depth sentence does not start with $')
+    star = text.find(b'*')
+    how = 'none'
+    body = text[1:]
+    if star >= 0:
+        body, cs = text[1:star], text[star + 1 :]
+        if len(cs) != 2:
+            raise FrameError(f'checksum of {len(cs)} characters (2 expected)')
+        want = hex_checksum(cs)
+        if xor8(body) != want:
+            raise FrameError(f'XOR checksum mismatch: sent {want:02X}, computed {xor8(body):02X}', 'checksum')
+        how = 'xor'
+    elif require_checksum:
+        raise FrameError('depth sentence without checksum refused', 'checksum')
+    try:
+        parts = body.decode('ascii').split(',')
+    except UnicodeDecodeError:
+        raise FrameError('non-ASCII byte in depth sentence') from None
+    if parts[0] != TALKER:
+        raise FrameError(f'not an ${TALKER} sentence: {parts[0]!r}')
+    if len(parts) == 7 and parts[6] == 'C':
+        parts = parts[:6]
+    if len(parts) != 6 or parts[2] != 'M' or parts[4] != 'B':
+        raise FrameError(f'${TALKER} layout is <depth>,M,<pressure>,B,<temperature>: got {len(parts) - 1} fields')
+    try:
+        depth, pressure, temperature = float(parts[1]), float(parts[3]), float(parts[5])
+    except ValueError:
+        raise FrameError(f'${TALKER}: non-numeric field') from None
+    if not all(math.isfinite(v) for v in (depth, pressure, temperature)) or '_' in body.decode('ascii'):
+        raise FrameError(f'${TALKER}: non-finite or malformed number')
+    return IsdDepth(depth, pressure, temperature, how)
+
+
+def encode_isdpt(
+    depth: float, pressure: float | None = None, temperature: float = 20.0, checksum: bool = True
+) -> bytes:
+    """A sentence for ``depth`` (m); ``pressure`` (bar) defaults to 1.01325 + ρ g depth with ρ = 1000 kg/m³."""
+    if pressure is None:
+        pressure = 1.01325 + 1000.0 * 9.80665 * depth / BAR
+    if not all(math.isfinite(v) for v in (depth, pressure, temperature)):
+        raise FrameError('depth sentence with a non-finite value')
+    body = f'{TALKER},{depth:.3f},M,{pressure:.4f},B,{temperature:.2f}'.encode('ascii')
+    tail = b'*' + f'{xor8(body):02X}'.encode('ascii') if checksum else b''
+    return b'$' + body + tail + b'\r\n'
+
+
+class DepthDecoder(StreamDecoder):
+    """``$ISDPT`` sentences on a byte stream."""
+
+    max_frame = MAX_SENTENCE
+
+    def __init__(self, require_checksum: bool = False) -> None:
+        super().__init__()
+        self.require_checksum = require_checksum
+
+    def _find_sync(self, buf: bytearray, pos: int) -> int:
+        return buf.find(SYNC, pos)
+
+    def _decode_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
+        nl = buf.find(b'\n', start, start + MAX_SENTENCE)
+        if nl < 0:
+            if len(buf) - start >= MAX_SENTENCE:
+                return self._reject('malformed', 'depth sentence without end of line', buf, start, start + 1), 0
+            if final:
+                return self._reject('truncated', 'depth sentence cut short', buf, start, len(buf)), 0
+            return NEED
+        try:
+            return parse_isdpt(buf[start : nl + 1], self.require_checksum), nl + 1
+        except FrameError as exc:
+            return self._reject(exc.kind, str(exc), buf, start, nl + 1), nl + 1

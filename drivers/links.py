@@ -1,0 +1,388 @@
+"""Links: serial ports (pyserial), UDP data and TCP commands (the DVL on Ethernet), each with its reader thread.
+
+A reader thread owns its port: it reads what is there, feeds the protocol decoder, and hands every decoded item
+to ``on_item`` (normally :meth:`SensorDriver.handle`, which publishes on the bus: the bus only queues, so the
+control loop, spinning in its own thread, is never blocked by a device). When the port disappears (unplugged
+USB adapter, closed pseudo-terminal) the thread closes it, counts a disconnect and tries to reopen it every
+``reconnect_interval`` seconds until it returns. No bytes for ``timeout`` seconds counts one timeout (and the
+decoder is flushed, so a frame cut by the silence is reported, not kept). Counters: :meth:`stats`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import serial
+
+from drivers import bus_messages
+from drivers.framing import DriverError, Rejected, StreamDecoder
+
+DVL_HOST = '192.168.0.32'  # SONIA's PathFinder (sonia-interface.md)
+DVL_DATA_PORT = 1035  # UDP, PD4/PD5 ensembles
+DVL_COMMAND_PORT = 1033  # TCP, commands
+
+
+class LinkError(DriverError):
+    """A link could not be set up (bad address, port in use...)."""
+
+
+@dataclass
+class LinkStats:
+    opens: int = 0
+    disconnects: int = 0
+    timeouts: int = 0
+    read_errors: int = 0
+    writes: int = 0
+    write_failures: int = 0
+    handler_errors: int = 0
+    last_rx: float | None = None  # time.monotonic() of the last byte
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+class _Reader:
+    """Common thread handling: start/stop, item delivery, counters."""
+
+    def __init__(
+        self, decoder: StreamDecoder, on_item: Callable[[Any], None] | None, timeout: float, name: str
+    ) -> None:
+        self.decoder = decoder
+        self.on_item = on_item or (lambda item: None)
+        self.timeout = timeout
+        self.link = LinkStats()
+        self.connected = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._timed_out = False
+
+    def start(self) -> _Reader:
+        self._thread.start()
+        return self
+
+    def close(self, join_timeout: float = 2.0) -> None:
+        self._stop.set()
+        self._thread.join(join_timeout)
+
+    def __enter__(self) -> _Reader:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def stats(self) -> dict[str, Any]:
+        return {**self.decoder.stats.as_dict(), **self.link.as_dict(), 'connected': self.connected.is_set()}
+
+    def _deliver(self, items: Sequence[Any]) -> None:
+        for item in items:
+            try:
+                self.on_item(item)
+            except Exception:  # a consumer's bug must not kill the reader; it is counted
+                self.link.handler_errors += 1
+
+    def _got(self, data: bytes) -> None:
+        self.link.last_rx = time.monotonic()
+        self._timed_out = False
+        self._deliver(self.decoder.feed(data))
+
+    def _idle(self) -> None:
+        last = self.link.last_rx
+        if last is not None and not self._timed_out and time.monotonic() - last > self.timeout:
+            self._timed_out = True
+            self.link.timeouts += 1
+            self._deliver(self.decoder.flush())
+
+    def _run(self) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class SerialReader(_Reader):
+    """A serial device (``port`` may be a udev symlink such as /dev/IMU) read by one thread, reopened on loss."""
+
+    def __init__(
+        self,
+        port: str,
+        decoder: StreamDecoder,
+        on_item: Callable[[Any], None] | None = None,
+        baud: int = 115200,
+        timeout: float = 0.5,
+        reconnect_interval: float = 0.2,
+        poll: float = 0.05,
+        write_timeout: float = 0.05,
+    ) -> None:
+        super().__init__(decoder, on_item, timeout, f'serial-{port}')
+        self.port = port
+        self.baud = baud
+        self.reconnect_interval = reconnect_interval
+        self.poll = poll
+        self.write_timeout = write_timeout
+        self._serial: serial.Serial | None = None
+        self._write_lock = threading.Lock()
+
+    def write(self, data: bytes) -> bool:
+        """Send bytes (commands, RS-485 frames); False when the port is down or the write timed out."""
+        with self._write_lock:
+            ser = self._serial
+            if ser is None:
+                self.link.write_failures += 1
+                return False
+            try:
+                n = ser.write(data)
+                ser.flush()
+            except (serial.SerialException, serial.SerialTimeoutException, OSError, TypeError, AttributeError):
+                self.link.write_failures += 1
+                return False
+            if n != len(data):
+                self.link.write_failures += 1
+                return False
+            self.link.writes += 1
+            return True
+
+    def _open(self) -> serial.Serial | None:
+        try:
+            ser = serial.Serial(self.port, self.baud, timeout=self.poll, write_timeout=self.write_timeout)
+        except (serial.SerialException, OSError, ValueError):
+            return None
+        self.link.opens += 1
+        return ser
+
+    def _drop(self) -> None:
+        ser, self._serial = self._serial, None
+        self.connected.clear()
+        self.link.disconnects += 1
+        self._deliver(self.decoder.flush())
+        if ser is not None:
+            with contextlib.suppress(serial.SerialException, OSError):
+                ser.close()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            if self._serial is None:
+                ser = self._open()
+                if ser is None:
+                    self._stop.wait(self.reconnect_interval)
+                    continue
+                with self._write_lock:
+                    self._serial = ser
+                self.connected.set()
+            ser = self._serial
+            try:
+                data = ser.read(ser.in_waiting or 1)
+            except (serial.SerialException, OSError, TypeError, AttributeError):
+                self.link.read_errors += 1
+                self._drop()
+                continue
+            if data:
+                self._got(data)
+            else:
+                self._idle()
+        if self._serial is not None:
+            self._serial.close()
+            self._serial = None
+            self.connected.clear()
+
+
+class UdpReader(_Reader):
+    """Datagrams on ``bind`` (host, port); each datagram is fed whole, then flushed (datagram = frame boundary)."""
+
+    def __init__(
+        self,
+        bind: tuple[str, int],
+        decoder: StreamDecoder,
+        on_item: Callable[[Any], None] | None = None,
+        timeout: float = 0.5,
+        poll: float = 0.05,
+    ) -> None:
+        super().__init__(decoder, on_item, timeout, f'udp-{bind[0]}:{bind[1]}')
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind(bind)
+        except OSError as exc:
+            self.sock.close()
+            raise LinkError(f'cannot bind UDP {bind[0]}:{bind[1]}: {exc}') from None
+        self.sock.settimeout(poll)
+        self.address = self.sock.getsockname()
+        self.connected.set()
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                try:
+                    data = self.sock.recv(65535)
+                except TimeoutError:
+                    self._idle()
+                    continue
+                except OSError:
+                    self.link.read_errors += 1
+                    self._stop.wait(0.05)
+                    continue
+                self._got(data)
+                self._deliver(self.decoder.flush())
+        finally:
+            self.sock.close()
+            self.connected.clear()
+
+
+class TcpCommander:
+    """The DVL's TCP command port: connects on demand, sends CR-terminated commands, collects the replies."""
+
+    def __init__(self, address: tuple[str, int], connect_timeout: float = 1.0) -> None:
+        self.address = address
+        self.connect_timeout = connect_timeout
+        self.link = LinkStats()
+        self._sock: socket.socket | None = None
+        self._replies = bytearray()
+
+    def _connect(self) -> socket.socket | None:
+        if self._sock is None:
+            try:
+                self._sock = socket.create_connection(self.address, timeout=self.connect_timeout)
+            except OSError:
+                return None
+            self.link.opens += 1
+        return self._sock
+
+    def send(self, command: bytes) -> bool:
+        """Send one command (b'CS\\r'); reconnects once if the connection was lost. False when it cannot."""
+        for _ in range(2):
+            sock = self._connect()
+            if sock is None:
+                break
+            try:
+                sock.sendall(command)
+                self.link.writes += 1
+                return True
+            except OSError:
+                self._close_socket()
+                self.link.disconnects += 1
+        self.link.write_failures += 1
+        return False
+
+    def send_script(self, commands: Sequence[bytes], reply_wait: float = 0.0) -> int:
+        """Send commands in order (waiting ``reply_wait`` s for each reply); returns how many were sent."""
+        sent = 0
+        for c in commands:
+            if not self.send(c):
+                break
+            sent += 1
+            if reply_wait:
+                self.read_replies(reply_wait)
+        return sent
+
+    def read_replies(self, wait: float = 0.1) -> bytes:
+        """Whatever the DVL answered within ``wait`` seconds (accumulated)."""
+        sock = self._connect()
+        if sock is not None:
+            sock.settimeout(wait)
+            try:
+                chunk = sock.recv(4096)
+                if chunk:
+                    self._replies += chunk
+                else:
+                    self._close_socket()
+            except TimeoutError:
+                pass
+            except OSError:
+                self._close_socket()
+        out = bytes(self._replies)
+        self._replies.clear()
+        return out
+
+    def _close_socket(self) -> None:
+        if self._sock is not None:
+            try:
+                self._sock.close()
+            finally:
+                self._sock = None
+
+    def close(self) -> None:
+        self._close_socket()
+
+
+class SensorDriver:
+    """Turns decoded items into bus messages and publishes them on one topic; counts what it skipped.
+
+    ``build(types, item, t)`` returns a message or None (an error reply, an invalid ensemble); rejected frames are
+    only counted (the decoder's stats say why).
+    """
+
+    def __init__(self, bus: Any, topic: str, typename: str, build: Callable[[Any, Any, float], Any]) -> None:
+        self.bus = bus
+        self.build = build
+        self.publisher = bus.advertise(topic, typename)
+        self.published = 0
+        self.skipped = 0
+        self.rejected = 0
+
+    def handle(self, item: Any) -> None:
+        if isinstance(item, Rejected):
+            self.rejected += 1
+            return
+        msg = self.build(self.bus.types, item, self.bus.clock.now())
+        if msg is None:
+            self.skipped += 1
+            return
+        self.publisher.publish(msg)
+        self.published += 1
+
+
+class ThrusterBridge:
+    """thruster_pwm (UInt16MultiArray) on the bus -> SendRS485Msg on the bus and/or bytes on an RS-485 port.
+
+    Values outside ``pwm_range`` (the vehicle's power.pwm_min/max) are clipped and counted.
+
+    Runs in the subscriber's callback (bus.spin_once thread); the port write has a short timeout and a failure
+    is counted, never raised, so the control loop is not blocked by a missing board.
+    """
+
+    def __init__(
+        self,
+        bus: Any,
+        pwm_topic: str,
+        rs485_topic: str | None,
+        ids: Any,
+        write: Callable[[bytes], bool] | None = None,
+        slave: int | None = None,
+        pwm_range: tuple[int, int] = (1100, 1900),
+    ) -> None:
+        self.bus = bus
+        self.pwm_range = pwm_range
+        self.clipped = 0
+        self.ids = ids
+        self.slave = slave
+        self.write = write
+        self.sent = 0
+        self.failed = 0
+        self.refused = 0
+        self.publisher = bus.advertise(rs485_topic, 'sonia_common/SendRS485Msg') if rs485_topic else None
+        self.subscription = bus.subscribe(pwm_topic, 'std_msgs/UInt16MultiArray', self.on_pwm)
+
+    def on_pwm(self, msg: Any) -> None:
+        lo, hi = self.pwm_range
+        values = [int(v) for v in msg.data]
+        if any(not lo <= v <= hi for v in values):
+            # Never pass an out-of-range command to the ESCs: clip, and count it (the node should not send one).
+            self.clipped += 1
+            msg = bus_messages.pwm_message(self.bus.types, [min(hi, max(lo, v)) for v in values])
+        try:
+            send = bus_messages.rs485_message(self.bus.types, msg, self.ids, self.slave)
+        except DriverError:
+            self.refused += 1  # not 8 values, or out of u16 range
+            return
+        if self.publisher is not None:
+            self.publisher.publish(send)
+        if self.write is not None:
+            if self.write(bus_messages.rs485_bytes(send)):
+                self.sent += 1
+            else:
+                self.failed += 1

@@ -1,0 +1,538 @@
+"""VectorNav VN-100: ASCII asynchronous outputs, error and register replies, the binary (0xFA) protocol, commands.
+
+Facts (protocols.md; VN-100 user manual UM001; VectorNav programming library):
+
+- ASCII: ``$VN<TYP>,f1,...*XX\\r\\n``; XX = XOR of the bytes strictly between ``$`` and ``*`` (two uppercase hex
+  digits); or ``*XXXX`` = CRC-16 (the binary protocol's CRC) over the same bytes; a literal ``*XX`` means "not
+  checked". An optional ``,T<count>`` may precede ``*``. Fields are split on commas (widths vary by firmware).
+- Quaternions are the body attitude with respect to local NED, **scalar last** (x, y, z, w).
+- Binary: 0xFA, groups byte, one u16 LE field mask per group present, payload (LE, packed group by group, bit
+  ascending, no padding), CRC-16/XMODEM big-endian over everything after 0xFA: running it over the CRC too gives 0.
+
+Everything here is pure (bytes in, frames out; values in, bytes out); the serial port is :mod:`drivers.links`.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from drivers.framing import NEED, FrameError, Need, Rejected, StreamDecoder, crc16_xmodem, hex_checksum, xor8
+
+# -- ASCII ----------------------------------------------------------------------------------------------------
+ASCII_SYNC = 0x24  # '$'
+BINARY_SYNC = 0xFA
+MAX_ASCII = 512  # longest sentence accepted (VN-100 sentences are < 200 bytes)
+
+_V3 = ('x', 'y', 'z')
+ASCII_FIELDS: Mapping[str, tuple[str, ...]] = {
+    'VNYPR': ('yaw', 'pitch', 'roll'),
+    'VNQTN': ('qx', 'qy', 'qz', 'qw'),
+    'VNQMR': ('qx', 'qy', 'qz', 'qw', *(f'mag_{a}' for a in _V3), *(f'accel_{a}' for a in _V3),
+              *(f'gyro_{a}' for a in _V3)),
+    'VNYMR': ('yaw', 'pitch', 'roll', *(f'mag_{a}' for a in _V3), *(f'accel_{a}' for a in _V3),
+              *(f'gyro_{a}' for a in _V3)),
+    'VNYBA': ('yaw', 'pitch', 'roll', *(f'accel_{a}' for a in _V3), *(f'gyro_{a}' for a in _V3)),
+    'VNYIA': ('yaw', 'pitch', 'roll', *(f'accel_{a}' for a in _V3), *(f'gyro_{a}' for a in _V3)),
+    'VNIMU': (*(f'mag_{a}' for a in _V3), *(f'accel_{a}' for a in _V3), *(f'gyro_{a}' for a in _V3),
+              'temperature', 'pressure'),
+    'VNDTV': ('dt', 'dtheta_x', 'dtheta_y', 'dtheta_z', 'dvel_x', 'dvel_y', 'dvel_z'),
+}  # fmt: skip
+#: Units of the ASCII fields as sent: deg (YPR), Gauss (mag), m/s² (accel), rad/s (gyro), °C, kPa, s, deg, m/s.
+ADOR: Mapping[str, int] = {
+    'VNYPR': 1, 'VNQTN': 2, 'VNQMR': 8, 'VNYMR': 14, 'VNYBA': 16, 'VNYIA': 17, 'VNIMU': 19, 'VNDTV': 30,
+}  # fmt: skip
+ADOF_RATES = (1, 2, 4, 5, 10, 20, 25, 40, 50, 100, 200)  # Hz, register 7
+BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 128000, 230400, 460800, 921600)
+REPLY_TYPES = ('VNRRG', 'VNWRG', 'VNASY', 'VNTAR', 'VNRST', 'VNRFS', 'VNWNV', 'VNKMD', 'VNKAD')
+ERROR_CODES: Mapping[int, str] = {
+    1: 'hard fault', 2: 'serial buffer overflow', 3: 'invalid checksum', 4: 'invalid command',
+    5: 'not enough parameters', 6: 'too many parameters', 7: 'invalid parameter', 8: 'invalid register',
+    9: 'unauthorized access', 10: 'watchdog reset', 11: 'output buffer overflow', 12: 'insufficient baud rate',
+    255: 'error buffer overflow',
+}  # fmt: skip
+REG_BAUD, REG_ADOR, REG_ADOF, REG_PROTOCOL = 5, 6, 7, 30
+REG_BINARY_OUTPUT = (75, 76, 77)
+BINARY_RATE_HZ = 800  # binary output rate divisors divide this IMU rate
+
+
+@dataclass(frozen=True, slots=True)
+class VnAscii:
+    """An asynchronous ASCII output: its type (e.g. 'VNQMR'), the values as sent, how it was checked."""
+
+    kind: str
+    values: tuple[float, ...]
+    checksum: str  # 'xor' | 'crc' | 'none' (the literal *XX)
+    count: int | None = None
+
+    @property
+    def fields(self) -> dict[str, float]:
+        return dict(zip(ASCII_FIELDS[self.kind], self.values, strict=True))
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {'type': self.kind, 'checksum': self.checksum, **self.fields}
+        if self.count is not None:
+            out['count'] = self.count
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class VnError:
+    """``$VNERR,<code>``: the sensor refused a command."""
+
+    code: int
+    checksum: str
+    kind: str = 'VNERR'
+
+    @property
+    def message(self) -> str:
+        return ERROR_CODES.get(self.code, 'unknown error')
+
+    def to_dict(self) -> dict[str, Any]:
+        return {'type': self.kind, 'checksum': self.checksum, 'code': self.code, 'message': self.message}
+
+
+@dataclass(frozen=True, slots=True)
+class VnReply:
+    """The sensor's answer to a command (``$VNRRG,<reg>,...``, ``$VNWRG,...`` echo, ``$VNASY``, ``$VNTAR``...)."""
+
+    kind: str
+    register: int | None
+    values: tuple[str, ...]
+    checksum: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {'type': self.kind, 'checksum': self.checksum, 'register': self.register, 'values': list(self.values)}
+
+
+# -- binary ---------------------------------------------------------------------------------------------------
+# (bit, name, struct format) per group; sizes per the VN-100 manual / programming library.
+GROUP_COMMON, GROUP_TIME, GROUP_IMU, GROUP_ATTITUDE = 0, 1, 2, 4
+GROUP_NAMES: Mapping[int, str] = {
+    GROUP_COMMON: 'common',
+    GROUP_TIME: 'time',
+    GROUP_IMU: 'imu',
+    GROUP_ATTITUDE: 'attitude',
+}
+VN100_GROUPS = (GROUP_COMMON, GROUP_TIME, GROUP_IMU, GROUP_ATTITUDE)
+BINARY_FIELDS: Mapping[int, tuple[tuple[int, str, str], ...]] = {
+    GROUP_COMMON: (
+        (0, 'time_startup', 'Q'), (1, 'time_gps', 'Q'), (2, 'time_syncin', 'Q'), (3, 'ypr', '3f'),
+        (4, 'quaternion', '4f'), (5, 'angular_rate', '3f'), (6, 'position', '3d'), (7, 'velocity', '3f'),
+        (8, 'accel', '3f'), (9, 'imu', '6f'), (10, 'mag_pres', '5f'), (11, 'delta_theta', '7f'),
+        (12, 'ins_status', 'H'), (13, 'syncin_cnt', 'I'), (14, 'time_gps_pps', 'Q'),
+    ),
+    GROUP_TIME: (
+        (0, 'time_startup', 'Q'), (1, 'time_gps', 'Q'), (2, 'gps_tow', 'Q'), (3, 'gps_week', 'H'),
+        (4, 'time_syncin', 'Q'), (5, 'time_gps_pps', 'Q'), (6, 'time_utc', 'b5BH'), (7, 'syncin_cnt', 'I'),
+        (8, 'syncout_cnt', 'I'), (9, 'time_status', 'B'),
+    ),
+    GROUP_IMU: (
+        (0, 'imu_status', 'H'), (1, 'uncomp_mag', '3f'), (2, 'uncomp_accel', '3f'), (3, 'uncomp_gyro', '3f'),
+        (4, 'temp', 'f'), (5, 'pres', 'f'), (6, 'delta_theta', '4f'), (7, 'delta_vel', '3f'), (8, 'mag', '3f'),
+        (9, 'accel', '3f'), (10, 'angular_rate', '3f'), (11, 'sens_sat', 'H'),
+    ),
+    GROUP_ATTITUDE: (
+        (0, 'vpe_status', 'H'), (1, 'ypr', '3f'), (2, 'quaternion', '4f'), (3, 'dcm', '9f'), (4, 'mag_ned', '3f'),
+        (5, 'accel_ned', '3f'), (6, 'linear_accel_body', '3f'), (7, 'linear_accel_ned', '3f'), (8, 'ypr_u', '3f'),
+    ),
+}  # fmt: skip
+_FIELD_BY_NAME: Mapping[str, tuple[int, int, str]] = {
+    f'{GROUP_NAMES[g]}.{name}': (g, bit, fmt) for g, fields in BINARY_FIELDS.items() for bit, name, fmt in fields
+}
+
+
+@dataclass(frozen=True, slots=True)
+class VnBinary:
+    """A binary output: groups byte, one field mask per group present, and the decoded fields ('group.field')."""
+
+    groups: int
+    masks: tuple[int, ...]
+    fields: Mapping[str, Any]
+    kind: str = 'binary'
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            'type': self.kind,
+            'groups': self.groups,
+            'masks': list(self.masks),
+            **{k: list(v) if isinstance(v, tuple) else v for k, v in self.fields.items()},
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class _Layout:
+    length: int  # whole frame, sync to CRC
+    header: int  # bytes before the payload (sync, groups, masks)
+    unpack: Any  # struct.Struct.unpack_from
+    slices: tuple[tuple[str, int, int], ...]  # name, first value index, value count (1 = scalar)
+
+
+def _layout(groups: int, masks: Sequence[int]) -> _Layout:
+    """Payload structure for a groups byte and its masks; FrameError for what a VN-100 cannot send."""
+    present = [g for g in range(8) if groups >> g & 1]
+    if not present:
+        raise FrameError('binary header with no output group')
+    fmt = '<'
+    slices: list[tuple[str, int, int]] = []
+    index = 0
+    for g, mask in zip(present, masks, strict=True):
+        if g not in BINARY_FIELDS:
+            raise FrameError(f'binary output group bit {g} is not a VN-100 group')
+        known = {bit: (name, f) for bit, name, f in BINARY_FIELDS[g]}
+        if mask == 0:
+            raise FrameError(f'binary group {GROUP_NAMES[g]} present with an empty field mask')
+        for bit in range(16):
+            if mask >> bit & 1:
+                if bit not in known:
+                    raise FrameError(f'binary field bit {bit} of group {GROUP_NAMES[g]} is not a VN-100 field')
+                name, f = known[bit]
+                count = len(struct.unpack('<' + f, bytes(struct.calcsize('<' + f))))
+                fmt += f
+                slices.append((f'{GROUP_NAMES[g]}.{name}', index, count))
+                index += count
+    header = 2 + 2 * len(present)
+    s = struct.Struct(fmt)
+    return _Layout(header + s.size + 2, header, s.unpack_from, tuple(slices))
+
+
+def _quat_ok(values: Sequence[float]) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class Vn100Decoder(StreamDecoder):
+    """ASCII sentences and binary frames, mixed on one stream as the sensor may send them.
+
+    ``accept_unchecked``: accept the literal ``*XX`` form (no checksum). The sensor never sends it itself; it is
+    there for logs and hand-typed commands, so a live link may turn it off.
+    """
+
+    max_frame = 1024
+
+    def __init__(self, accept_unchecked: bool = True) -> None:
+        super().__init__()
+        self.accept_unchecked = accept_unchecked
+        self._layouts: dict[bytes, _Layout | FrameError] = {}
+
+    def _find_sync(self, buf: bytearray, pos: int) -> int:
+        a = buf.find(b'$', pos)
+        b = buf.find(b'\xfa', pos)
+        if a < 0:
+            return b
+        if b < 0:
+            return a
+        return a if a < b else b
+
+    def _decode_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
+        if buf[start] == BINARY_SYNC:
+            return self._binary_at(buf, start, final)
+        return self._ascii_at(buf, start, final)
+
+    # -- ASCII ------------------------------------------------------------------------------------------------
+    def _ascii_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
+        nl = buf.find(b'\n', start, start + MAX_ASCII)
+        # A binary sync inside the candidate: no sentence contains 0xFA, give the binary frame its chance now.
+        if buf.find(b'\xfa', start, nl if nl >= 0 else len(buf)) >= 0:
+            return self._reject('malformed', 'ASCII sentence broken by a binary frame', buf, start, start + 1), 0
+        if nl < 0:
+            if len(buf) - start >= MAX_ASCII:
+                return self._reject('malformed', 'ASCII sentence without end of line', buf, start, start + 1), 0
+            if final:
+                return self._reject('truncated', 'ASCII sentence cut short', buf, start, len(buf)), 0
+            return NEED
+        end = nl + 1
+        try:
+            item = parse_ascii(bytes(buf[start:end]), self.accept_unchecked)
+        except FrameError as exc:
+            return self._reject(exc.kind, str(exc), buf, start, end), end
+        return item, end
+
+    # -- binary -----------------------------------------------------------------------------------------------
+    def _binary_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
+        n = len(buf)
+        if n - start < 2:
+            return self._truncated(buf, start) if final else NEED
+        groups = buf[start + 1]
+        header = 2 + 2 * groups.bit_count()
+        if n - start < header:
+            return self._truncated(buf, start) if final else NEED
+        key = bytes(buf[start + 1 : start + header])
+        layout = self._layouts.get(key)
+        if layout is None:
+            try:
+                masks = struct.unpack_from(f'<{groups.bit_count()}H', key, 1)
+                layout = _layout(groups, masks)
+            except FrameError as exc:
+                layout = exc
+            if len(self._layouts) < 256:  # a bounded cache: garbage headers must not grow it forever
+                self._layouts[key] = layout
+        if isinstance(layout, FrameError):
+            return self._reject('malformed', str(layout), buf, start, start + header), start + header
+        end = start + layout.length
+        if n < end:
+            return self._truncated(buf, start) if final else NEED
+        if crc16_xmodem(memoryview(buf)[start + 1 : end]) != 0:
+            return self._reject('checksum', 'binary frame CRC-16 mismatch', buf, start, end), end
+        values = layout.unpack(buf, start + layout.header)
+        fields = {name: values[i] if count == 1 else values[i : i + count] for name, i, count in layout.slices}
+        masks = struct.unpack_from(f'<{groups.bit_count()}H', key, 1)
+        return VnBinary(groups, masks, fields), end
+
+    def _truncated(self, buf: bytearray, start: int) -> tuple[Rejected, int]:
+        return self._reject('truncated', 'binary frame cut short', buf, start, len(buf)), len(buf)
+
+
+def parse_ascii(line: bytes, accept_unchecked: bool = True) -> VnAscii | VnError | VnReply:
+    """One sentence ``$VN...*CS\\r\\n`` (the end of line is optional); FrameError says what is wrong."""
+    text = line.rstrip(b'\r\n')
+    if not text.startswith(b'$'):
+        raise FrameError('ASCII sentence does not start with $')
+    star = text.rfind(b'*')
+    if star < 0:
+        raise FrameError('ASCII sentence without *checksum')
+    body = text[1:star]
+    cs = text[star + 1 :]
+    if cs == b'XX':
+        if not accept_unchecked:
+            raise FrameError('unchecked *XX sentence refused', 'checksum')
+        how = 'none'
+    elif len(cs) == 2:
+        want = hex_checksum(cs)
+        if xor8(body) != want:
+            raise FrameError(f'XOR checksum mismatch: sent {want:02X}, computed {xor8(body):02X}', 'checksum')
+        how = 'xor'
+    elif len(cs) == 4:
+        want = hex_checksum(cs)
+        got = crc16_xmodem(body)
+        if got != want:
+            raise FrameError(f'CRC-16 mismatch: sent {want:04X}, computed {got:04X}', 'checksum')
+        how = 'crc'
+    else:
+        raise FrameError(f'checksum of {len(cs)} characters (2 or 4 expected)')
+    try:
+        fields = body.decode('ascii').split(',')
+    except UnicodeDecodeError:
+        raise FrameError('non-ASCII byte in sentence') from None
+    kind = fields[0]
+    args = fields[1:]
+    if kind == 'VNERR':
+        if len(args) != 1 or not args[0].isdigit():
+            raise FrameError('VNERR without a numeric error code')
+        return VnError(int(args[0]), how)
+    if kind in REPLY_TYPES:
+        register = None
+        if kind in ('VNRRG', 'VNWRG'):
+            if not args or not args[0].isdigit():
+                raise FrameError(f'{kind} without a register number')
+            register = int(args[0])
+            args = args[1:]
+        return VnReply(kind, register, tuple(args), how)
+    names = ASCII_FIELDS.get(kind)
+    if names is None:
+        raise FrameError(f'unknown VN-100 sentence type {kind!r}')
+    count = None
+    if args and args[-1][:1] == 'T':
+        tail = args[-1][1:]
+        if not tail.isdigit():
+            raise FrameError(f'{kind}: bad counter field {args[-1]!r}')
+        count = int(tail)
+        args = args[:-1]
+    if len(args) != len(names):
+        raise FrameError(f'{kind}: {len(args)} fields, {len(names)} expected')
+    try:
+        values = tuple(map(float, args))
+    except ValueError:
+        raise FrameError(f'{kind}: non-numeric field') from None
+    if not _quat_ok(values) or any('_' in a for a in args):
+        raise FrameError(f'{kind}: non-finite or malformed number')
+    return VnAscii(kind, values, how, count)
+
+
+# -- encoders -------------------------------------------------------------------------------------------------
+
+
+def _checksummed(body: str, checksum: str) -> bytes:
+    raw = body.encode('ascii')
+    if checksum == 'xor':
+        tail = f'{xor8(raw):02X}'
+    elif checksum == 'crc':
+        tail = f'{crc16_xmodem(raw):04X}'
+    elif checksum == 'none':
+        tail = 'XX'
+    else:
+        raise FrameError(f"checksum must be 'xor', 'crc' or 'none', got {checksum!r}")
+    return b'$' + raw + b'*' + tail.encode('ascii') + b'\r\n'
+
+
+def encode_ascii(
+    kind: str, values: Sequence[float], checksum: str = 'xor', count: int | None = None, decimals: int = 6
+) -> bytes:
+    """An asynchronous ASCII output sentence of ``kind`` (e.g. 'VNQMR') with ``values`` in the sensor's order."""
+    names = ASCII_FIELDS.get(kind)
+    if names is None:
+        raise FrameError(f'unknown VN-100 sentence type {kind!r}')
+    if len(values) != len(names):
+        raise FrameError(f'{kind} takes {len(names)} values, got {len(values)}')
+    if not all(math.isfinite(float(v)) for v in values):
+        raise FrameError(f'{kind}: non-finite value')
+    parts = [kind, *(f'{float(v):+.{decimals}f}' for v in values)]
+    if count is not None:
+        parts.append(f'T{int(count)}')
+    return _checksummed(','.join(parts), checksum)
+
+
+def encode_vnqmr(
+    quat_xyzw: Sequence[float],
+    mag: Sequence[float],
+    accel: Sequence[float],
+    gyro: Sequence[float],
+    checksum: str = 'xor',
+) -> bytes:
+    """``$VNQMR``: quaternion as VectorNav sends it (x, y, z, w: scalar LAST), Gauss, m/s², rad/s."""
+    return encode_ascii('VNQMR', [*quat_xyzw, *mag, *accel, *gyro], checksum)
+
+
+def encode_error(code: int, checksum: str = 'xor') -> bytes:
+    return _checksummed(f'VNERR,{int(code):02d}', checksum)
+
+
+def encode_binary(fields: Mapping[str, Any]) -> bytes:
+    """A binary output frame carrying ``fields`` ({'common.quaternion': (x, y, z, w), ...}), in protocol order."""
+    by_group: dict[int, list[tuple[int, str, str]]] = {}
+    for name in fields:
+        if name not in _FIELD_BY_NAME:
+            raise FrameError(f'unknown binary field {name!r}')
+        g, bit, f = _FIELD_BY_NAME[name]
+        by_group.setdefault(g, []).append((bit, name, f))
+    if not by_group:
+        raise FrameError('a binary frame needs at least one field')
+    groups = 0
+    masks: list[int] = []
+    payload = b''
+    for g in sorted(by_group):
+        groups |= 1 << g
+        mask = 0
+        for bit, name, f in sorted(by_group[g]):
+            mask |= 1 << bit
+            value = fields[name]
+            vals = tuple(value) if isinstance(value, (tuple, list)) else (value,)
+            try:
+                payload += struct.pack('<' + f, *vals)
+            except struct.error as exc:
+                raise FrameError(f'{name}: {exc}') from None
+        masks.append(mask)
+    body = bytes([groups]) + struct.pack(f'<{len(masks)}H', *masks) + payload
+    return b'\xfa' + body + crc16_xmodem(body).to_bytes(2, 'big')
+
+
+# -- configuration commands -----------------------------------------------------------------------------------
+
+
+def command(body: str, checksum: str = 'xor') -> bytes:
+    """Any command, e.g. ``command('VNRRG,05')`` -> ``$VNRRG,05*XX\\r\\n`` with its checksum."""
+    return _checksummed(body, checksum)
+
+
+def read_register(register: int, checksum: str = 'xor') -> bytes:
+    return command(f'VNRRG,{int(register):02d}', checksum)
+
+
+def write_register(register: int, values: Sequence[Any], checksum: str = 'xor') -> bytes:
+    return command(','.join([f'VNWRG,{int(register):02d}', *(str(v) for v in values)]), checksum)
+
+
+def set_async_type(kind: str | int, checksum: str = 'xor') -> bytes:
+    """Register 6 (ADOR): which ASCII output the sensor streams ('VNQMR' or its number; 0 = off)."""
+    ador = ADOR.get(kind) if isinstance(kind, str) else int(kind)
+    if ador is None or (ador not in ADOR.values() and ador != 0):
+        raise FrameError(f'unknown asynchronous output type {kind!r}')
+    return write_register(REG_ADOR, [ador], checksum)
+
+
+def set_async_rate(hz: int, checksum: str = 'xor') -> bytes:
+    """Register 7 (ADOF): asynchronous output rate, one of 1, 2, 4, 5, 10, 20, 25, 40, 50, 100, 200 Hz."""
+    if hz not in ADOF_RATES:
+        raise FrameError(f'asynchronous rate {hz} Hz not one of {ADOF_RATES}')
+    return write_register(REG_ADOF, [hz], checksum)
+
+
+def set_baud(baud: int, checksum: str = 'xor') -> bytes:
+    """Register 5: serial baud rate."""
+    if baud not in BAUD_RATES:
+        raise FrameError(f'baud rate {baud} not one of {BAUD_RATES}')
+    return write_register(REG_BAUD, [baud], checksum)
+
+
+def set_binary_output(
+    output: int,
+    async_mode: int,
+    rate_divisor: int,
+    masks: Mapping[str, int],
+    checksum: str = 'xor',
+) -> bytes:
+    """Registers 75-77 (binary output 1-3): ``$VNWRG,75,<mode>,<divisor of 800 Hz>,<groups hex>,<masks hex>...``.
+
+    ``masks``: group name ('common', 'time', 'imu', 'attitude') -> field mask; ``async_mode`` 0 none, 1 port 1,
+    2 port 2, 3 both.
+    """
+    if output not in (1, 2, 3):
+        raise FrameError(f'binary output must be 1, 2 or 3, got {output}')
+    if async_mode not in (0, 1, 2, 3):
+        raise FrameError(f'async mode must be 0..3, got {async_mode}')
+    if not 1 <= rate_divisor <= 0xFFFF:
+        raise FrameError(f'rate divisor must be 1..65535, got {rate_divisor}')
+    bits = {name: g for g, name in GROUP_NAMES.items()}
+    groups = 0
+    for name, mask in masks.items():
+        if name not in bits:
+            raise FrameError(f'unknown binary group {name!r}')
+        _layout(1 << bits[name], [mask])  # validates the mask against the VN-100's fields
+        groups |= 1 << bits[name]
+    ordered = [masks[GROUP_NAMES[g]] for g in sorted(bits.values()) if groups >> g & 1]
+    values = [async_mode, rate_divisor, f'{groups:02X}', *(f'{m:04X}' for m in ordered)]
+    return write_register(REG_BINARY_OUTPUT[output - 1], values, checksum)
+
+
+def async_pause(checksum: str = 'xor') -> bytes:
+    return command('VNASY,0', checksum)
+
+
+def async_resume(checksum: str = 'xor') -> bytes:
+    return command('VNASY,1', checksum)
+
+
+def tare(checksum: str = 'xor') -> bytes:
+    return command('VNTAR', checksum)
+
+
+def write_settings(checksum: str = 'xor') -> bytes:
+    return command('VNWNV', checksum)
+
+
+def reset(checksum: str = 'xor') -> bytes:
+    return command('VNRST', checksum)
+
+
+# -- attitude conventions (VectorNav side of the edge) ---------------------------------------------------------
+
+
+def quat_wxyz_from_vn(quat_xyzw: Sequence[float]) -> tuple[float, float, float, float]:
+    """VectorNav (x, y, z, w), scalar last -> model order [w, x, y, z], scalar first (seed §4.3)."""
+    x, y, z, w = quat_xyzw
+    return (w, x, y, z)
+
+
+def quat_wxyz_from_ypr(yaw_deg: float, pitch_deg: float, roll_deg: float) -> tuple[float, float, float, float]:
+    """VectorNav yaw, pitch, roll (ZYX, degrees, body w.r.t. NED) -> unit quaternion [w, x, y, z] (Fossen 2.4)."""
+    cy, sy = math.cos(math.radians(yaw_deg) / 2), math.sin(math.radians(yaw_deg) / 2)
+    cp, sp = math.cos(math.radians(pitch_deg) / 2), math.sin(math.radians(pitch_deg) / 2)
+    cr, sr = math.cos(math.radians(roll_deg) / 2), math.sin(math.radians(roll_deg) / 2)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
