@@ -24,11 +24,11 @@ LIMIT_S = 0.050
 
 
 def waypoints(seed: int = 5) -> list[Waypoint]:
-    """20 waypoints of a pool mission: legs of 1.5–4 m, depths 1–3 m, yaw changes, a few rounded corners."""
+    """20 waypoints of a pool mission: legs of 2–4.5 m, depths 1–3 m, yaw changes, a few rounded corners."""
     rng = np.random.default_rng(seed)
     out, p, yaw = [], np.array([0.0, 0.0, 1.0]), 0.0
     for i in range(20):
-        step = rng.uniform(1.5, 4.0) * np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        step = rng.uniform(2.0, 4.5) * np.array([np.cos(yaw), np.sin(yaw), 0.0])
         p = p + step
         p[2] = rng.uniform(1.0, 3.0)
         yaw += np.radians(rng.uniform(-120, 120))

@@ -98,3 +98,18 @@ def test_missing_file_and_unknown_vehicle(tmp_path: Path, capsys: pytest.Capture
     assert code == 2 and 'no such file' in err
     code, _, err = _cli(capsys, 'trajectory', str(EXAMPLE), '--vehicle', 'auv99')
     assert code == 2 and 'unknown vehicle' in err
+
+
+@pytest.mark.parametrize('example', sorted(EXAMPLE.parent.glob('*.yaml')), ids=lambda p: p.name)
+def test_every_shipped_example_generates(example: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = _cli(capsys, 'trajectory', str(example), '--json')
+    assert code == 0, err
+    assert json.loads(out)['status'] == 0
+
+
+def test_relative_frames_example_lands_where_its_comments_say(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = _cli(capsys, 'trajectory', str(EXAMPLE.parent / 'relative_frames.yaml'), '--json')
+    assert code == 0
+    data = json.loads(out)
+    at = np.array(data['position'])[data['waypoint_index']]
+    np.testing.assert_allclose(at, [[2, 0, 1], [2, 1.5, 1], [2, 1.5, 2], [0, 0, 1]], atol=1e-9)
