@@ -6,7 +6,10 @@ import logging
 import socket
 import struct
 import threading
+import time
+from typing import Any
 
+import numpy as np
 import pytest
 
 from proc_control.messages import default_types
@@ -215,4 +218,69 @@ def test_subscription_survives_a_failing_callback(caplog: pytest.LogCaptureFixtu
     sub = Subscription('/t', 'std_msgs/String', '*', '', '/us', bad, queue_size=3)
     sub._deliver([b'x', b'y'])
     assert sub.errors == 2
+    assert 'callback failed' in caplog.text
+
+
+class GarbagePublisher:
+    """Test double of a misbehaving ROS 1 publisher (real rospy never sends corrupt frames): XML-RPC requestTopic
+    plus a TCPROS socket that answers the header and then sends whatever ``frames_bytes`` says."""
+
+    def __init__(self, typename: str, stream: bytes) -> None:
+        from xmlrpc.server import SimpleXMLRPCServer
+
+        types = default_types()
+        self.listener = socket.create_server(('127.0.0.1', 0))
+        port = self.listener.getsockname()[1]
+        self.rpc = SimpleXMLRPCServer(('127.0.0.1', 0), logRequests=False)
+        self.rpc.register_function(lambda caller, topic, protos: [1, '', ['TCPROS', '127.0.0.1', port]], 'requestTopic')
+        self.uri = f'http://127.0.0.1:{self.rpc.server_address[1]}/'
+        self.reply = encode_header(
+            {'callerid': '/garbage', 'md5sum': types.md5sum(typename), 'type': typename, 'topic': '/t'}
+        )
+        self.stream = stream
+        self.sessions = 0
+        threading.Thread(target=self.rpc.serve_forever, args=(0.1,), daemon=True).start()
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self) -> None:
+        while True:
+            try:
+                sock, _ = self.listener.accept()
+            except OSError:
+                return
+            with sock:
+                self.sessions += 1
+                read_header(sock)
+                sock.sendall(self.reply + self.stream)
+                sock.recv(1)  # until the subscriber hangs up
+
+    def close(self) -> None:
+        self.rpc.shutdown()
+        self.rpc.server_close()
+        self.listener.shutdown(socket.SHUT_RDWR)
+        self.listener.close()
+
+
+def test_corrupt_messages_and_frames_do_not_stop_the_subscriber(caplog: pytest.LogCaptureFixture) -> None:
+    types = default_types()
+    good = types.serialize(types.new('std_msgs/Float64MultiArray', data=np.array([1.0, 2.0])))
+    corrupt = good[:-5]  # truncated payload: deserialisation fails
+    absurd = struct.pack('<I', 0x7FFFFFFF)  # a frame that claims 2 GB
+    pub = GarbagePublisher('std_msgs/Float64MultiArray', frame(good) + frame(corrupt) + frame(good) + absurd)
+    got: list[Any] = []
+    t = 'std_msgs/Float64MultiArray'
+    sub = Subscription(
+        '/t', t, types.md5sum(t), types.definition(t), '/us', lambda b: got.append(types.deserialize(b, t)), 10
+    )
+    try:
+        sub.update_publishers([pub.uri])
+        deadline = time.monotonic() + 10
+        while pub.sessions < 2 and time.monotonic() < deadline:  # dropped on the absurd frame, then reconnected
+            time.sleep(0.02)
+    finally:
+        sub.close()
+        pub.close()
+    assert pub.sessions >= 2
+    assert [list(m.data) for m in got[:2]] == [[1.0, 2.0], [1.0, 2.0]]
+    assert sub.errors >= 1
     assert 'callback failed' in caplog.text

@@ -8,6 +8,7 @@ registered again and subscribers reconnect to the publishers the master now list
 
 from __future__ import annotations
 
+import atexit
 import logging
 import threading
 import time
@@ -123,6 +124,7 @@ class Ros1Node:
             self._tcpros.start()
             self._slave.start()
         log.info('node %s at %s (TCPROS %s:%d), master %s', self.name, self.uri, *self.tcpros_address, self.master.uri)
+        atexit.register(self.close)  # orderly unregistration when the interpreter exits without close()
         self._poll_master(first=True)
         self._watchdog = threading.Thread(target=self._watch, name='ros1-master-watchdog', daemon=True)
         self._watchdog.start()
@@ -139,6 +141,7 @@ class Ros1Node:
                 return
             self._closed = True
             pubs, subs = list(self._pubs.values()), list(self._subs.values())
+        atexit.unregister(self.close)
         self._stop.set()
         if self._watchdog is not None and self._watchdog is not threading.current_thread():
             self._watchdog.join(self.master.timeout + 1.0)
@@ -295,17 +298,17 @@ class Ros1Node:
             return
         previous = self._master_pid
         try:
-            with self._lock:
+            with self._lock:  # held until set(): a topic added meanwhile is either in this round or registers itself
                 if self._closed:
                     return
                 self._register_all()
+                self._master_pid = pid
+                self._registered.set()
         except Ros1Error as exc:
             log.error('registration with the ROS master %s failed (%s); retrying', self.master.uri, exc)
             self._master_pid = None
             self._registered.clear()
             return
-        self._master_pid = pid
-        self._registered.set()
         what = f'{len(self._pubs)} publications, {len(self._subs)} subscriptions'
         if previous is None and not first:
             log.warning('ROS master %s is back (pid %d): re-registered %s', self.master.uri, pid, what)

@@ -25,6 +25,8 @@ log = logging.getLogger(__name__)
 
 ANY = '*'  # rospy's TOPIC_ANYTYPE: rostopic echo and rosbag record subscribe with md5sum '*'
 _RECV = 1 << 18
+MAX_FRAME = 1 << 28  # bytes; a longer length prefix is garbage: drop the connection instead of buffering forever
+ERROR_LOG_PERIOD = 10.0  # s between repeated reports of failing callbacks on one topic
 _conn_ids = itertools.count(1)
 
 
@@ -234,7 +236,6 @@ class _InConnection:
         while not self._stop.is_set():
             try:
                 self._session()
-                backoff = 0.1  # it had worked: reconnect promptly
             except _RefusedError as exc:
                 self.refused = str(exc)
                 log.error('%s', exc)
@@ -242,6 +243,8 @@ class _InConnection:
             except (OSError, HeaderError, Ros1Error) as exc:
                 if self._stop.is_set():
                     return
+                if self.connected:
+                    backoff = 0.1  # it had worked: reconnect promptly
                 log.info(
                     '%s: publisher %s unavailable (%s); retrying in %.1f s', self._sub.topic, self.uri, exc, backoff
                 )
@@ -296,11 +299,12 @@ class _InConnection:
                 raise HeaderError(f'publisher {self.peer} closed the connection')
             buf += chunk
             frames, used = split_frames(buf)
-            if not used:
-                continue
-            del buf[:used]
-            self.received += len(frames)
-            sub._deliver(frames)
+            if used:
+                del buf[:used]
+                self.received += len(frames)
+                sub._deliver(frames)
+            if len(buf) >= 4 and int.from_bytes(buf[:4], 'little') > MAX_FRAME:
+                raise HeaderError(f'publisher {self.peer} sent a {int.from_bytes(buf[:4], "little")}-byte frame')
 
     def stop(self) -> None:
         self._stop.set()
@@ -345,6 +349,7 @@ class Subscription:
         self.dropped = 0
         self.errors = 0
         self.last_header: dict[str, str] = {}
+        self._error_logged = 0.0
         self._callback = callback
         self.own_uri = own_uri
         self._lock = threading.Lock()
@@ -387,9 +392,15 @@ class Subscription:
         for payload in frames:
             try:
                 self._callback(payload)
-            except Exception:  # a bad message or a failing callback must not kill the connection
+            except Exception as exc:  # a bad message or a failing callback must not kill the connection
                 self.errors += 1
-                log.exception('%s: callback failed on a %d-byte message', self.topic, len(payload))
+                now = time.monotonic()
+                if self.errors == 1:
+                    log.exception('%s: callback failed on a %d-byte message', self.topic, len(payload))
+                    self._error_logged = now
+                elif now - self._error_logged >= ERROR_LOG_PERIOD:  # one line per period, not one per message
+                    log.error('%s: %d callback failures so far, latest: %s', self.topic, self.errors, exc)
+                    self._error_logged = now
 
     def close(self) -> None:
         with self._lock:
