@@ -255,7 +255,9 @@ class ControlNode:
             self.target_reached = False
 
     def _on_trajectory_point(self, msg: Any) -> None:
-        self.trajectory.add_points([msg])
+        status, message = self.trajectory.add_points([msg])
+        if status != 0:
+            return self._refuse(f'planner points refused (status {status}): {message}')
         self.target.reset()
         self.target_reached = False
 
