@@ -1,0 +1,543 @@
+"""Replay a recording through the unchanged control process on bag time, record what it publishes, compare.
+
+The loop (one thread, SimClock, deterministic): for each recorded input in time order, run the executor up to its
+record time, then publish it on the bus; at the end run up to the last record time. Which timers fire before an
+input recorded at the very same time as a timer (within ``EPS``) is taken from the recording when it holds the
+node's own control outputs (``MARKER_KEYS``): a recorded output at T means the node's step at T ran at that point
+of the stream. Without them timers go first (as the simulator runs them). The clock starts one whole number of
+control periods before the first recorded control output, so the node's timers fall where the recorded ones did.
+
+Recorded outputs of the node (topic map direction 'out') are never fed back; thruster PWM (µs) and the exact
+thrust (N) recorded are compared with the new ones (zero-order hold of the new command at each recorded time).
+Memory stays bounded: messages stream from the reader to the writer, and plot series are decimated.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bag_tools.adapters import AdapterError, make_adapter
+from bag_tools.analysis import looks_like_euler_degrees
+from bag_tools.decoding import Decoder
+from bag_tools.reader import BagReader, open_reader
+from proc_control.config import VehicleConfig
+from proc_control.messages import Bus, Envelope, Executor, MessageError, SimClock, TopicMap
+from proc_control.messages.types import MessageTypes
+from proc_control.recording import BagRecorder
+
+EPS = 1e-6  # s: record times this close to a timer's due time count as simultaneous
+MARKER_KEYS = ('thrust_command', 'thruster_pwm', 'thruster_newton')
+SENSOR_KEYS = ('imu', 'dvl', 'depth')
+REFERENCE_KEYS = (
+    'set_mode',
+    'add_pose',
+    'multi_addpose',
+    'send_trajectory_list',
+    'seed_add_pose',
+    'compute_trajectory',
+)
+PROBE = 300  # odometry messages looked at to detect a legacy encoding
+
+
+class ReplayError(Exception):
+    """The recording cannot be replayed meaningfully (the message says why and what to do)."""
+
+
+@dataclass(frozen=True)
+class ReplayOptions:
+    state_from: str | None = None  # None: sensors when IMU and DVL are recorded, else odometry
+    adapter: str = 'auto'  # 'auto' (use a detected one and report it), 'none' (refuse legacy data), or a name
+    reference: str = 'auto'  # 'auto' (recorded set_mode/waypoints, else hold), 'hold', or a waypoints YAML path
+    remap: tuple[tuple[str, str], ...] = ()  # recorded topic name -> name fed to the node
+    record_inputs: bool = False
+    compression: str = 'none'
+    plot_points: int = 4000
+
+
+class Decimated:
+    """A time series kept to at most ``limit`` points (every 2^k-th sample), whatever its length."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit = max(limit, 16)
+        self.t: list[float] = []
+        self.v: list[np.ndarray] = []
+        self._stride = 1
+        self._n = 0
+
+    def add(self, t: float, v: np.ndarray) -> None:
+        if self._n % self._stride == 0:
+            self.t.append(t)
+            self.v.append(v)
+            if len(self.t) >= self.limit:
+                self.t, self.v = self.t[::2], self.v[::2]
+                self._stride *= 2
+        self._n += 1
+
+
+@dataclass
+class Comparison:
+    """Recorded vs new commands of one topic, element by element."""
+
+    unit: str
+    n: int = 0
+    sum_sq: np.ndarray | None = None
+    max_abs: np.ndarray | None = None
+    missing: int = 0  # recorded samples with no new command yet
+
+    def add(self, recorded: np.ndarray, new: np.ndarray | None) -> None:
+        if new is None or new.shape != recorded.shape:
+            self.missing += 1
+            return
+        d = new.astype(float) - recorded.astype(float)
+        if self.sum_sq is None:
+            self.sum_sq, self.max_abs = np.zeros_like(d), np.zeros_like(d)
+        self.sum_sq += d * d
+        self.max_abs = np.maximum(self.max_abs, np.abs(d))
+        self.n += 1
+
+    def to_json(self) -> dict[str, Any]:
+        if self.n == 0 or self.sum_sq is None or self.max_abs is None:
+            return {'unit': self.unit, 'samples': 0, 'missing': self.missing}
+        rms = np.sqrt(self.sum_sq / self.n)
+        return {
+            'unit': self.unit,
+            'samples': self.n,
+            'missing': self.missing,
+            'rms': [float(v) for v in rms],
+            'max': [float(v) for v in self.max_abs],
+            'rms_all': float(np.sqrt(self.sum_sq.sum() / (self.n * self.sum_sq.size))),
+            'max_all': float(self.max_abs.max()),
+        }
+
+
+@dataclass
+class ReplayResult:
+    summary: dict[str, Any]
+    series: dict[str, Decimated] = field(default_factory=dict)
+
+
+def _array(msg: Any) -> np.ndarray:
+    return np.asarray(msg.data)
+
+
+class Replay:
+    """One replay of ``source`` through ``ControlNode(cfg, bus, topics)`` into ``out``. Use once."""
+
+    def __init__(
+        self,
+        source: str | Path,
+        out: str | Path,
+        cfg: VehicleConfig,
+        types: MessageTypes,
+        topics: TopicMap,
+        options: ReplayOptions,
+    ) -> None:
+        self.source = Path(source)
+        self.out = Path(out)
+        if self.out.exists() and self.source.exists() and self.out.resolve() == self.source.resolve():
+            raise ReplayError(f'{out}: output is the input file; the input is never modified')
+        self.cfg, self.types, self.topics, self.options = cfg, types, topics, options
+        self.warnings: list[str] = []
+        self.adapter_notes: list[str] = []
+        self.adapter_name: str | None = None
+        self.clock_start = 0.0
+
+    # -- planning -----------------------------------------------------------------------------------------
+    def _plan(self, reader: BagReader, decoder: Decoder) -> dict[str, Any]:
+        """Decide state source, adapter and what to feed; raise ReplayError when the data cannot be used."""
+        tm, opts = self.topics, self.options
+        remap = dict(opts.remap)
+        by_topic: dict[str, list[int]] = {}
+        for cid, conn in reader.connections.items():
+            by_topic.setdefault(remap.get(conn.topic, conn.topic), []).append(cid)
+        present = set(by_topic)
+        inputs = {s.name: s for s in tm if s.direction == 'in'}
+        outputs = {s.name: s for s in tm if s.direction == 'out'}
+        sensors = [tm[k].name for k in SENSOR_KEYS]
+        odom = tm['odometry_in'].name
+        state_from = opts.state_from
+        if state_from is None:
+            if tm['imu'].name in present and tm['dvl'].name in present:
+                state_from = 'sensors'
+            elif odom in present:
+                state_from = 'odometry'
+            else:
+                raise ReplayError(
+                    f'{self.source.name}: no state inputs: neither {tm["imu"].name} + {tm["dvl"].name} nor {odom}'
+                    ' are recorded (use --remap RECORDED:=EXPECTED if they are under other names)'
+                )
+        if state_from == 'sensors':
+            missing = [n for n in sensors[:2] if n not in present]
+            if missing:
+                raise ReplayError(f'--state-from sensors: {", ".join(missing)} not recorded')
+            skip = {odom}
+        else:
+            if odom not in present:
+                raise ReplayError(f'--state-from odometry: {odom} not recorded')
+            skip = set(sensors)
+        reference = opts.reference
+        if reference == 'auto':
+            reference = 'recorded' if tm['set_mode'].name in present else 'hold'
+        if reference != 'recorded':
+            skip |= {tm[k].name for k in REFERENCE_KEYS}
+        feed: dict[int, str] = {}
+        markers: dict[int, str] = {}
+        compare: dict[int, str] = {}
+        for name, cids in by_topic.items():
+            if name in inputs and name not in skip:
+                spec = inputs[name]
+                for cid in cids:
+                    chk = decoder.checks[cid]
+                    conn = reader.connections[cid]
+                    if conn.typename != spec.typename:
+                        raise ReplayError(
+                            f'{conn.topic} carries {conn.typename}, the node expects {spec.typename} on {name}'
+                        )
+                    if chk.status != 'current':
+                        raise ReplayError(
+                            f'{conn.topic}: {chk.detail}; the node cannot use it (no adapter for this definition)'
+                        )
+                    feed[cid] = spec.key
+            elif name in outputs:
+                key = outputs[name].key
+                for cid in cids:
+                    if key in MARKER_KEYS and decoder.checks[cid].status == 'current':
+                        markers[cid] = key
+                        if key in ('thruster_pwm', 'thrust_command'):
+                            compare[cid] = key
+        adapter = self._choose_adapter(reader, decoder, state_from, odom, by_topic)
+        return {
+            'state_from': state_from,
+            'reference': reference,
+            'feed': feed,
+            'markers': markers,
+            'compare': compare,
+            'adapter': adapter,
+            'present': present,
+        }
+
+    def _choose_adapter(
+        self, reader: BagReader, decoder: Decoder, state_from: str, odom: str, by_topic: dict[str, list[int]]
+    ) -> Callable[[Any], Any] | None:
+        if state_from != 'odometry':
+            return None
+        cids = set(by_topic.get(odom, []))
+        n = euler = 0
+        roll_s = roll_c = 0.0
+        for _, cid, data in reader.messages(topics={reader.connections[c].topic for c in cids}):
+            if cid not in cids:
+                continue
+            try:
+                msg = decoder.decode(cid, data)
+            except MessageError:
+                continue
+            o = msg.pose.pose.orientation
+            n += 1
+            if looks_like_euler_degrees(o):
+                euler += 1
+                roll_s += math.sin(math.radians(o.x))
+                roll_c += math.cos(math.radians(o.x))
+            if n >= PROBE:
+                break
+        reader.damage = None
+        name = self.options.adapter
+        if not euler:
+            if name not in ('auto', 'none'):
+                raise ReplayError(f'--adapter {name}: {odom} holds unit quaternions, not the legacy encoding')
+            return None
+        what = (
+            f'{odom}: orientation holds Euler angles in degrees, not a quaternion ({euler}/{n} messages probed;'
+            ' AUV7 proc_navigation encoding)'
+        )
+        if name == 'none':
+            raise ReplayError(
+                f'{what}: the node would read nonsense; replay with --adapter auv7-odometry'
+                ' (see `python -m bag_tools info` for the details)'
+            )
+        mean_roll = math.degrees(math.atan2(roll_s, roll_c))
+        try:
+            adapter = make_adapter('auv7-odometry' if name == 'auto' else name, self.types, abs(mean_roll) > 150.0)
+        except AdapterError as exc:
+            raise ReplayError(str(exc)) from None
+        self.adapter_notes = [what, f'mean roll {mean_roll:.1f} deg', *adapter.describe()]  # type: ignore[attr-defined]
+        self.adapter_name = adapter.name  # type: ignore[attr-defined]
+        return adapter
+
+    # -- running ------------------------------------------------------------------------------------------
+    def run(self, progress: Callable[[float], None] | None = None) -> ReplayResult:
+        from proc_control.node import ControlNode, NodeOptions
+
+        wall0 = time.perf_counter()
+        with open_reader(self.source) as reader:
+            decoder = Decoder(self.types, reader.connections)
+            plan = self._plan(reader, decoder)
+            t_first, t_marker = self._first_times(reader, plan)
+            if t_first is None:
+                raise ReplayError(f'{self.source.name}: no messages to replay')
+            ts = self.cfg.mpc.ts
+            start = t_first
+            if t_marker is not None:
+                k = max(1, math.ceil((t_marker - t_first) / ts - 1e-9))
+                start = t_marker - k * ts
+            self.clock_start = start
+            clock = SimClock(start)
+            bus = Bus(self.types, clock)
+            executor = Executor(bus)
+            out_names = {s.name for s in self.topics if s.direction == 'out'}
+            record = None if self.options.record_inputs else out_names
+            latched = [s.name for s in self.topics if s.latched]
+            recorder = BagRecorder(self.out, self.types, self.options.compression, topics=record, latched=latched)
+            try:
+                result = self._loop(reader, decoder, plan, clock, bus, executor, recorder, ControlNode, NodeOptions,
+                                    progress)  # fmt: skip
+            except BaseException:
+                recorder.abort()
+                raise
+            recorder.close()
+            damage = reader.damage
+        summary = result.summary
+        summary.update(
+            {
+                'source': str(self.source),
+                'out': str(self.out),
+                'vehicle': self.cfg.source,
+                'clock_start': start,
+                'damage': damage,
+                'warnings': self.warnings,
+            }
+        )
+        if damage:
+            self.warnings.append(f'input damaged, replayed up to the damage: {damage}')
+        wall = time.perf_counter() - wall0
+        summary['wall_s'] = wall
+        summary['realtime_factor'] = summary['duration_s'] / wall if wall > 0 else None
+        return result
+
+    def _first_times(self, reader: BagReader, plan: dict[str, Any]) -> tuple[float | None, float | None]:
+        first = marker = None
+        used = set(plan['feed']) | set(plan['markers'])
+        for t_ns, cid, _ in reader.messages():
+            if cid not in used:
+                continue
+            if first is None:
+                first = t_ns * 1e-9
+            if cid in plan['markers']:
+                marker = t_ns * 1e-9
+                break
+            if not plan['markers']:
+                break
+        reader.damage = None
+        return first, marker
+
+    def _loop(
+        self,
+        reader: BagReader,
+        decoder: Decoder,
+        plan: dict[str, Any],
+        clock: SimClock,
+        bus: Bus,
+        executor: Executor,
+        recorder: BagRecorder,
+        node_cls: Any,
+        options_cls: Any,
+        progress: Callable[[float], None] | None,
+    ) -> ReplayResult:
+        tm, cfg = self.topics, self.cfg
+        feed, markers, compare = plan['feed'], plan['markers'], plan['compare']
+        adapter = plan['adapter']
+        pubs = {key: bus.advertise(tm[key].name, tm[key].typename, tm[key].latched) for key in set(feed.values())}
+        new_cmd: dict[str, np.ndarray | None] = {'thruster_pwm': None, 'thrust_command': None}
+        counts_out: dict[str, int] = {}
+        limit = self.options.plot_points
+        series = {
+            'new_pwm': Decimated(limit),
+            'recorded_pwm': Decimated(limit),
+            'new_thrust': Decimated(limit),
+            'state': Decimated(limit),
+        }
+        watch = {tm['thruster_pwm'].name: 'thruster_pwm', tm['thrust_command'].name: 'thrust_command'}
+        state_topic = tm['auv_states'].name
+
+        def tap(env: Envelope) -> None:
+            recorder.record(env)
+            if env.topic in out_names:
+                counts_out[env.topic] = counts_out.get(env.topic, 0) + 1
+            key = watch.get(env.topic)
+            if key is not None:
+                new_cmd[key] = _array(env.msg)
+                series['new_pwm' if key == 'thruster_pwm' else 'new_thrust'].add(env.t, new_cmd[key])
+            elif env.topic == state_topic:
+                p, o = env.msg.pose.pose.position, env.msg.pose.pose.orientation
+                series['state'].add(env.t, np.array([p.x, p.y, p.z, o.w, o.x, o.y, o.z]))
+
+        out_names = {s.name for s in tm if s.direction == 'out'}
+        bus.add_tap(tap)
+        node = node_cls(cfg, bus, tm, options_cls(state_from=plan['state_from']))
+        comparisons = {key: Comparison('us' if key == 'thruster_pwm' else 'N') for key in set(compare.values())}
+        fed: dict[str, int] = {}
+        dropped: dict[str, str] = {}
+        reference = _ReferenceInjector(self, plan['reference'], bus, node)
+        last_marker = -math.inf
+        t_last = t_report = clock.now()
+        try:
+            for t_ns, cid, data in reader.messages():
+                t = t_ns * 1e-9
+                key = feed.get(cid)
+                mkey = markers.get(cid)
+                if key is None and mkey is None:
+                    continue
+                if mkey is not None:
+                    # the node's control step at t ran at this point of the recording: run it (and any timer
+                    # due within EPS of t) now
+                    last_marker = max(last_marker, t)
+                    due = clock.next_due()
+                    while due is not None and due <= t + EPS:
+                        executor.run_until(max(due, clock.now()))
+                        due = clock.next_due()
+                    if t > clock.now():
+                        executor.run_until(t)
+                    ckey = compare.get(cid)
+                    if ckey is not None:
+                        try:
+                            recorded = _array(decoder.decode(cid, data))
+                        except MessageError as exc:
+                            self.warnings.append(f't={t:.3f}: recorded {ckey} unreadable: {exc}')
+                        else:
+                            comparisons[ckey].add(recorded, new_cmd[ckey])
+                            if ckey == 'thruster_pwm':
+                                series['recorded_pwm'].add(t, recorded)
+                    continue
+                self._advance(executor, clock, t, last_marker, bool(markers))
+                try:
+                    msg = decoder.decode(cid, data)
+                    if adapter is not None and key == 'odometry_in':
+                        msg = adapter(msg)
+                except (MessageError, AdapterError) as exc:
+                    topic = reader.connections[cid].topic
+                    if topic not in dropped:
+                        dropped[topic] = f't={t:.3f}: {exc}'
+                    continue
+                pubs[key].publish(msg)
+                fed[key] = fed.get(key, 0) + 1
+                reference.after_input(t)
+                t_last = max(t_last, t)
+                if progress is not None and t - t_report >= 1.0:
+                    progress(t - t_report)
+                    t_report = t
+            end = max(t_last, clock.now(), last_marker if math.isfinite(last_marker) else t_last)
+            executor.run_until(end)
+            health = node.health()
+        finally:
+            node.close()
+            bus.remove_tap(tap)
+        for topic, why in dropped.items():
+            self.warnings.append(f'{topic}: messages dropped (undecodable), first {why}')
+        summary: dict[str, Any] = {
+            'state_from': plan['state_from'],
+            'reference': reference.describe(),
+            'adapter': self.adapter_name,
+            'adapter_notes': self.adapter_notes,
+            'duration_s': end - self.clock_start,
+            'inputs_fed': fed,
+            'outputs': counts_out,
+            'comparison': {k: c.to_json() for k, c in comparisons.items()},
+            'node': {k: health[k] for k in ('mode', 'status', 'errors', 'refusals', 'sensor_on', 'sensor_counters')},
+            'thrusters': [th.name for th in cfg.physics.thrusters],
+        }
+        if not comparisons:
+            summary['comparison_note'] = 'no recorded thruster commands in the input: nothing to compare'
+        return ReplayResult(summary, series)
+
+    @staticmethod
+    def _advance(executor: Executor, clock: SimClock, t: float, last_marker: float, has_markers: bool) -> None:
+        """Run timers due before an input recorded at ``t``; a timer within EPS of ``t`` runs first only if the
+        recording shows the node's step there already (or holds no markers at all)."""
+        while True:
+            due = clock.next_due()
+            if due is None or due > t + EPS:
+                break
+            if due < t - EPS or not has_markers or last_marker >= due - EPS:
+                executor.run_until(max(due, clock.now()))
+                continue
+            # the recorded step at `due` comes after this input: the input goes first. Move the clock without
+            # running timers (run_until would fire one due within its own 1e-12 s tolerance).
+            executor.bus.spin_once()  # what was published before is delivered at its own time
+            clock.set(max(min(t, due), clock.now()))
+            return
+        if t > clock.now():
+            executor.run_until(t)
+
+
+class _ReferenceInjector:
+    """What the replay adds when the recording has no set_mode: not killed, then a mode that holds the pose at
+    the moment sensor_on turns true ('hold'), or that follows the waypoints of a YAML file."""
+
+    def __init__(self, replay: Replay, reference: str, bus: Bus, node: Any) -> None:
+        self.reference = reference
+        self.node = node
+        self.bus = bus
+        self.replay = replay
+        self.sent_at: float | None = None
+        self.mode: int | None = None
+        if reference == 'recorded':
+            return
+        tm, cfg, types = replay.topics, replay.cfg, replay.types
+        self.mode = next(
+            (n for n, m in sorted(cfg.modes.items()) if m.behaviour == 'trajectory' and m.gains != 'runtime'), None
+        )
+        if self.mode is None:
+            raise ReplayError(f'{cfg.source}: no trajectory mode in the mode table to hold or follow a reference')
+        self.waypoints = None
+        if reference != 'hold':
+            from proc_control.cli_support import CommandError
+            from proc_control.trajectory.cmd_trajectory import load_request
+            from proc_control.trajectory.waypoint import Waypoint
+
+            try:
+                _, _, interpolation, waypoints = load_request(Path(reference))
+            except CommandError as exc:
+                raise ReplayError(f'--reference: {exc}') from None
+            poses = [_addpose(types, w) for w in waypoints if isinstance(w, Waypoint)]
+            self.waypoints = types.new('sonia_common/MultiAddPose', interpolation_method=interpolation, pose=poses)
+        kill = bus.advertise(tm['kill_switch'].name, tm['kill_switch'].typename, latched=True)
+        kill.publish(types.new('std_msgs/Bool', data=True))  # data true = not killed
+        self._mode = bus.advertise(tm['set_mode'].name, tm['set_mode'].typename)
+        self._multi = bus.advertise(tm['multi_addpose'].name, tm['multi_addpose'].typename)
+
+    def after_input(self, t: float) -> None:
+        if self.reference == 'recorded' or self.sent_at is not None:
+            return
+        self.bus.spin_once()
+        if self.node.sensor_on:
+            types = self.replay.types
+            self._mode.publish(types.new('std_msgs/UInt8', data=self.mode))
+            self.bus.spin_once()
+            if self.waypoints is not None:
+                self._multi.publish(self.waypoints)
+                self.bus.spin_once()
+            self.sent_at = t
+
+    def describe(self) -> dict[str, Any]:
+        if self.reference == 'recorded':
+            return {'kind': 'recorded'}
+        return {'kind': 'hold' if self.waypoints is None else 'file', 'source': self.reference, 'mode': self.mode,
+                'sent_at': self.sent_at}  # fmt: skip
+
+
+def _addpose(types: MessageTypes, w: Any) -> Any:
+    return types.new(
+        'sonia_common/AddPose',
+        position=types.new('geometry_msgs/Point', x=w.position[0], y=w.position[1], z=w.position[2]),
+        orientation=types.new('geometry_msgs/Vector3', x=w.orientation[0], y=w.orientation[1], z=w.orientation[2]),
+        frame=w.frame,
+        speed=w.speed,
+        fine=w.fine,
+        rotation=w.rotation,
+    )
