@@ -275,3 +275,37 @@ def test_two_runs_are_identical() -> None:
         return [TYPES.serialize(m) for m in rig.outputs['thrust_command']]
 
     assert run() == run()
+
+
+def test_spacenav_velocity_mode_tracks_the_scaled_twist() -> None:
+    rig = make_rig()
+    rig.run_for(0.3)
+    rig.mode(19)
+    twist = TYPES.new('geometry_msgs/Twist', linear=TYPES.new('geometry_msgs/Vector3', x=0.3))
+    rig.send('spacenav', twist)
+    rig.run_for(15.0)
+    # linear.x = 0.3 of the vehicle's 1 m/s limit -> u ≈ 0.3 m/s, no sideways speed
+    assert abs(rig.x[7] - 0.3 * CFG.mpc.max_linear_velocity) < 0.05
+    assert abs(rig.x[8]) < 0.05
+    info = rig.last('controller_info')
+    assert list(info.currentGains.OV) == list(CFG.mpc.gains['c19'].ov)
+
+
+def test_planner_trajectory_points_are_followed() -> None:
+    rig = make_rig()
+    rig.run_for(0.3)
+    rig.mode(10)
+    tp = TYPES
+    transforms = [
+        tp.new(
+            'geometry_msgs/Transform',
+            translation=tp.new('geometry_msgs/Vector3', x=0.0, y=0.0, z=START_DEPTH + 0.01 * k),
+            rotation=tp.new('geometry_msgs/Quaternion', w=1.0),
+        )
+        for k in range(51)
+    ]
+    point = tp.new('trajectory_msgs/MultiDOFJointTrajectoryPoint', transforms=transforms)
+    rig.send('send_trajectory_list', point)
+    assert rig.node.refusals == 0
+    rig.run_for(15.0)
+    assert abs(rig.x[2] - (START_DEPTH + 0.5)) < 0.03
