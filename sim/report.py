@@ -120,46 +120,77 @@ def plot_thrust(log: RunLog, out: Path, name: str, limits: Limits) -> Path:
     return _save(fig, out / 'thrust.png')
 
 
+def _heading_arrows(ax: Any, log: RunLog, every_s: float) -> None:
+    """Body x axis (heading) of the plant on the top view, every ``every_s`` seconds."""
+    if len(log.t_truth) < 2:
+        return
+    step = max(1, round(every_s / max(float(np.median(np.diff(log.t_truth))), 1e-9)))
+    x = log.x_truth[::step]
+    qw, qx, qy, qz = x[:, 3], x[:, 4], x[:, 5], x[:, 6]
+    hx, hy = 1 - 2 * (qy**2 + qz**2), 2 * (qx * qy + qw * qz)  # first column of R(q), projected on the plane
+    # quiver in (east, north) so that north is up on the page
+    ax.quiver(x[:, 1], x[:, 0], hy, hx, color='tab:blue', alpha=0.6, width=0.004, scale=25, label='heading (body x)')
+
+
 def plot_path(log: RunLog, out: Path, name: str, scenario: Any | None = None) -> Path:
-    """Figure 61 style: the 3-D path (depth down) of the plant and of the reference, with the gate and the pole."""
-    fig = Figure(figsize=(9, 7.5), layout='constrained')
-    ax = fig.add_subplot(projection='3d')
+    """Figure 61 style: the 3-D path (depth down) of the plant and of the reference, and a top view with the
+    heading, the gate (and where it was crossed) and the pole."""
+    fig = Figure(figsize=(15, 6.5), layout='constrained')
+    ax = fig.add_subplot(1, 2, 1, projection='3d')
+    top = fig.add_subplot(1, 2, 2)
     p, r = log.x_truth[:, :3], log.x_ref[:, :3]
+    gate = getattr(scenario, 'gate', None)
+    pole = getattr(scenario, 'pole', None)
+
     ax.plot(p[:, 0], p[:, 1], p[:, 2], color='tab:blue', lw=1.6, label='true path')
     if len(r):
         ax.plot(r[:, 0], r[:, 1], r[:, 2], color='tab:orange', lw=1.2, ls='--', label='reference')
     ax.scatter([p[0, 0]], [p[0, 1]], [p[0, 2]], color='tab:green', s=30, label='start')
     ax.scatter([p[-1, 0]], [p[-1, 1]], [p[-1, 2]], color='black', s=30, label='end')
-    pts = [p, r] if len(r) else [p]
-    gate = getattr(scenario, 'gate', None)
-    pole = getattr(scenario, 'pole', None)
-    zs = np.concatenate([a[:, 2] for a in pts])
+    zs = np.concatenate([p[:, 2], r[:, 2]]) if len(r) else p[:, 2]
     zlo, zhi = float(np.min(zs)) - 0.3, float(np.max(zs)) + 0.3
     if gate is not None:
         gx, gy, gz = (float(v) for v in gate.position)
-        h = gate.height if gate.height is not None else max(1.0, zhi - zlo)
-        z0, z1 = gz - h / 2, gz + h / 2
+        h = gate.height if gate.height is not None else zhi - zlo
+        z0, z1 = (gz - h / 2, gz + h / 2) if gate.height is not None else (zlo, zhi)
         w = gate.width / 2
         for y in (gy - w, gy + w):
             ax.plot([gx, gx], [y, y], [z0, z1], color='tab:red', lw=3)
         ax.plot([gx, gx], [gy - w, gy + w], [z0, z0], color='tab:red', lw=2, label=f'gate ({gate.width:g} m)')
-        pts.append(np.array([[gx, gy - w, z0], [gx, gy + w, z1]]))
     if pole is not None:
         px, py = (float(v) for v in pole.position)
         ax.plot([px, px], [py, py], [zlo, zhi], color='tab:purple', lw=3, label='pole')
-        pts.append(np.array([[px, py, zlo]]))
-    allp = np.vstack(pts)
-    # Equal scale on the three axes, so that turns and depth changes look as they are.
-    centre = (allp.max(axis=0) + allp.min(axis=0)) / 2
-    half = max(float(np.max(allp.max(axis=0) - allp.min(axis=0))) / 2, 0.5)
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_zlim(centre[2] + half, centre[2] - half)  # depth down
+    # Each axis at least a third of the longest, so that a metre of depth or of sway stays visible
+    xy = np.vstack([p[:, :2], r[:, :2]]) if len(r) else p[:, :2]
+    span = np.array([*np.maximum(xy.max(axis=0) - xy.min(axis=0), 0.5), zhi - zlo])
+    ax.set_box_aspect(tuple(np.maximum(span, span.max() / 3)))
+    ax.set_zlim(zhi, zlo)  # depth down
     ax.set_xlabel('x north [m]')
     ax.set_ylabel('y east [m]')
     ax.set_zlabel('z depth [m]')
     ax.legend(loc='upper left', fontsize=8)
-    _title(fig, f'{name}: 3-D path (NED, depth down)', 'cf. seed figure 61')
+    ax.set_title('3-D path (short axes stretched)', fontsize=10)
+
+    # top view: east to the right, north up
+    top.plot(p[:, 1], p[:, 0], color='tab:blue', lw=1.6, label='true path')
+    if len(r):
+        top.plot(r[:, 1], r[:, 0], color='tab:orange', lw=1.2, ls='--', label='reference')
+    _heading_arrows(top, log, every_s=2.0)
+    if gate is not None:
+        gx, gy = float(gate.position[0]), float(gate.position[1])
+        w = gate.width / 2
+        top.plot([gy - w, gy + w], [gx, gx], color='tab:red', lw=4, solid_capstyle='butt', label='gate opening')
+    if pole is not None:
+        top.scatter([float(pole.position[1])], [float(pole.position[0])], color='tab:purple', s=80, label='pole')
+    top.scatter([p[0, 1]], [p[0, 0]], color='tab:green', s=30, zorder=3, label='start')
+    top.scatter([p[-1, 1]], [p[-1, 0]], color='black', s=30, zorder=3, label='end')
+    top.set_aspect('equal', adjustable='datalim')
+    top.set_xlabel('y east [m]')
+    top.set_ylabel('x north [m]')
+    top.grid(True, alpha=0.3)
+    top.legend(loc='best', fontsize=8)
+    top.set_title('top view (north up)', fontsize=10)
+    _title(fig, f'{name}: path (NED)', 'cf. seed figures 60–61')
     return _save(fig, out / 'path3d.png')
 
 

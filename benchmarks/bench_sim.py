@@ -1,0 +1,101 @@
+"""Real-time factor of ``python -m sim run`` (issue #4 target: ≥ 20), and where the time goes.
+
+Each scenario runs ``--repeat`` times exactly as the command does (node + plant + sensors + bag writer + metrics
+log; the plots are not part of the loop). Reported per scenario: the real-time factor (median and worst of the
+repeats), the cost of one physics tick (plant step + sensors + truth + their bag records; median and p99, µs),
+the MPC solve time the node reports (p50 / p99, ms), and, as the baseline of the same run, the real-time factor
+of the simulator side alone (simulated seconds / time spent in physics ticks) with its share of the wall time.
+
+    .venv/bin/python benchmarks/bench_sim.py [--scenario simulation1 ...] [--vehicle auv8] [--repeat 3] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from proc_control.config import load_vehicle
+from sim.runner import ClosedLoop
+from sim.scenario import load_scenario
+
+TARGET_RTF = 20.0
+
+
+class TimedLoop(ClosedLoop):
+    """The closed loop with each physics tick timed (the timer is registered with this bound method)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self.tick_ns: list[int] = []
+        super().__init__(*args, **kwargs)
+
+    def _tick(self, t: float) -> None:
+        t0 = time.perf_counter_ns()
+        super()._tick(t)
+        self.tick_ns.append(time.perf_counter_ns() - t0)
+
+
+def bench(scenario_name: str, vehicle: str, profile: str | None, repeat: int) -> dict[str, Any]:
+    cfg = load_vehicle(vehicle, profile=profile)
+    scenario = load_scenario(scenario_name)
+    rtf, sim_rtf, share, tick_us, solve = [], [], [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(repeat):
+            loop = TimedLoop(cfg, scenario, Path(tmp) / f'run{i}.bag')
+            result = loop.run()
+            ticks_s = sum(loop.tick_ns) * 1e-9
+            rtf.append(scenario.duration / result.wall_s)
+            sim_rtf.append(scenario.duration / ticks_s)
+            share.append(ticks_s / result.wall_s)
+            tick_us.extend(np.array(loop.tick_ns) / 1e3)
+            solve.append(result.metrics['mpc_solve_ms'])
+    tick = np.array(tick_us)
+    return {
+        'scenario': scenario_name,
+        'profile': profile,
+        'duration_s': scenario.duration,
+        'repeat': repeat,
+        'realtime_factor_median': round(float(np.median(rtf)), 2),
+        'realtime_factor_worst': round(float(np.min(rtf)), 2),
+        'target_realtime_factor': TARGET_RTF,
+        'meets_target': bool(np.median(rtf) >= TARGET_RTF),
+        'tick_us_median': round(float(np.median(tick)), 1),
+        'tick_us_p99': round(float(np.percentile(tick, 99)), 1),
+        'simulator_only_realtime_factor': round(float(np.median(sim_rtf)), 1),
+        'simulator_share_of_wall': round(float(np.median(share)), 3),
+        'mpc_solve_ms_p50_median': round(float(np.median([s['p50'] for s in solve])), 3),
+        'mpc_solve_ms_p99_median': round(float(np.median([s['p99'] for s in solve])), 3),
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--scenario', nargs='+', default=['simulation1', 'station_keeping', 'prequalification'])
+    parser.add_argument('--vehicle', default='auv8')
+    parser.add_argument('--profile', default=None)
+    parser.add_argument('--repeat', type=int, default=3)
+    parser.add_argument('--json', action='store_true')
+    args = parser.parse_args()
+    rows = [bench(name, args.vehicle, args.profile, args.repeat) for name in args.scenario]
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    for r in rows:
+        target = 'yes' if r['meets_target'] else 'NO'
+        print(
+            f'{r["scenario"]:18s} {r["duration_s"]:6.0f} s  RTF median {r["realtime_factor_median"]:6.2f} '
+            f'worst {r["realtime_factor_worst"]:6.2f} (target >= {TARGET_RTF:g}: {target})\n'
+            f'{"":18s} tick {r["tick_us_median"]:.0f} us p99 {r["tick_us_p99"]:.0f} us; simulator alone RTF '
+            f'{r["simulator_only_realtime_factor"]:.0f} ({100 * r["simulator_share_of_wall"]:.0f} % of wall); '
+            f'MPC solve p50 {r["mpc_solve_ms_p50_median"]:.2f} ms p99 {r["mpc_solve_ms_p99_median"]:.2f} ms'
+        )
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
