@@ -585,6 +585,13 @@ def test_node_name_namespace_and_remapping(rosmaster: Any, nodes: Callable[..., 
     assert pubs['/robot/pc/private'] == ['/robot/pc']
     assert subs['/elsewhere/cmd'] == ['/robot/pc']
     assert node.uri.startswith('http://127.0.0.1:')  # ROS_IP
+    env = {k: v for k, v in rosmaster.env.items() if k != 'ROS_IP'}
+    by_name = nodes('by_hostname', env={**env, 'ROS_HOSTNAME': 'localhost'})
+    pub = by_name.advertise('/by_hostname/out', 'std_msgs/String', latched=True)
+    by_name.start()
+    pub.publish(TYPES.new('std_msgs/String', data='via localhost'))
+    assert by_name.uri.startswith('http://localhost:')
+    assert run_tool(rosmaster, 'rostopic', 'echo', '-n', '1', '/by_hostname/out').startswith('data: "via localhost"')
 
 
 def test_parameters_in_sonia_layout_feed_the_vehicle(rosmaster: Any, nodes: Callable[..., Ros1Node]) -> None:

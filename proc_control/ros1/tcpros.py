@@ -98,6 +98,8 @@ class _OutConnection:
         with self._cond:
             self._closed = True
             self._cond.notify()
+        with contextlib.suppress(OSError):  # unblocks a sendall() stuck on a subscriber that stopped reading
+            self.sock.shutdown(socket.SHUT_RDWR)
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(2.0)
 
