@@ -258,3 +258,18 @@ def test_command_is_finite_and_bounded_for_random_states(cfg, model, position, q
         assert bounded(res, cfg)
         x = x.copy()
         x[7:] *= 0.5
+
+
+def test_zoh_matches_scipy_expm_and_integrates_an_affine_model():
+    from scipy.linalg import expm
+
+    from proc_control.mpc.discretize import expm_taylor, zoh
+
+    rng = np.random.default_rng(4)
+    for scale in (0.01, 0.3, 2.0, 20.0):
+        M = rng.standard_normal((21, 21)) * scale
+        ref = expm(M)
+        assert np.abs(expm_taylor(M) - ref).max() <= 1e-11 * max(1.0, np.abs(ref).max())
+    # ẋ = -x + u + 1 from 0 with u = 2 over 0.5 s: x = 3·(1 − e^(−0.5))
+    Ad, Bd, cd = zoh(np.array([[-1.0]]), np.array([[1.0]]), np.array([1.0]), 0.5)
+    assert (Ad @ [0.0] + Bd @ [2.0] + cd)[0] == pytest.approx(3.0 * (1.0 - np.exp(-0.5)), rel=1e-13)

@@ -2,8 +2,32 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from scipy.linalg import expm
+
+_TAYLOR_ORDER = 12  # with the scaled norm ≤ 1/2 the truncation error is below 1e-14
+_SCALED_NORM = 0.5
+
+
+def expm_taylor(M: np.ndarray) -> np.ndarray:
+    """exp(M) by scaling and squaring of a Taylor polynomial (Moler & Van Loan 2003, method 3).
+
+    Only matrix products: scipy's Padé expm solves a linear system through LAPACK, whose thread pool made a 21 × 21
+    exponential cost milliseconds on a loaded 2-core machine; products of this size stay on one thread.
+    """
+    norm = float(np.max(np.sum(np.abs(M), axis=0)))  # 1-norm
+    if not math.isfinite(norm):
+        return np.full_like(M, np.nan)
+    squarings = max(0, math.ceil(math.log2(norm / _SCALED_NORM))) if norm > _SCALED_NORM else 0
+    X = M / (2.0**squarings)
+    n = M.shape[0]
+    E = np.eye(n)
+    for k in range(_TAYLOR_ORDER, 0, -1):  # Horner: I + X/1·(I + X/2·(I + …))
+        E = np.eye(n) + (X @ E) / k
+    for _ in range(squarings):
+        E = E @ E
+    return E
 
 
 def zoh(A: np.ndarray, B: np.ndarray, c: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -17,5 +41,5 @@ def zoh(A: np.ndarray, B: np.ndarray, c: np.ndarray, ts: float) -> tuple[np.ndar
     aug[:n, :n] = A
     aug[:n, n : n + nu] = B
     aug[:n, -1] = c
-    e = expm(ts * aug)
+    e = expm_taylor(ts * aug)
     return e[:n, :n], e[:n, n : n + nu], e[:n, -1]

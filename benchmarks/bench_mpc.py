@@ -1,0 +1,163 @@
+"""MPC step time and tracking on simulation1, against a full nonlinear MPC (CasADi + IPOPT) in the same run.
+
+    .venv/bin/python benchmarks/bench_mpc.py [--profile seed2021] [--duration 45] [--no-nmpc] [--json]
+
+Both controllers see the exact state of the same plant (the model's RK4 with 10 sub-steps per sample, no
+disturbance, so that the comparison measures the controllers and not the estimate) and follow the same reference
+(seed §10.1: submerge 1 m, turn 90°, advance 2 m, sampled by proc_control.trajectory at Ts). The nonlinear MPC
+(`bench_nmpc_casadi.NonlinearMpc`) has the same model (the project's equations, evaluated symbolically), the
+same cost in SONIA's form (squared ov weights on the quaternion components, hemisphere-aligned), the same horizon,
+move blocking, thrust bounds and soft velocity limits, solved to convergence by IPOPT with a shifted warm start.
+
+Prints the LTV MPC step time (the whole `step`: estimate update + linearise + update + solve) p50/p99/max, wall
+clock and CPU time,
+the NMPC solve time, their ratio (target ≥ 20×), and the position tracking RMS of both and their ratio
+(target ≤ 1.15). Needs the optional 'bench' extra (casadi) unless --no-nmpc.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from proc_control.config import load_vehicle
+from proc_control.model import VehicleModel, attitude_error_angle, quat_from_euler, rk4_step
+from proc_control.mpc import MpcController
+from proc_control.trajectory import generate
+from sim.scenario import load_scenario
+
+PLANT_SUBSTEPS = 10
+
+
+def simulation1_reference(cfg) -> tuple[np.ndarray, np.ndarray]:
+    """(x0 (13,), reference (n, 13)) of seed §10.1, sampled at the controller's Ts."""
+    sc = load_scenario('simulation1')
+    q0 = quat_from_euler(*np.radians(sc.start.orientation_deg))
+    traj = generate(sc.start.position, q0, sc.waypoints, sc.interpolation_method, cfg.trajectory, cfg.mpc.ts)
+    x0 = np.zeros(13)
+    x0[:3], x0[3:7] = sc.start.position, q0
+    return x0, traj.reference()
+
+
+def closed_loop(
+    step: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    model: VehicleModel,
+    cfg,
+    x0: np.ndarray,
+    reference: np.ndarray,
+    duration: float,
+) -> dict:
+    """Run a controller `step(x, ref_window) -> thrust` against the plant; return errors and step times, wall clock
+    and CPU time of this process (the machine may be shared: CPU time is what the algorithm costs)."""
+    ts, p = cfg.mpc.ts, cfg.mpc.p
+    x = x0.copy()
+    last = len(reference) - 1
+    pos_err, att_err, times, cpu, thrust_violation = [], [], [], [], 0.0
+    for k in range(round(duration / ts)):
+        window = reference[np.minimum(np.arange(k + 1, k + 1 + p), last)]
+        t0, c0 = time.perf_counter(), time.process_time()
+        thrust = step(x, window)
+        times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+        thrust_violation = max(
+            thrust_violation, float(np.max(thrust - cfg.mpc.tmax)), float(np.max(cfg.mpc.tmin - thrust))
+        )
+        for _ in range(PLANT_SUBSTEPS):
+            x = rk4_step(model, x, thrust, ts / PLANT_SUBSTEPS)
+        ref = reference[min(k + 1, last)]
+        pos_err.append(float(np.linalg.norm(x[:3] - ref[:3])))
+        att_err.append(float(np.degrees(attitude_error_angle(x[3:7], ref[3:7]))))
+    e, a, t, c = np.array(pos_err), np.array(att_err), np.array(times), np.array(cpu)
+    return {
+        'rms_position_error_m': float(np.sqrt(np.mean(e**2))),
+        'max_position_error_m': float(e.max()),
+        'final_position_error_m': float(e[-1]),
+        'rms_attitude_error_deg': float(np.sqrt(np.mean(a**2))),
+        'final_attitude_error_deg': float(a[-1]),
+        'max_thrust_violation_n': max(0.0, thrust_violation),
+        'step_ms': {
+            'p50': float(np.percentile(t, 50) * 1e3),
+            'p99': float(np.percentile(t, 99) * 1e3),
+            'max': float(t.max() * 1e3),
+        },
+        'step_cpu_ms': {
+            'p50': float(np.percentile(c, 50) * 1e3),
+            'p99': float(np.percentile(c, 99) * 1e3),
+            'max': float(c.max() * 1e3),
+        },
+        'steps': len(t),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--vehicle', default='auv8')
+    parser.add_argument('--profile', default=None, help='e.g. seed2021')
+    parser.add_argument('--duration', type=float, default=45.0, help='simulated seconds')
+    parser.add_argument('--no-nmpc', action='store_true', help='skip the CasADi + IPOPT reference')
+    parser.add_argument('--json', action='store_true')
+    args = parser.parse_args(argv)
+
+    cfg = load_vehicle(args.vehicle, profile=args.profile)
+    model = VehicleModel.from_physics(cfg.physics)
+    x0, reference = simulation1_reference(cfg)
+    mpc = MpcController(cfg, model)
+
+    def ltv_step(x: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        return mpc.step(x, ref).thrust
+
+    out: dict = {
+        'vehicle': cfg.name,
+        'profile': args.profile or 'default',
+        'p': cfg.mpc.p,
+        'm': cfg.mpc.m,
+        'ts': cfg.mpc.ts,
+        'ltv': closed_loop(ltv_step, model, cfg, x0, reference, args.duration),
+    }
+    if not args.no_nmpc:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from bench_nmpc_casadi import NonlinearMpc
+
+        nmpc = NonlinearMpc(cfg, model, mpc)
+
+        out['nmpc'] = closed_loop(nmpc.step, model, cfg, x0, reference, args.duration)
+        out['nmpc']['ipopt_failures'] = nmpc.failures
+        ltv, nl = out['ltv'], out['nmpc']
+        out['speedup_p50'] = nl['step_ms']['p50'] / ltv['step_ms']['p50']
+        out['speedup_cpu_p50'] = nl['step_cpu_ms']['p50'] / ltv['step_cpu_ms']['p50']
+        out['tracking_rms_ratio'] = ltv['rms_position_error_m'] / nl['rms_position_error_m']
+
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f'simulation1, {out["vehicle"]} profile {out["profile"]}: p={out["p"]} m={out["m"]} Ts={out["ts"]} s')
+    for name in ('ltv', 'nmpc'):
+        if name not in out:
+            continue
+        r = out[name]
+        print(
+            f'  {name:5s} step p50 {r["step_ms"]["p50"]:8.3f} ms  p99 {r["step_ms"]["p99"]:8.3f} ms  '
+            f'max {r["step_ms"]["max"]:8.3f} ms | rms pos {r["rms_position_error_m"] * 100:6.2f} cm  '
+            f'final {r["final_position_error_m"] * 100:6.2f} cm  final att {r["final_attitude_error_deg"]:5.2f}°  '
+            f'thrust violation {r["max_thrust_violation_n"]:.3g} N'
+        )
+        c = r['step_cpu_ms']
+        print(f'        cpu  p50 {c["p50"]:8.3f} ms  p99 {c["p99"]:8.3f} ms  max {c["max"]:8.3f} ms')
+    if 'nmpc' in out:
+        print(
+            f'  speed-up (NMPC p50 / LTV p50): wall {out["speedup_p50"]:.1f}×, cpu {out["speedup_cpu_p50"]:.1f}×'
+            '   (target ≥ 20×)'
+        )
+        print(f'  tracking rms ratio (LTV / NMPC): {out["tracking_rms_ratio"]:.3f}   (target ≤ 1.15)')
+    print('  targets: LTV p50 ≤ 5 ms, p99 ≤ 15 ms')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
