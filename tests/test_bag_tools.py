@@ -1,0 +1,262 @@
+"""bag_tools info/convert on bags written by the real Debian rosbag (SONIA topics, genpy dynamic sonia_common),
+damaged bags, and the real 2017 SONIA recording."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from test_recording import rosbag_check_missing
+
+from bag_tools.convert import convert
+from bag_tools.inspect import inspect
+from bag_tools.reader import open_reader
+from conftest import LEGACY_BAG, _ros1_missing
+from proc_control.messages import TopicMap, default_types
+
+TOPICS = TopicMap.default()
+MSG_DIR = Path(__file__).resolve().parents[1] / 'proc_control' / 'messages' / 'msg' / 'sonia_common'
+
+# Writes a SONIA-like bag with the real rosbag: IMU 100 Hz, DVL and depth 20 Hz (genpy dynamic sonia_common),
+# thruster PWM 10 Hz, a type unknown to the project, and planted defects (NaN, a non-unit quaternion, a stamp
+# going backwards, a stamp 5 s off).
+WRITER = r"""
+import sys, math, rosbag, rospy, genpy.dynamic
+from std_msgs.msg import Header, Float32, UInt16MultiArray, UInt8, Bool
+from sensor_msgs.msg import Imu
+path, compression, msg_dir = sys.argv[1], sys.argv[2], sys.argv[3]
+sep = '\n' + '=' * 80 + '\n'
+dvl_text = open(msg_dir + '/BodyVelocityDVL.msg').read() + sep + 'MSG: std_msgs/Header\n' + Header._full_text
+DVL = genpy.dynamic.generate_dynamic('sonia_common/BodyVelocityDVL', dvl_text)['sonia_common/BodyVelocityDVL']
+Weird = genpy.dynamic.generate_dynamic('sonia_test/Weird', 'float64 value\nstring note\n')['sonia_test/Weird']
+t0 = 1600000000.0
+with rosbag.Bag(path, 'w', compression=compression, chunk_threshold=16 * 1024) as bag:
+    bag.write('/provider_kill_mission/kill_switch_msg', Bool(True), rospy.Time.from_sec(t0))
+    for i in range(300):
+        t = t0 + 0.01 * i
+        stamp = rospy.Time.from_sec(t)
+        imu = Imu()
+        imu.header.stamp = stamp
+        imu.header.frame_id = 'imu'
+        yaw = 0.001 * i
+        imu.orientation.w, imu.orientation.z = math.cos(yaw / 2), math.sin(yaw / 2)
+        imu.angular_velocity.z = 0.1
+        if i == 50:
+            imu.angular_velocity.x = float('nan')
+        if i == 60:
+            imu.orientation.w = 2.0
+        if i == 70:
+            imu.header.stamp = rospy.Time.from_sec(t - 0.5)
+        if i == 80:
+            imu.header.stamp = rospy.Time.from_sec(t + 5.0)
+        bag.write('/provider_imu/imu_info', imu, stamp)
+        if i % 5 == 0:
+            dvl = DVL()
+            dvl.header.stamp = stamp
+            dvl.xVelBtm = 0.2
+            bag.write('/provider_dvl/dvl_velocity', dvl, stamp)
+            bag.write('/provider_depth/depth', Float32(1.0 + 0.001 * i), stamp)
+        if i % 10 == 0:
+            bag.write('/provider_thruster/thruster_pwm', UInt16MultiArray(data=[1500 + i] * 8), stamp)
+            bag.write('/sonia_test/weird', Weird(value=i, note='n%d' % i), stamp)
+print(DVL._md5sum, Weird._md5sum)
+"""
+
+READ_BACK = r"""
+import sys, json, rosbag
+out = {}
+with rosbag.Bag(sys.argv[1]) as bag:
+    info = bag.get_type_and_topic_info()
+    for topic, tt in info.topics.items():
+        out[topic] = [tt.msg_type, info.msg_types[tt.msg_type], tt.message_count]
+    weird = [m.value for _, m, _ in bag.read_messages(topics=['/sonia_test/weird'])]
+    dvl = [m.xVelBtm for _, m, _ in bag.read_messages(topics=['/provider_dvl/dvl_velocity'])]
+print(json.dumps({'topics': out, 'weird': weird, 'dvl': dvl}))
+"""
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope='module')
+def ros_bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    missing = _ros1_missing()
+    if missing:
+        pytest.skip(f'real ROS 1 not available: {missing}')
+    root = tmp_path_factory.mktemp('rosbags')
+    out: dict[str, Path] = {}
+    for comp in ('none', 'bz2', 'lz4'):
+        path = root / f'sonia_{comp}.bag'
+        proc = subprocess.run(
+            ['/usr/bin/python3', '-c', WRITER, str(path), comp, str(MSG_DIR)], capture_output=True, text=True
+        )
+        assert proc.returncode == 0, proc.stderr
+        out[comp] = path
+    out['md5'] = proc.stdout.split()  # type: ignore[assignment]
+    return out
+
+
+def _read_back(path: Path) -> dict:
+    proc = subprocess.run(['/usr/bin/python3', '-c', READ_BACK, str(path)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, '-m', 'bag_tools', *args], capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize('comp', ['none', 'bz2', 'lz4'])
+def test_info_on_real_rosbag_output(ros_bags: dict, comp: str) -> None:
+    path = ros_bags[comp]
+    before = _sha(path)
+    proc = _cli('info', str(path), '--json')
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(proc.stdout)
+    assert _sha(path) == before  # input never modified
+    assert info['compression'] == comp
+    assert info['messages'] == 1 + 300 + 60 + 60 + 30 + 30
+    topics = info['topics']
+    imu = topics[TOPICS['imu'].name]
+    assert imu['count'] == 300 and imu['rate_hz'] == pytest.approx(100.0, rel=1e-3)
+    assert topics[TOPICS['dvl'].name]['rate_hz'] == pytest.approx(20.0, rel=1e-3)
+    v = imu['validity']
+    assert v['non_finite']['count'] == 1 and v['non_finite']['first_t'] == pytest.approx(1600000000.5)
+    assert 'angular_velocity.x' in v['non_finite']['example']
+    assert v['non_unit_quaternion']['count'] == 1 and '|q|=2' in v['non_unit_quaternion']['example']
+    # stamp 70 goes back 0.5 s (backwards at 70), stamp 80 is 5 s ahead (far, and 81 then goes backwards)
+    assert v['stamp_backwards']['count'] == 2
+    assert v['stamp_far_from_record_time']['count'] == 1 and imu['max_stamp_offset'] == pytest.approx(5.0, abs=1e-3)
+    assert not imu['valid'] and topics[TOPICS['depth'].name]['valid']
+    dvl_md5, weird_md5 = ros_bags['md5']
+    types = info['types']
+    assert types[TOPICS['dvl'].name]['status'] == 'current'
+    assert types[TOPICS['dvl'].name]['md5'] == dvl_md5 == default_types().md5sum('sonia_common/BodyVelocityDVL')
+    assert types['/sonia_test/weird'] == {
+        'type': 'sonia_test/Weird',
+        'md5': weird_md5,
+        'md5_current': None,
+        'status': 'file-definition',
+        'detail': 'sonia_test/Weird: unknown type, definition from file',
+    }
+    assert topics['/sonia_test/weird']['decoded'] == 30
+    assert any('sonia_test/Weird is not a type this project knows' in a for a in info['anomalies'])
+    assert info['damage'] is None
+
+
+@pytest.mark.parametrize(('comp', 'mid'), [('none', 'zstd'), ('bz2', 'lz4'), ('lz4', 'none')])
+def test_convert_round_trip_is_accepted_by_real_rosbag(ros_bags: dict, tmp_path: Path, comp: str, mid: str) -> None:
+    src = ros_bags[comp]
+    before = _sha(src)
+    mcap = tmp_path / 'mid.mcap'
+    proc = _cli('convert', str(src), str(mcap), '--compression', mid)
+    assert proc.returncode == 0, proc.stderr
+    back = tmp_path / 'back.bag'
+    final_comp = {'none': 'bz2', 'bz2': 'lz4', 'lz4': 'none'}[comp]
+    proc = _cli('convert', str(mcap), str(back), '--compression', final_comp)
+    assert proc.returncode == 0, proc.stderr
+    assert _sha(src) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['back.bag', 'mid.mcap']
+    info = subprocess.run(['rosbag', 'info', str(back)], capture_output=True, text=True)
+    assert info.returncode == 0 and f'compression: {final_comp}' in ' '.join(info.stdout.split())
+    assert rosbag_check_missing(back) <= {'sonia_common/BodyVelocityDVL', 'sonia_test/Weird'}
+    orig, got = _read_back(src), _read_back(back)
+    assert got == orig  # topics, types, md5sums, counts and values, the unknown type included
+    assert got['weird'] == [float(i) for i in range(0, 300, 10)]
+    # the definitions stored by rosbag (with comments) were kept byte for byte
+    with open_reader(src) as a, open_reader(back) as b:
+        defs_a = {c.topic: c.msgdef for c in a.connections.values()}
+        defs_b = {c.topic: c.msgdef for c in b.connections.values()}
+    assert defs_a == defs_b
+
+
+def test_convert_filters_topics_and_window(ros_bags: dict, tmp_path: Path) -> None:
+    out = tmp_path / 'part.mcap'
+    res = convert(ros_bags['none'], out, default_types(), topics=[TOPICS['imu'].name], start=1.0, end=2.0)
+    assert res.per_topic == {TOPICS['imu'].name: 100}
+    with open_reader(out) as r:
+        times = [t for t, _, _ in r.messages()]
+    assert (times[0] - 1600000000_000000000) == 1_000_000_000 and len(times) == 100
+    bad = _cli('convert', str(ros_bags['none']), str(tmp_path / 'x.bag'), '--compression', 'zstd')
+    assert bad.returncode == 2 and "compression 'zstd' is not supported by the bag format" in bad.stderr
+    bad = _cli('convert', str(ros_bags['none']), str(tmp_path / 'x.mcap'), '--compression', 'bz2')
+    assert bad.returncode == 2 and 'not supported by the mcap format' in bad.stderr
+    bad = _cli('convert', str(ros_bags['none']), str(tmp_path / 'x.bag'), '--topics', '/nope')
+    assert bad.returncode == 2 and 'no such topic(s): /nope' in bad.stderr
+    assert not (tmp_path / 'x.bag').exists() and not (tmp_path / 'x.mcap').exists()
+
+
+def test_truncated_bag_is_read_up_to_the_damage(ros_bags: dict, tmp_path: Path) -> None:
+    src = ros_bags['lz4']
+    data = src.read_bytes()
+    cut = tmp_path / 'cut.bag'
+    cut.write_bytes(data[: len(data) * 2 // 3])  # index and the end of the chunk data gone
+    proc = _cli('info', str(cut), '--json')
+    assert proc.returncode == 1, proc.stderr
+    info = json.loads(proc.stdout)
+    assert info['damage'] and 'damaged at byte' in info['damage'] and 'truncated' in info['damage']
+    assert any('no index' in n or 'index beyond' in n for n in info['notes'])
+    assert 0 < info['messages'] < 481
+    out = tmp_path / 'salvaged.bag'
+    proc = _cli('convert', str(cut), str(out))
+    assert proc.returncode == 1 and 'copied up to the damage' in proc.stderr
+    check = subprocess.run(['rosbag', 'info', str(out)], capture_output=True, text=True)
+    assert check.returncode == 0, check.stderr
+    assert re.search(rf'^messages:\s+{info["messages"]}$', check.stdout, re.M), check.stdout
+
+
+def test_corrupted_chunk_names_where(ros_bags: dict, tmp_path: Path) -> None:
+    src = ros_bags['bz2']
+    data = bytearray(src.read_bytes())
+    with open_reader(src) as r:
+        total = sum(1 for _ in r.messages())
+    pos = len(data) // 2
+    data[pos : pos + 64] = b'\xff' * 64
+    bad = tmp_path / 'bad.bag'
+    bad.write_bytes(bytes(data))
+    ins = inspect(bad, default_types(), TOPICS)
+    assert ins.damage is not None and 'damaged at byte' in ins.damage
+    assert 0 < ins.count < total
+    assert any(a.startswith('damaged:') for a in ins.anomalies)
+
+
+def test_not_a_bag_is_a_clear_error(tmp_path: Path) -> None:
+    junk = tmp_path / 'junk.bag'
+    junk.write_bytes(b'hello world, not a bag')
+    proc = _cli('info', str(junk))
+    assert proc.returncode == 2 and 'neither a ROS 1 bag nor an MCAP file' in proc.stderr
+    assert 'Traceback' not in proc.stderr
+    proc = _cli('info', str(tmp_path / 'missing.bag'))
+    assert proc.returncode == 2 and 'no such file' in proc.stderr
+
+
+@pytest.mark.skipif(not LEGACY_BAG.exists(), reason=f'legacy recording not found at {LEGACY_BAG}')
+def test_info_flags_the_legacy_recording() -> None:
+    before = _sha(LEGACY_BAG)
+    proc = _cli('info', str(LEGACY_BAG), '--json')
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(proc.stdout)
+    assert _sha(LEGACY_BAG) == before
+    odom = info['topics']['/proc_navigation/odom']
+    assert odom['count'] == 4977 and odom['rate_hz'] == pytest.approx(100.0, rel=1e-2)
+    assert odom['validity']['euler_degrees_in_quaternion']['count'] == 4977
+    assert odom['mean_roll_deg'] == pytest.approx(-178.3, abs=1.0)
+    assert odom['odometry_linear_frame'] == 'world'
+    assert not odom['valid'] and not info['valid']
+    text = ' '.join(info['anomalies'])
+    assert 'holds Euler angles in degrees' in text and 'rolled over' in text
+    assert 'world (NED) frame' in text and 'no IMU/DVL/depth topics' in text
+    assert info['legacy'] == {
+        'detected': True,
+        'reasons': info['legacy']['reasons'],
+        'adapter': 'auv7-odometry',
+        'roll_flipped': True,
+    }
+    human = _cli('info', str(LEGACY_BAG))
+    assert 'legacy recording: replay with --adapter auv7-odometry' in human.stdout
