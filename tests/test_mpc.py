@@ -139,7 +139,7 @@ def test_constant_disturbance_leaves_no_offset(cfg, model):
     assert np.linalg.norm(x[:3] - target[:3]) < 1e-4  # in fact exact: the model is the plant
     np.testing.assert_allclose(mpc.disturbance, tau, atol=0.05)
     # without the estimate the same weights leave a visible offset: the estimate is what removes it
-    plain = MpcController(cfg, model, disturbance_gain=0.0)
+    plain = MpcController(cfg, model, disturbance_time_constant=None)
     x, _ = run_closed_loop(plain, model, x0, target, 30.0, tau_ext=tau)
     assert np.linalg.norm(x[:3] - target[:3]) > 0.01
 
@@ -244,7 +244,7 @@ quat_component = st.floats(-1.0, 1.0, allow_nan=False)
 @given(
     position=st.lists(st.floats(-50.0, 50.0), min_size=3, max_size=3),
     quat=st.lists(quat_component, min_size=4, max_size=4).filter(lambda q: np.linalg.norm(q) > 1e-3),
-    nu=st.lists(st.floats(-4.0, 4.0), min_size=6, max_size=6),
+    nu=st.lists(st.floats(-20.0, 20.0), min_size=6, max_size=6),
     target=st.lists(st.floats(-50.0, 50.0), min_size=3, max_size=3),
     yaw=st.floats(-np.pi, np.pi),
     steps=st.integers(1, 3),

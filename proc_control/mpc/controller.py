@@ -4,11 +4,13 @@ Each `step(x, reference)`:
 
 1. **Disturbance estimate (offset-free tracking).** A constant body-frame generalized force d̂ (6,) (N, N·m) is
    estimated from the one-step prediction error of the nonlinear model: the previous state and command are integrated
-   over Ts with RK4 (with d̂), and the velocity error updates d̂ ← d̂ + L·M·(ν_measured − ν_predicted)/Ts. For a
-   constant disturbance this converges geometrically (rate 1 − L) to the force that makes the model reproduce the
-   vehicle; it does not wind up under saturation (it observes forces, it does not integrate position errors). At
-   steady state the model with d̂ is exact, and the thrust target of the mv weights is the thrust that holds the
-   reference against d̂ and the restoring forces, so a constant buoyancy error, current or drift leaves no offset.
+   over Ts with RK4 (with d̂), and the velocity error updates d̂ ← d̂ + L·M·(ν_measured − ν_predicted)/Ts with
+   L = 1 − exp(−Ts/τ) (τ = 1 s by default). For a constant disturbance this converges geometrically (rate 1 − L)
+   to the force that makes the model reproduce the vehicle; it does not wind up under saturation (it observes
+   forces, it does not integrate position errors). At steady state the model with d̂ is exact, and the thrust target
+   of the mv weights is the thrust that holds the reference against d̂ and the restoring forces, so a constant
+   buoyancy error, current or drift leaves no offset. The estimate assumes each returned command was applied for
+   Ts: call `reset()` when the loop was interrupted (mode change, kill switch).
 2. **Linearisation** about the current estimate x0 and the last command u_prev (the model's analytic Jacobians),
    reduced to 12 error states [δp, φ, ν] with the attitude as a rotation vector about q0 (see `attitude`), then
    discretised exactly with a zero-order hold (`discretize.zoh`).
@@ -139,17 +141,17 @@ def _weights(gains: Any, n_u: int) -> _Weights:
 
 class MpcController:
     """The LTV MPC of the module docstring. `cfg` is a `VehicleConfig` (uses cfg.mpc), `model` the controller's
-    `VehicleModel`. Optional: `gains` (a Gains, default cfg.mpc.gains['default']), `disturbance_gain` L in (0, 1]
-    of the disturbance estimate (0 disables it), `slack_weights` (linear, quadratic) penalty per unit of velocity
-    limit violation, `solver_settings` overriding OSQP's settings (`DEFAULT_SOLVER_SETTINGS`; the default time
-    limit is half the sample time)."""
+    `VehicleModel`. Optional: `gains` (a Gains, default cfg.mpc.gains['default']); `disturbance_time_constant` τ (s)
+    of the disturbance estimate, L = 1 − exp(−Ts/τ) (None disables it); `slack_weights` (linear, quadratic) penalty
+    per unit of velocity-limit violation; `solver_settings` overriding OSQP's (`DEFAULT_SOLVER_SETTINGS`; the
+    default time limit is half the sample time)."""
 
     def __init__(
         self,
         cfg: Any,
         model: VehicleModel,
         gains: Any = None,
-        disturbance_gain: float = 0.3,
+        disturbance_time_constant: float | None = 1.0,
         slack_weights: tuple[float, float] = (1e5, 1e7),
         solver_settings: Mapping[str, Any] | None = None,
     ) -> None:
@@ -163,11 +165,15 @@ class MpcController:
             raise MpcError(f'mpc: need p ≥ 1 and 1 ≤ m ≤ p, got p={self.p}, m={self.m}')
         if not self.ts > 0 or not self.tmin < self.tmax:
             raise MpcError(f'mpc: need ts > 0 and tmin < tmax, got ts={self.ts}, tmin={self.tmin}, tmax={self.tmax}')
-        if not 0.0 <= disturbance_gain <= 1.0:
-            raise MpcError(f'disturbance_gain: expected a value in [0, 1], got {disturbance_gain}')
+        if disturbance_time_constant is not None and not disturbance_time_constant > 0.0:
+            raise MpcError(f'disturbance_time_constant: expected a positive time (s), got {disturbance_time_constant}')
         self.n_u = n_u
         self.v_max = np.array([mpc.max_linear_velocity] * 3 + [mpc.max_angular_velocity] * 3, dtype=float)
-        self.disturbance_gain = float(disturbance_gain)
+        # 1 s: a step disturbance is 90 % estimated after 2.3 s; noise on the velocity estimate (≈0.01 m/s)
+        # then moves the thrust by about a newton per step (simulation1 with noise, benchmarks/bench_mpc.py)
+        self.disturbance_gain = (
+            0.0 if disturbance_time_constant is None else 1.0 - math.exp(-self.ts / disturbance_time_constant)
+        )
         self.slack_linear, self.slack_quadratic = (float(w) for w in slack_weights)
         self._zero_thrust = np.clip(np.zeros(n_u), self.tmin, self.tmax)
         self._T_pinv = np.linalg.pinv(model.T)
