@@ -209,6 +209,10 @@ def test_subscription_drops_oldest_beyond_queue_size() -> None:
     sub._deliver([b'1', b'2', b'3', b'4', b'5'])
     assert seen == [b'3', b'4', b'5']
     assert sub.dropped == 2
+    unbounded: list[bytes] = []
+    sub = Subscription('/t', 'std_msgs/String', '*', '', '/us', unbounded.append, queue_size=None)
+    sub._deliver([b'1', b'2', b'3', b'4', b'5'])
+    assert unbounded == [b'1', b'2', b'3', b'4', b'5'] and sub.dropped == 0
 
 
 def test_subscription_survives_a_failing_callback(caplog: pytest.LogCaptureFixture) -> None:

@@ -39,7 +39,8 @@ class Ros1Bridge:
 
     ``argv`` may carry ROS arguments (``__name:=x``, ``/a:=/b`` remappings); ``master_uri`` overrides
     ROS_MASTER_URI; ``env`` replaces os.environ for ROS_* variables. The bus topic keeps the spec's name; the ROS
-    topic is that name after ROS remapping. ``queue_size`` is per ROS connection (oldest dropped when full).
+    topic is that name after ROS remapping. ``queue_size`` is per outgoing ROS connection (oldest dropped when
+    full); ``in_queue_size`` bounds incoming messages per socket read (None: keep all, the bus's queues then decide).
     """
 
     def __init__(
@@ -53,6 +54,7 @@ class Ros1Bridge:
         argv: Sequence[str] = (),
         env: Mapping[str, str] | None = None,
         queue_size: int = 100,
+        in_queue_size: int | None = None,
         master_poll: float = 1.0,
         on_shutdown: Callable[[str], None] | None = None,
     ) -> None:
@@ -69,6 +71,7 @@ class Ros1Bridge:
         self.publish_specs = tuple(publish)
         self.subscribe_specs = tuple(subscribe)
         self.queue_size = queue_size
+        self.in_queue_size = in_queue_size
         self._out: dict[str, Publisher] = {}
         self._inbound = threading.local()  # set while the bridge publishes onto the bus
         self._started = False
@@ -86,7 +89,7 @@ class Ros1Bridge:
             self._out[spec.name] = self.node.advertise(spec.name, spec.typename, spec.latched, self.queue_size)
         for spec in self.subscribe_specs:
             bus_pub = self.bus.advertise(spec.name, spec.typename, spec.latched)
-            self.node.subscribe(spec.name, spec.typename, self._make_inbound(bus_pub.publish), self.queue_size)
+            self.node.subscribe(spec.name, spec.typename, self._make_inbound(bus_pub.publish), self.in_queue_size)
         self.bus.add_tap(self._tap)
         for spec in self.publish_specs:  # a latched output published before we started
             if spec.latched:

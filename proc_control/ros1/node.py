@@ -190,11 +190,14 @@ class Ros1Node:
         topic: str,
         typename: str,
         callback: Callable[[Any], None],
-        queue_size: int = 100,
+        queue_size: int | None = None,
         raw: bool = False,
         tcp_nodelay: bool = True,
     ) -> Subscription:
-        """Subscribe to ``topic``; ``callback(msg)`` (``callback(bytes)`` with ``raw``) runs in a connection thread."""
+        """Subscribe to ``topic``; ``callback(msg)`` (``callback(bytes)`` with ``raw``) runs in a connection thread.
+
+        ``queue_size`` as rospy's: None (the default) keeps every message; N drops the oldest beyond N per read.
+        """
         name = self.identity.resolve(topic)
         typename = ros1_name(typename)
         md5, definition = self.types.md5sum(typename), self.types.definition(typename)

@@ -3,7 +3,8 @@
 Queues and drop policy as rospy's: each outgoing connection has its own queue of ``queue_size`` frames drained by its
 own thread, and when it is full the OLDEST frame is dropped, so a slow subscriber never blocks the publisher or the
 other subscribers. On the receiving side, frames read from the socket in one go beyond ``queue_size`` are dropped
-oldest first before the callback runs, like rospy's receive loop.
+oldest first before the callback runs, like rospy's receive loop; ``queue_size=None`` keeps them all (rospy's
+default for subscribers).
 """
 
 from __future__ import annotations
@@ -335,11 +336,11 @@ class Subscription:
         definition: str,
         caller_id: str,
         callback: Callable[[bytes], None],
-        queue_size: int,
+        queue_size: int | None,
         tcp_nodelay: bool = True,
         own_uri: str = '',
     ) -> None:
-        if queue_size < 1:
+        if queue_size is not None and queue_size < 1:
             raise Ros1Error(f'{topic}: queue_size must be >= 1, got {queue_size}')
         self.topic = topic
         self.typename = typename
@@ -387,7 +388,7 @@ class Subscription:
         self.last_header = header
 
     def _deliver(self, frames: list[bytes]) -> None:
-        excess = len(frames) - self.queue_size
+        excess = len(frames) - self.queue_size if self.queue_size is not None else 0
         if excess > 0:
             self.dropped += excess
             frames = frames[excess:]
