@@ -31,7 +31,12 @@ from proc_control.messages.convert import quat_to_ros
 from proc_control.model import VehicleModel
 from proc_control.model.buoyancy import floating_depth
 from proc_control.model.kinematics import quat_from_euler
+from proc_control.node import ControlNode
+from proc_control.recording import BagRecorder
+from sim.disturbances import disturbances_from_settings
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
+from sim.noise import noise_from_settings
+from sim.plant import Plant
 from sim.scenario import Scenario, addpose_msg
 from sim.sensors import EmulatedSensors
 
@@ -85,9 +90,6 @@ class ClosedLoop:
     """Builds the loop on a fresh bus; ``run()`` advances it to the scenario's end. Use once."""
 
     def __init__(self, cfg: VehicleConfig, scenario: Scenario, bag_path: Path | None = None) -> None:
-        from proc_control.node import ControlNode  # the node lands in its own issue; imported when a loop is built
-        from sim.plant import Plant
-
         self.cfg = cfg
         self.scenario = scenario
         self.types = types = default_types()
@@ -96,13 +98,6 @@ class ClosedLoop:
         self.bus = bus = Bus(types, self.clock)
         self.collector = LogCollector(topics)
         bus.add_tap(self.collector.add)
-        self.recorder = None
-        if bag_path is not None:
-            from proc_control.recording import BagRecorder
-
-            latched = [s.name for s in topics if s.latched]
-            self.recorder = BagRecorder(bag_path, types, latched=latched)
-            bus.add_tap(self.recorder.record)
 
         rates = scenario.rates
         self.dt = 1.0 / rates.plant
@@ -141,20 +136,22 @@ class ClosedLoop:
         self.node = ControlNode(cfg, bus, topics)
         self.clock.add_timer(self.dt, self._tick, start=0.0)
         self._schedule_events()
+        # Last, so that a part refusing its settings above leaves no temporary bag behind.
+        self.recorder: BagRecorder | None = None
+        if bag_path is not None:
+            latched = [s.name for s in topics if s.latched]
+            self.recorder = BagRecorder(bag_path, types, latched=latched)
+            bus.add_tap(self.recorder.record)
 
     # -- parts that depend on the scenario ----------------------------------------------------------------
     def _disturbances(self, seed: np.random.SeedSequence) -> Any:
         if not self.scenario.disturbances_enabled:
             return None
-        from sim.disturbances import disturbances_from_settings
-
         return disturbances_from_settings(self.scenario.disturbances, self.cfg.physics, seed)
 
     def _noise(self, seed: np.random.SeedSequence) -> Any:
         if not self.scenario.noise_enabled:
             return None
-        from sim.noise import noise_from_settings
-
         return noise_from_settings(self.scenario.noise, self.scenario.rates, seed)
 
     def _schedule_events(self) -> None:

@@ -221,7 +221,20 @@ def test_cli_errors_are_one_line(tmp_path: Path):
     bad.write_text('name: bad\nduration: 5\nmode: 10\nwaypoints: [{position: [0, 0, 1]}]\nnoise: {colour: 3}\n')
     proc = _sim(str(bad), '--out', str(tmp_path / 'x'))
     assert proc.returncode == 2 and 'colour' in proc.stderr and 'Traceback' not in proc.stderr
+    assert list((tmp_path / 'x').iterdir()) == []  # no bag, not even a temporary one
     file_out = tmp_path / 'file'
     file_out.write_text('')
     proc = _sim('simulation1', '--out', str(file_out))
     assert proc.returncode == 2 and 'not a folder' in proc.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('seed', [2, 3, 4, 5, 6])
+def test_acceptance_holds_for_other_seeds(seed: int):
+    m = run_scenario(CFG, load_scenario('simulation1').with_options(seed=seed)).metrics
+    assert m['final_position_error_m'] <= 0.05 and m['final_attitude_error_deg'] <= 2.0
+    assert m['rms_position_error_m'] <= 0.10 and m['max_thrust_violation_n'] == 0.0
+    m = run_scenario(CFG, load_scenario('station_keeping').with_options(seed=seed)).metrics
+    assert m['final_position_error_m'] <= 0.03
+    m = run_scenario(CFG, load_scenario('prequalification').with_options(seed=seed)).metrics
+    assert m['gate_passed_both_ways'] is True and m['rms_position_error_m'] <= 0.15
