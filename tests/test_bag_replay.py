@@ -1,0 +1,184 @@
+"""bag_tools replay: simulator bags reproduced exactly, changed gains show in the report, the legacy recording goes
+through its adapter or is refused, remaps, determinism."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bag_tools.reader import open_reader
+from conftest import LEGACY_BAG
+from proc_control.config import load_vehicle
+from proc_control.messages import Bus, Executor, SimClock, TopicMap, default_types
+from proc_control.model.kinematics import euler_from_quat
+from proc_control.recording import BagRecorder
+
+TOPICS = TopicMap.default()
+GAINS_YAML = """base: auv8
+mpc:
+  gains:
+    c11: {ov: '90,90,90,45,45,45,45,0,0,0,0,0,0', mv: '0,0,0,0,0,0,0,0', mvr: '0.1,0.1,0.1,0.1,0.1,0.1,0.1,0.1'}
+"""
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, '-m', 'bag_tools', *args], capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope='module')
+def sim_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 6 s station-keeping run of the simulator (node + plant + sensors), recorded by proc_control.recording."""
+    from sim.runner import run_scenario
+    from sim.scenario import load_scenario
+
+    path = tmp_path_factory.mktemp('sim') / 'station_keeping.bag'
+    run_scenario(load_vehicle('auv8'), load_scenario('station_keeping').with_options(duration=6.0), path)
+    return path
+
+
+def _series(path: Path, topic: str) -> list[tuple[int, np.ndarray]]:
+    types = default_types()
+    out = []
+    with open_reader(path) as r:
+        ids = {c for c, i in r.connections.items() if i.topic == topic}
+        for t, c, d in r.messages():
+            if c in ids:
+                out.append((t, types.deserialize(d, r.connections[c].typename)))
+    return out
+
+
+def test_replay_reproduces_the_simulated_commands(sim_bag: Path, tmp_path: Path) -> None:
+    out, report = tmp_path / 'replay.bag', tmp_path / 'report'
+    proc = _cli('replay', str(sim_bag), '--out', str(out), '--report', str(report), '--json')
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    recorded = _series(sim_bag, TOPICS['thruster_pwm'].name)
+    pwm = s['comparison']['thruster_pwm']
+    assert pwm['samples'] == len(recorded) == 60 and pwm['missing'] == 0
+    assert pwm['max_all'] <= 1.0  # the acceptance bound; in practice bit-identical
+    assert s['comparison']['thrust_command']['max_all'] < 1e-3
+    assert s['state_from'] == 'sensors' and s['reference'] == {'kind': 'recorded'} and s['adapter'] is None
+    assert s['inputs_fed']['imu'] == len(_series(sim_bag, TOPICS['imu'].name))
+    assert s['inputs_fed']['set_mode'] == 1 and s['inputs_fed']['add_pose'] == 1
+    assert s['node']['mode'] == 11 and s['node']['errors'] == 0
+    # what the node published is in OUT, its inputs are not (no --record-inputs)
+    with open_reader(out) as r:
+        names = {c.topic for c in r.connections.values()}
+    assert TOPICS['thruster_pwm'].name in names and TOPICS['imu'].name not in names
+    new = _series(out, TOPICS['thruster_pwm'].name)
+    assert [t for t, _ in new] == [t for t, _ in recorded]
+    diffs = [
+        np.abs(a.data.astype(int) - b.data.astype(int)).max() for (_, a), (_, b) in zip(new, recorded, strict=True)
+    ]
+    assert max(diffs) <= 1
+    summary = json.loads((report / 'summary.json').read_text())
+    assert summary['comparison'] == s['comparison']
+    assert (report / 'thruster_pwm.png').stat().st_size > 10_000 and (report / 'state.png').exists()
+
+
+def test_replay_is_deterministic_and_reads_mcap(sim_bag: Path, tmp_path: Path) -> None:
+    mcap = tmp_path / 'sim.mcap'
+    assert _cli('convert', str(sim_bag), str(mcap), '--compression', 'zstd').returncode == 0
+    a, b, c = tmp_path / 'a.bag', tmp_path / 'b.bag', tmp_path / 'c.mcap'
+    for src, dst in ((sim_bag, a), (sim_bag, b), (mcap, c)):
+        proc = _cli('replay', str(src), '--out', str(dst))
+        assert proc.returncode == 0, proc.stderr
+    # bit for bit, but for the solver's wall-clock solve time
+    timed = TOPICS['mpc_solve_time'].name
+    with open_reader(a) as ra, open_reader(b) as rb:
+        msgs_a = [(t, ra.connections[c].topic, d) for t, c, d in ra.messages() if ra.connections[c].topic != timed]
+        msgs_b = [(t, rb.connections[c].topic, d) for t, c, d in rb.messages() if rb.connections[c].topic != timed]
+    assert msgs_a == msgs_b and len(msgs_a) > 500
+    pwm_a = [(t, m.data.tolist()) for t, m in _series(a, TOPICS['thruster_pwm'].name)]
+    pwm_c = [(t, m.data.tolist()) for t, m in _series(c, TOPICS['thruster_pwm'].name)]
+    assert pwm_a == pwm_c and len(pwm_a) == 60
+
+
+def test_changed_gains_give_different_commands_and_the_report_shows_it(sim_bag: Path, tmp_path: Path) -> None:
+    vehicle = tmp_path / 'stiffer.yaml'
+    vehicle.write_text(GAINS_YAML)
+    report = tmp_path / 'report'
+    proc = _cli('replay', str(sim_bag), '--out', str(tmp_path / 'o.bag'), '--vehicle', str(vehicle), '--report',
+                str(report), '--json')  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads((report / 'summary.json').read_text())
+    pwm = s['comparison']['thruster_pwm']
+    assert pwm['samples'] == 60
+    assert pwm['max_all'] > 5.0 and pwm['rms_all'] > 0.5
+    assert len(pwm['rms']) == 8 and max(pwm['max']) == pwm['max_all']
+    assert s['vehicle'].endswith('stiffer.yaml')
+    assert 'thruster_pwm.png' in s['plots']
+
+
+def _odd_names_bag(path: Path) -> None:
+    """A short bag with the sensors under other names (as an older launch file would have them)."""
+    types = default_types()
+    clock = SimClock(10.0)
+    bus = Bus(types, clock)
+    imu = bus.advertise('/old/imu', 'sensor_msgs/Imu')
+    dvl = bus.advertise('/old/dvl', 'sonia_common/BodyVelocityDVL')
+    with BagRecorder(path, types) as rec:
+        bus.add_tap(rec.record)
+        ex = Executor(bus)
+        for i in range(1, 101):
+            ex.run_until(10.0 + 0.01 * i)
+            imu.publish(types.new('sensor_msgs/Imu', orientation=types.new('geometry_msgs/Quaternion', w=1.0)))
+            if i % 5 == 0:
+                dvl.publish(types.new('sonia_common/BodyVelocityDVL'))
+
+
+def test_remap_feeds_recorded_topics_under_the_expected_names(tmp_path: Path) -> None:
+    bag = tmp_path / 'odd.bag'
+    _odd_names_bag(bag)
+    refused = _cli('replay', str(bag), '--out', str(tmp_path / 'x.bag'))
+    assert refused.returncode == 2 and 'no state inputs' in refused.stderr and '--remap' in refused.stderr
+    assert not (tmp_path / 'x.bag').exists()
+    imu, dvl = TOPICS['imu'].name, TOPICS['dvl'].name
+    proc = _cli('replay', str(bag), '--out', str(tmp_path / 'y.bag'), '--remap', f'/old/imu:={imu}',
+                f'/old/dvl:={dvl}', '--json')  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s['inputs_fed'] == {'imu': 100, 'dvl': 20}
+    assert s['reference']['kind'] == 'hold' and s['node']['mode'] == s['reference']['mode']
+    assert s['outputs'][TOPICS['thruster_pwm'].name] == 9  # control steps at 10.11 ... 10.91 s (0.1 s period)
+
+
+@pytest.mark.skipif(not LEGACY_BAG.exists(), reason=f'legacy recording not found at {LEGACY_BAG}')
+def test_legacy_recording_refused_without_adapter(tmp_path: Path) -> None:
+    out = tmp_path / 'x.bag'
+    proc = _cli('replay', str(LEGACY_BAG), '--out', str(out), '--adapter', 'none')
+    assert proc.returncode == 2
+    assert 'holds Euler angles in degrees' in proc.stderr and '--adapter auv7-odometry' in proc.stderr
+    assert 'Traceback' not in proc.stderr and not out.exists()
+    proc = _cli('replay', str(LEGACY_BAG), '--out', str(out), '--state-from', 'sensors')
+    assert proc.returncode == 2 and 'not recorded' in proc.stderr
+
+
+@pytest.mark.skipif(not LEGACY_BAG.exists(), reason=f'legacy recording not found at {LEGACY_BAG}')
+def test_legacy_recording_through_the_detected_adapter(tmp_path: Path) -> None:
+    out = tmp_path / 'legacy_replay.bag'
+    proc = _cli('replay', str(LEGACY_BAG), '--out', str(out), '--json')
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s['adapter'] == 'auv7-odometry' and s['state_from'] == 'odometry'
+    assert any('rolled over' in n for n in s['adapter_notes'])
+    assert 'adapter auv7-odometry' in proc.stderr  # reported, not silent
+    assert s['inputs_fed'] == {'odometry_in': 4977}
+    assert s['node']['sensor_on'] and s['node']['errors'] == 0
+    assert s['node']['sensor_counters']['odometry'] == 4977  # none rejected as non-unit quaternions
+    assert s['comparison'] == {} and 'nothing to compare' in s['comparison_note']
+    cfg = load_vehicle('auv8')
+    pwm = np.array([m.data for _, m in _series(out, TOPICS['thruster_pwm'].name)], dtype=int)
+    assert len(pwm) == pytest.approx(498, abs=2)
+    assert pwm.min() >= cfg.power.pwm_min and pwm.max() <= cfg.power.pwm_max
+    # the adapted attitude: upright (roll near 0 once the rolled-over frame is undone), yaw as recorded (~140°)
+    states = _series(out, TOPICS['auv_states'].name)
+    o = states[len(states) // 2][1].pose.pose.orientation
+    roll, _, yaw = euler_from_quat(np.array([o.w, o.x, o.y, o.z]))
+    assert abs(math.degrees(roll)) < 10.0 and math.degrees(yaw) == pytest.approx(140.0, abs=8.0)
