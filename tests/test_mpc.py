@@ -273,3 +273,29 @@ def test_zoh_matches_scipy_expm_and_integrates_an_affine_model():
     # ẋ = -x + u + 1 from 0 with u = 2 over 0.5 s: x = 3·(1 − e^(−0.5))
     Ad, Bd, cd = zoh(np.array([[-1.0]]), np.array([[1.0]]), np.array([1.0]), 0.5)
     assert (Ad @ [0.0] + Bd @ [2.0] + cd)[0] == pytest.approx(3.0 * (1.0 - np.exp(-0.5)), rel=1e-13)
+
+
+def test_quaternion_weights_keep_sonias_meaning():
+    # Σ wᵢ²·(qᵢ − q_ref,ᵢ)² of SONIA's cost equals φ_eᵀ·Q·φ_e to second order, for unequal weights (c10) too
+    from proc_control.model import quat_from_rotvec, quat_mul
+    from proc_control.mpc.attitude import attitude_weights
+
+    rng = np.random.default_rng(7)
+    for w in (np.array([30.0, 45.0, 45.0, 45.0]), np.array([90.0] * 4)):
+        for _ in range(5):
+            q_ref = quat_from_euler(*rng.uniform(-1.0, 1.0, 3))
+            phi = rng.standard_normal(3) * 1e-3
+            q = quat_mul(q_ref, quat_from_rotvec(phi))
+            sonia = float(np.sum(w**2 * (q - q_ref) ** 2))
+            Q = attitude_weights(w, q_ref[None, :])[0]
+            assert float(phi @ Q @ phi) == pytest.approx(sonia, rel=1e-3)
+
+
+def test_velocity_gains_c19_track_a_velocity_under_disturbance(cfg, model):
+    # SpaceNav mode: weights on u..r only; 0.3 m/s surge held exactly despite a 5 N surge disturbance
+    mpc = MpcController(cfg, model, gains=cfg.mpc.gains['c19'])
+    ref = setpoint([0.0, 0.0, 1.0], 0.0)
+    ref[7] = 0.3
+    x, _ = run_closed_loop(mpc, model, rest(z=1.0), ref, 25.0, tau_ext=[-5.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert x[7] == pytest.approx(0.3, abs=1e-3)
+    assert np.abs(x[8:]).max() < 1e-3
