@@ -29,6 +29,7 @@ _RECV = 1 << 18
 MAX_FRAME = 1 << 28  # bytes; a longer length prefix is garbage: drop the connection instead of buffering forever
 ERROR_LOG_PERIOD = 10.0  # s between repeated reports of failing callbacks on one topic
 _conn_ids = itertools.count(1)
+_MISMATCH_WORDS = ('md5sum', 'datatype', 'types do not match')  # in rospy's (and our) refusal messages
 
 
 def _nodelay(sock: socket.socket) -> None:
@@ -236,6 +237,7 @@ class _InConnection:
 
     def _run(self) -> None:
         backoff = 0.1
+        failures = 0
         while not self._stop.is_set():
             try:
                 self._session()
@@ -248,8 +250,16 @@ class _InConnection:
                     return
                 if self.connected:
                     backoff = 0.1  # it had worked: reconnect promptly
-                log.info(
-                    '%s: publisher %s unavailable (%s); retrying in %.1f s', self._sub.topic, self.uri, exc, backoff
+                    failures = 0
+                failures += 1
+                # the first failure in a row is worth a line; the retries after it only at debug level
+                log.log(
+                    logging.INFO if failures == 1 else logging.DEBUG,
+                    '%s: publisher %s unavailable (%s); retrying in %.1f s',
+                    self._sub.topic,
+                    self.uri,
+                    exc,
+                    backoff,
                 )
             finally:
                 self.connected = False
@@ -282,7 +292,10 @@ class _InConnection:
         header = read_header(sock)
         self.peer = header.get('callerid', self.uri)
         if 'error' in header:
-            raise _RefusedError(f'publisher {self.peer} refused our subscription to {sub.topic}: {header["error"]}')
+            error = f'publisher {self.peer} refused our subscription to {sub.topic}: {header["error"]}'
+            if any(word in header['error'] for word in _MISMATCH_WORDS):
+                raise _RefusedError(error)
+            raise Ros1Error(error)  # e.g. 'node shutting down' or a race with unadvertise: worth retrying
         theirs = header.get('md5sum', '')
         if sub.md5sum != ANY and theirs not in (sub.md5sum, ANY):
             raise _RefusedError(
