@@ -169,8 +169,8 @@ class MpcController:
             raise MpcError(f'disturbance_time_constant: expected a positive time (s), got {disturbance_time_constant}')
         self.n_u = n_u
         self.v_max = np.array([mpc.max_linear_velocity] * 3 + [mpc.max_angular_velocity] * 3, dtype=float)
-        # 1 s: a step disturbance is 90 % estimated after 2.3 s; noise on the velocity estimate (≈0.01 m/s)
-        # then moves the thrust by about a newton per step (simulation1 with noise, benchmarks/bench_mpc.py)
+        # τ = 1 s: a step disturbance is 90 % estimated after 2.3 s; with 0.01 m/s of noise on the velocity estimate
+        # the command then moves by about 1 N per step (0.3 s: 2 N), for the same tracking error
         self.disturbance_gain = (
             0.0 if disturbance_time_constant is None else 1.0 - math.exp(-self.ts / disturbance_time_constant)
         )

@@ -5,10 +5,11 @@ B_d·u_{b(k)} + c_d), so δx_k = G_k·U + ξ_k with U the m free moves (move blo
 b(i) = min(i, m − 1), as MATLAB's control horizon). Variables z = [u_0 … u_{m−1} | s]: thrusts (N) and one slack per
 velocity axis shared by the horizon (m/s, rad/s).
 
-Why condensed: with the stage states as variables (the "sparse" form) OSQP needed 300–4000 ADMM iterations per step
-on this problem (weights spanning 10⁻² to 10⁵, measured in the closed loop of simulation1), against 100–400 cold and
-far fewer warm for the condensed one; the condensed QP has 8·m + 6 variables and is still given to OSQP as a
-sparse matrix with a fixed pattern, updated in place.
+Why condensed: with the stage states as variables (the sparse form, 12·p + 8·m + 6 variables and the dynamics
+as equality rows) OSQP needed a median of 300–1400 and up to 4700 ADMM iterations per step in the closed loop of
+simulation1 (weights span 10⁻² to 10⁷), against a median of 10–20 and at most a few hundred (cold starts) for
+the condensed QP, which has 8·m + 6 variables. It is still one sparse QP for OSQP: CSC matrices with a pattern
+fixed at set-up (dense blocks stored explicitly), updated in place.
 
 Constraints l ≤ A·z ≤ u, in row blocks:
     thrust     tmin ≤ u_j ≤ tmax                                    (hard)
