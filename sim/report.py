@@ -160,11 +160,18 @@ def plot_path(log: RunLog, out: Path, name: str, scenario: Any | None = None) ->
     if pole is not None:
         px, py = (float(v) for v in pole.position)
         ax.plot([px, px], [py, py], [zlo, zhi], color='tab:purple', lw=3, label='pole')
-    # Each axis at least a third of the longest, so that a metre of depth or of sway stays visible
-    xy = np.vstack([p[:, :2], r[:, :2]]) if len(r) else p[:, :2]
-    span = np.array([*np.maximum(xy.max(axis=0) - xy.min(axis=0), 0.5), zhi - zlo])
-    ax.set_box_aspect(tuple(np.maximum(span, span.max() / 3)))
-    ax.set_zlim(zhi, zlo)  # depth down
+    # Each axis spans at least 0.5 m of data, so that centimetres of sway are not blown up to the size of the
+    # path, and is drawn at least a third as long as the longest, so that a metre of depth beside 20 m of
+    # travel stays visible (hence "stretched").
+    pts = np.vstack([p, r]) if len(r) else p
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    lo[2], hi[2] = zlo, zhi
+    rng = np.maximum(hi - lo, 0.5)
+    mid = (hi + lo) / 2
+    ax.set_xlim(mid[0] - rng[0] / 2, mid[0] + rng[0] / 2)
+    ax.set_ylim(mid[1] - rng[1] / 2, mid[1] + rng[1] / 2)
+    ax.set_zlim(mid[2] + rng[2] / 2, mid[2] - rng[2] / 2)  # depth down
+    ax.set_box_aspect(tuple(np.maximum(rng, float(rng.max()) / 3)))
     ax.set_xlabel('x north [m]')
     ax.set_ylabel('y east [m]')
     ax.set_zlabel('z depth [m]')
