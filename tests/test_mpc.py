@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from proc_control.config import load_vehicle
+from proc_control.config import Gains, load_vehicle
 from proc_control.model import VehicleModel, attitude_error_angle, euler_from_quat, quat_from_euler, rk4_step
 from proc_control.mpc import MpcController, MpcError, MpcResult, MpcStatus
 
@@ -201,8 +201,6 @@ def test_iteration_limit_is_a_failure_with_the_plan_reused(model):
 
 
 def test_bad_inputs_raise_clear_errors(cfg, model):
-    from proc_control.config.loader import Gains
-
     mpc = MpcController(cfg, model)
     with pytest.raises(MpcError, match='x: expected shape'):
         mpc.step(np.zeros(12), setpoint([0, 0, 0], 0))
