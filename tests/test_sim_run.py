@@ -238,3 +238,21 @@ def test_acceptance_holds_for_other_seeds(seed: int):
     assert m['final_position_error_m'] <= 0.03
     m = run_scenario(CFG, load_scenario('prequalification').with_options(seed=seed)).metrics
     assert m['gate_passed_both_ways'] is True and m['rms_position_error_m'] <= 0.15
+
+
+def test_metrics_recomputed_from_the_bag_equal_the_live_ones(sim1: RunResult):
+    from rosbags.rosbag1 import Reader
+
+    from proc_control.messages import default_types
+    from sim.metrics import Limits, compute_metrics, series_from_messages
+
+    types = default_types()
+    with Reader(sim1.bag) as reader:
+        messages = [
+            (conn.topic, types.deserialize(raw, conn.msgtype), t_ns * 1e-9) for conn, t_ns, raw in reader.messages()
+        ]
+    log = series_from_messages(messages, TOPICS)
+    again = compute_metrics(log, Limits.from_mpc(CFG.mpc), 'simulation1', 45.0, gate=None, reference_lead_s=CFG.mpc.ts)
+    live = {k: v for k, v in sim1.metrics.items() if k in again and k != 'realtime_factor'}
+    assert {k: v for k, v in again.items() if k in live} == live
+    assert np.array_equal(log.x_truth, sim1.log.x_truth)
