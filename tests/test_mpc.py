@@ -215,6 +215,10 @@ def test_bad_inputs_raise_clear_errors(cfg, model):
     zero_q[3:7] = 0.0
     res = mpc.step(zero_q, setpoint([0, 0, 0], 0))
     assert res.status == MpcStatus.NON_FINITE and bounded(res, cfg)
+    bad_ref = setpoint([0, 0, 1], 0)
+    bad_ref[0] = np.inf
+    res = mpc.step(rest(), bad_ref)
+    assert res.status == MpcStatus.NON_FINITE and bounded(res, cfg) and res.failures == 2
 
 
 def test_status_values_fit_mpcinfo_int8():
