@@ -471,8 +471,11 @@ class Replay:
             executor.bus.spin_once()  # what was published before is delivered at its own time
             clock.set(max(min(t, due), clock.now()))
             return
+        # no timer left before t: deliver what is queued at its own time, then move the clock (one bus pass
+        # instead of run_until's two: this is the per-message cost of the replay)
+        executor.bus.spin_once()
         if t > clock.now():
-            executor.run_until(t)
+            clock.set(t)
 
 
 class _ReferenceInjector:

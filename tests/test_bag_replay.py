@@ -182,3 +182,25 @@ def test_legacy_recording_through_the_detected_adapter(tmp_path: Path) -> None:
     o = states[len(states) // 2][1].pose.pose.orientation
     roll, _, yaw = euler_from_quat(np.array([o.w, o.x, o.y, o.z]))
     assert abs(math.degrees(roll)) < 10.0 and math.degrees(yaw) == pytest.approx(140.0, abs=8.0)
+
+
+def test_replay_of_a_real_rosbag_recording(ros1: str, tmp_path: Path) -> None:
+    """SONIA topics written by the Debian rosbag (genpy dynamic sonia_common), with planted bad IMU samples and
+    recorded (fake) PWM: the node holds the pose, rejects the bad samples, and the comparison is reported."""
+    from test_bag_tools import MSG_DIR, WRITER
+
+    bag = tmp_path / 'pool.bag'
+    proc = subprocess.run([ros1, '-c', WRITER, str(bag), 'lz4', str(MSG_DIR)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    report = tmp_path / 'report'
+    proc = _cli('replay', str(bag), '--out', str(tmp_path / 'out.mcap'), '--report', str(report), '--json')
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s['state_from'] == 'sensors' and s['reference']['kind'] == 'hold'
+    assert s['inputs_fed'] == {'kill_switch': 1, 'imu': 300, 'dvl': 60, 'depth': 60}
+    counters = s['node']['sensor_counters']
+    assert counters['rejected_imu'] == 2 and counters['imu'] == 298  # the NaN rate and the |q| = 2 sample
+    assert s['node']['errors'] == 0 and s['node']['mode'] == s['reference']['mode']
+    pwm = s['comparison']['thruster_pwm']
+    assert pwm['samples'] == 30 and pwm['max_all'] > 0  # the recorded values are a ramp, not this controller's
+    assert json.loads((report / 'summary.json').read_text())['comparison'] == s['comparison']
