@@ -256,3 +256,18 @@ def test_metrics_recomputed_from_the_bag_equal_the_live_ones(sim1: RunResult):
     live = {k: v for k, v in sim1.metrics.items() if k in again and k != 'realtime_factor'}
     assert {k: v for k, v in again.items() if k in live} == live
     assert np.array_equal(log.x_truth, sim1.log.x_truth)
+
+
+def test_cli_check_exit_code_follows_the_acceptance(tmp_path: Path):
+    text = (
+        'name: strict\nduration: 4\nmode: 11\nstart: {position: [0, 0, 1]}\n'
+        'waypoints: [{position: [0, 0, 1]}]\nacceptance: {final_position_error_m: %s}\n'
+    )
+    strict, lax = tmp_path / 'strict.yaml', tmp_path / 'lax.yaml'
+    strict.write_text(text % '0.0')
+    lax.write_text(text % '1.0')
+    proc = _sim(str(strict), '--out', str(tmp_path / 's'), '--no-plots', '--check')
+    assert proc.returncode == 1 and '[FAIL] final_position_error_m' in proc.stdout
+    proc = _sim(str(lax), '--out', str(tmp_path / 'l'), '--no-plots', '--check')
+    assert proc.returncode == 0 and '[pass] final_position_error_m' in proc.stdout
+    assert not (tmp_path / 'l' / 'position.png').exists()
