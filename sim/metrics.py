@@ -22,7 +22,8 @@ Definitions (all errors are between the TRUE plant state and the controller's re
   without estimates.
 - ``target_reached``: the last value on the ``target_reached`` topic (false if none); ``target_reached_t``: the
   first time it became true (null if never).
-- ``mpc_solve_ms``: p50, p99 and max of the solve times the node reports on ``mpc_solve_time`` (ms).
+- ``mpc_solve_ms``: p50, p99 and max of the times the node reports on ``mpc_solve_time`` (ms): the whole MPC step
+  (disturbance update, linearisation, QP update and OSQP solve), as proc_control.mpc measures it, wall clock.
 - Gate crossings (scenarios with a gate): every time the true position crosses the gate's plane x = x_gate,
   linearly interpolated between truth samples, with the lateral offset y − y_gate, the depth, the direction
   (+1 forward = increasing x, −1 back) and whether it was inside the opening (|y − y_gate| ≤ width/2, and
