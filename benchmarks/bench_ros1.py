@@ -4,9 +4,11 @@ One run starts its own rosmaster on 127.0.0.1 (real Debian ROS 1; peers under /u
 it started. Throughput: N messages published back to back, rate measured at the receiver from first to last
 message (median over REPEATS runs). Latency: receive time minus header.stamp (set just before publish, same host
 clock) at a steady RATE; p50 and p99. Publisher and subscriber sides are compared against rospy's own:
-ours -> rospy vs rospy -> rospy measures our publisher, rospy -> ours vs rospy -> rospy our subscriber.
+ours -> rospy vs rospy -> rospy measures our publisher, rospy -> ours vs rospy -> rospy our subscriber (bounded by
+rospy's publisher), ours -> ours vs ours -> rospy both subscribers behind our faster publisher (ours in a child
+process of this script).
 
-    .venv/bin/python benchmarks/bench_ros1.py [--count 20000] [--repeats 3] [--rate 500] [--latency-count 1500]
+    .venv/bin/python benchmarks/bench_ros1.py [--count 20000] [--repeats 5] [--rate 500] [--latency-count 1500]
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import numpy as np
 
 from proc_control.messages import default_types
 from proc_control.ros1 import Ros1Node
+from proc_control.ros1.header import frame
 
 ROS_PYTHON = '/usr/bin/python3'
 TOPIC_A = '/bench/imu_a'
@@ -116,9 +119,10 @@ class Rig:
         raise RuntimeError('rosmaster did not start')
 
     def peer(self, code: str, *args: str) -> subprocess.Popen[str]:
-        proc = subprocess.Popen(
-            [ROS_PYTHON, '-c', code, *args], env=self.env, text=True, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL
-        )
+        return self.command([ROS_PYTHON, '-c', code, *args])
+
+    def command(self, cmd: list[str]) -> subprocess.Popen[str]:
+        proc = subprocess.Popen(cmd, env=self.env, text=True, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         self.procs.append(proc)
         return proc
 
@@ -155,11 +159,11 @@ def rospy_to_rospy(rig: Rig, count: int, rate: float) -> dict[str, Any]:
     return result
 
 
-def ours_to_rospy(rig: Rig, count: int, rate: float) -> dict[str, Any]:
+def ours_to_rospy(rig: Rig, count: int, rate: float, subscriber: list[str] | None = None) -> dict[str, Any]:
     types = default_types()
     with Ros1Node('bench_ours_pub', types, env=rig.env) as node:
         pub = node.advertise(TOPIC_A, 'sensor_msgs/Imu', queue_size=max(count, 1))
-        sub = rig.peer(SUB, TOPIC_A, str(count))
+        sub = rig.peer(SUB, TOPIC_A, str(count)) if subscriber is None else rig.command([*subscriber, str(count)])
         rig.expect(sub, 'READY')
         while pub.subscriber_count < 1:
             time.sleep(0.01)
@@ -184,7 +188,48 @@ def ours_to_rospy(rig: Rig, count: int, rate: float) -> dict[str, Any]:
     return result
 
 
+def blast(rig: Rig, count: int, subscriber: list[str] | None) -> dict[str, Any]:
+    """Subscriber capacity: ``count`` pre-serialised Imu frames handed to the socket in one write (no publisher
+    cost in the way), to rospy's subscriber (``subscriber`` None) or to ours."""
+    types = default_types()
+    with Ros1Node('bench_blast', types, env=rig.env) as node:
+        pub = node.advertise(TOPIC_A, 'sensor_msgs/Imu')
+        sub = rig.peer(SUB, TOPIC_A, str(count)) if subscriber is None else rig.command([*subscriber, str(count)])
+        rig.expect(sub, 'READY')
+        while pub.subscriber_count < 1:
+            time.sleep(0.01)
+        time.sleep(0.5)
+        msg = types.new('sensor_msgs/Imu')
+        msg.header.stamp.sec = int(time.time())
+        one = types.serialize(msg)
+        pub.publication.connections[0].push(frame(one) * count)  # one push of ``count`` complete frames
+        result = json.loads(rig.expect(sub, 'RESULT'))
+        rig.stop(sub)
+    return result
+
+
+def blast_to_rospy(rig: Rig, count: int, rate: float) -> dict[str, Any]:
+    return blast(rig, count, None)
+
+
+def blast_to_ours(rig: Rig, count: int, rate: float) -> dict[str, Any]:
+    return blast(rig, count, [sys.executable, __file__, '--subscriber'])
+
+
+def ours_to_ours(rig: Rig, count: int, rate: float) -> dict[str, Any]:
+    """Our publisher (this process) to our subscriber (another process): our subscriber behind a fast publisher."""
+    return ours_to_rospy(rig, count, rate, subscriber=[sys.executable, __file__, '--subscriber'])
+
+
 def rospy_to_ours(rig: Rig, count: int, rate: float) -> dict[str, Any]:
+    pub = rig.peer(PUB, TOPIC_A, str(count), str(rate), '1')
+    result = receive(rig.env, count, lambda: rig.expect(pub, 'DONE'))
+    rig.stop(pub)
+    return result
+
+
+def receive(env: dict[str, str], count: int, wait_sent: Any = None) -> dict[str, Any]:
+    """Our subscriber: ``count`` Imu messages on TOPIC_A, receive times and latencies."""
     times: list[float] = []
     lat: list[float] = []
     done = threading.Event()
@@ -196,25 +241,38 @@ def rospy_to_ours(rig: Rig, count: int, rate: float) -> dict[str, Any]:
         if len(times) >= count:
             done.set()
 
-    with Ros1Node('bench_ours_sub', default_types(), env=rig.env) as node:
+    with Ros1Node(f'bench_ours_sub_{os.getpid()}', default_types(), env=env) as node:
         node.subscribe(TOPIC_A, 'sensor_msgs/Imu', cb, queue_size=max(count, 1))
-        pub = rig.peer(PUB, TOPIC_A, str(count), str(rate), '1')
-        rig.expect(pub, 'DONE')
+        if wait_sent is not None:
+            wait_sent()
+        else:
+            print('READY', flush=True)
         last = -1
-        while not done.wait(1.0) and last != len(times):  # stop early only if nothing arrives for a second
+        while not done.wait(3.0) and last != len(times):  # stop early only if nothing arrives for 3 s
             last = len(times)
-        rig.stop(pub)
     return {'n': len(times), 'elapsed': times[-1] - times[0] if len(times) > 1 else 0.0, 'lat': lat}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--count', type=int, default=20000, help='messages per throughput run')
-    parser.add_argument('--repeats', type=int, default=3, help='throughput runs per direction (median reported)')
+    parser.add_argument('--repeats', type=int, default=5, help='throughput runs per direction (median reported)')
     parser.add_argument('--rate', type=float, default=500.0, help='Hz for the latency runs')
     parser.add_argument('--latency-count', type=int, default=1500, help='messages per latency run')
+    parser.add_argument('--subscriber', type=int, metavar='COUNT', help=argparse.SUPPRESS)  # child of ours -> ours
     args = parser.parse_args()
-    cases = {'ours -> rospy': ours_to_rospy, 'rospy -> ours': rospy_to_ours, 'rospy -> rospy': rospy_to_rospy}
+    if args.subscriber is not None:
+        print('RESULT', json.dumps(receive(dict(os.environ), args.subscriber)), flush=True)
+        return 0
+    cases = {
+        'ours -> rospy': ours_to_rospy,
+        'rospy -> ours': rospy_to_ours,
+        'rospy -> rospy': rospy_to_rospy,
+        'ours -> ours': ours_to_ours,
+        'blast -> rospy': blast_to_rospy,
+        'blast -> ours': blast_to_ours,
+    }
+    latency_cases = ('ours -> rospy', 'rospy -> ours', 'rospy -> rospy', 'ours -> ours')
     thr: dict[str, list[float]] = {k: [] for k in cases}
     loss: dict[str, int] = {k: 0 for k in cases}
     lat: dict[str, np.ndarray] = {}
@@ -226,8 +284,8 @@ def main() -> int:
                     r = case(rig, args.count, 0.0)
                     thr[name].append((r['n'] - 1) / r['elapsed'] if r['elapsed'] else 0.0)
                     loss[name] += args.count - r['n']
-            for name, case in cases.items():
-                r = case(rig, args.latency_count, args.rate)
+            for name in latency_cases:
+                r = cases[name](rig, args.latency_count, args.rate)
                 lat[name] = np.array(r['lat'][50:]) * 1e3  # skip the warm-up
         finally:
             rig.close()
@@ -238,18 +296,29 @@ def main() -> int:
     print(f'{"direction":<16}{"thr median msg/s":>18}{"runs":>30}{"lost":>7}{"lat p50 ms":>12}{"lat p99 ms":>12}')
     for name in cases:
         runs = ', '.join(f'{v:,.0f}' for v in thr[name])
-        print(
-            f'{name:<16}{statistics.median(thr[name]):>18,.0f}{runs:>30}{loss[name]:>7}'
-            f'{np.percentile(lat[name], 50):>12.3f}{np.percentile(lat[name], 99):>12.3f}'
-        )
-    base = statistics.median(thr['rospy -> rospy'])
-    print(f'ratio ours->rospy / rospy->rospy (our publisher):  {statistics.median(thr["ours -> rospy"]) / base:.2f}')
-    print(f'ratio rospy->ours / rospy->rospy (our subscriber): {statistics.median(thr["rospy -> ours"]) / base:.2f}')
+        p50, p99 = (f'{np.percentile(lat[name], q):>12.3f}' for q in (50, 99)) if name in lat else (f'{"-":>12}',) * 2
+        print(f'{name:<16}{statistics.median(thr[name]):>18,.0f}{runs:>30}{loss[name]:>7}{p50}{p99}')
+
+    def ratio(a: str, b: str) -> str:
+        return f'{statistics.median(thr[a]) / statistics.median(thr[b]):.2f}'
+
+    def lat_ratio(a: str, b: str) -> str:
+        return f'{np.percentile(lat[a], 50) / np.percentile(lat[b], 50):.2f}'
+
+    print('throughput ratios (target >= 1):')
+    print(f'  publisher:  ours->rospy / rospy->rospy = {ratio("ours -> rospy", "rospy -> rospy")}')
     print(
-        f'latency p50 ratio ours->rospy / rospy->rospy: '
-        f'{np.percentile(lat["ours -> rospy"], 50) / np.percentile(lat["rospy -> rospy"], 50):.2f}; '
-        f'rospy->ours / rospy->rospy: '
-        f'{np.percentile(lat["rospy -> ours"], 50) / np.percentile(lat["rospy -> rospy"], 50):.2f}'
+        f'  subscriber: rospy->ours / rospy->rospy = {ratio("rospy -> ours", "rospy -> rospy")}'
+        " (both bounded by rospy's publisher)"
+    )
+    print(
+        f'  subscriber: blast->ours / blast->rospy = {ratio("blast -> ours", "blast -> rospy")}'
+        ' (same pre-serialised stream, capacity)'
+    )
+    print(f'  ours->ours / rospy->rospy = {ratio("ours -> ours", "rospy -> rospy")}')
+    print(
+        f'latency p50 ratios: ours->rospy / rospy->rospy = {lat_ratio("ours -> rospy", "rospy -> rospy")}, '
+        f'rospy->ours / rospy->rospy = {lat_ratio("rospy -> ours", "rospy -> rospy")}'
     )
     return 0
 
