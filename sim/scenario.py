@@ -143,8 +143,11 @@ class Scenario:
         if seed is not None:
             out = replace(out, seed=int(seed))
         if duration is not None:
-            if not (math.isfinite(duration) and duration > 0):
-                raise ScenarioError(f'{self.source}: duration must be positive, got {duration!r}')
+            if not (math.isfinite(duration) and duration > self.events.waypoints):
+                raise ScenarioError(
+                    f'{self.source}: duration must exceed the time the waypoints are sent '
+                    f'({self.events.waypoints:g} s), got {duration!r}'
+                )
             out = replace(out, duration=float(duration))
         if disturbances is not None:
             out = replace(out, disturbances=MappingProxyType({**out.disturbances, 'enabled': bool(disturbances)}))

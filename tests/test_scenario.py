@@ -69,6 +69,8 @@ def test_with_options_overrides_without_touching_the_original():
     assert (s.seed, s.duration, s.disturbances_enabled) == (1, 45.0, True)
     with pytest.raises(ScenarioError, match='duration'):
         s.with_options(duration=-1.0)
+    with pytest.raises(ScenarioError, match='waypoints are sent'):
+        s.with_options(duration=0.5)
 
 
 def test_addpose_message_round_trips():
