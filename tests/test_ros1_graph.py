@@ -560,6 +560,9 @@ def test_unreachable_master_is_logged_and_retried_until_it_appears(
 ) -> None:
     caplog.set_level(logging.INFO, logger='proc_control.ros1')
     rosmaster.stop()
+    bridge = Ros1Bridge(Bus(TYPES, WallClock()), 'early', env=rosmaster.env)
+    assert bridge.parameters() == {}  # the YAML stands, and the log says why
+    assert logged(caplog, f'no parameters from the ROS master (hasParam at {rosmaster.uri}', logging.WARNING)
     impatient = nodes('impatient', master_poll=0.2)
     with pytest.raises(MasterUnreachableError, match=rosmaster.uri):
         impatient.start(wait_master=0.5)

@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 from proc_control.messages import Bus, Envelope, TopicMap, TopicSpec
+from proc_control.ros1.errors import MasterUnreachableError
 from proc_control.ros1.node import Publisher, Ros1Node
 from proc_control.ros1.params import read_parameters
 from proc_control.ros1.rosout import RosoutHandler
@@ -113,8 +114,16 @@ class Ros1Bridge:
 
     # -- helpers for the process ------------------------------------------------------------------------
     def parameters(self, namespace: str = '/proc_control') -> dict[str, Any]:
-        """Flat SONIA parameters from the parameter server, for ``load_vehicle(..., overrides=...)``."""
-        return read_parameters(self.node.master, namespace)
+        """Flat SONIA parameters from the parameter server, for ``load_vehicle(..., overrides=...)``.
+
+        {} when the server has none, and also when the master is unreachable (logged as a warning naming the
+        master: the YAML configuration then stands). Use ``read_parameters(bridge.node.master)`` to get the error.
+        """
+        try:
+            return read_parameters(self.node.master, namespace)
+        except MasterUnreachableError as exc:
+            log.warning('no parameters from the ROS master (%s): using the YAML configuration', exc)
+            return {}
 
     def rosout_handler(self, level: int = logging.INFO) -> RosoutHandler:
         """A logging.Handler publishing on /rosout from this node (attach it to the loggers you want)."""
