@@ -16,7 +16,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from sim.metrics import Limits, RunLog, tracking_errors
+from sim.metrics import Limits, RunLog, gate_crossings, tracking_errors
 
 TRUE_STYLE = {'color': 'tab:blue', 'lw': 1.6, 'label': 'true state (plant)'}
 REF_STYLE = {'color': 'tab:orange', 'lw': 1.4, 'ls': '--', 'label': 'reference'}
@@ -187,6 +187,24 @@ def plot_path(log: RunLog, out: Path, name: str, scenario: Any | None = None) ->
         gx, gy = float(gate.position[0]), float(gate.position[1])
         w = gate.width / 2
         top.plot([gy - w, gy + w], [gx, gx], color='tab:red', lw=4, solid_capstyle='butt', label='gate opening')
+        for c in gate_crossings(log.t_truth, p, gate.position, gate.width, gate.height):
+            marker = 'o' if c.inside else 'X'
+            top.scatter(
+                [gy + c.offset_m],
+                [gx],
+                marker=marker,
+                s=70,
+                facecolors='none' if c.inside else 'red',
+                edgecolors='black',
+                zorder=4,
+            )
+            top.annotate(
+                f'{"→" if c.direction > 0 else "←"} {c.t:.0f} s, {100 * c.offset_m:+.1f} cm',
+                (gy + c.offset_m, gx),
+                xytext=(12, 8 if c.direction > 0 else -14),
+                textcoords='offset points',
+                fontsize=8,
+            )
     if pole is not None:
         top.scatter([float(pole.position[1])], [float(pole.position[0])], color='tab:purple', s=80, label='pole')
     top.scatter([p[0, 1]], [p[0, 0]], color='tab:green', s=30, zorder=3, label='start')
