@@ -32,6 +32,10 @@ OP_MSG, OP_BAG_HEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 3, 
 _U32 = struct.Struct('<I')
 _U64 = struct.Struct('<Q')
 _TIME = struct.Struct('<II')
+_FAST_MSG = struct.Struct('<I8s9sI9sIII')  # hlen, op field, conn field name, conn, time field name, sec, nsec, dlen
+_FAST_OP = b'\x04\x00\x00\x00op=\x02'
+_FAST_CONN = b'\x09\x00\x00\x00conn='
+_FAST_TIME = b'\x0d\x00\x00\x00time='
 _MAX_RECORD = 1 << 31  # a length beyond this is garbage, not a record
 
 # (t_ns, conn_id, data)
@@ -280,7 +284,22 @@ class Ros1Reader(BagReader):
         out: list[RawMessage] = []
         pos, n = 0, len(data)
         unpack = _U32.unpack_from
+        fast = _FAST_MSG.unpack_from
+        fast_size = _FAST_MSG.size
         while pos < n:
+            if pos + fast_size <= n:
+                # the common case: a message record laid out as rosbag and rosbags write it
+                hlen, op, cname, cid, tname, sec, nsec, dlen = fast(data, pos)
+                if hlen == 38 and op == _FAST_OP and cname == _FAST_CONN and tname == _FAST_TIME:
+                    dpos = pos + fast_size
+                    if dpos + dlen > n:
+                        raise _DamageError(base, f'message inside the chunk at offset {pos} overruns the chunk')
+                    if not connections_only:
+                        t = sec * 1_000_000_000 + nsec
+                        if _keep(cid, t, wanted, start_ns, end_ns):
+                            out.append((t, cid, data[dpos : dpos + dlen]))
+                    pos = dpos + dlen
+                    continue
             if pos + 4 > n:
                 raise _DamageError(base, f'chunk content cut short at offset {pos}')
             (hlen,) = unpack(data, pos)

@@ -71,6 +71,13 @@ class Decimated:
         self._stride = 1
         self._n = 0
 
+    def wants(self) -> bool:
+        """Whether the next sample will be kept (so callers build it only then)."""
+        return self._n % self._stride == 0
+
+    def skip(self) -> None:
+        self._n += 1
+
     def add(self, t: float, v: np.ndarray) -> None:
         if self._n % self._stride == 0:
             self.t.append(t)
@@ -374,8 +381,12 @@ class Replay:
                 new_cmd[key] = _array(env.msg)
                 series['new_pwm' if key == 'thruster_pwm' else 'new_thrust'].add(env.t, new_cmd[key])
             elif env.topic == state_topic:
-                p, o = env.msg.pose.pose.position, env.msg.pose.pose.orientation
-                series['state'].add(env.t, np.array([p.x, p.y, p.z, o.w, o.x, o.y, o.z]))
+                state = series['state']
+                if state.wants():
+                    p, o = env.msg.pose.pose.position, env.msg.pose.pose.orientation
+                    state.add(env.t, np.array([p.x, p.y, p.z, o.w, o.x, o.y, o.z]))
+                else:
+                    state.skip()
 
         out_names = {s.name for s in tm if s.direction == 'out'}
         bus.add_tap(tap)

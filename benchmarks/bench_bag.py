@@ -83,6 +83,36 @@ def make_pool_bag(path: Path, minutes: float) -> int:
     return count
 
 
+def node_floor(bag: Path, cfg, topics: TopicMap) -> float:
+    """The same node on the same inputs, decoded beforehand and published with the plain loop (run_until(t);
+    publish), no reader and no recorder: what the node and the bus cost by themselves."""
+    from proc_control.node import ControlNode, NodeOptions
+
+    types = default_types()
+    inputs = []
+    with open_reader(bag) as r:
+        for t, c, d in r.messages():
+            conn = r.connections[c]
+            inputs.append((t * 1e-9, conn.topic, types.deserialize(d, conn.typename)))
+    clock = SimClock(inputs[0][0])
+    bus = Bus(types, clock)
+    pubs = {}
+    for _, topic, _msg in inputs:
+        if topic not in pubs:
+            spec = topics.by_name(topic)
+            pubs[topic] = bus.advertise(topic, spec.typename, spec.latched)
+    node = ControlNode(cfg, bus, topics, NodeOptions())
+    ex = Executor(bus)
+    start = time.perf_counter()
+    for t, topic, msg in inputs:
+        ex.run_until(t)
+        pubs[topic].publish(msg)
+    ex.run_until(inputs[-1][0])
+    wall = time.perf_counter() - start
+    node.close()
+    return wall
+
+
 def timed(fn, repeat: int) -> list[float]:
     out = []
     for _ in range(repeat):
@@ -162,6 +192,7 @@ def main() -> int:
         t = time.perf_counter()
         res = Replay(bag, out, cfg, types, topics, ReplayOptions()).run()
         replay_s = time.perf_counter() - t
+        floor_s = node_floor(bag, cfg, topics)
         solve = []
         with open_reader(out) as r:
             ids = {c for c, i in r.connections.items() if i.topic == topics['mpc_solve_time'].name}
@@ -179,6 +210,9 @@ def main() -> int:
             'mpc_solve_ms_p99': float(np.percentile(solve_ms, 99)) if solve_ms.size else None,
             'mpc_share_of_wall': float(solve_ms.sum() / 1e3 / replay_s) if solve_ms.size else None,
             'node_mode_at_end': res.summary['node']['mode'],
+            'node_floor_wall_s': floor_s,
+            'node_floor_realtime_factor': duration / floor_s,
+            'replay_overhead': replay_s / floor_s,
         }
         report = {'messages': n, 'bag_bytes': bag.stat().st_size, 'generate_s': gen_s, 'throughput': rows,
                   'replay': replay}  # fmt: skip
@@ -198,6 +232,9 @@ def main() -> int:
           f' (target {rp["target_realtime_factor"]:.0f}x); {rp["mpc_steps"]} MPC steps, solve median'
           f' {rp["mpc_solve_ms_median"]:.2f} ms, p99 {rp["mpc_solve_ms_p99"]:.2f} ms,'
           f' {100 * rp["mpc_share_of_wall"]:.0f}% of the wall time in the solver')  # fmt: skip
+    floor, factor = rp['node_floor_wall_s'], rp['node_floor_realtime_factor']
+    print(f'node + bus alone on the same inputs (pre-decoded, nothing recorded): {floor:.1f} s = {factor:.1f}x'
+          f' real time; replay / node alone = {rp["replay_overhead"]:.2f}')  # fmt: skip
     return 0
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import secrets
+import struct
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -84,13 +85,37 @@ def roslz4_compress(data: bytes) -> bytes:
     )
 
 
+# A message data record: header (op=0x02, conn, time) then the data length, in the field order rosbags writes.
+_MSG_RECORD = struct.Struct('<II4sI5sII5sIII')
+_MSG_HEADER_LEN = (4 + 4) + (4 + 9) + (4 + 13)
+
+
 class _Ros1Writer(_Rosbag1Writer):
-    """rosbags' ROS 1 writer with roslz4-compatible LZ4 chunks."""
+    """rosbags' ROS 1 writer with roslz4-compatible LZ4 chunks and a faster message record writer."""
 
     def set_compression(self, fmt: _Rosbag1Writer.CompressionFormat) -> None:
         super().set_compression(fmt)
         if fmt == self.CompressionFormat.LZ4:
             self.compressor = roslz4_compress
+
+    def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
+        """As rosbags' write (same bytes), packed in one call: this is the per-message cost of every recording."""
+        chunk = self.chunks[-1]
+        buf = chunk.data
+        chunk.connections[connection.id].append((timestamp, buf.tell()))
+        if timestamp < chunk.start:
+            chunk.start = timestamp
+        if timestamp > chunk.end:
+            chunk.end = timestamp
+        sec, nsec = divmod(timestamp, 1_000_000_000)
+        buf.write(
+            _MSG_RECORD.pack(
+                _MSG_HEADER_LEN, 4, b'op=\x02', 9, b'conn=', connection.id, 13, b'time=', sec, nsec, len(data)
+            )
+        )
+        buf.write(data)
+        if buf.tell() > self.chunk_threshold:
+            self.write_chunk(chunk)
 
 
 def _temp_path(path: Path) -> Path:
