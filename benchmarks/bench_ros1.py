@@ -293,11 +293,12 @@ def main() -> int:
         f'sensor_msgs/Imu over TCPROS, 127.0.0.1; throughput: {args.count} msgs x {args.repeats} runs back to back; '
         f'latency: {args.latency_count} msgs at {args.rate:g} Hz'
     )
-    print(f'{"direction":<16}{"thr median msg/s":>18}{"runs":>30}{"lost":>7}{"lat p50 ms":>12}{"lat p99 ms":>12}')
+    head = f'{"direction":<16}{"thr median msg/s":>18}  {"runs (msg/s)":<44}{"lost":>7}'
+    print(head + f'{"lat p50 ms":>12}{"lat p99 ms":>12}')
     for name in cases:
         runs = ', '.join(f'{v:,.0f}' for v in thr[name])
         p50, p99 = (f'{np.percentile(lat[name], q):>12.3f}' for q in (50, 99)) if name in lat else (f'{"-":>12}',) * 2
-        print(f'{name:<16}{statistics.median(thr[name]):>18,.0f}{runs:>30}{loss[name]:>7}{p50}{p99}')
+        print(f'{name:<16}{statistics.median(thr[name]):>18,.0f}  {runs:<44}{loss[name]:>7}{p50}{p99}')
 
     def ratio(a: str, b: str) -> str:
         return f'{statistics.median(thr[a]) / statistics.median(thr[b]):.2f}'
