@@ -411,6 +411,7 @@ class McapReader(BagReader):
             raise BagReadError(f'{path}: not an MCAP file (bad magic)')
         self._summary = None
         try:
+            self._f.seek(0)
             reader = SeekingReader(self._f)
             self.profile = reader.get_header().profile
             self._summary = reader.get_summary()
@@ -488,7 +489,8 @@ class McapReader(BagReader):
         if self._summary is not None and self._summary.chunk_indexes:
             from mcap.reader import SeekingReader
 
-            reader = SeekingReader(self._f)
+            self._f.seek(0)
+            reader = SeekingReader(self._f, validate_crcs=True)  # a flipped byte is damage, not data
             it = reader.iter_messages(
                 topics=None if names is None else list(names),
                 start_time=start_ns,
@@ -501,7 +503,7 @@ class McapReader(BagReader):
                         break
                     yield self._count(msg.log_time, channel.id, msg.data)
             except Exception as exc:  # a corrupt chunk inside an indexed file
-                self._note_damage('damaged chunk', f'{type(exc).__name__}: {exc}')
+                self._note_damage(self._damaged_chunk(), f'{type(exc).__name__}: {exc}')
             return
         for rec in self._stream_records():
             if isinstance(rec, Message) and _keep(rec.channel_id, rec.log_time, wanted, start_ns, end_ns):
@@ -511,6 +513,16 @@ class McapReader(BagReader):
         self.stats.messages += 1
         self.stats.last_t_ns = t
         return t, cid, data
+
+    def _damaged_chunk(self) -> str:
+        """Where an indexed read stopped: the first chunk holding messages after the last good one."""
+        assert self._summary is not None
+        last = self.stats.last_t_ns if self.stats.last_t_ns is not None else -1
+        chunks = sorted(self._summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
+        for no, ci in enumerate(chunks, 1):
+            if ci.message_end_time > last:
+                return f'damaged chunk {no} at byte {ci.chunk_start_offset}'
+        return 'damaged chunk'
 
     def close(self) -> None:
         self._f.close()

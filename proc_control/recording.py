@@ -125,7 +125,8 @@ def _temp_path(path: Path) -> Path:
 class BagWriter:
     """Write raw ROS 1 serialised messages to ``path`` (.bag or .mcap); renamed into place on ``close()``."""
 
-    def __init__(self, path: str | Path, compression: str = 'none') -> None:
+    def __init__(self, path: str | Path, compression: str = 'none', chunk_size: int | None = None) -> None:
+        """``chunk_size``: uncompressed bytes per chunk (default: 1 MB, as rosbags and mcap)."""
         self.path = Path(path)
         self.kind = check_compression(self.path, compression)
         self.compression = compression
@@ -139,6 +140,8 @@ class BagWriter:
         try:
             if self.kind == 'bag':
                 self._bag = _Ros1Writer(self.tmp)
+                if chunk_size:
+                    self._bag.chunk_threshold = chunk_size
                 if compression != 'none':
                     self._bag.set_compression(_Ros1Writer.CompressionFormat[compression.upper()])
                 self._bag.open()
@@ -147,7 +150,9 @@ class BagWriter:
                 from mcap.writer import Writer as McapWriter
 
                 self._stream = open(self.tmp, 'xb')  # noqa: SIM115  # closed by close()/abort()
-                self._mcap = McapWriter(self._stream, compression=CompressionType[compression.upper()])
+                self._mcap = McapWriter(
+                    self._stream, chunk_size=chunk_size or 1 << 20, compression=CompressionType[compression.upper()]
+                )
                 self._mcap.start(profile=MCAP_PROFILE, library=LIBRARY)
                 self._schemas: dict[tuple[str, str], int] = {}
         except OSError as exc:
@@ -259,11 +264,12 @@ class BagRecorder:
         compression: str = 'none',
         topics: Iterable[str] | None = None,
         latched: Iterable[str] = (),
+        chunk_size: int | None = None,
     ) -> None:
         self.types = types
         self.topics = None if topics is None else frozenset(topics)
         self.latched = frozenset(latched)
-        self.writer = BagWriter(path, compression)
+        self.writer = BagWriter(path, compression, chunk_size)
         self._conn: dict[tuple[str, str], int] = {}
 
     @property

@@ -260,3 +260,57 @@ def test_info_flags_the_legacy_recording() -> None:
     }
     human = _cli('info', str(LEGACY_BAG))
     assert 'legacy recording: replay with --adapter auv7-odometry' in human.stdout
+
+
+def _recorded_mcap(path: Path, seconds: float = 20.0) -> int:
+    """An MCAP (zstd, several chunks) of IMU + depth recorded from the bus by proc_control.recording."""
+    from proc_control.messages import Bus, Executor, SimClock, header
+
+    types = default_types()
+    clock = SimClock(100.0)
+    bus = Bus(types, clock)
+    imu = bus.advertise(TOPICS['imu'].name, TOPICS['imu'].typename)
+    depth = bus.advertise(TOPICS['depth'].name, TOPICS['depth'].typename)
+    from proc_control.recording import BagRecorder
+
+    with BagRecorder(path, types, 'zstd', chunk_size=64 * 1024) as rec:  # several chunks in a small file
+        bus.add_tap(rec.record)
+        ex = Executor(bus)
+        for i in range(round(seconds * 100)):
+            t = 100.0 + 0.01 * i
+            ex.run_until(t)
+            imu.publish(types.new('sensor_msgs/Imu', header=header(types, t, 'imu'),
+                                  orientation=types.new('geometry_msgs/Quaternion', w=1.0)))  # fmt: skip
+            if i % 5 == 0:
+                depth.publish(types.new('std_msgs/Float32', data=1.0))
+        return rec.count
+
+
+def test_mcap_info_and_damage(tmp_path: Path) -> None:
+    path = tmp_path / 'rec.mcap'
+    n = _recorded_mcap(path)
+    ins = inspect(path, default_types(), TOPICS)
+    assert ins.kind == 'mcap' and ins.compression == 'zstd' and ins.damage is None
+    assert ins.count == n == 2400 and ins.topics[TOPICS['imu'].name].rate == pytest.approx(100.0)
+    data = path.read_bytes()
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(data[: len(data) // 2])
+    ins = inspect(cut, default_types(), TOPICS)
+    assert ins.damage is not None and 'damaged near byte' in ins.damage and 'chunk' in ins.damage
+    assert 0 < ins.count < n and any('no usable summary' in note for note in ins.notes)
+    from mcap.reader import make_reader
+
+    with path.open('rb') as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert len(chunks) >= 3
+    mid = chunks[1].chunk_start_offset + chunks[1].chunk_length // 2  # inside the second chunk's data
+    bad = bytearray(data)
+    bad[mid : mid + 16] = bytes(16)
+    (tmp_path / 'bad.mcap').write_bytes(bytes(bad))
+    ins = inspect(tmp_path / 'bad.mcap', default_types(), TOPICS)
+    assert ins.damage is not None and 'damaged chunk' in ins.damage and 'at byte' in ins.damage
+    assert 0 < ins.count < n
+    proc = _cli('convert', str(tmp_path / 'bad.mcap'), str(tmp_path / 'salvaged.bag'))
+    assert proc.returncode == 1 and 'copied up to the damage' in proc.stderr
+    with open_reader(tmp_path / 'salvaged.bag') as r:
+        assert sum(1 for _ in r.messages()) == ins.count and r.damage is None
