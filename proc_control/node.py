@@ -362,8 +362,9 @@ class ControlNode:
         self._publish('thrust_command', t.new('std_msgs/Float64MultiArray', data=thrust.astype(np.float64)))
         rounded = np.clip(np.rint(thrust), -128, 127).astype(np.int8)
         self._publish('thruster_newton', t.new('std_msgs/Int8MultiArray', data=rounded))
-        if not math.isnan(self.last_solve_ms):
+        if not math.isnan(self.last_solve_ms):  # once per solve: idle and killed outputs solve nothing
             self._publish('mpc_solve_time', t.new('std_msgs/Float32', data=float(self.last_solve_ms)))
+            self.last_solve_ms = math.nan
         if not self.dry_run:
             pwm = np.asarray(self.t200.thrust_to_pwm(thrust), dtype=np.uint16)
             self._publish('thruster_pwm', t.new('std_msgs/UInt16MultiArray', data=pwm))
