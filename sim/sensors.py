@@ -22,9 +22,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from proc_control.config import VehicleConfig
+from proc_control.estimation import dvl_rotation
 from proc_control.messages.bus import Bus
 from proc_control.messages.topics import TopicMap
-from proc_control.model.kinematics import rotation_from_euler
 
 IMU_FRAME = 'imu'
 DVL_FRAME = 'dvl'
@@ -38,12 +38,6 @@ class SensorNoise(Protocol):
     def dvl(self, v: np.ndarray) -> np.ndarray: ...
 
     def depth(self, d: float) -> float: ...
-
-
-def dvl_rotation(cfg: VehicleConfig) -> np.ndarray:
-    """R_dvl (DVL -> body) from physics.dvl_rotation, SONIA's ZYX triplet (yaw, pitch, roll) in rad."""
-    yaw, pitch, roll = (float(a) for a in cfg.physics.dvl_rotation)
-    return rotation_from_euler(roll, pitch, yaw)
 
 
 def imu_values(x: np.ndarray, x_prev: np.ndarray | None, dt: float, g: float) -> tuple[np.ndarray, ...]:
