@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import os
 from pathlib import Path
@@ -16,6 +17,12 @@ def _write_atomic(path: Path, data: bytes) -> None:
     tmp = path.with_name(f'.{path.name}.{os.getpid()}.part')
     tmp.write_bytes(data)
     os.replace(tmp, path)
+
+
+def _save(fig: Any, path: Path) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format='png', dpi=80)
+    _write_atomic(path, buf.getvalue())
 
 
 def write_report(directory: str | Path, summary: dict[str, Any], series: dict[str, Decimated]) -> list[Path]:
@@ -52,7 +59,7 @@ def write_report(directory: str | Path, summary: dict[str, Any], series: dict[st
         fig.suptitle('thruster PWM: recorded vs replayed' if has_rec else 'thruster PWM (replay)')
         fig.tight_layout()
         path = out / 'thruster_pwm.png'
-        fig.savefig(path, dpi=80)
+        _save(fig, path)
         plt.close(fig)
         files.append(path)
     state = series.get('state')
@@ -76,7 +83,7 @@ def write_report(directory: str | Path, summary: dict[str, Any], series: dict[st
             ax.grid(alpha=0.3)
         fig.tight_layout()
         path = out / 'state.png'
-        fig.savefig(path, dpi=80)
+        _save(fig, path)
         plt.close(fig)
         files.append(path)
     summary = {**summary, 'plots': [p.name for p in files]}

@@ -204,3 +204,52 @@ def test_replay_of_a_real_rosbag_recording(ros1: str, tmp_path: Path) -> None:
     pwm = s['comparison']['thruster_pwm']
     assert pwm['samples'] == 30 and pwm['max_all'] > 0  # the recorded values are a ramp, not this controller's
     assert json.loads((report / 'summary.json').read_text())['comparison'] == s['comparison']
+
+
+def test_reference_from_a_waypoints_file(tmp_path: Path) -> None:
+    bag = tmp_path / 'odd.bag'
+    _odd_names_bag(bag)
+    remap = ['--remap', f'/old/imu:={TOPICS["imu"].name}', f'/old/dvl:={TOPICS["dvl"].name}']
+    waypoints = tmp_path / 'go.yaml'
+    waypoints.write_text(
+        'interpolation: 0\nwaypoints:\n  - {position: [1.0, 0.0, 1.0], orientation: [0, 0, 0], frame: 0, speed: 1}\n'
+    )
+    runs = {}
+    for ref in ('hold', str(waypoints)):
+        proc = _cli(
+            'replay', str(bag), '--out', str(tmp_path / f'{len(runs)}.bag'), '--reference', ref, *remap, '--json'
+        )
+        assert proc.returncode == 0, proc.stderr
+        runs[ref] = json.loads(proc.stdout)
+    s = runs[str(waypoints)]
+    assert s['reference']['kind'] == 'file' and s['node']['refusals'] == 0 and s['node']['errors'] == 0
+    hold = [m.data for _, m in _series(tmp_path / '0.bag', TOPICS['thruster_pwm'].name)]
+    go = [m.data for _, m in _series(tmp_path / '1.bag', TOPICS['thruster_pwm'].name)]
+    assert len(hold) == len(go) == 9
+    assert max(int(np.abs(a.astype(int) - b.astype(int)).max()) for a, b in zip(hold, go, strict=True)) > 10
+    bad = _cli('replay', str(bag), '--out', str(tmp_path / 'x.bag'), '--reference', str(tmp_path / 'nope.yaml'), *remap)
+    assert bad.returncode == 2 and 'no such file' in bad.stderr and not (tmp_path / 'x.bag').exists()
+
+
+def test_progress_bar_only_on_a_terminal(sim_bag: Path, tmp_path: Path) -> None:
+    import fcntl
+    import os
+    import struct
+    import termios
+
+    master, slave = os.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack('HHHH', 24, 100, 0, 0))  # a terminal has a size
+    try:
+        proc = subprocess.run([sys.executable, '-m', 'bag_tools', 'info', str(sim_bag)], stdout=subprocess.PIPE,
+                              stderr=slave, timeout=60)  # fmt: skip
+        os.set_blocking(master, False)
+        try:
+            tty = os.read(master, 65536).decode(errors='replace')
+        except BlockingIOError:
+            tty = ''
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert proc.returncode == 0 and 'msg' in tty and 'info' in tty  # tqdm drew on the terminal
+    piped = _cli('info', str(sim_bag))
+    assert piped.returncode == 0 and piped.stderr == ''  # nothing on a pipe
