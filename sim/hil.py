@@ -49,6 +49,7 @@ from drivers.rs485 import Rs485Decoder, Rs485Ids
 from drivers.vn100 import Vn100Decoder, VnError, VnReply
 from proc_control.actuation import T200
 from proc_control.config import VehicleConfig
+from proc_control.estimation import dvl_rotation
 from proc_control.messages import Bus, Executor, TopicMap, WallClock, default_types
 from proc_control.messages.bus import Envelope
 from proc_control.model import VehicleModel
@@ -69,7 +70,7 @@ from sim.live import make_plant, once, schedule_events, truth_message
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
 from sim.runner import initial_state, topic_map
 from sim.scenario import Scenario
-from sim.sensors import depth_value, dvl_rotation, dvl_values, imu_values
+from sim.sensors import depth_value, dvl_values, imu_values
 
 LOG = logging.getLogger('sim.hil')
 FAULT_DEVICES = ('imu', 'dvl', 'depth', 'thrusters')
