@@ -181,7 +181,7 @@ class BagWriter:
                 )
             metadata = {'md5sum': info.md5sum}
             if info.latching:
-                metadata['latching'] = '1'
+                metadata['latching'] = 'true'  # MCAP ros1 profile: 'true' / 'false'
             if info.callerid:
                 metadata['callerid'] = info.callerid
             conn = self._mcap.register_channel(

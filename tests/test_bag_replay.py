@@ -253,3 +253,26 @@ def test_progress_bar_only_on_a_terminal(sim_bag: Path, tmp_path: Path) -> None:
     assert proc.returncode == 0 and 'msg' in tty and 'info' in tty  # tqdm drew on the terminal
     piped = _cli('info', str(sim_bag))
     assert piped.returncode == 0 and piped.stderr == ''  # nothing on a pipe
+
+
+def test_replay_of_a_truncated_recording_stops_at_the_damage(sim_bag: Path, tmp_path: Path) -> None:
+    from proc_control.recording import BagWriter
+
+    chunked = tmp_path / 'chunked.bag'  # the same recording in 64 kB chunks, as a long pool bag would be
+    with open_reader(sim_bag) as r, BagWriter(chunked, 'lz4', chunk_size=64 * 1024) as w:
+        ids = {cid: w.add_connection(info) for cid, info in r.connections.items()}
+        for t, cid, data in r.messages():
+            w.write(ids[cid], t, data)
+    cut = tmp_path / 'cut.bag'
+    data = chunked.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    out = tmp_path / 'out.bag'
+    proc = _cli('replay', str(cut), '--out', str(out), '--json')
+    assert proc.returncode == 1, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s['damage'] and 'damaged at byte' in s['damage']
+    assert 'replayed up to the damage' in proc.stderr
+    pwm = s['comparison']['thruster_pwm']
+    assert 0 < pwm['samples'] < 60 and pwm['max_all'] <= 1.0  # what was read replays exactly
+    with open_reader(out) as r:
+        assert r.damage is None and sum(1 for _ in r.messages()) > 0  # the output itself is complete
