@@ -2,7 +2,8 @@
 
 Depth in metres (positive down), pressure in bar, temperature in °C. The sentence may end with ``,C`` (the
 temperature unit) and an NMEA ``*XX`` checksum (XOR of the bytes between ``$`` and ``*``); when a checksum is
-present it is checked, and ``require_checksum`` refuses sentences without one. Pure parser and encoder.
+present it is checked. A stream decoder refuses sentences without a checksum once it has seen one with it (a
+single flipped bit can turn ``*`` into an end of line), or always with ``require_checksum=True``.
 """
 
 from __future__ import annotations
@@ -95,9 +96,11 @@ class DepthDecoder(StreamDecoder):
 
     max_frame = MAX_SENTENCE
 
-    def __init__(self, require_checksum: bool = False) -> None:
+    def __init__(self, require_checksum: bool | None = None) -> None:
+        """``require_checksum``: True / False, or None (default) = required once a checksummed sentence was seen."""
         super().__init__()
         self.require_checksum = require_checksum
+        self._seen_checksum = False
 
     def _find_sync(self, buf: bytearray, pos: int) -> int:
         return buf.find(SYNC, pos)
@@ -110,7 +113,10 @@ class DepthDecoder(StreamDecoder):
             if final:
                 return self._reject('truncated', 'depth sentence cut short', buf, start, len(buf)), 0
             return NEED
+        require = self._seen_checksum if self.require_checksum is None else self.require_checksum
         try:
-            return parse_isdpt(buf[start : nl + 1], self.require_checksum), nl + 1
+            item = parse_isdpt(buf[start : nl + 1], require)
+            self._seen_checksum = self._seen_checksum or item.checksum == 'xor'
+            return item, nl + 1
         except FrameError as exc:
             return self._reject(exc.kind, str(exc), buf, start, nl + 1), nl + 1

@@ -11,6 +11,7 @@ decoder is flushed, so a frame cut by the silence is reported, not kept). Counte
 from __future__ import annotations
 
 import contextlib
+import select
 import socket
 import threading
 import time
@@ -244,6 +245,8 @@ class TcpCommander:
         self._replies = bytearray()
 
     def _connect(self) -> socket.socket | None:
+        if self._sock is not None and not self._alive(self._sock):
+            self._lost()
         if self._sock is None:
             try:
                 self._sock = socket.create_connection(self.address, timeout=self.connect_timeout)
@@ -251,6 +254,20 @@ class TcpCommander:
                 return None
             self.link.opens += 1
         return self._sock
+
+    def _alive(self, sock: socket.socket) -> bool:
+        # A peer that closed makes the socket readable with EOF; sendall() would still "succeed" once.
+        try:
+            readable, _, _ = select.select([sock], [], [], 0)
+            if not readable:
+                return True
+            chunk = sock.recv(4096)
+        except OSError:
+            return False
+        if not chunk:
+            return False
+        self._replies += chunk
+        return True
 
     def send(self, command: bytes) -> bool:
         """Send one command (b'CS\\r'); reconnects once if the connection was lost. False when it cannot."""
@@ -263,8 +280,7 @@ class TcpCommander:
                 self.link.writes += 1
                 return True
             except OSError:
-                self._close_socket()
-                self.link.disconnects += 1
+                self._lost()
         self.link.write_failures += 1
         return False
 
@@ -289,14 +305,18 @@ class TcpCommander:
                 if chunk:
                     self._replies += chunk
                 else:
-                    self._close_socket()
+                    self._lost()
             except TimeoutError:
                 pass
             except OSError:
-                self._close_socket()
+                self._lost()
         out = bytes(self._replies)
         self._replies.clear()
         return out
+
+    def _lost(self) -> None:
+        self._close_socket()
+        self.link.disconnects += 1
 
     def _close_socket(self) -> None:
         if self._sock is not None:

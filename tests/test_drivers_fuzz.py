@@ -1,0 +1,232 @@
+"""Random and mutated bytes for every decoder: never an exception, never a frame that fails its checksum (checked
+here, independently, on the exact bytes the decoder accepted), and after garbage the next valid frame decodes.
+
+CI runs 4 formats x 25 000 seeded mutation cases (10^5) plus a few hundred hypothesis examples per property;
+``--run-slow`` runs ten times more of both.
+"""
+
+from __future__ import annotations
+
+import functools
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from drivers import depth, pathfinder, rs485, vn100
+from drivers.framing import Rejected
+
+# -- independent checksums -------------------------------------------------------------------------------------
+
+
+def ref_xor(body: bytes) -> int:
+    return functools.reduce(lambda a, b: a ^ b, body, 0)
+
+
+def ref_crc16(data: bytes) -> int:
+    crc = 0
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+def ascii_ok(frame: bytes, allow_crc: bool) -> bool:
+    text = frame.rstrip(b'\r\n')
+    star = text.rfind(b'*')
+    if star < 0:
+        return None  # no checksum at all: only the depth sentence may (see test_depth)
+    body, cs = text[1:star], text[star + 1 :].decode('latin-1')
+    if cs == 'XX':
+        return True  # the unchecked form, by definition
+    if len(cs) == 2:
+        return cs == f'{ref_xor(body):02X}'
+    return allow_crc and len(cs) == 4 and cs == f'{ref_crc16(body):04X}'
+
+
+def check_vn(frame: bytes) -> bool:
+    if frame[0] == 0xFA:
+        return ref_crc16(frame[1:]) == 0
+    return ascii_ok(frame, allow_crc=True) is True
+
+
+def check_pathfinder(frame: bytes) -> bool:
+    if frame[0] in (0x7D, 0x7F):
+        return sum(frame[:-2]) % 65536 == frame[-2] | frame[-1] << 8
+    return frame.startswith(b':') and frame.endswith(b'\n')  # PD6 has no checksum: a whole line at least
+
+
+def check_depth(frame: bytes) -> bool:
+    ok = ascii_ok(frame, allow_crc=False)
+    return ok is None or ok is True
+
+
+def check_rs485(frame: bytes) -> bool:
+    n = frame[3]
+    ck = (0x3A + frame[1] + frame[2] + n + 0x0D + sum(frame[4 : 4 + n])) % 65536
+    return len(frame) == n + 7 and frame[-1] == 0x0D and frame[4 + n] << 8 | frame[5 + n] == ck
+
+
+# -- pools of valid frames --------------------------------------------------------------------------------------
+
+
+def vn_pool() -> list[bytes]:
+    q = (0.1, -0.2, 0.3, 0.927362)
+    return [
+        vn100.encode_vnqmr(q, (1, 0, 0), (0, 0, -9.81), (0.01, 0.02, 0.03)),
+        vn100.encode_ascii('VNYMR', range(12), checksum='crc'),
+        vn100.encode_ascii('VNYPR', (1.5, -2.5, 3.5), count=77),
+        vn100.encode_binary({'common.quaternion': q, 'common.angular_rate': (1, 2, 3), 'common.accel': (0, 0, -9.8)}),
+        vn100.encode_binary({'attitude.ypr': (1, 2, 3), 'imu.temp': 21.0, 'time.time_startup': 5}),
+        vn100.encode_error(3),
+    ]
+
+
+def pd_pool() -> list[bytes]:
+    ext = pathfinder.Pd5Extra(35, 12, 100, -200, 9000, (1, 2, 3, 4), (5, 6, 7, 8))
+    return [
+        pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.1, -0.2, 0.03, 0.0), (1.2, 1.3, 1.25, None))),
+        pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.5, 0.0, -0.1), (2, 2, 2, 2), pd5=ext)),
+        pathfinder.encode_pd0(bottom=pathfinder.bottom_from_velocity((0.3, 0.1, 0.0), (3, 3, 3, 3))),
+    ]
+
+
+def depth_pool() -> list[bytes]:
+    return [depth.encode_isdpt(1.234), depth.encode_isdpt(0.05, temperature=18.5)]
+
+
+def rs485_pool() -> list[bytes]:
+    ids = rs485.Rs485Ids.from_types()
+    return [rs485.encode_pwm((1500, 1600, 1400, 1500, 1100, 1900, 1500, 1501), ids), rs485.encode_frame(8, 30, b'')]
+
+
+FORMATS = {
+    'vn100': (vn100.Vn100Decoder, check_vn, vn_pool),
+    'pathfinder': (pathfinder.PathfinderDecoder, check_pathfinder, pd_pool),
+    'depth': (lambda: depth.DepthDecoder(require_checksum=True), check_depth, depth_pool),
+    'rs485': (rs485.Rs485Decoder, check_rs485, rs485_pool),
+}
+
+
+def decode_checked(name: str, data: bytes) -> list:
+    """Decode ``data``; assert that every accepted frame passes the independent check on its exact bytes."""
+    make, check, _ = FORMATS[name]
+    dec = make()
+    dec.spans = []
+    items = dec.feed(data) + dec.flush()
+    frames = [x for x in items if not isinstance(x, Rejected)]
+    assert len(frames) == len(dec.spans)
+    for a, b in dec.spans:
+        assert check(data[a:b]), (name, data[a:b])
+    return frames
+
+
+# -- seeded bulk: 10^5 cases in CI ------------------------------------------------------------------------------
+
+
+def mutate(rng: np.random.Generator, frame: bytes) -> tuple[bytes, bool]:
+    """1-3 random edits; returns (bytes, single_bit_flip)."""
+    data = bytearray(frame)
+    n_ops = int(rng.integers(1, 4))
+    single_flip = False
+    for _ in range(n_ops):
+        op = int(rng.integers(0, 5))
+        i = int(rng.integers(0, len(data))) if data else 0
+        if op == 0 and data:
+            data[i] ^= 1 << int(rng.integers(0, 8))
+            single_flip = n_ops == 1
+        elif op == 1 and data:
+            data[i] = int(rng.integers(0, 256))
+        elif op == 2:
+            data.insert(i, int(rng.integers(0, 256)))
+        elif op == 3 and data:
+            del data[i]
+        else:
+            del data[int(rng.integers(0, len(data) + 1)) :]
+    return bytes(data), single_flip
+
+
+def bulk(name: str, cases: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    pool = FORMATS[name][2]()
+    for _ in range(cases):
+        frame = pool[int(rng.integers(len(pool)))]
+        bad, single_flip = mutate(rng, frame)
+        frames = decode_checked(name, bad)
+        terminator_only = single_flip and bad[:-2] == frame[:-2]  # CR/LF are outside the checksum
+        if single_flip and not terminator_only and name != 'pathfinder':
+            assert not frames, (name, frame, bad)
+        elif single_flip and name == 'pathfinder':
+            assert not frames  # PD0/PD4/PD5 in the pool all carry checksums
+
+
+@pytest.mark.parametrize('name', sorted(FORMATS))
+def test_bulk_mutations(name):
+    bulk(name, 25_000, seed=sorted(FORMATS).index(name))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('name', sorted(FORMATS))
+def test_bulk_mutations_long(name):
+    bulk(name, 250_000, seed=1000 + sorted(FORMATS).index(name))
+
+
+# -- hypothesis ---------------------------------------------------------------------------------------------------
+
+SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+names = st.sampled_from(sorted(FORMATS))
+
+
+@SETTINGS
+@given(names, st.binary(max_size=400))
+def test_random_bytes_never_raise(name, data):
+    decode_checked(name, data)
+
+
+@SETTINGS
+@given(names, st.data())
+def test_mutated_streams_never_raise_nor_pass_bad_frames(name, data):
+    pool = FORMATS[name][2]()
+    picks = data.draw(st.lists(st.integers(0, len(pool) - 1), min_size=1, max_size=6))
+    stream = bytearray(b''.join(pool[i] for i in picks))
+    edits = data.draw(st.lists(st.tuples(st.integers(0, 10_000), st.integers(0, 255), st.integers(0, 3)), max_size=8))
+    for pos, value, op in edits:
+        pos %= len(stream) + 1
+        if op == 0 and pos < len(stream):
+            stream[pos] ^= 1 << (value % 8)
+        elif op == 1 and pos < len(stream):
+            stream[pos] = value
+        elif op == 2:
+            stream.insert(pos, value)
+        elif pos < len(stream):
+            del stream[pos]
+    frames = decode_checked(name, bytes(stream))
+    if not edits:
+        assert len(frames) == len(picks)
+
+
+@SETTINGS
+@given(names, st.binary(max_size=200), st.data())
+def test_after_garbage_the_next_valid_frame_decodes(name, garbage, data):
+    pool = FORMATS[name][2]()
+    frame = pool[data.draw(st.integers(0, len(pool) - 1))]
+    clean = decode_checked(name, frame)
+    assert len(clean) == 1
+    frames = decode_checked(name, garbage + frame)
+    assert frames and frames[-1] == clean[0]
+
+
+@pytest.mark.slow
+@settings(max_examples=5000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(names, st.binary(max_size=2000))
+def test_random_bytes_never_raise_long(name, data):
+    decode_checked(name, data)
+
+
+def test_binary_frame_in_struct_terms():
+    # Sanity of the pool itself: the VN-100 binary frames end with a big-endian CRC of everything after 0xFA.
+    b = vn_pool()[3]
+    assert struct.unpack('>H', b[-2:])[0] == ref_crc16(b[1:-2])
