@@ -51,12 +51,21 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     closers = []
     node_name = 'proc_control'
+    stop = threading.Event()
     try:
         if args.transport == 'ros1':
             from proc_control.ros1 import Ros1Bridge, control_topics
 
             publish, subscribe = control_topics(topics)
-            bridge = Ros1Bridge(bus, node_name, publish, subscribe, argv=args.ros_args)
+            bridge = Ros1Bridge(
+                bus,
+                node_name,
+                publish,
+                subscribe,
+                argv=args.ros_args,
+                # rosnode kill, or another node taking our name: stop rather than run on off the graph
+                on_shutdown=lambda reason: (LOG.warning('ROS shutdown request: %s', reason), stop.set()),
+            )
             closers.append(bridge.close)
             bridge.start(wait_master=0.0)
             node_name = bridge.node.name.lstrip('/')
@@ -87,7 +96,6 @@ def run(args: argparse.Namespace) -> int:
             server = HealthServer(node.health, port).start()
             closers.append(server.close)
             LOG.info('health on 127.0.0.1:%d', server.port)
-        stop = threading.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
         if args.duration is not None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import time
+import xmlrpc.client
 from pathlib import Path
 
 import pytest
@@ -103,6 +104,11 @@ def test_run_ros1_publishes_neutral_pwm_while_killed(rosmaster: RosMaster, pytho
         assert '/proc_control' in info.stdout.split('Subscribers:')[0]
         code, report = _status(python, port)
         assert code == 0 and report['healthy'] is True
+        # what `rosnode kill /proc_control` does: the slave API's shutdown; the process must stop, not run off-graph
+        code, _, uri = xmlrpc.client.ServerProxy(rosmaster.uri).lookupNode('/test', '/proc_control')
+        assert code == 1
+        xmlrpc.client.ServerProxy(uri).shutdown('/test', 'rosnode kill')
+        assert node.wait(20) == 0
     finally:
         for proc in (sensors, node):
             proc.terminate()
