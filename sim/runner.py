@@ -26,7 +26,7 @@ import numpy as np
 
 from proc_control.config import VehicleConfig
 from proc_control.messages import Bus, Executor, SimClock, TopicMap, default_types
-from proc_control.messages.clock import Clock
+from proc_control.messages.clock import Clock, Timer
 from proc_control.messages.convert import quat_to_ros
 from proc_control.model import VehicleModel
 from proc_control.model.buoyancy import floating_depth
@@ -75,8 +75,8 @@ def topic_map(cfg: VehicleConfig) -> TopicMap:
     return topics.remapped(cfg.topics) if cfg.topics else topics
 
 
-def at(clock: Clock, t: float, callback: Callable[[float], None]) -> None:
-    """Call ``callback(t)`` once, at simulated time ``t``."""
+def at(clock: Clock, t: float, callback: Callable[[float], None]) -> Timer:
+    """Call ``callback(t)`` once, at clock time ``t``; returns the timer (cancel it to call nothing)."""
     holder: list[Any] = []
 
     def fire(now: float) -> None:
@@ -84,6 +84,74 @@ def at(clock: Clock, t: float, callback: Callable[[float], None]) -> None:
         callback(now)
 
     holder.append(clock.add_timer(_ONCE, fire, start=t))
+    return holder[0]
+
+
+def schedule_events(
+    bus: Bus, topics: TopicMap, cfg: VehicleConfig, scenario: Scenario, x0: np.ndarray, t0: float = 0.0
+) -> list[Timer]:
+    """The scenario's events on ``bus.clock`` at t0 + their times: start pose and kill switch released (latched,
+    data true = not killed), the mode, then the waypoints (MultiAddPose for a trajectory mode, AddPose messages for
+    a single-waypoint mode). Shared by the simulated-time loop, sim.live and sim.hil."""
+    s, T, clock = scenario, bus.types, bus.clock
+    ev = s.events
+    kill = bus.advertise(topics.name('kill_switch'), topics['kill_switch'].typename, latched=True)
+    mode = bus.advertise(topics.name('set_mode'), topics['set_mode'].typename)
+    start = bus.advertise(topics.name('start_simulation'), topics['start_simulation'].typename)
+    pose = T.new(
+        'geometry_msgs/Pose',
+        position=T.new('geometry_msgs/Point', x=float(x0[0]), y=float(x0[1]), z=float(x0[2])),
+        orientation=quat_to_ros(T, x0[3:7]),
+    )
+    # The simulator tells the node where the vehicle starts (SONIA's /proc_simulation/start_simulation): dead
+    # reckoning has no absolute x, y otherwise.
+    timers = [
+        at(clock, t0 + ev.kill_switch, lambda _t: start.publish(pose)),
+        at(clock, t0 + ev.kill_switch, lambda _t: kill.publish(T.new('std_msgs/Bool', data=True))),
+        at(clock, t0 + ev.set_mode, lambda _t: mode.publish(T.new('std_msgs/UInt8', data=s.mode))),
+    ]
+    behaviour = cfg.modes[s.mode].behaviour if s.mode in cfg.modes else None
+    if behaviour == 'single_waypoint':
+        add = bus.advertise(topics.name('add_pose'), topics['add_pose'].typename)
+        timers.append(at(clock, t0 + ev.waypoints, lambda _t: [add.publish(addpose_msg(T, w)) for w in s.waypoints]))
+    else:
+        multi = bus.advertise(topics.name('multi_addpose'), topics['multi_addpose'].typename)
+        msg = T.new(
+            'sonia_common/MultiAddPose',
+            interpolation_method=s.interpolation_method,
+            pose=[addpose_msg(T, w) for w in s.waypoints],
+        )
+        timers.append(at(clock, t0 + ev.waypoints, lambda _t: multi.publish(msg)))
+    return timers
+
+
+def truth_classes(types: Any) -> dict[str, Any]:
+    """The message classes of the truth message, looked up once (it is built at the truth rate)."""
+    return {
+        n.split('/')[-1]: types.cls(n)
+        for n in ('nav_msgs/Odometry', 'std_msgs/Header', 'builtin_interfaces/Time', 'geometry_msgs/Pose',
+                  'geometry_msgs/Point', 'geometry_msgs/Quaternion', 'geometry_msgs/Twist', 'geometry_msgs/Vector3',
+                  'geometry_msgs/PoseWithCovariance', 'geometry_msgs/TwistWithCovariance')
+    }  # fmt: skip
+
+
+def truth_message(classes: dict[str, Any], t: float, x: np.ndarray) -> Any:
+    """nav_msgs/Odometry of the true state, as /proc_nav/auv_states: NED pose, body twist; ``classes`` from
+    :func:`truth_classes`."""
+    c = classes
+    ns = round(t * 1e9)
+    stamp = c['Time'](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    v = [float(a) for a in x]
+    pose = c['Pose'](
+        position=c['Point'](x=v[0], y=v[1], z=v[2]), orientation=c['Quaternion'](x=v[4], y=v[5], z=v[6], w=v[3])
+    )
+    twist = c['Twist'](linear=c['Vector3'](x=v[7], y=v[8], z=v[9]), angular=c['Vector3'](x=v[10], y=v[11], z=v[12]))
+    return c['Odometry'](
+        header=c['Header'](seq=0, stamp=stamp, frame_id=TRUTH_FRAME),
+        child_frame_id=TRUTH_CHILD_FRAME,
+        pose=c['PoseWithCovariance'](pose=pose, covariance=np.zeros(36)),
+        twist=c['TwistWithCovariance'](twist=twist, covariance=np.zeros(36)),
+    )
 
 
 class ClosedLoop:
@@ -121,12 +189,7 @@ class ClosedLoop:
         )
         self._truth_div = rates.divider('truth')
         self._truth = bus.advertise(topics.name('sim_truth'), topics['sim_truth'].typename)
-        self._cls = {
-            n.split('/')[-1]: types.cls(n)
-            for n in ('nav_msgs/Odometry', 'std_msgs/Header', 'builtin_interfaces/Time', 'geometry_msgs/Pose',
-                      'geometry_msgs/Point', 'geometry_msgs/Quaternion', 'geometry_msgs/Twist', 'geometry_msgs/Vector3',
-                      'geometry_msgs/PoseWithCovariance', 'geometry_msgs/TwistWithCovariance')
-        }  # fmt: skip
+        self._cls = truth_classes(types)
         self.u = np.zeros(cfg.n_thrusters)
         self.thrust_commands = 0
         bus.subscribe(topics.name('thrust_command'), topics['thrust_command'].typename, self._on_thrust, None)
@@ -155,34 +218,7 @@ class ClosedLoop:
         return noise_from_settings(self.scenario.noise, self.scenario.rates, seed)
 
     def _schedule_events(self) -> None:
-        s, T, topics = self.scenario, self.types, self.topics
-        ev = s.events
-        kill = self.bus.advertise(topics.name('kill_switch'), topics['kill_switch'].typename, latched=True)
-        mode = self.bus.advertise(topics.name('set_mode'), topics['set_mode'].typename)
-        start = self.bus.advertise(topics.name('start_simulation'), topics['start_simulation'].typename)
-        x0 = initial_state(s, self.model)
-        pose = T.new(
-            'geometry_msgs/Pose',
-            position=T.new('geometry_msgs/Point', x=float(x0[0]), y=float(x0[1]), z=float(x0[2])),
-            orientation=quat_to_ros(T, x0[3:7]),
-        )
-        # The simulator tells the node where the vehicle starts (SONIA's /proc_simulation/start_simulation): dead
-        # reckoning has no absolute x, y otherwise.
-        at(self.clock, ev.kill_switch, lambda _t: start.publish(pose))
-        at(self.clock, ev.kill_switch, lambda _t: kill.publish(T.new('std_msgs/Bool', data=True)))
-        at(self.clock, ev.set_mode, lambda _t: mode.publish(T.new('std_msgs/UInt8', data=s.mode)))
-        behaviour = self.cfg.modes[s.mode].behaviour if s.mode in self.cfg.modes else None
-        if behaviour == 'single_waypoint':
-            add = self.bus.advertise(topics.name('add_pose'), topics['add_pose'].typename)
-            at(self.clock, ev.waypoints, lambda _t: [add.publish(addpose_msg(T, w)) for w in s.waypoints])
-        else:
-            multi = self.bus.advertise(topics.name('multi_addpose'), topics['multi_addpose'].typename)
-            msg = T.new(
-                'sonia_common/MultiAddPose',
-                interpolation_method=s.interpolation_method,
-                pose=[addpose_msg(T, w) for w in s.waypoints],
-            )
-            at(self.clock, ev.waypoints, lambda _t: multi.publish(msg))
+        schedule_events(self.bus, self.topics, self.cfg, self.scenario, initial_state(self.scenario, self.model))
 
     # -- the loop -------------------------------------------------------------------------------------------
     def _on_thrust(self, msg: Any) -> None:
@@ -209,20 +245,7 @@ class ClosedLoop:
 
     def truth_message(self, t: float, x: np.ndarray) -> Any:
         """nav_msgs/Odometry of the true state, as /proc_nav/auv_states: NED pose, body twist."""
-        c = self._cls
-        ns = round(t * 1e9)
-        stamp = c['Time'](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-        v = [float(a) for a in x]
-        pose = c['Pose'](
-            position=c['Point'](x=v[0], y=v[1], z=v[2]), orientation=c['Quaternion'](x=v[4], y=v[5], z=v[6], w=v[3])
-        )
-        twist = c['Twist'](linear=c['Vector3'](x=v[7], y=v[8], z=v[9]), angular=c['Vector3'](x=v[10], y=v[11], z=v[12]))
-        return c['Odometry'](
-            header=c['Header'](seq=0, stamp=stamp, frame_id=TRUTH_FRAME),
-            child_frame_id=TRUTH_CHILD_FRAME,
-            pose=c['PoseWithCovariance'](pose=pose, covariance=np.zeros(36)),
-            twist=c['TwistWithCovariance'](twist=twist, covariance=np.zeros(36)),
-        )
+        return truth_message(self._cls, t, x)
 
     def run(self) -> RunResult:
         executor = Executor(self.bus)
