@@ -13,7 +13,7 @@ Two sides, as on the bench:
   thruster board decodes from the RS-485 frames (T-200 tables); the device emulators of sim.emulators write the
   plant's sensor values (sim.sensors' physics and sim.noise's noise) to pseudo-terminals (os.openpty) and UDP on
   127.0.0.1, through a FaultInjector per device. The true state goes on the control process's bus (``sim_truth``),
-  and the scenario's events as the runner sends them (sim.live.schedule_events), so that the bag, the metrics
+  and the scenario's events as the runner sends them (sim.runner.schedule_events), so that the bag, the metrics
   (sim.metrics) and the plots (sim.report) are those of ``sim run``.
 
 Mixed set-ups: a device given by path (``HilOptions.imu_port`` etc.) is a real one: the driver opens it and
@@ -66,9 +66,9 @@ from sim.emulators import (
     Vn100Emulator,
     _ypr_deg,
 )
-from sim.live import make_plant, once, schedule_events, truth_message
+from sim.live import make_plant
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
-from sim.runner import initial_state, topic_map
+from sim.runner import at, initial_state, schedule_events, topic_map, truth_classes, truth_message
 from sim.scenario import Scenario
 from sim.sensors import depth_value, dvl_values, imu_values
 
@@ -416,6 +416,7 @@ class HilRig:
             self.recorder = BagRecorder(self.bag_path, self.types, latched=[s.name for s in self.topics if s.latched])
         bus.add_tap(self._tap)
         self._truth = bus.advertise(self.topics.name('sim_truth'), self.topics['sim_truth'].typename)
+        self._truth_cls = truth_classes(self.types)
         if opts.imu_port is None:
             self.vn = Vn100Emulator(baud=opts.imu_baud)
             self.devices['imu'] = _Device('imu', self._ptys['imu'], self._faults('imu'), self._rng['imu'])
@@ -495,7 +496,7 @@ class HilRig:
             raise HilError(f't={t - self.t0:.3f} s: the plant state is not finite')
         self._x_prev, self._x = self._x, x
         if k % self.scenario.rates.divider('truth') == 0:
-            self._truth.publish(truth_message(self.types, t, x))
+            self._truth.publish(truth_message(self._truth_cls, t, x))
 
     def _retime_imu(self, outputs: list[tuple[str, float]]) -> None:
         """(Re)create one timer per active VN-100 output (the driver may change them at any time)."""
@@ -577,7 +578,7 @@ class HilRig:
                 spec = self.topics['kill_switch']
                 kill = control.bus.advertise(spec.name, spec.typename, latched=True)
                 killed = self.types.new('std_msgs/Bool', data=False)
-                events.append(once(cclock, kill_t, lambda _t: kill.publish(killed)))
+                events.append(at(cclock, kill_t, lambda _t: kill.publish(killed)))
             control.start()
             end = t0 + duration
             while time.time() < end:

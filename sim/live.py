@@ -8,8 +8,8 @@ pose and kill switch released, then the mode, then the waypoints), at their time
 runs in the bus's executor thread, so the plant, the sensors and the node never race. Same plant, seeds and sensor
 emulation as ``sim run``; what differs is the clock.
 
-The helpers (``make_plant``, ``schedule_events``, ``truth_message``) are shared with the hardware-in-the-loop
-harness (sim.hil).
+``make_plant`` is shared with the hardware-in-the-loop harness (sim.hil); the events and the truth message are
+sim.runner's.
 """
 
 from __future__ import annotations
@@ -21,15 +21,10 @@ import numpy as np
 
 from proc_control.config import VehicleConfig
 from proc_control.messages import Bus, TopicMap
-from proc_control.messages.clock import Timer
-from proc_control.messages.convert import quat_to_ros
 from proc_control.model import VehicleModel
-from sim.runner import _ONCE, initial_state, topic_map
-from sim.scenario import Scenario, addpose_msg, load_scenario
+from sim.runner import initial_state, schedule_events, topic_map, truth_classes, truth_message
+from sim.scenario import Scenario, load_scenario
 from sim.sensors import EmulatedSensors
-
-TRUTH_FRAME = 'ned'
-TRUTH_CHILD_FRAME = 'base_link'
 
 
 class LiveError(ValueError):
@@ -61,85 +56,6 @@ def make_plant(cfg: VehicleConfig, scenario: Scenario, model: VehicleModel) -> t
     return plant, noise
 
 
-def once(clock: Any, t: float, callback: Callable[[float], None]) -> Timer:
-    """Call ``callback(t)`` once at clock time ``t`` (the returned timer can be cancelled before)."""
-    holder: list[Timer] = []
-
-    def fire(now: float) -> None:
-        holder[0].cancel()
-        callback(now)
-
-    holder.append(clock.add_timer(_ONCE, fire, start=t))
-    return holder[0]
-
-
-def schedule_events(
-    bus: Bus, topics: TopicMap, cfg: VehicleConfig, scenario: Scenario, x0: np.ndarray, t0: float
-) -> list[Timer]:
-    """The scenario's events at t0 + their times on ``bus.clock``, as sim.runner sends them: start pose and kill
-    switch released (latched, data true = not killed), the mode, then the waypoints (MultiAddPose for a trajectory
-    mode, AddPose messages for a single-waypoint mode)."""
-    T, ev, clock = bus.types, scenario.events, bus.clock
-    kill = bus.advertise(topics.name('kill_switch'), topics['kill_switch'].typename, latched=True)
-    mode = bus.advertise(topics.name('set_mode'), topics['set_mode'].typename)
-    start = bus.advertise(topics.name('start_simulation'), topics['start_simulation'].typename)
-    pose = T.new(
-        'geometry_msgs/Pose',
-        position=T.new('geometry_msgs/Point', x=float(x0[0]), y=float(x0[1]), z=float(x0[2])),
-        orientation=quat_to_ros(T, x0[3:7]),
-    )
-    timers = [
-        once(clock, t0 + ev.kill_switch, lambda _t: start.publish(pose)),
-        once(clock, t0 + ev.kill_switch, lambda _t: kill.publish(T.new('std_msgs/Bool', data=True))),
-        once(clock, t0 + ev.set_mode, lambda _t: mode.publish(T.new('std_msgs/UInt8', data=scenario.mode))),
-    ]
-    behaviour = cfg.modes[scenario.mode].behaviour if scenario.mode in cfg.modes else None
-    if behaviour == 'single_waypoint':
-        add = bus.advertise(topics.name('add_pose'), topics['add_pose'].typename)
-        poses = [addpose_msg(T, w) for w in scenario.waypoints]
-        timers.append(once(clock, t0 + ev.waypoints, lambda _t: [add.publish(p) for p in poses]))
-    else:
-        multi = bus.advertise(topics.name('multi_addpose'), topics['multi_addpose'].typename)
-        msg = T.new(
-            'sonia_common/MultiAddPose',
-            interpolation_method=scenario.interpolation_method,
-            pose=[addpose_msg(T, w) for w in scenario.waypoints],
-        )
-        timers.append(once(clock, t0 + ev.waypoints, lambda _t: multi.publish(msg)))
-    return timers
-
-
-def truth_message(types: Any, t: float, x: np.ndarray) -> Any:
-    """nav_msgs/Odometry of the true state ``x`` at time ``t`` (s), as sim.runner's: NED pose, body twist."""
-    v = [float(a) for a in x]
-    ns = round(t * 1e9)
-    return types.new(
-        'nav_msgs/Odometry',
-        header=types.new(
-            'std_msgs/Header',
-            stamp=types.new('builtin_interfaces/Time', sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
-            frame_id=TRUTH_FRAME,
-        ),
-        child_frame_id=TRUTH_CHILD_FRAME,
-        pose=types.new(
-            'geometry_msgs/PoseWithCovariance',
-            pose=types.new(
-                'geometry_msgs/Pose',
-                position=types.new('geometry_msgs/Point', x=v[0], y=v[1], z=v[2]),
-                orientation=types.new('geometry_msgs/Quaternion', x=v[4], y=v[5], z=v[6], w=v[3]),
-            ),
-        ),
-        twist=types.new(
-            'geometry_msgs/TwistWithCovariance',
-            twist=types.new(
-                'geometry_msgs/Twist',
-                linear=types.new('geometry_msgs/Vector3', x=v[7], y=v[8], z=v[9]),
-                angular=types.new('geometry_msgs/Vector3', x=v[10], y=v[11], z=v[12]),
-            ),
-        ),
-    )
-
-
 class LivePlant:
     """The plant, its sensors and the scenario's events on ``bus`` (see the module docstring). ``close()`` stops
     them; ``ticks`` counts plant steps, ``thrust_commands`` the thrust messages received."""
@@ -161,6 +77,7 @@ class LivePlant:
         self.sensors = EmulatedSensors(cfg, bus, topics, dividers, self.dt, noise)
         self._truth_div = rates.divider('truth')
         self._truth = bus.advertise(topics.name('sim_truth'), topics['sim_truth'].typename)
+        self._truth_cls = truth_classes(bus.types)
         self.u = np.zeros(cfg.n_thrusters)
         self.thrust_commands = 0
         self.rejected_commands = 0
@@ -189,7 +106,7 @@ class LivePlant:
         x = self.plant.state
         self.sensors.tick(k, t, x, self._x_prev)
         if k % self._truth_div == 0:
-            self._truth.publish(truth_message(self.bus.types, t, x))
+            self._truth.publish(truth_message(self._truth_cls, t, x))
         self._x_prev = x
 
     def close(self) -> None:
