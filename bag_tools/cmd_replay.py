@@ -43,8 +43,9 @@ def run(args: argparse.Namespace) -> int:
     except (ConfigError, MessageError) as exc:
         raise CommandError(str(exc)) from None
     topics = TopicMap.default().remapped(cfg.topics)
-    node_remaps = {k: v for k, v in remaps.items() if not k.startswith('/') or topics.by_name(k) is not None}
-    bag_remaps = tuple((k, v) for k, v in remaps.items() if k not in node_remaps)
+    # /recorded:=/name feeds a recorded topic under another name; key:=/name (imu:=/x) renames the node's topic
+    node_remaps = {k: v for k, v in remaps.items() if not k.startswith('/')}
+    bag_remaps = tuple((k, v) for k, v in remaps.items() if k.startswith('/'))
     try:
         topics = topics.remapped(node_remaps)
     except MessageError as exc:

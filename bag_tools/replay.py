@@ -124,6 +124,18 @@ class Comparison:
         }
 
 
+@dataclass(frozen=True)
+class ReplayPlan:
+    """What a replay feeds and compares, decided from the recording before the loop starts."""
+
+    state_from: str  # sensors | odometry
+    reference: str  # recorded | hold | a waypoints file
+    feed: dict[int, str]  # connection id -> topic key of the node input it feeds
+    markers: dict[int, str]  # connection id -> key of a recorded control output (timer order, see module doc)
+    compare: dict[int, str]  # connection id -> key of a recorded command compared with the new one
+    adapter: Callable[[Any], Any] | None  # legacy odometry adapter
+
+
 @dataclass
 class ReplayResult:
     summary: dict[str, Any]
@@ -157,7 +169,7 @@ class Replay:
         self.clock_start = 0.0
 
     # -- planning -----------------------------------------------------------------------------------------
-    def _plan(self, reader: BagReader, decoder: Decoder) -> dict[str, Any]:
+    def _plan(self, reader: BagReader, decoder: Decoder) -> ReplayPlan:
         """Decide state source, adapter and what to feed; raise ReplayError when the data cannot be used."""
         tm, opts = self.topics, self.options
         remap = dict(opts.remap)
@@ -220,15 +232,7 @@ class Replay:
                         if key in ('thruster_pwm', 'thrust_command'):
                             compare[cid] = key
         adapter = self._choose_adapter(reader, decoder, state_from, odom, by_topic)
-        return {
-            'state_from': state_from,
-            'reference': reference,
-            'feed': feed,
-            'markers': markers,
-            'compare': compare,
-            'adapter': adapter,
-            'present': present,
-        }
+        return ReplayPlan(state_from, reference, feed, markers, compare, adapter)
 
     def _choose_adapter(
         self, reader: BagReader, decoder: Decoder, state_from: str, odom: str, by_topic: dict[str, list[int]]
@@ -327,18 +331,18 @@ class Replay:
         summary['realtime_factor'] = summary['duration_s'] / wall if wall > 0 else None
         return result
 
-    def _first_times(self, reader: BagReader, plan: dict[str, Any]) -> tuple[float | None, float | None]:
+    def _first_times(self, reader: BagReader, plan: ReplayPlan) -> tuple[float | None, float | None]:
         first = marker = None
-        used = set(plan['feed']) | set(plan['markers'])
+        used = set(plan.feed) | set(plan.markers)
         for t_ns, cid, _ in reader.messages():
             if cid not in used:
                 continue
             if first is None:
                 first = t_ns * 1e-9
-            if cid in plan['markers']:
+            if cid in plan.markers:
                 marker = t_ns * 1e-9
                 break
-            if not plan['markers']:
+            if not plan.markers:
                 break
         reader.damage = None
         return first, marker
@@ -347,7 +351,7 @@ class Replay:
         self,
         reader: BagReader,
         decoder: Decoder,
-        plan: dict[str, Any],
+        plan: ReplayPlan,
         clock: SimClock,
         bus: Bus,
         executor: Executor,
@@ -357,8 +361,8 @@ class Replay:
         progress: Callable[[float], None] | None,
     ) -> ReplayResult:
         tm, cfg = self.topics, self.cfg
-        feed, markers, compare = plan['feed'], plan['markers'], plan['compare']
-        adapter = plan['adapter']
+        feed, markers, compare = plan.feed, plan.markers, plan.compare
+        adapter = plan.adapter
         pubs = {key: bus.advertise(tm[key].name, tm[key].typename, tm[key].latched) for key in set(feed.values())}
         new_cmd: dict[str, np.ndarray | None] = {'thruster_pwm': None, 'thrust_command': None}
         counts_out: dict[str, int] = {}
@@ -390,11 +394,11 @@ class Replay:
 
         out_names = {s.name for s in tm if s.direction == 'out'}
         bus.add_tap(tap)
-        node = node_cls(cfg, bus, tm, options_cls(state_from=plan['state_from']))
+        node = node_cls(cfg, bus, tm, options_cls(state_from=plan.state_from))
         comparisons = {key: Comparison('us' if key == 'thruster_pwm' else 'N') for key in set(compare.values())}
         fed: dict[str, int] = {}
         dropped: dict[str, str] = {}
-        reference = _ReferenceInjector(self, plan['reference'], bus, node)
+        reference = _ReferenceInjector(self, plan.reference, bus, node)
         last_marker = -math.inf
         t_last = t_report = clock.now()
         try:
@@ -451,7 +455,7 @@ class Replay:
         for topic, why in dropped.items():
             self.warnings.append(f'{topic}: messages dropped (undecodable), first {why}')
         summary: dict[str, Any] = {
-            'state_from': plan['state_from'],
+            'state_from': plan.state_from,
             'reference': reference.describe(),
             'adapter': self.adapter_name,
             'adapter_notes': self.adapter_notes,
