@@ -79,7 +79,8 @@ def imu_message(
         return None
     if q is None and gyro is None and accel is None:
         return None
-    if q is not None and not all(map(math.isfinite, q)):
+    # A checksum-valid frame can still carry NaN (a sensor fault): no message rather than NaN on the bus.
+    if any(v is not None and not all(map(math.isfinite, v)) for v in (q, gyro, accel)):
         return None
     zero3 = types.new('geometry_msgs/Vector3')
     return types.new(

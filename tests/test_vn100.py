@@ -302,3 +302,10 @@ def test_configuration_commands():
         vn100.set_baud(12345)
     with pytest.raises(FrameError):
         vn100.set_async_type('VNDMR')  # no such output on the VN-100
+
+
+def test_non_finite_binary_values_give_no_message():
+    data = vn100.encode_binary({'common.quaternion': (0, 0, 0, 1), 'common.angular_rate': (float('nan'), 0, 0)})
+    frame = one(data)
+    assert math.isnan(frame.fields['common.angular_rate'][0])
+    assert imu_message(default_types(), frame, 0.0) is None
