@@ -314,3 +314,32 @@ def test_mcap_info_and_damage(tmp_path: Path) -> None:
     assert proc.returncode == 1 and 'copied up to the damage' in proc.stderr
     with open_reader(tmp_path / 'salvaged.bag') as r:
         assert sum(1 for _ in r.messages()) == ins.count and r.damage is None
+
+
+JITTERED = r"""
+import sys, json, random, rosbag, rospy
+from std_msgs.msg import Float64
+random.seed(4)
+times = [1000.0 + 0.01 * i + random.uniform(-0.03, 0.03) for i in range(3000)]  # written out of time order
+with rosbag.Bag(sys.argv[1], 'w', chunk_threshold=4096) as bag:
+    for i, t in enumerate(times):
+        bag.write('/a' if i % 3 else '/b', Float64(i), rospy.Time.from_sec(t))
+with rosbag.Bag(sys.argv[1]) as bag:
+    print(json.dumps([[m.data, t.to_nsec()] for _, m, t in bag.read_messages()]))
+"""
+
+
+def test_reader_yields_time_order_like_rosbag(ros1: str, tmp_path: Path) -> None:
+    path = tmp_path / 'jitter.bag'
+    proc = subprocess.run([ros1, '-c', JITTERED, str(path)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    expected = [(int(v), t) for v, t in json.loads(proc.stdout)]
+    types = default_types()
+    with open_reader(path) as r:
+        assert r.indexed and len({c.topic for c in r.connections.values()}) == 2
+        got = [(int(types.deserialize(d, 'std_msgs/Float64').data), t) for t, _, d in r.messages()]
+        unsorted = r.unsorted
+    assert len(got) == len(expected) == 3000
+    # strictly time ordered (the real rosbag's read_messages is not, across chunk boundaries), same messages
+    assert got == sorted(expected, key=lambda m: m[1]) and expected != got
+    assert unsorted == 0  # the chunks overlap in time, but by less than the one-chunk look-ahead
