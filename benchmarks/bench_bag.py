@@ -113,6 +113,34 @@ def node_floor(bag: Path, cfg, topics: TopicMap) -> float:
     return wall
 
 
+def child_replay_rss(minutes: float) -> int:
+    """In this process: build a pool bag, replay it, return the peak RSS in kB (for the memory check)."""
+    import resource
+
+    import proc_control.node  # noqa: F401  # imported before the baseline: count the replay, not scipy
+
+    cfg = load_vehicle('auv8')
+    with tempfile.TemporaryDirectory(prefix='bench_bag_mem_') as tmp:
+        bag = Path(tmp) / 'pool.bag'
+        make_pool_bag(bag, minutes)
+        base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        Replay(bag, Path(tmp) / 'o.bag', cfg, default_types(), TopicMap.default(), ReplayOptions()).run()
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return max(peak - base, 0), peak
+
+
+def replay_memory(minutes: tuple[float, ...]) -> dict[str, dict[str, int]]:
+    import subprocess
+
+    out = {}
+    for m in minutes:
+        proc = subprocess.run([sys.executable, __file__, '--child-replay', str(m)], capture_output=True, text=True,
+                              check=True)  # fmt: skip
+        growth, peak = (int(v) for v in proc.stdout.split())
+        out[f'{m:g} min'] = {'peak_rss_kb': peak, 'growth_during_replay_kb': growth}
+    return out
+
+
 def timed(fn, repeat: int) -> list[float]:
     out = []
     for _ in range(repeat):
@@ -127,7 +155,12 @@ def main() -> int:
     ap.add_argument('--minutes', type=float, default=10.0)
     ap.add_argument('--repeat', type=int, default=3)
     ap.add_argument('--json', action='store_true')
+    ap.add_argument('--memory', action='store_true', help='also replay 2- and 10-minute bags in child processes')
+    ap.add_argument('--child-replay', type=float, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.child_replay:
+        print(*child_replay_rss(args.child_replay))
+        return 0
     types = default_types()
     with tempfile.TemporaryDirectory(prefix='bench_bag_') as tmp:
         root = Path(tmp)
@@ -214,6 +247,8 @@ def main() -> int:
             'node_floor_realtime_factor': duration / floor_s,
             'replay_overhead': replay_s / floor_s,
         }
+        if args.memory:
+            replay['memory'] = replay_memory((2.0, args.minutes))
         report = {'messages': n, 'bag_bytes': bag.stat().st_size, 'generate_s': gen_s, 'throughput': rows,
                   'replay': replay}  # fmt: skip
     if args.json:
@@ -235,6 +270,9 @@ def main() -> int:
     floor, factor = rp['node_floor_wall_s'], rp['node_floor_realtime_factor']
     print(f'node + bus alone on the same inputs (pre-decoded, nothing recorded): {floor:.1f} s = {factor:.1f}x'
           f' real time; replay / node alone = {rp["replay_overhead"]:.2f}')  # fmt: skip
+    for name, mem in rp.get('memory', {}).items():
+        print(f'memory, replay of a {name} bag: peak RSS {mem["peak_rss_kb"] / 1024:.0f} MB, grew'
+              f' {mem["growth_during_replay_kb"] / 1024:.1f} MB during the replay')  # fmt: skip
     return 0
 
 
