@@ -525,6 +525,12 @@ def quat_wxyz_from_vn(quat_xyzw: Sequence[float]) -> tuple[float, float, float, 
     return (w, x, y, z)
 
 
+def quat_vn_from_wxyz(q_wxyz: Sequence[float]) -> tuple[float, float, float, float]:
+    """Model order [w, x, y, z] -> VectorNav (x, y, z, w), e.g. to emulate the sensor in hardware-in-the-loop."""
+    w, x, y, z = q_wxyz
+    return (x, y, z, w)
+
+
 def quat_wxyz_from_ypr(yaw_deg: float, pitch_deg: float, roll_deg: float) -> tuple[float, float, float, float]:
     """VectorNav yaw, pitch, roll (ZYX, degrees, body w.r.t. NED) -> unit quaternion [w, x, y, z] (Fossen 2.4)."""
     cy, sy = math.cos(math.radians(yaw_deg) / 2), math.sin(math.radians(yaw_deg) / 2)

@@ -48,11 +48,11 @@ class FakeDevice:
         self.path.symlink_to(os.ttyname(self._slave))
 
     def unplug(self) -> None:
+        self.path.unlink()  # first, so that the reader cannot reopen the dying pty through the link
         for fd in (self.master, self._slave):
             if fd is not None:
                 os.close(fd)
         self.master = self._slave = None
-        self.path.unlink()
 
     def write(self, data: bytes) -> None:
         view = memoryview(data)

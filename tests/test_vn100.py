@@ -309,3 +309,11 @@ def test_non_finite_binary_values_give_no_message():
     frame = one(data)
     assert math.isnan(frame.fields['common.angular_rate'][0])
     assert imu_message(default_types(), frame, 0.0) is None
+
+
+def test_hil_encoder_from_the_model_quaternion():
+    q_wxyz = (0.9, 0.1, -0.3, 0.3)
+    data = vn100.encode_vnqmr(vn100.quat_vn_from_wxyz(q_wxyz), (0, 0, 0), (0, 0, -9.81), (0.1, 0.2, 0.3))
+    f = one(data).fields
+    assert (f['qw'], f['qx'], f['qy'], f['qz']) == q_wxyz
+    assert vn100.quat_wxyz_from_vn(vn100.quat_vn_from_wxyz(q_wxyz)) == q_wxyz

@@ -1,0 +1,262 @@
+"""Driver performance: decode throughput per format, and serial-to-bus latency through a real pseudo-terminal.
+
+    .venv/bin/python benchmarks/bench_drivers.py [--frames 20000] [--repeat 7] [--latency 1000] [--json]
+
+Throughput: a stream of ``--frames`` frames, fed in 4 KiB chunks as serial reads deliver them; frames/s median
+over ``--repeat`` runs and the slowest run as the tail. The per-frame cost (one frame per ``feed``) gives median
+and p99 in µs. Baseline in the same run: the least work a decoder must do (struct unpack or split + float, plus
+the checksum, no framing, no resynchronisation): "ratio" = baseline time / ours (1.0 = as fast as the minimum).
+Targets (issue #7): >= 100 k frames/s for VN-100 binary and PD4, >= 50 k/s for ASCII.
+
+Latency: a writer thread writes one VN-100 frame at a time into the master side of a pty (every 2 ms); the
+SerialReader on the slave decodes it, builds the sensor_msgs/Imu and publishes on the bus; a bus tap takes the
+time. Baseline: the raw pty hop (write -> a thread blocked in read wakes up). Target: p99 <= 2 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import struct
+import sys
+import threading
+import time
+import tty
+from collections.abc import Callable
+
+import numpy as np
+
+from drivers import depth, pathfinder, rs485, vn100
+from drivers.bus_messages import imu_message
+from drivers.framing import crc16_xmodem, sum16, xor8
+from drivers.links import SensorDriver, SerialReader
+from proc_control.messages import Bus, TopicMap, WallClock, default_types
+
+TARGETS = {'vn100-binary': 100_000, 'pd4': 100_000, 'vn100-ascii': 50_000, 'isdpt': 50_000, 'pd6': 50_000}
+
+
+def frames(n: int) -> dict[str, tuple[list[bytes], Callable[[], object], Callable[[bytes], object]]]:
+    rng = np.random.default_rng(1)
+    ids = rs485.Rs485Ids.from_types()
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    vnb = [
+        vn100.encode_binary(
+            {'common.time_startup': i, 'common.quaternion': tuple(q[i]), 'common.angular_rate': (0.01, -0.02, 0.03),
+             'common.accel': (0.1, 0.2, -9.8)}
+        ) for i in range(n)
+    ]  # fmt: skip
+    vna = [vn100.encode_vnqmr(tuple(q[i]), (1, 0, 0), (0.1, 0.2, -9.81), (0.01, -0.02, 0.03)) for i in range(n)]
+    pd4 = [pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.001 * (i % 500), -0.2, 0.01), (2, 2, 2, 2)))
+           for i in range(n)]  # fmt: skip
+    ext = pathfinder.Pd5Extra(35, 12, 100, -200, 9000, (1, 2, 3, 4), (5, 6, 7, 8))
+    pd5 = [
+        pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.001 * (i % 500), 0.1, 0.0), pd5=ext)) for i in range(n)
+    ]
+    pd0 = [pathfinder.encode_pd0(bottom=pathfinder.bottom_from_velocity((0.001 * (i % 500), 0.1, 0.0), (2,) * 4))
+           for i in range(n)]  # fmt: skip
+    pd6 = [pathfinder.encode_pd6_line('BI', [i % 500, -6, -20, -4, 'A']) for i in range(n)]
+    isd = [depth.encode_isdpt(0.001 * (i % 5000)) for i in range(n)]
+    r485 = [rs485.encode_pwm([1100 + (i + k) % 800 for k in range(8)], ids) for i in range(n)]
+
+    pd4s = struct.Struct('<BBHB4h4HB4h2HB4BHHh')
+    vnbs = struct.Struct('<Q4f3f3f')
+
+    def base_vnb(f: bytes) -> object:
+        assert crc16_xmodem(f[1:]) == 0
+        return vnbs.unpack_from(f, 4)
+
+    def base_ascii(f: bytes) -> object:
+        star = f.rindex(b'*')
+        assert xor8(f[1:star]) == int(f[star + 1 : star + 3], 16)
+        return [float(x) for x in f[1:star].split(b',')[1:]]
+
+    def base_pd4(f: bytes) -> object:
+        assert sum16(f[:-2]) == f[-2] | f[-1] << 8
+        return pd4s.unpack_from(f)
+
+    def base_sum(f: bytes) -> object:
+        return sum16(f[:-2]) == f[-2] | f[-1] << 8
+
+    def base_pd6(f: bytes) -> object:
+        return [x.strip() for x in f[4:-2].split(b',')]
+
+    def base_isd(f: bytes) -> object:
+        star = f.rindex(b'*')
+        assert xor8(f[1:star]) == int(f[star + 1 : star + 3], 16)
+        p = f[1:star].split(b',')
+        return float(p[1]), float(p[3]), float(p[5])
+
+    def base_rs(f: bytes) -> object:
+        return rs485.checksum(f[1], f[2], f[4:-3]) == (f[-3] << 8 | f[-2]), struct.unpack('>8H', f[4:20])
+
+    return {
+        'vn100-binary': (vnb, vn100.Vn100Decoder, base_vnb),
+        'vn100-ascii': (vna, vn100.Vn100Decoder, base_ascii),
+        'pd4': (pd4, pathfinder.PathfinderDecoder, base_pd4),
+        'pd5': (pd5, pathfinder.PathfinderDecoder, base_sum),
+        'pd0': (pd0, pathfinder.PathfinderDecoder, base_sum),
+        'pd6': (pd6, pathfinder.PathfinderDecoder, base_pd6),
+        'isdpt': (isd, depth.DepthDecoder, base_isd),
+        'rs485': (r485, rs485.Rs485Decoder, base_rs),
+    }
+
+
+def pct(values: list[float], p: float) -> float:
+    return float(np.percentile(values, p))
+
+
+def bench_decode(n: int, repeat: int) -> dict[str, dict]:
+    results = {}
+    for name, (fs, make, baseline) in frames(n).items():
+        stream = b''.join(fs)
+        rates = []
+        for _ in range(repeat):
+            dec = make()
+            t0 = time.perf_counter()
+            count = 0
+            for i in range(0, len(stream), 4096):
+                count += len(dec.feed(stream[i : i + 4096]))
+            count += len(dec.flush())
+            dt = time.perf_counter() - t0
+            assert count == n and dec.stats.frames == n, (name, count, dec.stats)
+            rates.append(n / dt)
+        per_frame = []
+        dec = make()
+        for f in fs[: min(n, 5000)]:
+            t0 = time.perf_counter_ns()
+            dec.feed(f)
+            per_frame.append((time.perf_counter_ns() - t0) / 1000)
+        base_rates = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            for f in fs:
+                baseline(f)
+            base_rates.append(n / (time.perf_counter() - t0))
+        med = statistics.median(rates)
+        results[name] = {
+            'frames_per_s_median': med,
+            'frames_per_s_slowest': min(rates),
+            'frame_us_median': statistics.median(per_frame),
+            'frame_us_p99': pct(per_frame, 99),
+            'baseline_frames_per_s_median': statistics.median(base_rates),
+            'ratio_to_baseline': med / statistics.median(base_rates),
+            'target_frames_per_s': TARGETS.get(name),
+            'meets_target': None if name not in TARGETS else med >= TARGETS[name],
+            'bytes_per_frame': len(fs[0]),
+        }
+    return results
+
+
+def bench_latency(count: int, period: float, kind: str) -> dict:
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    path = os.ttyname(slave)
+    types = default_types()
+    bus = Bus(types, WallClock())
+    spec = TopicMap.default()['imu']
+    driver = SensorDriver(bus, spec.name, spec.typename, imu_message)
+    arrivals: list[float] = []
+    bus.add_tap(lambda env: arrivals.append(time.perf_counter()))
+    if kind == 'binary':
+        fields = {'common.quaternion': (0, 0, 0, 1), 'common.angular_rate': (0, 0, 0.1), 'common.accel': (0, 0, -9.8)}
+        data = [vn100.encode_binary({**fields, 'common.time_startup': i}) for i in range(count)]
+    else:
+        data = [vn100.encode_ascii('VNQMR', [0, 0, 0, 1, 0.1, 0.2, 0.3, 0, 0, -9.81, 0, 0, 0.1], count=i)
+                for i in range(count)]  # fmt: skip
+    sent: list[float] = []
+    reader = SerialReader(path, vn100.Vn100Decoder(), driver.handle, baud=115200)
+    reader.start()
+    try:
+        if not reader.connected.wait(5):
+            raise SystemExit('the pty did not open')
+        time.sleep(0.05)
+        for frame in data:
+            sent.append(time.perf_counter())
+            os.write(master, frame)
+            time.sleep(period)
+        deadline = time.monotonic() + 5
+        while len(arrivals) < count and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        reader.close()
+        os.close(master)
+        os.close(slave)
+    lat = [(a - s) * 1000 for s, a in zip(sent, arrivals, strict=False)]
+    return {
+        'frames': count,
+        'received': len(arrivals),
+        'latency_ms_median': statistics.median(lat),
+        'latency_ms_p99': pct(lat, 99),
+        'latency_ms_max': max(lat),
+        'meets_target_p99_2ms': pct(lat, 99) <= 2.0,
+    }
+
+
+def bench_raw_pty(count: int, period: float) -> dict:
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    arrivals: list[float] = []
+    stop = threading.Event()
+
+    def reader() -> None:
+        while not stop.is_set() and len(arrivals) < count:
+            if os.read(slave, 4096):
+                arrivals.append(time.perf_counter())
+
+    t = threading.Thread(target=reader, daemon=True)
+    t.start()
+    sent = []
+    frame = b'$VNQMR,' + b'0' * 100 + b'*00\r\n'
+    for _ in range(count):
+        sent.append(time.perf_counter())
+        os.write(master, frame)
+        time.sleep(period)
+    t.join(2)
+    stop.set()
+    os.close(master)
+    os.close(slave)
+    lat = [(a - s) * 1000 for s, a in zip(sent, arrivals, strict=False)]
+    return {'latency_ms_median': statistics.median(lat), 'latency_ms_p99': pct(lat, 99)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--frames', type=int, default=20000)
+    parser.add_argument('--repeat', type=int, default=7)
+    parser.add_argument('--latency', type=int, default=1000, help='frames for the serial-to-bus latency')
+    parser.add_argument('--json', action='store_true')
+    args = parser.parse_args(argv)
+    decode = bench_decode(args.frames, args.repeat)
+    raw = bench_raw_pty(args.latency, 0.002)
+    latency = {k: bench_latency(args.latency, 0.002, k) for k in ('ascii', 'binary')}
+    for v in latency.values():
+        v['ratio_to_raw_pty_p99'] = v['latency_ms_p99'] / raw['latency_ms_p99']
+    out = {'decode': decode, 'serial_to_bus': latency, 'raw_pty': raw, 'python': sys.version.split()[0]}
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f'decode throughput ({args.frames} frames, {args.repeat} runs; per-frame µs on one feed per frame)')
+    print(f'{"format":14s} {"B":>4s} {"median f/s":>12s} {"slowest":>10s} {"µs med":>7s} {"µs p99":>7s} '
+          f'{"baseline f/s":>13s} {"ratio":>6s}  target')  # fmt: skip
+    for name, r in decode.items():
+        tgt = r['target_frames_per_s']
+        verdict = '' if tgt is None else f'>= {tgt // 1000}k: {"ok" if r["meets_target"] else "MISSED"}'
+        print(f'{name:14s} {r["bytes_per_frame"]:4d} {r["frames_per_s_median"]:12,.0f} '
+              f'{r["frames_per_s_slowest"]:10,.0f} {r["frame_us_median"]:7.2f} {r["frame_us_p99"]:7.2f} '
+              f'{r["baseline_frames_per_s_median"]:13,.0f} '
+              f'{r["ratio_to_baseline"]:6.2f}  {verdict}')  # fmt: skip
+    print(f'\nserial-to-bus latency through a pty ({args.latency} frames at 500 Hz)')
+    print(f'raw pty hop: median {raw["latency_ms_median"]:.3f} ms, p99 {raw["latency_ms_p99"]:.3f} ms')
+    for k, v in latency.items():
+        print(f'VN-100 {k:6s}: received {v["received"]}/{v["frames"]}, median {v["latency_ms_median"]:.3f} ms, '
+              f'p99 {v["latency_ms_p99"]:.3f} ms, max {v["latency_ms_max"]:.3f} ms, '
+              f'p99/raw {v["ratio_to_raw_pty_p99"]:.1f}x'
+              f'  (target p99 <= 2 ms: {"ok" if v["meets_target_p99_2ms"] else "MISSED"})')  # fmt: skip
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
