@@ -62,6 +62,8 @@ def run(args: argparse.Namespace) -> int:
 
     def tap(env) -> None:
         with lock:
+            if done.is_set():
+                return  # --count reached: messages still arriving until the reader stops are not printed
             if not args.quiet:
                 print_json({'topic': env.topic, 'type': env.typename, 't': env.t, 'msg': jsonable(env.msg)})
             seen[0] += 1

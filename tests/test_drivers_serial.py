@@ -394,3 +394,68 @@ def test_pty_raw_mode_keeps_control_bytes(device):
         device.write(frame)
         assert wait_for(lambda: len(got.items) == 1)
     assert got.items[0].data == payload
+
+
+def test_stream_cli_dvl_over_udp_configured_over_tcp():
+    server = socket.socket()
+    server.bind(('127.0.0.1', 0))
+    server.listen(1)
+    server.settimeout(WAIT)
+    received = bytearray()
+
+    def serve() -> None:
+        try:
+            conn, _ = server.accept()
+        except OSError:
+            return
+        with conn:
+            conn.settimeout(WAIT)
+            while not received.endswith(b'CS\r'):
+                chunk = conn.recv(4096)
+                if not chunk:
+                    return
+                received.extend(chunk)
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(('127.0.0.1', 0))
+    udp_port = probe.getsockname()[1]
+    probe.close()
+    tcp = f'127.0.0.1:{server.getsockname()[1]}'
+    args = [
+        'stream',
+        'pathfinder',
+        '--udp',
+        f'127.0.0.1:{udp_port}',
+        '--tcp',
+        tcp,
+        '--configure',
+        'pd5',
+        '--count',
+        '2',
+    ]
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'drivers', *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    ext = pathfinder.Pd5Extra(35, 12, 100, -200, 9000, (0, 0, 0, 0), (0, 0, 0, 0))
+    frame = pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.2, 0.0, -0.05), pd5=ext))
+    try:
+        deadline = time.monotonic() + 30
+        while proc.poll() is None and time.monotonic() < deadline:
+            tx.sendto(frame, ('127.0.0.1', udp_port))
+            time.sleep(0.02)
+        out, err = proc.communicate(timeout=WAIT)
+    finally:
+        tx.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        t.join(WAIT)
+        server.close()
+    assert proc.returncode == 0, err
+    msgs = [json.loads(x) for x in out.decode().splitlines()]
+    assert len(msgs) == 2 and msgs[0]['topic'] == TopicMap.default()['dvl'].name
+    assert (msgs[0]['msg']['xVelBtm'], msgs[0]['msg']['zVelBtm']) == (0.2, -0.05)
+    assert bytes(received) == b''.join(pathfinder.config_script(5))
