@@ -366,6 +366,10 @@ def _pd0_header_check(buf: Any, start: int, nbytes: int) -> list[int]:
     if ntypes == 0 or 6 + 2 * ntypes > nbytes:
         raise FrameError(f'PD0 with {ntypes} data types in {nbytes} bytes')
     offsets = list(struct.unpack_from(f'<{ntypes}H', buf, start + 6))
+    if offsets[0] != 6 + 2 * ntypes:
+        raise FrameError(
+            f'PD0 first data type at offset {offsets[0]}, right after the header ({6 + 2 * ntypes}) expected'
+        )
     prev = 6 + 2 * ntypes - 1
     for off in offsets:
         if not prev < off <= nbytes - 2:
@@ -631,6 +635,13 @@ class PathfinderDecoder(StreamDecoder):
         ntypes = buf[start + 5]
         if not 8 <= nbytes <= PD0_MAX or ntypes == 0 or 6 + 2 * ntypes > nbytes:
             return self._reject('malformed', 'not a PD0 header', buf, start, start + 6), start + 6
+        # Check the offset table before waiting for up to 4 KiB that a false 7F 7F announces.
+        if n < 6 + 2 * ntypes:
+            return self._trunc(buf, start) if final else NEED
+        try:
+            _pd0_header_check(buf, start, nbytes)
+        except FrameError as exc:
+            return self._reject('malformed', str(exc), buf, start, start + 6), start + 6
         end = start + nbytes + 2
         if len(buf) < end:
             return self._trunc(buf, start) if final else NEED

@@ -167,6 +167,7 @@ class VnBinary:
 class _Layout:
     length: int  # whole frame, sync to CRC
     header: int  # bytes before the payload (sync, groups, masks)
+    masks: tuple[int, ...]
     unpack: Any  # struct.Struct.unpack_from
     slices: tuple[tuple[str, int, int], ...]  # name, first value index, value count (1 = scalar)
 
@@ -196,7 +197,7 @@ def _layout(groups: int, masks: Sequence[int]) -> _Layout:
                 index += count
     header = 2 + 2 * len(present)
     s = struct.Struct(fmt)
-    return _Layout(header + s.size + 2, header, s.unpack_from, tuple(slices))
+    return _Layout(header + s.size + 2, header, tuple(masks), s.unpack_from, tuple(slices))
 
 
 def _quat_ok(values: Sequence[float]) -> bool:
@@ -278,8 +279,7 @@ class Vn100Decoder(StreamDecoder):
             return self._reject('checksum', 'binary frame CRC-16 mismatch', buf, start, end), end
         values = layout.unpack(buf, start + layout.header)
         fields = {name: values[i] if count == 1 else values[i : i + count] for name, i, count in layout.slices}
-        masks = struct.unpack_from(f'<{groups.bit_count()}H', key, 1)
-        return VnBinary(groups, masks, fields), end
+        return VnBinary(groups, layout.masks, fields), end
 
     def _truncated(self, buf: bytearray, start: int) -> tuple[Rejected, int]:
         return self._reject('truncated', 'binary frame cut short', buf, start, len(buf)), len(buf)
