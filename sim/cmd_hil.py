@@ -47,6 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     dev.add_argument('--dvl-format', type=int, choices=(4, 5), default=5, help='PD4 or PD5 (default 5)')
     dev.add_argument('--imu-port', help='a real VN-100 (serial device path)')
     dev.add_argument('--dvl-port', help='a real PathFinder on a serial port')
+    dev.add_argument('--dvl-udp', metavar='HOST:PORT', help='a real PathFinder on Ethernet: where its ensembles arrive')
+    dev.add_argument('--dvl-tcp', metavar='HOST:PORT', help="the real PathFinder's command port (with --dvl-udp)")
     dev.add_argument('--depth-port', help='a real depth sensor (serial device path)')
     dev.add_argument('--thruster-port', help='a real thruster board (RS-485 serial device path)')
     faults = parser.add_argument_group('fault injection')
@@ -64,6 +66,15 @@ def _number(option: str, text: str) -> float:
         return float(text)
     except ValueError:
         raise CommandError(f'--{option} {text!r}: not a number') from None
+
+
+def _address(option: str, text: str | None) -> tuple[str, int] | None:
+    if text is None:
+        return None
+    host, sep, port = text.rpartition(':')
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise CommandError(f'--{option} {text!r}: expected HOST:PORT')
+    return host, int(port)
 
 
 def parse_faults(args: argparse.Namespace) -> dict[str, Any]:
@@ -135,6 +146,8 @@ def run(args: argparse.Namespace) -> int:
             dvl_format=args.dvl_format,
             imu_port=args.imu_port,
             dvl_port=args.dvl_port,
+            dvl_udp=_address('dvl-udp', args.dvl_udp),
+            dvl_tcp=_address('dvl-tcp', args.dvl_tcp),
             depth_port=args.depth_port,
             thruster_port=args.thruster_port,
             faults=parse_faults(args),

@@ -41,7 +41,7 @@ from drivers import pathfinder as pf
 from drivers import vn100
 from drivers.framing import FrameError
 from drivers.rs485 import Rs485Decoder, Rs485Frame, Rs485Ids
-from proc_control.model.kinematics import rotation_matrix
+from proc_control.model.kinematics import euler_from_quat, rotation_matrix
 
 #: Earth's field in NED at Montréal, Gauss (order of magnitude: 0.54 G, inclination 70°, declination −14°). The
 #: control node does not use the magnetometer; the VN-100 output carries it, so it is not left at zero.
@@ -333,17 +333,21 @@ class Vn100Emulator:
             raise EmulatorError(f'{output} is off')
         return self._binary_frame(b, q_wxyz, gyro, accel, time_ns)
 
+    def _values(self, q_wxyz: Sequence[float], gyro: Sequence[float], accel: Sequence[float]) -> dict[str, Any]:
+        """Every value an output may carry, in the sensor's units and conventions (quaternion scalar last)."""
+        q = [float(a) for a in q_wxyz]
+        mag = tuple(float(v) for v in rotation_matrix(q).T @ self.mag_ned)  # the field seen from the body
+        g3, a3 = tuple(float(v) for v in gyro), tuple(float(v) for v in accel)
+        return {'quat': vn100.quat_vn_from_wxyz(q), 'ypr': ypr_deg(q), 'mag': mag, 'gyro': g3, 'accel': a3}
+
     def _ascii_frame(self, ador: int, q_wxyz: Sequence[float], gyro: Sequence[float], accel: Sequence[float]) -> bytes:
         kind = next(k for k, v in vn100.ADOR.items() if v == ador)
-        w, x, y, z = (float(a) for a in q_wxyz)
-        mag = rotation_matrix([w, x, y, z]).T @ self.mag_ned
-        yaw, pitch, roll = _ypr_deg(w, x, y, z)
+        v = self._values(q_wxyz, gyro, accel)
         parts = {
-            'qx': x, 'qy': y, 'qz': z, 'qw': w, 'yaw': yaw, 'pitch': pitch, 'roll': roll,
-            **{f'mag_{a}': float(mag[i]) for i, a in enumerate('xyz')},
-            **{f'accel_{a}': float(accel[i]) for i, a in enumerate('xyz')},
-            **{f'gyro_{a}': float(gyro[i]) for i, a in enumerate('xyz')},
-        }  # fmt: skip
+            **dict(zip(('qx', 'qy', 'qz', 'qw'), v['quat'], strict=True)),
+            **dict(zip(('yaw', 'pitch', 'roll'), v['ypr'], strict=True)),
+            **{f'{name}_{a}': v[name][i] for name in ('mag', 'accel', 'gyro') for i, a in enumerate('xyz')},
+        }
         names = vn100.ASCII_FIELDS[kind]
         missing = [n for n in names if n not in parts]
         if missing:  # VNIMU / VNDTV: values the emulation does not model
@@ -352,14 +356,9 @@ class Vn100Emulator:
 
     def _binary_frame(self, b: BinaryOutput, q_wxyz: Sequence[float], gyro: Sequence[float],
                       accel: Sequence[float], time_ns: int = 0) -> bytes:  # fmt: skip
-        w, x, y, z = (float(a) for a in q_wxyz)
-        mag = rotation_matrix([w, x, y, z]).T @ self.mag_ned
-        g3, a3 = tuple(float(v) for v in gyro), tuple(float(v) for v in accel)
-        src = {
-            'time_ns': int(time_ns), 'quat': (x, y, z, w), 'gyro': g3, 'accel': a3,
-            'mag': tuple(float(v) for v in mag), 'ypr': _ypr_deg(w, x, y, z), 'imu': (*a3, *g3),
-        }  # fmt: skip
-        return vn100.encode_binary({name: src[_BINARY_SOURCES[name]] for name in b.fields})
+        v = self._values(q_wxyz, gyro, accel)
+        v.update(time_ns=int(time_ns), imu=(*v['accel'], *v['gyro']))
+        return vn100.encode_binary({name: v[_BINARY_SOURCES[name]] for name in b.fields})
 
     def _bytes_per_second(self, ador: int, adof: float, binary: Mapping[int, BinaryOutput]) -> float:
         """Output bytes per second of a configuration (frames at rest: field widths do not depend on values)."""
@@ -524,12 +523,10 @@ def _binary_output(values: Sequence[str]) -> BinaryOutput:
     return BinaryOutput(mode, divisor, tuple(names), groups, masks)
 
 
-def _ypr_deg(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """Yaw, pitch, roll (ZYX, deg) of a unit quaternion, as the VN-100 reports them (Fossen 2011 eq. 2.64)."""
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - x * z))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return math.degrees(yaw), math.degrees(pitch), math.degrees(roll)
+def ypr_deg(q_wxyz: Sequence[float]) -> tuple[float, float, float]:
+    """Yaw, pitch, roll (ZYX, deg) of the attitude, in the VN-100's and PD5's order."""
+    roll, pitch, yaw = np.degrees(euler_from_quat(q_wxyz))
+    return float(yaw), float(pitch), float(roll)
 
 
 # -- PathFinder -------------------------------------------------------------------------------------------------

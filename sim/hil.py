@@ -64,7 +64,7 @@ from sim.emulators import (
     ThrusterBoardEmulator,
     UdpSender,
     Vn100Emulator,
-    _ypr_deg,
+    ypr_deg,
 )
 from sim.live import make_plant
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
@@ -97,6 +97,8 @@ class HilOptions:
     dvl_format: int = 5  # PD4 or PD5
     imu_port: str | None = None  # real devices (paths); None = emulated
     dvl_port: str | None = None  # a real DVL on a serial port
+    dvl_udp: tuple[str, int] | None = None  # a real DVL on Ethernet: where its PD4/PD5 datagrams arrive
+    dvl_tcp: tuple[str, int] | None = None  # ... and its command port (None: it is configured already)
     depth_port: str | None = None
     thruster_port: str | None = None
     faults: Mapping[str, Faults] = field(default_factory=dict)
@@ -121,8 +123,16 @@ class HilOptions:
             raise HilError(f'faults for unknown devices {sorted(unknown)} (devices: {", ".join(FAULT_DEVICES)})')
         if 'thrusters' in self.faults and self.faults['thrusters'].drift:
             raise HilError('clock drift applies to the sensors (imu, dvl, depth), not to the thruster board')
+        if self.dvl_port is not None and self.dvl_udp is not None:
+            raise HilError('a real DVL is either on a serial port (dvl_port) or on UDP (dvl_udp), not both')
+        if self.dvl_tcp is not None and self.dvl_udp is None:
+            raise HilError('dvl_tcp (the real DVL command port) goes with dvl_udp')
         if self.kill_at is not None and not (math.isfinite(self.kill_at) and self.kill_at >= 0):
             raise HilError(f'kill_at must be >= 0 s, got {self.kill_at!r}')
+
+    @property
+    def real_dvl(self) -> bool:
+        return self.dvl_port is not None or self.dvl_udp is not None
 
 
 def vn100_setup(fmt: str, rate: int) -> list[bytes]:
@@ -389,21 +399,23 @@ class HilRig:
         imu_path = opts.imu_port or self._pty('imu').path
         depth_path = opts.depth_port or self._pty('depth').path
         rs485_path = opts.thruster_port or self._pty('thrusters').path
-        dvl_serial = opts.dvl_port
+        dvl_serial, dvl_tcp = opts.dvl_port, opts.dvl_tcp
         self.dvl_server: PathfinderCommandServer | None = None
-        if dvl_serial is None and opts.dvl_link == 'serial':
-            dvl_serial = self._pty('dvl').path
-        if opts.dvl_port is None:
+        if not opts.real_dvl:
             self.dvl = PathfinderEmulator(opts.dvl_format)
-            if dvl_serial is None:
+            if opts.dvl_link == 'serial':
+                dvl_serial = self._pty('dvl').path
+            else:
                 self.dvl_server = PathfinderCommandServer(self.dvl)
                 self._closers.append(self.dvl_server.close)
+                dvl_tcp = self.dvl_server.address
         ports = Ports(
             imu=imu_path,
             depth=depth_path,
             rs485=rs485_path,
             imu_baud=opts.imu_baud,
-            dvl_tcp=self.dvl_server.address if self.dvl_server else None,
+            dvl_udp=opts.dvl_udp,
+            dvl_tcp=dvl_tcp,
             dvl_serial=dvl_serial,
         )
         self.control = control = ControlProcess(cfg, self.topics, ports, self.types)
@@ -530,7 +542,7 @@ class HilRig:
         if self.noise is not None:
             v = self.noise.dvl(v)
         x = self._x
-        self.devices['dvl'].send(max(self._rel(t), 0.0), self.dvl.frame(v, float(x[2]), _ypr_deg(*x[3:7])))
+        self.devices['dvl'].send(max(self._rel(t), 0.0), self.dvl.frame(v, float(x[2]), ypr_deg(x[3:7])))
 
     def _emit_depth(self, t: float) -> None:
         d = depth_value(self._x, self._depth_pose)
@@ -636,6 +648,8 @@ class HilRig:
             emulators['dvl'].update(commands=len(self.dvl.commands), pinging=self.dvl.pinging)
         board_stats = self.board.stats()
         board_stats['faults'] = self._board_faults.counts.as_dict()
+        # With a real board the plant's thrust comes from the node's thruster_pwm messages (same T-200 tables).
+        board_stats['source'] = 'thruster_pwm messages' if self.options.thruster_port else 'rs485 bytes'
         emulators['thrusters'] = board_stats
         history = self.board.history
         neutral = int(self.cfg.power.pwm_neutral)

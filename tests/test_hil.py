@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import subprocess
 import sys
 import threading
@@ -18,6 +19,7 @@ import numpy as np
 import pytest
 import serial
 
+from conftest import free_port
 from drivers import bus_messages, rs485, vn100
 from drivers import pathfinder as pf
 from drivers.depth import encode_isdpt
@@ -368,6 +370,50 @@ def test_mixed_setup_uses_the_real_device_and_emulates_the_rest(killed: HilResul
     assert hil['drivers']['imu']['by_type'].get('VNQMR', 0) > 200
     assert hil['drivers']['dvl']['by_type'].get('PD4', 0) > 40
     assert hil['drivers']['dvl']['bad_checksums'] == 0
+
+
+def test_real_thruster_board_and_real_dvl_on_udp():
+    """The test plays a real thruster board (it decodes the RS-485 bytes on its own pseudo-terminal) and a real
+    PathFinder on Ethernet (PD4 datagrams to the driver's port, already configured: no command port)."""
+    board_line = PtyDevice()
+    dvl_port = free_port()
+    stop = threading.Event()
+    frames: list[tuple[int, ...]] = []
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+    def real_devices() -> None:
+        decoder = rs485.Rs485Decoder()
+        ensemble = pf.encode_pd45(pf.pd4_from_velocity([0.0, 0.0, 0.0, 0.0], (3.0,) * 4))
+        while not stop.wait(0.05):
+            frames.extend(f.pwm() for f in decoder.feed(board_line.read()) if isinstance(f, rs485.Rs485Frame))
+            sock.sendto(ensemble, ('127.0.0.1', dvl_port))
+
+    thread = threading.Thread(target=real_devices, daemon=True)
+    thread.start()
+    try:
+        options = HilOptions(thruster_port=board_line.path, dvl_udp=('127.0.0.1', dvl_port))
+        result = run_hil(CFG, load_scenario('simulation1'), options, None, 3.0)
+    finally:
+        stop.set()
+        thread.join(2.0)
+        sock.close()
+        board_line.close()
+    hil = result.metrics['hil']
+    assert 'dvl' not in hil['emulators'] and hil['setup']['dvl_format'] is None
+    assert hil['drivers']['dvl']['by_type'].get('PD4', 0) >= 40 and hil['controller']['mode'] == 10
+    # Every frame on the real line is one of the node's PWM commands, and the plant was driven by them.
+    pwm_rows = {tuple(int(v) for v in row) for row in result.log.pwm}
+    assert len(frames) >= 20 and all(f in pwm_rows for f in frames)
+    assert hil['emulators']['thrusters']['source'] == 'thruster_pwm messages'
+    assert hil['emulators']['thrusters']['pwm_frames'] >= 20
+    assert result.log.x_truth[-1, 2] > result.log.x_truth[0, 2] + 0.05  # diving
+
+
+def test_real_dvl_options_are_checked():
+    with pytest.raises(HilError, match='not both'):
+        HilOptions(dvl_port='/dev/DVL', dvl_udp=('127.0.0.1', 1035))
+    with pytest.raises(HilError, match='goes with dvl_udp'):
+        HilOptions(dvl_tcp=('127.0.0.1', 1033))
 
 
 # -- command line ---------------------------------------------------------------------------------------------
