@@ -119,7 +119,7 @@ class SerialReader(_Reader):
         timeout: float = 0.5,
         reconnect_interval: float = 0.2,
         poll: float = 0.05,
-        write_timeout: float = 0.05,
+        write_timeout: float = 0.01,
     ) -> None:
         super().__init__(decoder, on_item, timeout, f'serial-{port}')
         self.port = port
@@ -131,7 +131,11 @@ class SerialReader(_Reader):
         self._write_lock = threading.Lock()
 
     def write(self, data: bytes) -> bool:
-        """Send bytes (commands, RS-485 frames); False when the port is down or the write timed out."""
+        """Send bytes (commands, RS-485 frames); False when the port is down or the write timed out.
+
+        The bytes are handed to the OS without waiting for their transmission (no tcdrain), so a caller in the
+        control loop waits at most ``write_timeout`` and only when the OS buffer is full (a stuck device).
+        """
         with self._write_lock:
             ser = self._serial
             if ser is None:
@@ -139,7 +143,6 @@ class SerialReader(_Reader):
                 return False
             try:
                 n = ser.write(data)
-                ser.flush()
             except (serial.SerialException, serial.SerialTimeoutException, OSError, TypeError, AttributeError):
                 self.link.write_failures += 1
                 return False

@@ -459,3 +459,17 @@ def test_stream_cli_dvl_over_udp_configured_over_tcp():
     assert len(msgs) == 2 and msgs[0]['topic'] == TopicMap.default()['dvl'].name
     assert (msgs[0]['msg']['xVelBtm'], msgs[0]['msg']['zVelBtm']) == (0.2, -0.05)
     assert bytes(received) == b''.join(pathfinder.config_script(5))
+
+
+def test_write_to_a_stuck_device_fails_instead_of_blocking(device):
+    with SerialReader(str(device.path), rs485.Rs485Decoder(), write_timeout=0.01) as port:
+        assert port.connected.wait(WAIT)
+        chunk = bytes(8192)
+        results = []
+        while len(results) < 200 and (not results or results[-1]):
+            results.append(port.write(chunk))  # nobody reads the other side: the OS buffer fills
+        assert results[0] is True and results[-1] is False
+        assert port.link.write_failures >= 1 and port.running
+        drained = device.read_available(timeout=1.0, want=len(chunk) * results.count(True))
+        assert len(drained) >= len(chunk)
+        assert port.write(b'again') is True
