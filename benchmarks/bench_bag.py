@@ -113,31 +113,30 @@ def node_floor(bag: Path, cfg, topics: TopicMap) -> float:
     return wall
 
 
-def child_replay_rss(minutes: float) -> int:
-    """In this process: build a pool bag, replay it, return the peak RSS in kB (for the memory check)."""
+def child_replay_rss(bag: Path) -> tuple[int, int]:
+    """In this process: replay ``bag``; (growth of the peak RSS during the replay, peak RSS) in kB."""
     import resource
 
     import proc_control.node  # noqa: F401  # imported before the baseline: count the replay, not scipy
 
     cfg = load_vehicle('auv8')
+    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     with tempfile.TemporaryDirectory(prefix='bench_bag_mem_') as tmp:
-        bag = Path(tmp) / 'pool.bag'
-        make_pool_bag(bag, minutes)
-        base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         Replay(bag, Path(tmp) / 'o.bag', cfg, default_types(), TopicMap.default(), ReplayOptions()).run()
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return max(peak - base, 0), peak
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak - base, peak
 
 
-def replay_memory(minutes: tuple[float, ...]) -> dict[str, dict[str, int]]:
+def replay_memory(root: Path, bags: dict[str, Path]) -> dict[str, dict[str, int]]:
+    """Each replay in a fresh child process, so the peaks do not mix."""
     import subprocess
 
     out = {}
-    for m in minutes:
-        proc = subprocess.run([sys.executable, __file__, '--child-replay', str(m)], capture_output=True, text=True,
+    for name, bag in bags.items():
+        proc = subprocess.run([sys.executable, __file__, '--child-replay', str(bag)], capture_output=True, text=True,
                               check=True)  # fmt: skip
         growth, peak = (int(v) for v in proc.stdout.split())
-        out[f'{m:g} min'] = {'peak_rss_kb': peak, 'growth_during_replay_kb': growth}
+        out[name] = {'peak_rss_kb': peak, 'growth_during_replay_kb': growth}
     return out
 
 
@@ -156,7 +155,7 @@ def main() -> int:
     ap.add_argument('--repeat', type=int, default=3)
     ap.add_argument('--json', action='store_true')
     ap.add_argument('--memory', action='store_true', help='also replay 2- and 10-minute bags in child processes')
-    ap.add_argument('--child-replay', type=float, help=argparse.SUPPRESS)
+    ap.add_argument('--child-replay', type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child_replay:
         print(*child_replay_rss(args.child_replay))
@@ -248,7 +247,9 @@ def main() -> int:
             'replay_overhead': replay_s / floor_s,
         }
         if args.memory:
-            replay['memory'] = replay_memory((2.0, args.minutes))
+            short = root / 'short.bag'
+            make_pool_bag(short, 2.0)
+            replay['memory'] = replay_memory(root, {'2 min': short, f'{args.minutes:g} min': bag})
         report = {'messages': n, 'bag_bytes': bag.stat().st_size, 'generate_s': gen_s, 'throughput': rows,
                   'replay': replay}  # fmt: skip
     if args.json:

@@ -117,6 +117,13 @@ class _Ros1Writer(_Rosbag1Writer):
         if buf.tell() > self.chunk_threshold:
             self.write_chunk(chunk)
 
+    def write_chunk(self, chunk: Any) -> None:
+        """As rosbags', then keep only the per-connection counts the closing chunk-info records need: the
+        per-message index is on disk already, so memory does not grow with the length of a recording."""
+        super().write_chunk(chunk)
+        if chunk.pos != -1:
+            chunk.connections = {cid: range(len(items)) for cid, items in chunk.connections.items()}
+
 
 def _temp_path(path: Path) -> Path:
     return path.with_name(f'.{path.name}.{os.getpid()}.{secrets.token_hex(4)}.part')
