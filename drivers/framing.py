@@ -49,7 +49,8 @@ class DecoderStats:
     bytes: int = 0
     frames: int = 0
     bad_checksums: int = 0
-    malformed: int = 0
+    malformed: int = 0  # every rejected candidate that is not a checksum failure...
+    truncated: int = 0  # ...of which: cut short (end of input, silence on the line)
     resyncs: int = 0
     garbage_bytes: int = 0
     by_type: dict[str, int] = field(default_factory=dict)
@@ -60,6 +61,7 @@ class DecoderStats:
             'frames': self.frames,
             'bad_checksums': self.bad_checksums,
             'malformed': self.malformed,
+            'truncated': self.truncated,
             'resyncs': self.resyncs,
             'garbage_bytes': self.garbage_bytes,
             'by_type': dict(self.by_type),
@@ -140,6 +142,7 @@ class StreamDecoder:
                     stats.bad_checksums += 1
                 else:
                     stats.malformed += 1
+                    stats.truncated += item.kind == 'truncated'
                 out.append(item)
                 self._quiet_skip = True
                 pos = start + 1  # resynchronise just after the false sync
