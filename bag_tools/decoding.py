@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from proc_control.messages import MessageError, MessageTypes, UnknownTypeError
+from proc_control.messages import MessageError, MessageTypes, UnknownTypeError, ros1_name, store_name
 from proc_control.recording import ConnectionInfo
 
 _SEPARATOR = '=' * 80
@@ -70,7 +70,8 @@ class Decoder:
         for cid, conn in connections.items():
             self.checks[cid] = self._check(conn)
         self._ok = {cid for cid, c in self.checks.items() if c.status in ('current', 'file-definition')}
-        self._names = {cid: connections[cid].typename for cid in self._ok}
+        self._names = {cid: store_name(connections[cid].typename) for cid in self._ok}
+        self._deserialize = self.types.store.deserialize_ros1
 
     def _check(self, conn: ConnectionInfo) -> TypeCheck:
         name = conn.typename
@@ -109,4 +110,7 @@ class Decoder:
         if name is None:
             check = self.checks.get(cid)
             raise MessageError(check.detail if check else f'unknown connection {cid}')
-        return self.types.deserialize(data, name)
+        try:  # the typestore directly: this is the per-message cost of info and replay
+            return self._deserialize(data, name)
+        except Exception as exc:  # rosbags raises several kinds on truncated or garbage bytes
+            raise MessageError(f'cannot deserialise {len(data)} bytes as {ros1_name(name)}: {exc}') from exc
