@@ -200,7 +200,7 @@ def _layout(groups: int, masks: Sequence[int]) -> _Layout:
     return _Layout(header + s.size + 2, header, tuple(masks), s.unpack_from, tuple(slices))
 
 
-def _quat_ok(values: Sequence[float]) -> bool:
+def _all_finite(values: Sequence[float]) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
@@ -346,7 +346,7 @@ def parse_ascii(line: bytes, accept_unchecked: bool = True) -> VnAscii | VnError
         values = tuple(map(float, args))
     except ValueError:
         raise FrameError(f'{kind}: non-numeric field') from None
-    if not _quat_ok(values) or any('_' in a for a in args):
+    if not _all_finite(values) or any('_' in a for a in args):
         raise FrameError(f'{kind}: non-finite or malformed number')
     return VnAscii(kind, values, how, count)
 

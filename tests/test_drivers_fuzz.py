@@ -230,3 +230,63 @@ def test_binary_frame_in_struct_terms():
     # Sanity of the pool itself: the VN-100 binary frames end with a big-endian CRC of everything after 0xFA.
     b = vn_pool()[3]
     assert struct.unpack('>H', b[-2:])[0] == ref_crc16(b[1:-2])
+
+
+# -- encoders: what they build decodes back to the same values ----------------------------------------------------
+
+i16 = st.integers(-32768, 32767)
+u16 = st.integers(0, 65535)
+u8 = st.integers(0, 255)
+
+
+@SETTINGS
+@given(
+    st.tuples(u8, st.tuples(i16, i16, i16, i16), st.tuples(u16, u16, u16, u16), u8, st.tuples(i16, i16, i16, i16)),
+    st.tuples(u16, u16, u8, st.tuples(u8, u8, u8, u8), u16, u16, i16),
+    st.booleans(),
+)
+def test_pd45_encoder_round_trip(a, b, with_pd5):
+    ext = pathfinder.Pd5Extra(7, 8, -9, 10, 11, (1, -2, 3, -4), (5, 6, 7, 8)) if with_pd5 else None
+    frame = pathfinder.Pd45(*a, *b, ext)
+    data = pathfinder.encode_pd45(frame)
+    assert check_pathfinder(data) and decode_checked('pathfinder', data) == [frame]
+
+
+@SETTINGS
+@given(u8, u8, st.binary(max_size=255))
+def test_rs485_encoder_round_trip(slave, cmd, payload):
+    data = rs485.encode_frame(slave, cmd, payload)
+    assert check_rs485(data)
+    (frame,) = decode_checked('rs485', data)
+    assert (frame.slave, frame.cmd, frame.data) == (slave, cmd, payload)
+
+
+finite = st.floats(-1e5, 1e5, allow_nan=False)
+
+
+@SETTINGS
+@given(st.sampled_from(sorted(vn100.ASCII_FIELDS)), st.data(), st.sampled_from(['xor', 'crc', 'none']))
+def test_vn100_ascii_encoder_round_trip(kind, data, checksum):
+    values = data.draw(st.lists(finite, min_size=len(vn100.ASCII_FIELDS[kind]), max_size=len(vn100.ASCII_FIELDS[kind])))
+    (frame,) = decode_checked('vn100', vn100.encode_ascii(kind, values, checksum))
+    assert frame.kind == kind and frame.checksum == checksum
+    assert frame.values == pytest.approx([round(v, 6) for v in values], abs=1e-6)
+
+
+@SETTINGS
+@given(st.data())
+def test_vn100_binary_encoder_round_trip(data):
+    names = data.draw(st.sets(st.sampled_from(sorted(vn100._FIELD_BY_NAME)), min_size=1, max_size=8))
+    fields = {}
+    for name in names:
+        _, _, fmt = vn100._FIELD_BY_NAME[name]
+        size = struct.calcsize('<' + fmt)
+        raw = data.draw(st.binary(min_size=size, max_size=size))
+        value = struct.unpack('<' + fmt, raw)
+        if any(isinstance(v, float) and v != v for v in value):
+            continue  # NaN payloads do not compare equal
+        fields[name] = value if len(value) > 1 else value[0]
+    if not fields:
+        return
+    (frame,) = decode_checked('vn100', vn100.encode_binary(fields))
+    assert dict(frame.fields) == fields
