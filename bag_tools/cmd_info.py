@@ -1,4 +1,8 @@
-"""``python -m bag_tools info BAG [--json]``: topics, types, counts, rates, gaps, validity, what is unusual."""
+"""``python -m bag_tools info BAG [--json]``: topics, types, counts, rates, gaps, validity, what is unusual.
+
+Exit 0 when the file was read to its end, 1 when it is damaged (everything before the damage is reported, and
+``damage`` says where), 2 when it cannot be read at all.
+"""
 
 from __future__ import annotations
 
