@@ -147,6 +147,14 @@ def test_remap_feeds_recorded_topics_under_the_expected_names(tmp_path: Path) ->
     assert s['inputs_fed'] == {'imu': 100, 'dvl': 20}
     assert s['reference']['kind'] == 'hold' and s['node']['mode'] == s['reference']['mode']
     assert s['outputs'][TOPICS['thruster_pwm'].name] == 9  # control steps at 10.11 ... 10.91 s (0.1 s period)
+    proc = _cli('replay', str(bag), '--out', str(tmp_path / 'z.mcap'), '--remap', f'/old/imu:={imu}',
+                f'/old/dvl:={dvl}', '--record-inputs', '--compression', 'zstd')  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    with open_reader(tmp_path / 'z.mcap') as r:
+        counts: dict[str, int] = {}
+        for _, cid, _ in r.messages():
+            counts[r.connections[cid].topic] = counts.get(r.connections[cid].topic, 0) + 1
+    assert counts[imu] == 100 and counts[dvl] == 20 and counts[TOPICS['thruster_pwm'].name] == 9
 
 
 @pytest.mark.skipif(not LEGACY_BAG.exists(), reason=f'legacy recording not found at {LEGACY_BAG}')
