@@ -1,24 +1,35 @@
 """``python -m drivers stream DEVICE --port PATH [--baud N]``: read a sensor and publish its messages on the bus.
 
 The messages go onto the in-process bus under the topic map's names and are printed as JSON lines (topic, type,
-time, fields). Publishing to a ROS 1 graph is not part of this command yet: it needs the project's ROS 1
-transport plugged on the bus.
+time, fields). With ``--ros1`` they are also published on a ROS 1 graph (the project's pure-Python transport,
+ROS_MASTER_URI or ``--master``) by a node named as SONIA's provider (provider_imu, provider_dvl, provider_depth).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import signal
 import sys
 import threading
 import time
 
 from drivers.devices import DEVICES, jsonable
-from drivers.links import DVL_COMMAND_PORT, DVL_DATA_PORT, SensorDriver, SerialReader, TcpCommander, UdpReader
+from drivers.links import (
+    DVL_COMMAND_PORT,
+    DVL_DATA_PORT,
+    LinkError,
+    SensorDriver,
+    SerialReader,
+    TcpCommander,
+    UdpReader,
+)
 from drivers.pathfinder import config_script
 from proc_control.cli_support import CommandError, print_json
 from proc_control.messages import Bus, TopicMap, WallClock, default_types
 
 STREAMABLE = ('vn100', 'pathfinder', 'depth')
+NODE_NAMES = {'vn100': 'provider_imu', 'pathfinder': 'provider_dvl', 'depth': 'provider_depth'}
 
 
 def _address(text: str, default_port: int) -> tuple[str, int]:
@@ -44,6 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--count', type=int, default=None, help='stop after this many messages')
     parser.add_argument('--duration', type=float, default=None, help='stop after this many seconds')
     parser.add_argument('--quiet', action='store_true', help='do not print the messages, only the final counters')
+    parser.add_argument('--ros1', action='store_true', help='also publish on ROS 1 (ROS_MASTER_URI or --master)')
+    parser.add_argument('--master', default=None, help='ROS master URI (default: ROS_MASTER_URI)')
+    parser.add_argument('--node', default=None, help="ROS node name (default: SONIA's provider name)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -71,27 +85,27 @@ def run(args: argparse.Namespace) -> int:
                 done.set()
 
     bus.add_tap(tap)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: done.set())  # docker stop / kill: stop cleanly
     if args.port:
         reader = SerialReader(args.port, device.decoder(), driver.handle, baud=args.baud)
     else:
         try:
             reader = UdpReader(_address(args.udp, DVL_DATA_PORT), device.decoder(), driver.handle)
-        except OSError as exc:
+        except LinkError as exc:
             raise CommandError(str(exc)) from None
-    reader.start()
-    if args.configure:
-        target = args.tcp and TcpCommander(_address(args.tcp, DVL_COMMAND_PORT))
-        script = config_script(4 if args.configure == 'pd4' else 5)
-        if target:
-            sent = target.send_script(script)
-            target.close()
-        else:
-            reader.connected.wait(2.0)
-            sent = sum(reader.write(c) for c in script)  # type: ignore[union-attr]
-        if sent != len(script):
-            print(f'drivers stream: configuration sent {sent} of {len(script)} commands', file=sys.stderr)
-    start = time.monotonic()
+    bridge = None
     try:
+        if args.ros1:
+            from proc_control.ros1 import Ros1Bridge  # only when asked: the transport is not needed otherwise
+
+            bridge = Ros1Bridge(bus, args.node or NODE_NAMES[args.device], publish=[spec], master_uri=args.master)
+            if not bridge.start(wait_master=2.0):
+                print('drivers stream: ROS master not reachable yet; retrying in the background', file=sys.stderr)
+        reader.start()
+        if args.configure:
+            _configure(args, reader)
+        start = time.monotonic()
         while not done.is_set():
             if args.duration is not None and time.monotonic() - start >= args.duration:
                 break
@@ -100,6 +114,23 @@ def run(args: argparse.Namespace) -> int:
         pass
     finally:
         reader.close()
+        if bridge is not None:
+            bridge.close()
     stats = {**reader.stats(), 'published': driver.published, 'skipped': driver.skipped}
-    print(jsonable({'stats': stats}), file=sys.stderr)
+    print(json.dumps(jsonable({'stats': stats})), file=sys.stderr)
     return 0
+
+
+def _configure(args: argparse.Namespace, reader: SerialReader | UdpReader) -> None:
+    script = config_script(4 if args.configure == 'pd4' else 5)
+    if args.tcp:
+        target = TcpCommander(_address(args.tcp, DVL_COMMAND_PORT))
+        sent = target.send_script(script)
+        target.close()
+    elif isinstance(reader, SerialReader):
+        reader.connected.wait(2.0)
+        sent = sum(reader.write(c) for c in script)
+    else:
+        raise CommandError('--configure over UDP needs --tcp HOST:PORT (the DVL takes commands on TCP)')
+    if sent != len(script):
+        print(f'drivers stream: configuration sent {sent} of {len(script)} commands', file=sys.stderr)
