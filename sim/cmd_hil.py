@@ -45,6 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     dev.add_argument('--imu-baud', type=int, default=115200, help='VN-100 baud rate (default 115200)')
     dev.add_argument('--dvl-link', choices=('udp', 'serial'), default='udp', help='PathFinder link (default udp)')
     dev.add_argument('--dvl-format', type=int, choices=(4, 5), default=5, help='PD4 or PD5 (default 5)')
+    dev.add_argument('--dvl-rate', type=float, default=None, help="PathFinder ensembles per second (scenario's)")
     dev.add_argument('--imu-port', help='a real VN-100 (serial device path)')
     dev.add_argument('--dvl-port', help='a real PathFinder on a serial port')
     dev.add_argument('--dvl-udp', metavar='HOST:PORT', help='a real PathFinder on Ethernet: where its ensembles arrive')
@@ -144,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
             imu_baud=args.imu_baud,
             dvl_link=args.dvl_link,
             dvl_format=args.dvl_format,
+            dvl_rate=args.dvl_rate,
             imu_port=args.imu_port,
             dvl_port=args.dvl_port,
             dvl_udp=_address('dvl-udp', args.dvl_udp),

@@ -95,6 +95,7 @@ class HilOptions:
     imu_baud: int = 115200
     dvl_link: str = 'udp'  # 'udp' (PD on UDP, commands on TCP, 127.0.0.1) or 'serial'
     dvl_format: int = 5  # PD4 or PD5
+    dvl_rate: float | None = None  # Hz, ensembles per second (default: the scenario's rates.dvl)
     imu_port: str | None = None  # real devices (paths); None = emulated
     dvl_port: str | None = None  # a real DVL on a serial port
     dvl_udp: tuple[str, int] | None = None  # a real DVL on Ethernet: where its PD4/PD5 datagrams arrive
@@ -116,6 +117,8 @@ class HilOptions:
             raise HilError(f'IMU baud {self.imu_baud} is not one of {vn100.BAUD_RATES}')
         if self.dvl_link not in ('udp', 'serial'):
             raise HilError(f"dvl_link must be 'udp' or 'serial', got {self.dvl_link!r}")
+        if self.dvl_rate is not None and not (math.isfinite(self.dvl_rate) and self.dvl_rate > 0):
+            raise HilError(f'dvl_rate must be a positive number of Hz, got {self.dvl_rate!r}')
         if self.dvl_format not in (4, 5):
             raise HilError(f'dvl_format must be 4 or 5, got {self.dvl_format!r}')
         unknown = set(self.faults) - set(FAULT_DEVICES)
@@ -142,6 +145,11 @@ def vn100_setup(fmt: str, rate: int) -> list[bytes]:
     else:
         out = [vn100.set_async_type(ASCII_OUTPUT), vn100.set_async_rate(rate)]
     return [vn100.async_pause(), *out, vn100.async_resume()]
+
+
+def _norm(values: tuple[str, ...]) -> list[str]:
+    """Register values compared as the sensor may print them (hex case, leading zeros)."""
+    return [v.strip().upper().lstrip('0') or '0' for v in values]
 
 
 def _stats(values: list[float]) -> dict[str, float | None]:
@@ -232,23 +240,36 @@ class ControlProcess:
                 raise HilError(f'control process: the {name} port did not open within {timeout} s')
 
     def configure_imu(self, fmt: str, rate: int) -> list[str]:
-        """Send the VN-100 set-up, each command answered before the next; returns the replies' kinds."""
+        """Send the VN-100 set-up, each command answered before the next, and read every written register back
+        ($VNRRG) to check it holds the values written; returns the replies' kinds, in order."""
         done = []
         for cmd in vn100_setup(fmt, rate):
-            if not self.readers['imu'].write(cmd):
-                raise HilError(f'VN-100: cannot write {cmd!r}')
-            deadline = time.monotonic() + REPLY_TIMEOUT
-            while True:
-                try:
-                    reply = self.imu_replies.get(timeout=max(0.0, deadline - time.monotonic()))
-                except queue.Empty:
-                    raise HilError(f'VN-100: no reply to {cmd.strip()!r} within {REPLY_TIMEOUT} s') from None
-                if isinstance(reply, VnError):
-                    raise HilError(f'VN-100 refused {cmd.strip().decode()}: error {reply.code} ({reply.message})')
-                if reply.kind == cmd[1:6].decode():
-                    done.append(reply.kind)
-                    break
+            reply = self._imu_command(cmd)
+            done.append(reply.kind)
+            if reply.kind == 'VNWRG':
+                written = vn100.parse_ascii(cmd)
+                back = self._imu_command(vn100.read_register(written.register))
+                done.append(back.kind)
+                if back.register != written.register or _norm(back.values) != _norm(written.values):
+                    raise HilError(
+                        f'VN-100 register {written.register} reads back {list(back.values)}, '
+                        f'written {list(written.values)}'
+                    )
         return done
+
+    def _imu_command(self, cmd: bytes) -> VnReply:
+        if not self.readers['imu'].write(cmd):
+            raise HilError(f'VN-100: cannot write {cmd!r}')
+        deadline = time.monotonic() + REPLY_TIMEOUT
+        while True:
+            try:
+                reply = self.imu_replies.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raise HilError(f'VN-100: no reply to {cmd.strip()!r} within {REPLY_TIMEOUT} s') from None
+            if isinstance(reply, VnError):
+                raise HilError(f'VN-100 refused {cmd.strip().decode()}: error {reply.code} ({reply.message})')
+            if reply.kind == cmd[1:6].decode():
+                return reply
 
     def configure_dvl(self, pd: int) -> int:
         """SONIA's PathFinder script (ending with CS: start pinging); returns how many commands were sent."""
@@ -343,8 +364,11 @@ class HilRig:
         self.options = opts = options or HilOptions()
         if scenario.mode not in cfg.modes:
             raise HilError(f'{scenario.source}: mode {scenario.mode} is not in {cfg.source}')
-        # The sensor noise's gyro walk step follows the IMU's actual rate.
-        self.scenario = scenario = replace(scenario, rates=replace(scenario.rates, imu=float(opts.imu_rate)))
+        # The sensor noise's gyro walk step follows the IMU's actual rate; the DVL pings at its own.
+        dvl_rate = scenario.rates.dvl if opts.dvl_rate is None else float(opts.dvl_rate)
+        self.scenario = scenario = replace(
+            scenario, rates=replace(scenario.rates, imu=float(opts.imu_rate), dvl=dvl_rate)
+        )
         self.types = default_types()
         self.topics = topic_map(cfg)
         self.bag_path = bag_path
@@ -382,7 +406,7 @@ class HilRig:
         try:
             self._build()
         except BaseException:
-            self._close_all()
+            self._close_all(abort=True)
             raise
 
     # -- construction -------------------------------------------------------------------------------------------
@@ -561,6 +585,8 @@ class HilRig:
         """Configure the devices, run the scenario for ``duration`` s of wall time (default: the scenario's)."""
         s, opts = self.scenario, self.options
         duration = s.duration if duration is None else float(duration)
+        if not (math.isfinite(duration) and duration > 0):
+            raise HilError(f'duration must be a positive number of seconds, got {duration!r}')
         control, clock = self.control, self.sim_bus.clock
         setup: dict[str, Any] = {}
         wall0 = time.perf_counter()

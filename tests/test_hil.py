@@ -278,15 +278,18 @@ def test_hil_meets_the_mpc_thresholds_with_corruption_and_a_dvl_unplug(faulty: H
 def test_hil_report_counts_what_the_drivers_rejected(faulty: HilResult):
     hil = faulty.metrics['hil']
     drivers, emulators = hil['drivers'], hil['emulators']
-    assert hil['setup']['imu_replies'] == ['VNASY', 'VNWRG', 'VNWRG', 'VNASY']
+    # every register written is read back ($VNRRG) by the driver
+    assert hil['setup']['imu_replies'] == ['VNASY', 'VNWRG', 'VNRRG', 'VNWRG', 'VNRRG', 'VNASY']
     assert hil['setup']['imu_outputs'] == [['binary1', 200.0]] and hil['setup']['dvl_format'] == 'PD5'
     corrupted = sum(emulators[d]['faults']['corrupted'] for d in ('imu', 'dvl', 'depth'))
     rejected = sum(drivers[d]['bad_checksums'] + drivers[d]['malformed'] for d in ('imu', 'dvl', 'depth'))
     assert corrupted >= 3  # ~14 expected at 1e-4 over ~140 kB
-    assert rejected >= corrupted  # every flipped bit is caught by a checksum (one frame may be rejected twice)
+    # A flipped bit is caught by the frame's checksum (or, on a sync byte, the frame is skipped as garbage).
+    assert rejected >= 1 and drivers['imu']['rejected'] >= 1
     for d in ('imu', 'dvl', 'depth'):
         sent, bad = emulators[d]['faults']['sent'], emulators[d]['faults']['corrupted']
-        assert drivers[d]['published'] <= sent - bad + 1  # a corrupted frame is never published (+1: set-up)
+        assert drivers[d]['published'] <= sent - bad  # a corrupted frame is never published
+        assert drivers[d]['published'] >= 0.95 * (sent - bad)  # and the good ones are
     # The unplug: 1 s of DVL silence at 20 Hz, seen by the driver as a timeout and by the controller as DVL_HOLD.
     assert emulators['dvl']['faults']['unplugged'] == pytest.approx(20, abs=2)
     assert drivers['dvl']['timeouts'] >= 1
@@ -327,8 +330,8 @@ def test_hil_bag_has_the_sim_run_topics(faulty: HilResult):
 # -- kill switch through the RS-485 path, with a mixed set-up -------------------------------------------------
 @pytest.fixture(scope='module')
 def killed(tmp_path_factory: pytest.TempPathFactory) -> HilResult:
-    """4.5 s: ASCII VNQMR at 100 Hz, PD4 on a serial line, a 'real' depth sensor (this test writes its bytes on a
-    pseudo-terminal of its own), and the kill switch pressed at 3 s."""
+    """4.5 s: ASCII VNQMR at 100 Hz, PD4 at 10 Hz on a serial line, a 'real' depth sensor (this test writes its
+    bytes on a pseudo-terminal of its own), and the kill switch pressed at 3 s."""
     device = PtyDevice()
     stop = threading.Event()
     depth = floating_depth(VehicleModel.from_physics(CFG.physics)) + CFG.physics.depth_pose[2]
@@ -341,7 +344,13 @@ def killed(tmp_path_factory: pytest.TempPathFactory) -> HilResult:
     thread.start()
     try:
         options = HilOptions(
-            imu_format='ascii', imu_rate=100, dvl_link='serial', dvl_format=4, depth_port=device.path, kill_at=3.0
+            imu_format='ascii',
+            imu_rate=100,
+            dvl_link='serial',
+            dvl_format=4,
+            dvl_rate=10.0,
+            depth_port=device.path,
+            kill_at=3.0,
         )
         return run_hil(CFG, load_scenario('simulation1'), options, None, 4.5)
     finally:
@@ -368,7 +377,7 @@ def test_mixed_setup_uses_the_real_device_and_emulates_the_rest(killed: HilResul
     assert hil['drivers']['depth']['published'] >= 60  # 20 Hz from the test's device
     assert hil['setup']['imu_outputs'] == [['ascii', 100.0]] and hil['setup']['dvl_format'] == 'PD4'
     assert hil['drivers']['imu']['by_type'].get('VNQMR', 0) > 200
-    assert hil['drivers']['dvl']['by_type'].get('PD4', 0) > 40
+    assert 35 <= hil['drivers']['dvl']['by_type'].get('PD4', 0) <= 60  # 10 Hz over 4.5 s and the set-up, not 20
     assert hil['drivers']['dvl']['bad_checksums'] == 0
 
 
