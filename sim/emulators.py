@@ -18,7 +18,8 @@ drivers.rs485); the sensor physics (true state -> values) is sim.sensors'. What 
   windows (the device is silent), added latency. Clock drift is a device's rate error (``Faults.drift``): its
   output period is the nominal one times (1 + drift).
 - :class:`PtyDevice`: the device end (master) of a pseudo-terminal pair; the driver opens ``path`` (the slave)
-  with pyserial like a real /dev/IMU.
+  with pyserial like a real /dev/IMU. :class:`PluggedDevice`: the same under a stable name (a symbolic link, as
+  udev's), which can be unplugged (the name disappears) and plugged back (a new terminal under the same name).
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ class Faults:
 
     corrupt_rate: float = 0.0  # probability that a byte has one bit flipped
     drop_rate: float = 0.0  # probability that a frame is lost
-    unplug: tuple[tuple[float, float], ...] = ()  # (start, duration): the device sends nothing
+    unplug: tuple[tuple[float, float], ...] = ()  # (start, duration): the device is unplugged, sends nothing
     latency: float = 0.0  # s added before each frame reaches the link
     drift: float = 0.0  # relative rate error of the device's clock (0.01: its periods last 1 % longer)
 
@@ -202,6 +203,59 @@ class PtyDevice:
             for fd in (self.master, self._slave):
                 with contextlib.suppress(OSError):
                     os.close(fd)
+
+
+class PluggedDevice:
+    """A serial device under a stable name, as udev's /dev/IMU: a symbolic link ``path`` to the slave of the
+    current pseudo-terminal. ``unplug()`` closes the terminal and removes the link (the driver's open port reports
+    an error and its reopen attempts fail, as when a USB adapter is pulled out); ``plug()`` creates a new terminal
+    and the link again. Bytes written while unplugged are lost (counted in ``unplugged_bytes``)."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = os.fspath(path)
+        self.written = 0
+        self.overflow_bytes = 0
+        self.unplugged_bytes = 0
+        self.plugs = 0
+        self._pty: PtyDevice | None = None
+        self.plug()
+
+    @property
+    def plugged(self) -> bool:
+        return self._pty is not None
+
+    def plug(self) -> None:
+        if self._pty is not None:
+            return
+        pty = PtyDevice()
+        tmp = f'{self.path}.{os.getpid()}.tmp'
+        os.symlink(pty.path, tmp)
+        os.replace(tmp, self.path)  # the name appears at once, complete
+        self._pty = pty
+        self.plugs += 1
+
+    def unplug(self) -> None:
+        pty, self._pty = self._pty, None
+        if pty is None:
+            return
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self.path)
+        pty.close()
+
+    def write(self, data: bytes) -> int:
+        if self._pty is None:
+            self.unplugged_bytes += len(data)
+            return 0
+        n = self._pty.write(data)
+        self.written += n
+        self.overflow_bytes += len(data) - n
+        return n
+
+    def read(self) -> bytes:
+        return self._pty.read() if self._pty is not None else b''
+
+    def close(self) -> None:
+        self.unplug()
 
 
 class UdpSender:

@@ -7,14 +7,18 @@ Two sides, as on the bench:
   ISD4000 and the RS-485 line of the thruster board, opened with pyserial), a UdpReader for the PathFinder's
   PD4/PD5 (or a SerialReader), the DVL's TCP command port, SensorDriver turning frames into bus messages and
   ThrusterBridge turning ``thruster_pwm`` into RS-485 frames. It configures its devices as a driver does at start:
-  the VN-100's output ($VNWRG, each reply awaited, a $VNERR is an error) and SONIA's PathFinder script.
+  the VN-100's output ($VNWRG, each reply awaited and the register read back with $VNRRG, a $VNERR is an
+  error) and SONIA's PathFinder script.
 - the simulator (:class:`HilRig`): the plant (sim.live.make_plant: same plant, disturbances and seeds as
   ``sim run``) stepped every 1/rates.plant s of wall time in its own thread, driven by the thrust the emulated
   thruster board decodes from the RS-485 frames (T-200 tables); the device emulators of sim.emulators write the
-  plant's sensor values (sim.sensors' physics and sim.noise's noise) to pseudo-terminals (os.openpty) and UDP on
-  127.0.0.1, through a FaultInjector per device. The true state goes on the control process's bus (``sim_truth``),
-  and the scenario's events as the runner sends them (sim.runner.schedule_events), so that the bag, the metrics
-  (sim.metrics) and the plots (sim.report) are those of ``sim run``.
+  plant's sensor values (sim.sensors' physics and sim.noise's noise) to pseudo-terminals (os.openpty, reached by
+  the drivers under udev-style names IMU, DEPTH, DVL, RS485 in a temporary folder) and UDP on 127.0.0.1, through
+  a FaultInjector per device. An unplugged serial device disappears (the link is removed and its terminal
+  closed: the driver sees a disconnect and reopens the name until it is back); an unplugged UDP device is silent.
+  The true state goes on the control process's bus (``sim_truth``), and the scenario's events as the runner
+  sends them (sim.runner.schedule_events), so that the bag, the metrics (sim.metrics) and the plots (sim.report)
+  are those of ``sim run``.
 
 Mixed set-ups: a device given by path (``HilOptions.imu_port`` etc.) is a real one: the driver opens it and
 nothing is emulated for it. With a real thruster board the plant takes the node's ``thruster_pwm`` messages
@@ -29,6 +33,8 @@ from __future__ import annotations
 import logging
 import math
 import queue
+import shutil
+import tempfile
 import threading
 import time
 from collections.abc import Mapping
@@ -60,7 +66,7 @@ from sim.emulators import (
     Faults,
     PathfinderCommandServer,
     PathfinderEmulator,
-    PtyDevice,
+    PluggedDevice,
     ThrusterBoardEmulator,
     UdpSender,
     Vn100Emulator,
@@ -74,6 +80,7 @@ from sim.sensors import depth_value, dvl_values, imu_values
 
 LOG = logging.getLogger('sim.hil')
 FAULT_DEVICES = ('imu', 'dvl', 'depth', 'thrusters')
+DEVICE_NAMES = {'imu': 'IMU', 'depth': 'DEPTH', 'dvl': 'DVL', 'thrusters': 'RS485'}  # as SONIA's udev rules
 IMU_FORMATS = ('binary', 'ascii')
 #: binary output 1 as the driver configures it: common group, quaternion (bit 4), angular rate (5), accel (8)
 BINARY_MASKS = {'common': 1 << 4 | 1 << 5 | 1 << 8}
@@ -385,7 +392,8 @@ class HilRig:
         self.devices: dict[str, _Device] = {}
         self.vn: Vn100Emulator | None = None
         self.dvl: PathfinderEmulator | None = None
-        self._ptys: dict[str, PtyDevice] = {}
+        self._ptys: dict[str, PluggedDevice] = {}
+        self._dev_dir: str | None = None
         self._x = np.array(self.plant.state)
         self._x_prev: np.ndarray | None = None
         self._k = 0
@@ -410,8 +418,12 @@ class HilRig:
             raise
 
     # -- construction -------------------------------------------------------------------------------------------
-    def _pty(self, name: str) -> PtyDevice:
-        p = self._ptys[name] = PtyDevice()
+    def _pty(self, name: str) -> PluggedDevice:
+        """An emulated serial device under SONIA's udev-style name in the bench's folder (IMU, DEPTH, DVL, RS485)."""
+        if self._dev_dir is None:
+            self._dev_dir = tempfile.mkdtemp(prefix='sonia-hil-')
+            self._closers.append(lambda: shutil.rmtree(self._dev_dir, ignore_errors=True))
+        p = self._ptys[name] = PluggedDevice(Path(self._dev_dir) / DEVICE_NAMES[name])
         self._closers.append(p.close)
         return p
 
@@ -492,8 +504,16 @@ class HilRig:
         return t - self.t0 if t >= self.t0 else -1.0
 
     def _service(self, t: float) -> None:
-        """Commands from the drivers to the emulated devices, and the RS-485 frames to the board."""
+        """Commands from the drivers to the emulated devices, the RS-485 frames to the board, and the serial
+        devices unplugged (their port disappears) or plugged back as their fault windows say."""
         rel = self._rel(t)
+        for name, port in self._ptys.items():
+            injector = self.devices[name].injector if name in self.devices else self._board_faults
+            if injector.unplugged(rel) == port.plugged:
+                if port.plugged:
+                    port.unplug()
+                else:
+                    port.plug()
         if self.vn is not None:
             data = self._ptys['imu'].read()
             if data:

@@ -22,7 +22,7 @@ import serial
 from conftest import free_port
 from drivers import bus_messages, rs485, vn100
 from drivers import pathfinder as pf
-from drivers.depth import encode_isdpt
+from drivers.depth import DepthDecoder, encode_isdpt
 from drivers.links import SerialReader
 from drivers.pathfinder import PathfinderDecoder
 from drivers.rs485 import Rs485Ids
@@ -37,6 +37,7 @@ from sim.emulators import (
     FaultInjector,
     Faults,
     PathfinderEmulator,
+    PluggedDevice,
     PtyDevice,
     ThrusterBoardEmulator,
     Vn100Emulator,
@@ -239,6 +240,39 @@ def test_pty_device_reaches_the_driver_through_pyserial():
         pty.close()
 
 
+def test_plugged_device_disappears_and_comes_back_under_its_name(tmp_path: Path):
+    """A udev-style name over a pseudo-terminal: unplugging it breaks the driver's port, which reopens the same
+    name once it is plugged back."""
+    dev = PluggedDevice(tmp_path / 'DEPTH')
+    items: list = []
+    try:
+        with SerialReader(dev.path, DepthDecoder(), items.append, reconnect_interval=0.05) as reader:
+            assert reader.connected.wait(2.0)
+            dev.write(encode_isdpt(1.25))
+            _wait(lambda: len(items) == 1)
+            dev.unplug()
+            assert not os.path.exists(dev.path) and dev.write(encode_isdpt(2.0)) == 0
+            _wait(lambda: reader.link.disconnects == 1)
+            time.sleep(0.2)  # reopen attempts fail while it is away
+            assert not reader.connected.is_set() and reader.link.opens == 1
+            dev.plug()
+            _wait(lambda: reader.connected.is_set())
+            dev.write(encode_isdpt(3.5))
+            _wait(lambda: len(items) == 2)
+        assert [i.depth for i in items] == [1.25, 3.5] and reader.link.opens == 2 and dev.plugs == 2
+        assert dev.unplugged_bytes == len(encode_isdpt(2.0))
+    finally:
+        dev.close()
+    assert not os.path.exists(dev.path)
+
+
+def _wait(condition, timeout: float = 3.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, 'timed out'
+        time.sleep(0.01)
+
+
 # -- the bench: closed loop in wall time ----------------------------------------------------------------------
 SHORT_S = 12.0
 UNPLUG = (5.0, 1.0)  # the DVL is silent from 5 s to 6 s
@@ -384,6 +418,7 @@ def test_mixed_setup_uses_the_real_device_and_emulates_the_rest(killed: HilResul
 def test_real_thruster_board_and_real_dvl_on_udp():
     """The test plays a real thruster board (it decodes the RS-485 bytes on its own pseudo-terminal) and a real
     PathFinder on Ethernet (PD4 datagrams to the driver's port, already configured: no command port)."""
+    fds_before = set(os.listdir('/proc/self/fd'))
     board_line = PtyDevice()
     dvl_port = free_port()
     stop = threading.Event()
@@ -407,6 +442,9 @@ def test_real_thruster_board_and_real_dvl_on_udp():
         thread.join(2.0)
         sock.close()
         board_line.close()
+    # Every thread, port and socket of the bench is closed at the end.
+    assert not [t.name for t in threading.enumerate() if t.name.startswith(('hil-', 'serial-', 'udp-', 'emulated-'))]
+    assert set(os.listdir('/proc/self/fd')) <= fds_before
     hil = result.metrics['hil']
     assert 'dvl' not in hil['emulators'] and hil['setup']['dvl_format'] is None
     assert hil['drivers']['dvl']['by_type'].get('PD4', 0) >= 40 and hil['controller']['mode'] == 10
@@ -440,7 +478,8 @@ def _cli(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
 def test_cli_writes_the_same_outputs_as_sim_run(tmp_path: Path):
     out = tmp_path / 'hil'
     proc = _cli('simulation1', '--out', str(out), '--duration', '2.5', '--json', '--corrupt', '1e-3',
-                '--drop', 'depth=0.1', '--latency', 'imu=0.01', '--drift', 'dvl=0.05')  # fmt: skip
+                '--drop', 'depth=0.1', '--latency', 'imu=0.01', '--drift', 'dvl=0.05',
+                '--unplug', 'depth=1:0.5')  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads(proc.stdout)
     assert metrics == json.loads((out / 'metrics.json').read_text())
@@ -451,6 +490,10 @@ def test_cli_writes_the_same_outputs_as_sim_run(tmp_path: Path):
     assert hil['faults']['depth']['drop_rate'] == 0.1 and hil['faults']['thrusters']['corrupt_rate'] == 1e-3
     assert hil['emulators']['depth']['faults']['dropped'] >= 1
     assert hil['faults']['dvl']['drift'] == 0.05 and hil['faults']['imu']['latency'] == 0.01
+    # the unplugged depth sensor's port disappeared: the driver saw it go and reopened it
+    depth = hil['drivers']['depth']
+    assert depth['disconnects'] == 1 and depth['opens'] == 2
+    assert hil['emulators']['depth']['faults']['unplugged'] == pytest.approx(10, abs=2)
 
 
 @pytest.mark.parametrize(
