@@ -47,7 +47,7 @@ from proc_control.model.kinematics import euler_from_quat, rotation_matrix
 #: Earth's field in NED at Montréal, Gauss (order of magnitude: 0.54 G, inclination 70°, declination −14°). The
 #: control node does not use the magnetometer; the VN-100 output carries it, so it is not left at zero.
 MAG_NED_GAUSS = (0.179, -0.045, 0.507)
-BOTTOM_DEPTH_M = 5.0  # flat bottom of the emulated pool, for the DVL's beam ranges (m, NED z)
+BOTTOM_DEPTH_M = 5.0  # flat bottom of the emulated pool, for the DVL's beam ranges (m, NED z): a choice, not a fact
 ASCII_DECIMALS = 4  # digits after the point in the emulated VN-100's ASCII output
 BITS_PER_BYTE = 10  # 8N1: start + 8 data + stop
 
@@ -638,7 +638,7 @@ class PathfinderEmulator:
         """One ensemble: vessel velocity (m/s, in the DVL's frame), beam ranges to the bottom; PD5 adds the
         attitude and the depth."""
         altitude = self.bottom_depth - float(depth_m)
-        ranges = (altitude,) * 4 if altitude > 0.3 else (None,) * 4  # a PathFinder sees no bottom under 0.3 m
+        ranges = (altitude,) * 4 if altitude > 0 else (None,) * 4  # vertical range, the vehicle level
         extra = None
         if self.pd == 5:
             yaw, pitch, roll = ypr_deg
