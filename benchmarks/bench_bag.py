@@ -113,17 +113,26 @@ def node_floor(bag: Path, cfg, topics: TopicMap) -> float:
     return wall
 
 
-def child_replay_rss(bag: Path) -> tuple[int, int]:
-    """In this process: replay ``bag``; (growth of the peak RSS during the replay, peak RSS) in kB."""
-    import resource
+def _status_kb(field: str) -> int:
+    for line in Path('/proc/self/status').read_text().splitlines():
+        if line.startswith(field + ':'):
+            return int(line.split()[1])
+    raise RuntimeError(f'{field} not in /proc/self/status (Linux only)')
 
+
+def child_replay_rss(bag: Path) -> tuple[int, int]:
+    """In this process: replay ``bag``; (peak RSS above the RSS before the replay, peak RSS) in kB.
+
+    Linux: the peak (VmHWM) is reset through /proc/self/clear_refs once the node is imported (ru_maxrss would
+    carry the parent's peak across exec)."""
     import proc_control.node  # noqa: F401  # imported before the baseline: count the replay, not scipy
 
     cfg = load_vehicle('auv8')
-    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    Path('/proc/self/clear_refs').write_text('5')
+    base = _status_kb('VmRSS')
     with tempfile.TemporaryDirectory(prefix='bench_bag_mem_') as tmp:
         Replay(bag, Path(tmp) / 'o.bag', cfg, default_types(), TopicMap.default(), ReplayOptions()).run()
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    peak = _status_kb('VmHWM')
     return peak - base, peak
 
 
