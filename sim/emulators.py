@@ -608,7 +608,7 @@ class PathfinderEmulator:
                     del self._pending[: len(pf.BREAK)]
                     self.pinging = False
                     self.commands.append(pf.BREAK)
-                    out += b'\r\n[BREAK Wakeup A]\r\nPathfinder DVL\r\n>'
+                    out += b'\r\n[BREAK Wakeup A]\r\nPathfinder DVL\r\n>'  # banner text: the emulator's
                     continue
                 cr = self._pending.find(b'\r')
                 if cr < 0:
