@@ -110,6 +110,7 @@ CASES = [
     ('modes/0', {'behaviour': 'trajectory'}, 'modes/0: mode 0 must exist and be idle'),
     ('power/voltage', 48.0, 'power/voltage: T-200 tables cover 10-20 V'),
     ('power/pwm_neutral', 1000, 'power/pwm_neutral: must lie strictly between'),
+    ('power/rs485_slave', 256, 'power/rs485_slave: an RS-485 slave address is a byte (0..255), got 256'),
     ('estimation/depth_gain', 2.0, 'estimation/depth_gain: must be in (0, 1]'),
     ('physics/rho', float('nan'), 'physics/rho: must be finite'),
 ]

@@ -79,3 +79,4 @@ power:
   pwm_min: 1100
   pwm_max: 1900
   pwm_neutral: 1500
+  rs485_slave: 5              # RS-485 slave taking the thruster PWM frame: ESC board (SendRS485Msg.SLAVE_ESC)

@@ -82,3 +82,4 @@ power:
   pwm_min: 1100
   pwm_max: 1900
   pwm_neutral: 1500
+  rs485_slave: 8              # RS-485 slave taking the thruster PWM frame: power-management board (SLAVE_PWR_MANAGEMENT)

@@ -148,6 +148,7 @@ class Power:
     pwm_min: int
     pwm_max: int
     pwm_neutral: int
+    rs485_slave: int  # RS-485 address of the board that takes the thruster PWM frame
 
 
 @dataclass(frozen=True)
@@ -365,6 +366,7 @@ def build_config(data: Mapping[str, Any], source: str = '<config>') -> VehicleCo
         r.integer('power/pwm_min', minimum=0),
         r.integer('power/pwm_max', minimum=0),
         r.integer('power/pwm_neutral', minimum=0),
+        _rs485_slave(r),
     )
     if not power.pwm_min < power.pwm_neutral < power.pwm_max:
         raise r.fail('power/pwm_neutral', f'must lie strictly between pwm_min and pwm_max, got {power.pwm_neutral}')
@@ -391,6 +393,18 @@ def build_config(data: Mapping[str, Any], source: str = '<config>') -> VehicleCo
         manual=manual,
         topics=MappingProxyType({str(k): v for k, v in topics.items()}),
     )
+
+
+def _rs485_slave(r: _Reader) -> int:
+    """power/rs485_slave (0..255); absent (SONIA's own files): the power-management board of SendRS485Msg."""
+    if r.raw('power/rs485_slave', None) is None:
+        from proc_control.messages import default_types  # only then: the typestore holds the constant
+
+        return int(default_types().constants('sonia_common/SendRS485Msg')['SLAVE_PWR_MANAGEMENT'])
+    slave = r.integer('power/rs485_slave')
+    if not 0 <= slave <= 255:
+        raise r.fail('power/rs485_slave', f'an RS-485 slave address is a byte (0..255), got {slave}')
+    return slave
 
 
 def _physics(r: _Reader) -> Physics:
