@@ -96,6 +96,8 @@ def main() -> int:
             for d, v in report['drivers'].items()
         },
         'devices': {d: v['faults'] for d, v in report['emulators'].items()},
+        'board': {k: report['emulators']['thrusters'][k] for k in ('pwm_frames', 'other_frames', 'bad_values')}
+        | {k: report['emulators']['thrusters']['decoder'][k] for k in ('bad_checksums', 'malformed', 'garbage_bytes')},
         'controller': report['controller']['status_changes'],
         'setup': report['setup'],
     }
@@ -120,6 +122,7 @@ def main() -> int:
         w(f'  driver {d:9s} {v}\n')
     for d, v in out['devices'].items():
         w(f'  device {d:9s} {v}\n')
+    w(f'  thruster board (RS-485 frames applied and rejected): {out["board"]}\n')
     w(f'  controller statuses: {out["controller"]}\n')
     return 0
 

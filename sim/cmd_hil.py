@@ -11,7 +11,10 @@ Faults (DEVICE is imu, dvl, depth or thrusters; repeat the option for several de
   --unplug DEVICE=START:DURATION   the device is silent from START for DURATION seconds
   --latency DEVICE=SECONDS  added delay before each frame reaches the link
   --drift DEVICE=FRACTION   the sensor's clock runs slow by FRACTION (0.01: its periods last 1 % longer)
-A device given by path (--imu-port /dev/IMU ...) is the real one: nothing is emulated for it.
+A device given by path (--imu-port /dev/IMU, --depth-port, --thruster-port, --dvl-port) or a PathFinder on
+Ethernet (--dvl-udp HOST:PORT [--dvl-tcp HOST:PORT]) is the real one: nothing is emulated for it. The VN-100's
+output must fit its baud rate (10 bits a byte): binary 200 Hz fits 115200, 400 Hz needs --imu-baud 230400, ASCII
+VNQMR fits 100 Hz; otherwise the sensor answers $VNERR 12 and the run stops with that error.
 """
 
 from __future__ import annotations
