@@ -56,11 +56,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     dev.add_argument('--depth-port', help='a real depth sensor (serial device path)')
     dev.add_argument('--thruster-port', help='a real thruster board (RS-485 serial device path)')
     faults = parser.add_argument_group('fault injection')
-    faults.add_argument('--corrupt', action='append', default=[], metavar='[DEVICE=]RATE')
-    faults.add_argument('--drop', action='append', default=[], metavar='DEVICE=P')
-    faults.add_argument('--unplug', action='append', default=[], metavar='DEVICE=START:DURATION')
-    faults.add_argument('--latency', action='append', default=[], metavar='DEVICE=SECONDS')
-    faults.add_argument('--drift', action='append', default=[], metavar='DEVICE=FRACTION')
+    faults.add_argument(
+        '--corrupt',
+        action='append',
+        default=[],
+        metavar='[DEVICE=]RATE',
+        help='bit flips per byte (without DEVICE: every emulated link); DEVICE: imu, dvl, depth, thrusters',
+    )
+    faults.add_argument('--drop', action='append', default=[], metavar='DEVICE=P', help='probability a frame is lost')
+    faults.add_argument(
+        '--unplug',
+        action='append',
+        default=[],
+        metavar='DEVICE=START:DURATION',
+        help='the device is unplugged from START for DURATION s (a serial port disappears, UDP goes silent)',
+    )
+    faults.add_argument(
+        '--latency', action='append', default=[], metavar='DEVICE=SECONDS', help='delay added to each frame'
+    )
+    faults.add_argument(
+        '--drift',
+        action='append',
+        default=[],
+        metavar='DEVICE=FRACTION',
+        help="a sensor's clock rate error (0.01: its periods last 1 %% longer)",
+    )
     faults.add_argument('--fault-seed', type=int, default=0, help='seed of the fault injection (default 0)')
     faults.add_argument('--kill-at', type=float, default=None, help='press the kill switch at this time (s)')
 
