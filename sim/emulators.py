@@ -170,9 +170,7 @@ class PtyDevice:
             return 0
         try:
             n = os.write(self.master, data)
-        except BlockingIOError:
-            n = 0
-        except OSError:
+        except OSError:  # BlockingIOError: the terminal's buffer is full; EIO: nobody on the other end
             n = 0
         self.written += n
         self.overflow_bytes += len(data) - n

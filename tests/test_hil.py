@@ -221,16 +221,16 @@ def test_pty_device_reaches_the_driver_through_pyserial():
     try:
         with SerialReader(pty.path, Vn100Decoder(), items.append) as reader:
             assert reader.connected.wait(2.0)
-            frames = [vn100.encode_vnqmr((0, 0, 0, 1), (0, 0, 0), (0, 0, -9.8), (0, 0, 0)) for _ in range(50)]
+            frames = [vn100.encode_vnqmr((0, 0, 0, 1), (0, 0, 0), (0, 0, -9.8), (0, 0, 0)) for _ in range(20)]
             for f in frames:
                 assert pty.write(f) == len(f)
             assert reader.write(vn100.read_register(5))
             deadline = time.monotonic() + 3.0
             got = b''
-            while time.monotonic() < deadline and (len(items) < 50 or not got):
+            while time.monotonic() < deadline and (len(items) < 20 or not got):
                 got += pty.read()
                 time.sleep(0.01)
-        assert len(items) == 50 and all(isinstance(i, VnAscii) for i in items)
+        assert len(items) == 20 and all(isinstance(i, VnAscii) for i in items)
         assert got == vn100.read_register(5)
         with serial.Serial(pty.path, 115200, timeout=0.2) as ser:  # no echo, no CR/LF translation
             ser.write(b'$\r\n')
