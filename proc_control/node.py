@@ -31,7 +31,7 @@ import numpy as np
 from proc_control.actuation import T200
 from proc_control.config import Gains, VehicleConfig
 from proc_control.estimation import StateEstimator
-from proc_control.messages import Bus, TopicMap, header, quat_from_ros, quat_to_ros
+from proc_control.messages import Bus, SimClock, TopicMap, header, quat_from_ros, quat_to_ros
 from proc_control.model import VehicleModel, f
 from proc_control.mpc import MpcController, MpcStatus
 from proc_control.trajectory import TargetReachedDetector, TrajectoryManager
@@ -86,7 +86,10 @@ class ControlNode:
         if self.options.state_from not in ('sensors', 'odometry'):
             raise ValueError(f"state_from must be 'sensors' or 'odometry', got {self.options.state_from!r}")
         self.model = VehicleModel.from_physics(cfg.physics)
-        self.mpc = MpcController(cfg, self.model)
+        # On a simulated clock a wall-time limit would make the result depend on the machine's load: replay and
+        # simulation must give the same outputs bit for bit, so the solver is bounded by iterations only there.
+        simulated = isinstance(bus.clock, SimClock)
+        self.mpc = MpcController(cfg, self.model, solver_settings={'time_limit': 1e10} if simulated else None)
         self.t200 = T200.from_power(cfg.power)
         self.estimator = StateEstimator(cfg)
         self.trajectory = TrajectoryManager(cfg, ts=cfg.mpc.ts)

@@ -164,4 +164,5 @@ class EmulatedSensors:
         d = depth_value(x, self._depth_pose)
         if self._noise is not None:
             d = self._noise.depth(d)
-        return self._Float32(data=float(d))
+        # rounded to float32 as on the wire: the node sees in simulation exactly what it sees replaying the bag
+        return self._Float32(data=float(np.float32(d)))
