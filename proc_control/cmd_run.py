@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--profile', default=None, help='controller profile overlay, e.g. seed2021')
     parser.add_argument('--transport', choices=('inproc', 'ros1'), default='inproc')
     parser.add_argument('--sim', metavar='SCENARIO', default=None, help='the simulator plant replaces the sensors')
-    parser.add_argument('--seed', type=int, default=0, help='simulator seed (with --sim)')
+    parser.add_argument('--seed', type=int, default=None, help="simulator seed (with --sim; default: the scenario's)")
     parser.add_argument('--state-from', choices=('sensors', 'odometry'), default='sensors')
     parser.add_argument('--duration', type=float, default=None, help='stop after this many seconds')
     parser.add_argument('--health-port', type=int, default=None, help='local health endpoint port (0: off)')
@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _attach_sim(cfg, bus: Bus, scenario: str, seed: int):
+def _attach_sim(cfg, bus: Bus, scenario: str, seed: int | None):
     """The simulator's plant on the bus, in wall time (the sim package provides ``attach_live``)."""
     try:
         live = importlib.import_module('sim.live')
