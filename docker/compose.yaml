@@ -26,6 +26,8 @@ services:
     restart: unless-stopped
     profiles: ["sub", "local"]
 
+  # The driver services run the drivers package instead of the image's entrypoint. The image's HEALTHCHECK asks
+  # proc_control for its health, which says nothing about a driver: it is disabled for them.
   provider_imu:
     <<: *sonia-image
     container_name: provider_imu
@@ -34,7 +36,10 @@ services:
     privileged: true
     devices:
       - /dev/IMU:/dev/IMU
-    entrypoint: ["python", "-m", "drivers", "stream", "vn100", "--port", "/dev/IMU", "--baud", "115200"]
+    entrypoint: ["python", "-m", "drivers", "stream", "vn100", "--port", "/dev/IMU", "--baud", "115200",
+                 "--ros1", "--quiet"]
+    healthcheck:
+      disable: true
     restart: unless-stopped
     profiles: ["sub"]
 
@@ -46,10 +51,28 @@ services:
     privileged: true
     devices:
       - /dev/DEPTH:/dev/DEPTH
-    entrypoint: ["python", "-m", "drivers", "stream", "depth", "--port", "/dev/DEPTH", "--baud", "115200"]
+    entrypoint: ["python", "-m", "drivers", "stream", "depth", "--port", "/dev/DEPTH", "--baud", "115200",
+                 "--ros1", "--quiet"]
+    healthcheck:
+      disable: true
     restart: unless-stopped
     profiles: ["sub"]
 
+  # The PathFinder on Ethernet (SONIA: 192.168.0.32, commands TCP 1033, PD4 ensembles UDP 1035): no device.
+  provider_dvl:
+    <<: *sonia-image
+    container_name: provider_dvl
+    network_mode: host
+    environment: *sonia-env
+    entrypoint: ["python", "-m", "drivers", "stream", "pathfinder", "--udp", "0.0.0.0:1035",
+                 "--tcp", "192.168.0.32:1033", "--configure", "pd4", "--ros1", "--quiet"]
+    healthcheck:
+      disable: true
+    restart: unless-stopped
+    profiles: ["sub"]
+
+  # thruster_pwm from ROS -> RS-485 frames; the board's slave comes from the vehicle, which the command takes from
+  # AUV / LOCAL_AUV (as the entrypoint does). On `docker stop` (SIGTERM) it sends one neutral frame before exiting.
   provider_thruster:
     <<: *sonia-image
     container_name: provider_thruster
@@ -58,7 +81,10 @@ services:
     privileged: true
     devices:
       - /dev/RS485:/dev/RS485
-    entrypoint: ["python", "-m", "drivers", "stream", "rs485", "--port", "/dev/RS485", "--baud", "115200"]
+    entrypoint: ["python", "-m", "drivers", "thrusters", "--port", "/dev/RS485", "--baud", "115200",
+                 "--ros1", "--quiet"]
+    healthcheck:
+      disable: true
     restart: unless-stopped
     profiles: ["sub"]
 

@@ -5,6 +5,7 @@ publisher on a real rosmaster (--ros1)."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -203,3 +204,46 @@ def test_ros1_pwm_from_a_real_rospy_publisher_reaches_the_port(rosmaster, device
     # What the node published on ROS is the same command, as SONIA's SendRS485Msg.
     msg = default_types().deserialize(bytes.fromhex(out.strip()), 'sonia_common/SendRS485Msg')
     assert (int(msg.slave), int(msg.cmd), bytes(msg.data)) == (5, 17, sonia_frame(5, PWM)[4:20])
+
+
+def _compose_services() -> dict:
+    return yaml.safe_load((ROOT / 'docker' / 'compose.yaml').read_text())['services']
+
+
+def test_compose_driver_services_are_valid_drivers_commands():
+    import argparse
+
+    from drivers import cmd_stream, cmd_thrusters
+
+    modules = {'stream': cmd_stream, 'thrusters': cmd_thrusters}
+    drivers = {name: s['entrypoint'] for name, s in _compose_services().items() if s.get('entrypoint')}
+    assert set(drivers) == {'provider_imu', 'provider_depth', 'provider_dvl', 'provider_thruster'}
+    for name, argv in drivers.items():
+        assert argv[:3] == ['python', '-m', 'drivers'], name
+        parser = argparse.ArgumentParser()
+        modules[argv[3]].add_arguments(parser)
+        args = parser.parse_args(argv[4:])
+        assert args.ros1 and args.quiet, name
+    assert 'devices' not in _compose_services()['provider_dvl']
+
+
+def test_compose_thruster_service_takes_the_vehicle_from_auv(device):
+    argv = _compose_services()['provider_thruster']['entrypoint']
+    args = [device.path.as_posix() if a == '/dev/RS485' else a for a in argv[4:] if a != '--ros1']
+    env = {k: v for k, v in os.environ.items() if k not in ('AUV', 'LOCAL_AUV')}
+    proc = _command(*args, '--duration', '0.2', env={**env, 'AUV': 'LOCAL', 'LOCAL_AUV': 'AUV7'})
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    raw, _ = read_frames(device, 1)
+    assert raw == sonia_frame(5, NEUTRAL) and _stats(err)['slave'] == 5
+
+
+def test_vehicle_from_auv_as_the_entrypoint_selects_it():
+    from drivers.cmd_thrusters import vehicle_from_env
+    from proc_control.cli_support import CommandError
+
+    assert vehicle_from_env({}) == 'auv8'
+    assert vehicle_from_env({'AUV': 'AUV7'}) == 'auv7'
+    assert vehicle_from_env({'AUV': 'LOCAL', 'LOCAL_AUV': 'AUV7'}) == 'auv7'
+    with pytest.raises(CommandError, match="AUV must be AUV8, AUV7 or LOCAL .* got 'AUV9'"):
+        vehicle_from_env({'AUV': 'AUV9'})
