@@ -24,9 +24,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from proc_control.cli_support import CommandError, print_json
+from proc_control.cli_support import CommandError
 from proc_control.config import ConfigError, load_vehicle
-from sim.cmd_run import _print_summary, _write_json
+from sim.cmd_run import write_outputs
 
 FAULT_OPTIONS = ('corrupt', 'drop', 'unplug', 'latency', 'drift')
 
@@ -142,7 +142,7 @@ def parse_faults(args: argparse.Namespace) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     from sim.emulators import EmulatorError
     from sim.hil import HilError, HilOptions, run_hil
-    from sim.metrics import Limits, MetricsError
+    from sim.metrics import MetricsError
     from sim.scenario import ScenarioError, load_scenario
 
     try:
@@ -189,25 +189,7 @@ def run(args: argparse.Namespace) -> int:
         result = run_hil(cfg, scenario, options, out / f'{scenario.name}.bag')
     except (HilError, EmulatorError, MetricsError, OSError) as exc:
         raise CommandError(f'{scenario.name} (hil): {exc}') from None
-    metrics = dict(result.metrics)
-    metrics['profile'] = args.profile
-    metrics['bag'] = str(result.bag) if result.bag else None
-    if not args.no_plots:
-        from sim.report import write_plots
-
-        plots = write_plots(
-            result.log, out, scenario.name, Limits.from_mpc(cfg.mpc), cfg.mpc.ts, scenario, result.metrics
-        )
-        metrics['plots'] = [p.name for p in plots]
-    _write_json(out / 'metrics.json', metrics)
-    if args.json:
-        print_json(metrics)
-    else:
-        _print_summary(metrics, out)
-        _print_hil(metrics['hil'])
-    if args.check and not metrics.get('accepted', True):
-        return 1
-    return 0
+    return write_outputs(args, cfg, scenario, out, result, extra=lambda m: _print_hil(m['hil']))
 
 
 def _print_hil(hil: dict[str, Any]) -> None:

@@ -53,7 +53,7 @@ def _write_json(path: Path, obj: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from sim.metrics import Limits, MetricsError
+    from sim.metrics import MetricsError
     from sim.scenario import ScenarioError, load_scenario
 
     try:
@@ -85,6 +85,15 @@ def run(args: argparse.Namespace) -> int:
         result = run_scenario(cfg, scenario, out / f'{scenario.name}.bag')
     except (SimulationError, MetricsError, DisturbanceError, NoiseError, PlantError) as exc:
         raise CommandError(f'{scenario.name}: {exc}') from None
+    return write_outputs(args, cfg, scenario, out, result)
+
+
+def write_outputs(args: argparse.Namespace, cfg: Any, scenario: Any, out: Path, result: Any, extra: Any = None) -> int:
+    """metrics.json, the figures and the summary (or --json) of a finished run; ``sim run`` and ``sim hil`` both.
+
+    ``extra(metrics)`` prints what a kind of run adds to the summary. Returns the command's exit code."""
+    from sim.metrics import Limits
+
     metrics = dict(result.metrics)
     metrics['profile'] = args.profile
     metrics['bag'] = str(result.bag) if result.bag else None
@@ -96,11 +105,12 @@ def run(args: argparse.Namespace) -> int:
         )
         metrics['plots'] = [p.name for p in plots]
     _write_json(out / 'metrics.json', metrics)
-
     if args.json:
         print_json(metrics)
     else:
         _print_summary(metrics, out)
+        if extra is not None:
+            extra(metrics)
     if args.check and not metrics.get('accepted', True):
         return 1
     return 0
