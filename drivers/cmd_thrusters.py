@@ -33,7 +33,6 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Mapping
 from typing import Any
 
 from drivers.bus_messages import pwm_message
@@ -41,21 +40,10 @@ from drivers.devices import jsonable
 from drivers.links import SerialReader, ThrusterBridge
 from drivers.rs485 import Rs485Decoder, Rs485Ids
 from proc_control.cli_support import CommandError, print_json
-from proc_control.config import ConfigError, VehicleConfig, load_vehicle
+from proc_control.config import ConfigError, VehicleConfig, load_vehicle, vehicle_from_environment
 from proc_control.messages import Bus, MessageError, TopicMap, WallClock, default_types
 
 NODE_NAME = 'provider_thruster'  # SONIA's provider
-AUV_VEHICLES = {'AUV8': 'auv8', 'AUV7': 'auv7'}
-
-
-def vehicle_from_env(env: Mapping[str, str]) -> str:
-    """AUV=AUV8|AUV7|LOCAL (LOCAL uses LOCAL_AUV, default AUV8) -> shipped vehicle name, as the entrypoint does."""
-    auv = env.get('AUV') or 'LOCAL'
-    chosen = (env.get('LOCAL_AUV') or 'AUV8') if auv == 'LOCAL' else auv
-    vehicle = AUV_VEHICLES.get(chosen.upper())
-    if vehicle is None:
-        raise CommandError(f'AUV must be AUV8, AUV7 or LOCAL (with LOCAL_AUV=AUV8|AUV7), got {env.get("AUV", "")!r}')
-    return vehicle
 
 
 class ThrusterProvider:
@@ -138,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and args.duration < 0:
         raise CommandError(f'--duration must be >= 0, got {args.duration:g}')
     try:
-        cfg = load_vehicle(args.vehicle or vehicle_from_env(os.environ))
+        cfg = load_vehicle(args.vehicle or vehicle_from_environment(os.environ))
         topics = TopicMap.default().remapped(cfg.topics)
     except (ConfigError, MessageError) as exc:
         raise CommandError(str(exc)) from None

@@ -9,12 +9,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import signal
 import threading
 import time
 
 from proc_control.cli_support import CommandError
-from proc_control.config import ConfigError, load_vehicle
+from proc_control.config import ConfigError, load_vehicle, vehicle_from_environment
 from proc_control.health import HealthServer, health_port
 from proc_control.messages import Bus, Executor, TopicMap, WallClock, default_types, parse_remap_args
 from proc_control.messages.errors import MessageError
@@ -24,7 +25,11 @@ LOG = logging.getLogger('proc_control')
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument('--vehicle', default='auv8', help='auv8, auv7 or a YAML path (default auv8)')
+    parser.add_argument(
+        '--vehicle',
+        default=None,
+        help='auv8, auv7 or a YAML path (default: from AUV/LOCAL_AUV as sonia-deploy, else auv8)',
+    )
     parser.add_argument('--profile', default=None, help='controller profile overlay, e.g. seed2021')
     parser.add_argument('--transport', choices=('inproc', 'ros1'), default='inproc')
     parser.add_argument('--sim', metavar='SCENARIO', default=None, help='the simulator plant replaces the sensors')
@@ -43,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
     types = default_types()
     bus = Bus(types, WallClock())
     try:
+        args.vehicle = args.vehicle or vehicle_from_environment(os.environ)
         cfg = load_vehicle(args.vehicle, args.profile)
         topics = TopicMap.default().remapped(cfg.topics)
         if args.transport == 'inproc':  # with ros1 the bridge applies ROS remappings on the graph side

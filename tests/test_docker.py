@@ -123,4 +123,5 @@ def test_entrypoint_natively_registers_and_reports_healthy(rosmaster: RosMaster)
     finally:
         proc.terminate()
         out, _ = proc.communicate(timeout=20)
-    assert 'entrypoint: proc_control for auv7, transport ros1' in out
+    assert 'entrypoint: proc_control, AUV=LOCAL LOCAL_AUV=AUV7, transport ros1' in out
+    assert 'running: vehicle auv7, transport ros1' in out

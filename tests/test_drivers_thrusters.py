@@ -239,11 +239,10 @@ def test_compose_thruster_service_takes_the_vehicle_from_auv(device):
 
 
 def test_vehicle_from_auv_as_the_entrypoint_selects_it():
-    from drivers.cmd_thrusters import vehicle_from_env
-    from proc_control.cli_support import CommandError
+    from proc_control.config import ConfigError, vehicle_from_environment
 
-    assert vehicle_from_env({}) == 'auv8'
-    assert vehicle_from_env({'AUV': 'AUV7'}) == 'auv7'
-    assert vehicle_from_env({'AUV': 'LOCAL', 'LOCAL_AUV': 'AUV7'}) == 'auv7'
-    with pytest.raises(CommandError, match="AUV must be AUV8, AUV7 or LOCAL .* got 'AUV9'"):
-        vehicle_from_env({'AUV': 'AUV9'})
+    assert vehicle_from_environment({}) == 'auv8'
+    assert vehicle_from_environment({'AUV': 'AUV7'}) == 'auv7'
+    assert vehicle_from_environment({'AUV': 'LOCAL', 'LOCAL_AUV': 'AUV7'}) == 'auv7'
+    with pytest.raises(ConfigError, match="AUV must be AUV8, AUV7 or LOCAL .* got 'AUV9'"):
+        vehicle_from_environment({'AUV': 'AUV9'})

@@ -18,6 +18,7 @@ from proc_control.config.loader import (
     build_config,
     load_vehicle,
     parse_array,
+    vehicle_from_environment,
 )
 
 __all__ = [
@@ -38,4 +39,5 @@ __all__ = [
     'build_config',
     'load_vehicle',
     'parse_array',
+    'vehicle_from_environment',
 ]

@@ -290,6 +290,19 @@ def _shipped(name: str) -> Any:
     return resources.files('proc_control.config') / f'{name}.yaml'
 
 
+AUV_VEHICLES = {'AUV8': 'auv8', 'AUV7': 'auv7'}  # sonia-deploy's AUV variable -> shipped vehicle
+
+
+def vehicle_from_environment(env: Mapping[str, str]) -> str:
+    """sonia-deploy's rule: AUV=AUV8|AUV7|LOCAL, LOCAL uses LOCAL_AUV (default AUV8) -> shipped vehicle name."""
+    auv = env.get('AUV') or 'LOCAL'
+    chosen = (env.get('LOCAL_AUV') or 'AUV8') if auv == 'LOCAL' else auv
+    vehicle = AUV_VEHICLES.get(chosen.upper())
+    if vehicle is None:
+        raise ConfigError(f'AUV must be AUV8, AUV7 or LOCAL (with LOCAL_AUV=AUV8|AUV7), got {env.get("AUV", "")!r}')
+    return vehicle
+
+
 def resolve_vehicle(vehicle: str | Path) -> tuple[dict[str, Any], str]:
     """A shipped vehicle name or a path -> (raw nested data, source label)."""
     text = str(vehicle)
