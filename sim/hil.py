@@ -225,6 +225,7 @@ class ControlProcess:
                 topics.name('rs485_tx'),
                 Rs485Ids.from_types(self.types),
                 write=self.readers['thrusters'].write,
+                slave=power.rs485_slave,
                 pwm_range=(power.pwm_min, power.pwm_max),
             )
         except DriverError as exc:
@@ -383,7 +384,9 @@ class HilRig:
         self.plant, self.noise = make_plant(cfg, scenario, self.model)
         self.dt = 1.0 / scenario.rates.plant
         self.t200 = T200.from_power(cfg.power)
-        self.board = ThrusterBoardEmulator(self.t200, Rs485Ids.from_types(self.types), cfg.n_thrusters)
+        self.board = ThrusterBoardEmulator(
+            self.t200, Rs485Ids.from_types(self.types), cfg.n_thrusters, slave=cfg.power.rs485_slave
+        )
         self._r_dvl = dvl_rotation(cfg)
         self._depth_pose = np.array(cfg.physics.depth_pose, dtype=float)
         rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(opts.seed).spawn(len(FAULT_DEVICES))]
