@@ -21,8 +21,8 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
-import yaml
 
+from proc_control.config.loader import check_number, read_yaml_mapping
 from proc_control.trajectory import TrajectoryError, Waypoint
 from proc_control.trajectory.waypoint import validate_waypoint
 
@@ -174,19 +174,7 @@ def load_scenario(scenario: str | Path) -> Scenario:
 
 
 def _read(entry: Any, source: str) -> dict[str, Any]:
-    try:
-        data = yaml.safe_load(entry.read_text(encoding='utf-8'))
-    except (FileNotFoundError, IsADirectoryError):
-        raise ScenarioError(f'{source}: no such file') from None
-    except UnicodeDecodeError:
-        raise ScenarioError(f'{source}: not a UTF-8 text file') from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, 'problem_mark', None)
-        where = f' line {mark.line + 1}:' if mark else ''
-        raise ScenarioError(f'{source}:{where} not valid YAML ({getattr(exc, "problem", exc)})') from None
-    if not isinstance(data, Mapping):
-        raise ScenarioError(f'{source}: top level must be a mapping, got {type(data).__name__}')
-    return dict(data)
+    return read_yaml_mapping(entry, source, ScenarioError)
 
 
 class _Reader:
@@ -216,17 +204,7 @@ class _Reader:
             if default is ...:
                 raise self.fail(key, 'missing')
             return default
-        value = self.data[key]
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(key, f'expected a number, got {value!r}')
-        value = float(value)
-        if not math.isfinite(value):
-            raise self.fail(key, f'must be finite, got {value!r}')
-        if positive and value <= 0:
-            raise self.fail(key, f'must be positive, got {value:g}')
-        if minimum is not None and value < minimum:
-            raise self.fail(key, f'must be >= {minimum:g}, got {value:g}')
-        return value
+        return check_number(self.data[key], lambda p: self.fail(key, p), positive, minimum)
 
     def integer(self, key: str, default: Any = ..., choices: tuple[int, ...] | None = None) -> int:
         value = self.number(key, default)

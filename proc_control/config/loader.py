@@ -193,20 +193,8 @@ class _Reader:
         return node
 
     def number(self, key: str, default: Any = ..., positive: bool = False, minimum: float | None = None) -> float:
-        value = self.raw(key, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            try:
-                value = float(str(value).strip())
-            except ValueError:
-                raise self.fail(key, f'expected a number, got {value!r}') from None
-        value = float(value)
-        if not math.isfinite(value):
-            raise self.fail(key, f'must be finite, got {value!r}')
-        if positive and value <= 0:
-            raise self.fail(key, f'must be positive, got {value:g}')
-        if minimum is not None and value < minimum:
-            raise self.fail(key, f'must be >= {minimum:g}, got {value:g}')
-        return value
+        # SONIA's parameter files write some numbers as strings: accepted here
+        return check_number(self.raw(key, default), lambda p: self.fail(key, p), positive, minimum, strings=True)
 
     def integer(self, key: str, default: Any = ..., minimum: int | None = None) -> int:
         value = self.number(key, default)
@@ -218,6 +206,27 @@ class _Reader:
 
     def array(self, key: str, length: int | None = None, default: Any = ...) -> np.ndarray:
         return parse_array(self.raw(key, default), length, lambda p: self.fail(key, p))
+
+
+def check_number(
+    value: Any, fail: Any, positive: bool = False, minimum: float | None = None, strings: bool = False
+) -> float:
+    """``value`` as a finite float, else ``fail(problem)`` is raised; ``strings`` also accepts '35.42'."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        try:
+            if not strings:
+                raise ValueError
+            value = float(str(value).strip())
+        except ValueError:
+            raise fail(f'expected a number, got {value!r}') from None
+    value = float(value)
+    if not math.isfinite(value):
+        raise fail(f'must be finite, got {value!r}')
+    if positive and value <= 0:
+        raise fail(f'must be positive, got {value:g}')
+    if minimum is not None and value < minimum:
+        raise fail(f'must be >= {minimum:g}, got {value:g}')
+    return value
 
 
 def parse_array(value: Any, length: int | None, fail: Any) -> np.ndarray:
@@ -270,20 +279,29 @@ def merge(base: Mapping[str, Any], overlay: Mapping[str, Any]) -> dict[str, Any]
     return out
 
 
-def _read_yaml(path: Path | Any, source: str) -> dict[str, Any]:
+def read_yaml_mapping(path: Path | Any, source: str, error: type[Exception] = ConfigError) -> dict[str, Any]:
+    """A YAML file whose top level is a mapping (empty file: {}); every problem is one ``error`` naming ``source``.
+
+    ``path`` is a Path or an importlib.resources entry; vehicle files and the simulator's scenarios both use it."""
     try:
         data = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except FileNotFoundError:
-        raise ConfigError(f'{source}: no such file') from None
+    except (FileNotFoundError, IsADirectoryError):
+        raise error(f'{source}: no such file') from None
+    except UnicodeDecodeError:
+        raise error(f'{source}: not a UTF-8 text file') from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, 'problem_mark', None)
-        where = f' line {mark.line + 1}' if mark else ''
-        raise ConfigError(f'{source}:{where}: not valid YAML ({getattr(exc, "problem", exc)})') from None
+        where = f' line {mark.line + 1}:' if mark else ''
+        raise error(f'{source}:{where} not valid YAML ({getattr(exc, "problem", exc)})') from None
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
-        raise ConfigError(f'{source}: top level must be a mapping, got {type(data).__name__}')
-    return _unflatten(data)
+        raise error(f'{source}: top level must be a mapping, got {type(data).__name__}')
+    return dict(data)
+
+
+def _read_yaml(path: Path | Any, source: str) -> dict[str, Any]:
+    return _unflatten(read_yaml_mapping(path, source))
 
 
 def _shipped(name: str) -> Any:
