@@ -7,7 +7,7 @@ methods answer in ROS 1 form where a name leaves this module (connection headers
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from typing import Any
 
@@ -35,6 +35,7 @@ _NUMPY_BASE = {
 _SHIPPED_PACKAGES = ('sonia_common', 'gazebo_msgs')
 
 
+@functools.lru_cache(maxsize=4096)  # pure, and on every publish: the same few names over and over
 def store_name(typename: str) -> str:
     """``pkg/Name`` or ``pkg/msg/Name`` -> rosbags' ``pkg/msg/Name``."""
     parts = typename.strip('/').split('/')
@@ -45,6 +46,7 @@ def store_name(typename: str) -> str:
     raise UnknownTypeError(f'malformed message type name {typename!r} (expected package/Name)')
 
 
+@functools.lru_cache(maxsize=4096)
 def ros1_name(typename: str) -> str:
     """``pkg/msg/Name`` or ``pkg/Name`` -> ROS 1's ``pkg/Name``."""
     pkg, _, name = store_name(typename).split('/')
@@ -67,6 +69,10 @@ class MessageTypes:
     """One typestore with ROS 1 serialisation, md5sums, full definitions and default constructors."""
 
     store: Typestore
+    # typename -> (class, field names, field descriptions), filled on first use: new() is on every hot path
+    _plans: dict[str, tuple[type, frozenset[str], tuple[Any, ...]]] = field(
+        default_factory=dict, repr=False, compare=False
+    )
 
     # -- lookup -------------------------------------------------------------------------------------------
     def has(self, typename: str) -> bool:
