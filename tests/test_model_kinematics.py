@@ -94,3 +94,13 @@ def test_bad_quaternions_raise():
         rotation_matrix([1, 0, 0])
     with pytest.raises(KinematicsError):
         quat_normalize([np.nan, 0, 0, 1])
+
+
+def test_rotate_in_floats_equals_the_rotation_matrix() -> None:
+    from proc_control.model.kinematics import quat_normalize, rotate, rotation_matrix
+
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        q = quat_normalize(rng.normal(size=4))
+        v = rng.normal(size=3)
+        assert np.allclose(rotate(q.tolist(), v.tolist()), rotation_matrix(q) @ v, rtol=0, atol=1e-12)

@@ -22,8 +22,7 @@ from typing import Any
 import numpy as np
 
 from proc_control.config import VehicleConfig
-from proc_control.messages import quat_from_ros
-from proc_control.model.kinematics import quat_normalize, rotation_from_euler, rotation_matrix
+from proc_control.model.kinematics import quat_normalize, rotate, rotation_from_euler
 
 INVALID_DVL_M_S = -32.768  # the PathFinder's −32768 mm/s "no bottom lock" code, once divided by 1000
 
@@ -50,8 +49,8 @@ class StateEstimator:
 
     def __init__(self, cfg: VehicleConfig) -> None:
         ph = cfg.physics
-        self._r_dvl = dvl_rotation(cfg)
-        self._depth_pose = np.array(ph.depth_pose, dtype=float)
+        self._r_dvl_rows = dvl_rotation(cfg).tolist()  # lists: a per-sample 3 × 3 product in floats
+        self._depth_pose = tuple(float(c) for c in ph.depth_pose)
         self._dvl_max = cfg.safety.dvl_max_speed
         self._k_depth = cfg.estimation.depth_gain
         self._k_dvl = cfg.estimation.dvl_gain
@@ -81,36 +80,43 @@ class StateEstimator:
         """Dead reckoning of the position to time ``t`` with the current attitude and body velocity."""
         if self.t is not None and t > self.t:
             dt = t - self.t
-            self.x[0:3] = self.x[0:3] + rotation_matrix(self.x[3:7]) @ self.x[7:10] * dt
+            x = self.x
+            vn = rotate(x[3:7].tolist(), x[7:10].tolist())
+            x[0] += vn[0] * dt
+            x[1] += vn[1] * dt
+            x[2] += vn[2] * dt
         if self.t is None or t > self.t:
             self.t = t
 
     # -- sensors ---------------------------------------------------------------------------------------------
     def on_imu(self, msg: Any, t: float) -> bool:
-        q = quat_from_ros(msg.orientation)
-        w = np.array([msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z], dtype=float)
-        norm = float(np.linalg.norm(q))
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(w))) or not 0.5 < norm < 1.5:
+        o, av = msg.orientation, msg.angular_velocity
+        q = (float(o.w), float(o.x), float(o.y), float(o.z))  # ROS (x, y, z, w) -> scalar first
+        w = (float(av.x), float(av.y), float(av.z))
+        norm = math.sqrt(sum(c * c for c in q))
+        if not all(math.isfinite(c) for c in (*q, *w)) or not 0.5 < norm < 1.5:
             self._counts['rejected_imu'] += 1
             return False
         self.propagate(t)
-        q = quat_normalize(q)
-        if np.dot(q, self.x[3:7]) < 0:  # keep the hemisphere continuous: q and −q are the same attitude
-            q = -q
-        self.x[3:7] = q
-        self.x[10:13] = w
+        x = self.x
+        # keep the hemisphere continuous: q and −q are the same attitude
+        sign = -1.0 if q[0] * x[3] + q[1] * x[4] + q[2] * x[5] + q[3] * x[6] < 0 else 1.0
+        x[3:7] = [sign * c / norm for c in q]
+        x[10:13] = w
         self.last_imu = t
         self._counts['imu'] += 1
         return True
 
     def on_dvl(self, msg: Any, t: float) -> bool:
-        v = np.array([msg.xVelBtm, msg.yVelBtm, msg.zVelBtm], dtype=float)
-        if not np.all(np.isfinite(v)) or np.any(np.abs(v) >= self._dvl_max) or np.any(np.isclose(v, INVALID_DVL_M_S)):
+        v = (float(msg.xVelBtm), float(msg.yVelBtm), float(msg.zVelBtm))
+        if not all(math.isfinite(c) and abs(c) < self._dvl_max and abs(c - INVALID_DVL_M_S) > 1e-6 for c in v):
             self._counts['rejected_dvl'] += 1
             return False
         self.propagate(t)
-        body = self._r_dvl @ v
-        self.x[7:10] = self.x[7:10] + self._k_dvl * (body - self.x[7:10])
+        r, k, x = self._r_dvl_rows, self._k_dvl, self.x
+        for i in range(3):
+            body = r[i][0] * v[0] + r[i][1] * v[1] + r[i][2] * v[2]
+            x[7 + i] += k * (body - x[7 + i])
         self.last_dvl = t
         self._counts['dvl'] += 1
         return True
@@ -121,7 +127,7 @@ class StateEstimator:
             self._counts['rejected_depth'] += 1
             return False
         self.propagate(t)
-        z_meas = d - float((rotation_matrix(self.x[3:7]) @ self._depth_pose)[2])
+        z_meas = d - rotate(self.x[3:7].tolist(), self._depth_pose)[2]
         first = self.last_depth is None
         self.x[2] = z_meas if first else self.x[2] + self._k_depth * (z_meas - self.x[2])
         self.last_depth = t

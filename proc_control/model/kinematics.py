@@ -73,6 +73,19 @@ def rotation_matrix(q: ArrayLike) -> np.ndarray:
     )
 
 
+def rotate(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
+    """R(q)·v (body -> NED) in plain floats, for per-sample paths where a 3 × 3 array costs more than the math.
+
+    Same formula as ``rotation_matrix``; assumes ‖q‖ = 1."""
+    w, x, y, z = q
+    a, b, c = v
+    return (
+        (1 - 2 * (y * y + z * z)) * a + 2 * (x * y - w * z) * b + 2 * (x * z + w * y) * c,
+        2 * (x * y + w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z - w * x) * c,
+        2 * (x * z - w * y) * a + 2 * (y * z + w * x) * b + (1 - 2 * (x * x + y * y)) * c,
+    )
+
+
 def T_q(q: ArrayLike) -> np.ndarray:
     """E2(q) (4 × 3): ė = E2(q)·ν2 with ν2 = [p q r] in rad/s (seed §4.5.2, Fossen 2011 eq. 2.84)."""
     w, x, y, z = _vec(q, 4, 'q').tolist()
