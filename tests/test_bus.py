@@ -184,3 +184,18 @@ def test_topic_map_defaults_and_remaps() -> None:
     assert parse_remap_args(['/a:=/b']) == {'/a': '/b'}
     with pytest.raises(MessageError, match='FROM:=TO'):
         parse_remap_args(['/a=/b'])
+
+
+def test_delivery_order_survives_drops_and_a_bus_nobody_spins() -> None:
+    bus = _bus()
+    got = []
+    bus.subscribe('/a', 'std_msgs/UInt8', lambda m: got.append(('a', m.data)), queue_size=2)
+    bus.subscribe('/b', 'std_msgs/UInt8', lambda m: got.append(('b', m.data)), queue_size=1000)
+    for i in range(250_000):  # far past the compaction threshold, never spun
+        bus.publish('/a' if i % 2 else '/b', _u8(i % 256))
+    assert len(bus._ready) <= 100_000
+    bus.spin_once()
+    # /b kept its last 1000 messages, /a its last 2, all in publish order
+    assert len(got) == 1002
+    assert [v for k, v in got if k == 'a'] == [249_997 % 256, 249_999 % 256]
+    assert got[-1] == ('a', 249_999 % 256)

@@ -21,6 +21,8 @@ from proc_control.messages.clock import Clock
 from proc_control.messages.errors import MessageError
 from proc_control.messages.types import MessageTypes, ros1_name
 
+_READY_COMPACT = 100_000  # entries of dropped messages pile up when nobody spins: rebuilt from the queues past this
+
 
 class BusError(MessageError):
     """A topic was used with a type other than its own."""
@@ -55,6 +57,7 @@ class Subscription:
         self.queue: deque[Envelope] = deque(maxlen=queue_size)
         self.dropped = 0
         self.received = 0
+        self.closed = False
         self._bus = bus
 
     def push(self, env: Envelope) -> None:
@@ -62,6 +65,11 @@ class Subscription:
             self.dropped += 1
         self.queue.append(env)
         self.received += 1
+        if self.callback is not None:
+            ready = self._bus._ready
+            ready.append((env.seq, self))
+            if len(ready) > _READY_COMPACT:
+                self._bus._compact_ready()
 
     def take(self) -> list[Envelope]:
         """Pull-style use: everything queued, oldest first (for subscriptions without a callback)."""
@@ -95,6 +103,9 @@ class Bus:
         self._topics: dict[str, _Topic] = {}
         self._seq = itertools.count()
         self._taps: list[Callable[[Envelope], None]] = []
+        # (seq, subscription) in publish order, one per queued message of a callback subscription: spin_once
+        # follows it instead of scanning every queue. An entry whose message was dropped (or taken) is skipped.
+        self._ready: deque[tuple[int, Subscription]] = deque()
 
     # -- topics -------------------------------------------------------------------------------------------
     def _topic(self, name: str, typename: str, latched: bool = False) -> _Topic:
@@ -136,6 +147,7 @@ class Bus:
 
     def unsubscribe(self, sub: Subscription) -> None:
         with self.lock:
+            sub.closed = True
             top = self._topics.get(sub.topic)
             if top and sub in top.subscriptions:
                 top.subscriptions.remove(sub)
@@ -167,6 +179,21 @@ class Bus:
         for tap in taps:
             tap(env)
 
+    def _compact_ready(self) -> None:
+        """Rebuild the delivery order from what the queues still hold (bounded by their sizes)."""
+        with self.lock:
+            entries = sorted(
+                (
+                    (env.seq, id(sub), sub)
+                    for top in self._topics.values()
+                    for sub in top.subscriptions
+                    if sub.callback
+                    for env in sub.queue
+                ),
+                key=lambda e: (e[0], e[1]),
+            )
+            self._ready = deque((seq, sub) for seq, _, sub in entries)
+
     def pending(self) -> int:
         with self.lock:
             return sum(len(s.queue) for t in self._topics.values() for s in t.subscriptions if s.callback)
@@ -176,15 +203,16 @@ class Bus:
         delivered = 0
         while limit is None or delivered < limit:
             with self.lock:
-                best: Subscription | None = None
-                for top in self._topics.values():
-                    for sub in top.subscriptions:
-                        if sub.callback and sub.queue and (best is None or sub.queue[0].seq < best.queue[0].seq):
-                            best = sub
-                if best is None:
+                ready = self._ready
+                while ready:
+                    seq, sub = ready.popleft()
+                    queue = sub.queue
+                    if queue and queue[0].seq == seq and not sub.closed:
+                        break
+                else:
                     return delivered
-                env = best.queue.popleft()
-                callback = best.callback
+                env = queue.popleft()
+                callback = sub.callback
             assert callback is not None
             callback(env.msg)
             delivered += 1
