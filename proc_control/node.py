@@ -31,7 +31,7 @@ import numpy as np
 from proc_control.actuation import T200
 from proc_control.config import Gains, VehicleConfig
 from proc_control.estimation import StateEstimator
-from proc_control.messages import Bus, SimClock, TopicMap, header, quat_from_ros, quat_to_ros
+from proc_control.messages import Bus, SimClock, TopicMap, header, quat_from_ros
 from proc_control.model import VehicleModel, f
 from proc_control.mpc import MpcController, MpcStatus
 from proc_control.trajectory import TargetReachedDetector, TrajectoryManager
@@ -95,6 +95,19 @@ class ControlNode:
         self.trajectory = TrajectoryManager(cfg, ts=cfg.mpc.ts)
         self.target = TargetReachedDetector(cfg.target_reached)
         self._alloc = np.linalg.pinv(self.model.T)
+        self._odom_classes = {
+            name.split('/')[1]: self.types.cls(name)
+            for name in (
+                'geometry_msgs/Point',
+                'geometry_msgs/Quaternion',
+                'geometry_msgs/Pose',
+                'geometry_msgs/Vector3',
+                'geometry_msgs/Twist',
+                'geometry_msgs/PoseWithCovariance',
+                'geometry_msgs/TwistWithCovariance',
+                'nav_msgs/Odometry',
+            )
+        }
         n = cfg.n_thrusters
         self.mode = 0
         self.killed = False
@@ -375,23 +388,16 @@ class ControlNode:
     # ------------------------------------------------------------------------------------------------------------
     # periodic outputs
     def _odometry(self, t: float, row: np.ndarray, frame: str) -> Any:
-        tp = self.types
-        pose = tp.new(
-            'geometry_msgs/Pose',
-            position=tp.new('geometry_msgs/Point', x=float(row[0]), y=float(row[1]), z=float(row[2])),
-            orientation=quat_to_ros(tp, row[3:7]),
-        )
-        twist = tp.new(
-            'geometry_msgs/Twist',
-            linear=tp.new('geometry_msgs/Vector3', x=float(row[7]), y=float(row[8]), z=float(row[9])),
-            angular=tp.new('geometry_msgs/Vector3', x=float(row[10]), y=float(row[11]), z=float(row[12])),
-        )
-        return tp.new(
-            'nav_msgs/Odometry',
-            header=header(tp, max(t, 0.0), frame),
+        """nav_msgs/Odometry of a 13-row (pose NED, body twist); built from the classes: 60 times a second."""
+        c = self._odom_classes
+        x, y, z, qw, qx, qy, qz, u, v, w, p, q, r = row.tolist()
+        pose = c['Pose'](position=c['Point'](x=x, y=y, z=z), orientation=c['Quaternion'](x=qx, y=qy, z=qz, w=qw))
+        twist = c['Twist'](linear=c['Vector3'](x=u, y=v, z=w), angular=c['Vector3'](x=p, y=q, z=r))
+        return c['Odometry'](
+            header=header(self.types, max(t, 0.0), frame),
             child_frame_id='base_link',
-            pose=tp.new('geometry_msgs/PoseWithCovariance', pose=pose),
-            twist=tp.new('geometry_msgs/TwistWithCovariance', twist=twist),
+            pose=c['PoseWithCovariance'](pose=pose, covariance=np.zeros(36)),
+            twist=c['TwistWithCovariance'](twist=twist, covariance=np.zeros(36)),
         )
 
     def _publish_reference(self, t: float, row: np.ndarray) -> None:
