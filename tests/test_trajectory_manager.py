@@ -10,6 +10,7 @@ import pytest
 from proc_control.config import load_vehicle
 from proc_control.messages import default_types
 from proc_control.trajectory import Status, TrajectoryManager, Waypoint, generate
+from proc_control.trajectory.manager import feasible_limits
 
 CFG = load_vehicle('auv8')
 TS = CFG.mpc.ts
@@ -198,7 +199,21 @@ def test_multi_addpose_message_from_the_wire() -> None:
     mgr = TrajectoryManager(CFG)
     status, message = mgr.add_multi(P0, Q0, multi)
     assert status == 0, message
-    expected = generate(P0, Q0, list(multi.pose), 1, CFG.trajectory, TS).reference()
+    expected = generate(P0, Q0, list(multi.pose), 1, feasible_limits(CFG), TS).reference()
     np.testing.assert_allclose(mgr.horizon(len(expected)), expected)
     multi.interpolation_method = 4
     assert mgr.add_multi(P0, Q0, multi)[0] == int(Status.INTERPOLATION)
+
+
+def test_manager_caps_the_profiles_at_the_controllers_velocity_limits() -> None:
+    limits = feasible_limits(CFG)
+    for p, capped in zip(CFG.trajectory.speed_profiles, limits.speed_profiles, strict=True):
+        assert capped.angular_speed == min(p.angular_speed, CFG.mpc.max_angular_velocity)
+        assert capped.linear_speed == min(p.linear_speed, CFG.mpc.max_linear_velocity)
+        assert capped.acceleration == p.acceleration
+    mgr = TrajectoryManager(CFG)
+    status, message = mgr.add_poses(P0, Q0, [_addpose(0.0, 0.0, 1.0, 90.0)], 0)
+    assert status == 0, message
+    ref = mgr.horizon(10_000)
+    # SONIA's normal profile says 0.5 rad/s; the reference turns no faster than the MPC's 0.2 rad/s
+    assert np.max(np.abs(ref[:, 12])) <= CFG.mpc.max_angular_velocity * 1.02

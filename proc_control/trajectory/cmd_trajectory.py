@@ -24,6 +24,7 @@ from proc_control.cli_support import CommandError, print_json
 from proc_control.config import ConfigError, load_vehicle
 from proc_control.model.kinematics import quat_from_euler
 from proc_control.trajectory.generator import generate
+from proc_control.trajectory.manager import feasible_limits
 from proc_control.trajectory.status import TrajectoryError
 from proc_control.trajectory.waypoint import Waypoint
 
@@ -86,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f'--ts must be positive, got {ts!r}')
     p0, q0, interpolation, waypoints = load_request(Path(args.waypoints))
     try:
-        traj = generate(p0, q0, waypoints, interpolation, cfg.trajectory, ts)
+        traj = generate(p0, q0, waypoints, interpolation, feasible_limits(cfg), ts)  # what the node follows
     except TrajectoryError as exc:
         if args.json:
             empty: list[Any] = []

@@ -8,6 +8,7 @@ Holds sampled reference rows [x y z qw qx qy qz u v w p q r] at the controller p
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -19,12 +20,32 @@ from proc_control.trajectory.waypoint import Waypoint, as_waypoint, validate_way
 N_REF = 13
 
 
+def feasible_limits(cfg: Any) -> Any:
+    """cfg.trajectory with each profile's speeds capped at the MPC's soft velocity limits.
+
+    SONIA's normal profile allows 0.5 rad/s while the controller holds |p, q, r| ≤ 0.2 rad/s: a reference the
+    controller is told not to follow only makes the vehicle lag behind it (22° during simulation1's turn)."""
+    mpc = getattr(cfg, 'mpc', None)
+    if mpc is None:
+        return cfg.trajectory
+    profiles = tuple(
+        replace(
+            p,
+            linear_speed=min(p.linear_speed, mpc.max_linear_velocity),
+            angular_speed=min(p.angular_speed, mpc.max_angular_velocity),
+        )
+        for p in cfg.trajectory.speed_profiles
+    )
+    return replace(cfg.trajectory, speed_profiles=profiles)
+
+
 class TrajectoryManager:
     """``cfg``: the VehicleConfig (uses cfg.trajectory and, by default, cfg.mpc.ts)."""
 
     def __init__(self, cfg: Any, ts: float | None = None) -> None:
         self._cfg = cfg
         self.ts = float(cfg.mpc.ts if ts is None else ts)
+        self._limits = feasible_limits(cfg)
         self._buffer: np.ndarray | None = None
         self._index = 0
         self._pending: list[Waypoint] = []
@@ -49,7 +70,7 @@ class TrajectoryManager:
             last = self._buffer[-1]  # type: ignore[index]
             start_position, start_quaternion = last[0:3], last[3:7]
         try:
-            traj = generate(start_position, start_quaternion, wps, interpolation, self._cfg.trajectory, self.ts)
+            traj = generate(start_position, start_quaternion, wps, interpolation, self._limits, self.ts)
         except TrajectoryError as exc:
             return int(exc.status), str(exc)
         self._append(traj.reference())
