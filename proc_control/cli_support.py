@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -68,3 +69,7 @@ def run_cli(
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # `... --json | head`: the reader left; exit quietly as Unix tools do, without a traceback at shutdown
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
