@@ -203,7 +203,11 @@ def bench_raw_pty(count: int, period: float) -> dict:
 
     def reader() -> None:
         while not stop.is_set() and len(arrivals) < count:
-            if os.read(slave, 4096):
+            try:
+                chunk = os.read(slave, 4096)
+            except OSError:  # the pty was closed under us at the end of the run
+                return
+            if chunk:
                 arrivals.append(time.perf_counter())
 
     t = threading.Thread(target=reader, daemon=True)
