@@ -94,7 +94,7 @@ class Pd45:
 
     @property
     def ranges_m(self) -> tuple[float | None, ...]:
-        return tuple(None if r == 0 else r / 100.0 for r in self.ranges)
+        return _ranges_m(self.ranges)
 
     @property
     def altitude_m(self) -> float | None:
@@ -130,6 +130,11 @@ class Pd5Extra:
     heading: int  # 0.01 deg
     bottom_dmg: tuple[int, int, int, int]  # distance made good E, N, U, error, dm
     ref_dmg: tuple[int, int, int, int]
+
+
+def _ranges_m(ranges_cm: Sequence[int]) -> tuple[float | None, ...]:
+    """cm -> m per beam; None for 0 (no bottom detection)."""
+    return tuple(None if r == 0 else r / 100.0 for r in ranges_cm)
 
 
 def _altitude(ranges_m: Sequence[float | None]) -> float | None:
@@ -301,6 +306,15 @@ class Pd0Bottom:
         x, y, z, e = self.velocity
         return (_flip(x), _flip(y), _flip(z), e)  # type: ignore[return-value]
 
+    @property
+    def ranges_m(self) -> tuple[float | None, ...]:
+        return _ranges_m(self.ranges)
+
+    @property
+    def altitude_m(self) -> float | None:
+        """Mean of the beams' vertical ranges that detected the bottom (not corrected for pitch and roll)."""
+        return _altitude(self.ranges_m)
+
 
 def _flip(v: int) -> int:
     return INVALID if v == INVALID else -v
@@ -334,12 +348,11 @@ class Pd0:
                 v = getattr(self.bottom, f.name)
                 b[f.name] = v.hex() if isinstance(v, bytes) else (list(v) if isinstance(v, tuple) else v)
             out['bottom_track'] = b
-            ranges = [None if r == 0 else r / 100.0 for r in self.bottom.ranges]
             out['si'] = {
                 'coordinates': self.coordinates,
                 'vessel_velocity_m_s': [None if v == INVALID else v / 1000.0 for v in self.bottom.vessel_velocity],
-                'ranges_m': ranges,
-                'altitude_m': _altitude(ranges),
+                'ranges_m': list(self.bottom.ranges_m),
+                'altitude_m': self.bottom.altitude_m,
             }
         out['others'] = [{'id': i, 'offset': o, 'length': n} for i, o, n in self.others]
         return out
