@@ -8,7 +8,11 @@
   reference-layer velocity in velocity1..4 (as SONIA's provider_dvl does), frame_id from the coordinate system.
   PD0's bottom velocity is the bottom moving past the instrument: its sign is flipped here to the vessel's motion.
   No message when the bottom velocity is invalid (−32768 or status V); invalid error or reference-layer values
-  are NaN. Beam ranges and altitude stay on the decoded frame (``to_dict()['si']``): the message has no field.
+  are NaN.
+- PathFinder beam ranges and altitude (the velocity message has no field for them), from PD4/PD5 and PD0 with
+  bottom track: std_msgs/Float32MultiArray with the four beams' vertical ranges (m, NaN for a beam without bottom
+  detection) and std_msgs/Float32 with the altitude (m, mean of the beams that detected the bottom, not corrected
+  for pitch and roll). Neither when no beam detected the bottom (altitude unknown).
 - ISD4000 -> std_msgs/Float32 depth (m, positive down).
 - std_msgs/UInt16MultiArray (8 PWM) -> sonia_common/SendRS485Msg -> RS-485 bytes.
 """
@@ -138,6 +142,39 @@ def dvl_message(types: MessageTypes, frame: Any, t: float) -> Any | None:
         velocity3=_mm(ref[2]),
         velocity4=_mm(ref[3]),
     )
+
+
+def _bottom_ranges(frame: Any) -> pf.Pd45 | pf.Pd0Bottom | None:
+    """The part of a PathFinder frame that carries beam ranges (``ranges_m``, ``altitude_m``), if any."""
+    if isinstance(frame, pf.Pd45):
+        return frame
+    if isinstance(frame, pf.Pd0):
+        return frame.bottom
+    return None
+
+
+def dvl_ranges_message(types: MessageTypes, frame: Any, t: float = 0.0) -> Any | None:
+    """std_msgs/Float32MultiArray: the 4 beam ranges (m, NaN without detection), from PD4/PD5 or PD0 bottom track.
+
+    None when the frame has no ranges or no beam detected the bottom.
+    """
+    src = _bottom_ranges(frame)
+    if src is None or src.altitude_m is None:
+        return None
+    ranges = src.ranges_m
+    dim = types.new('std_msgs/MultiArrayDimension', label='beam', size=len(ranges), stride=len(ranges))
+    return types.new(
+        'std_msgs/Float32MultiArray',
+        layout=types.new('std_msgs/MultiArrayLayout', dim=[dim], data_offset=0),
+        data=np.array([math.nan if r is None else r for r in ranges], dtype=np.float32),
+    )
+
+
+def dvl_altitude_message(types: MessageTypes, frame: Any, t: float = 0.0) -> Any | None:
+    """std_msgs/Float32: altitude (m), the mean of the beams that detected the bottom; None when none did."""
+    src = _bottom_ranges(frame)
+    altitude = None if src is None else src.altitude_m
+    return None if altitude is None else types.new('std_msgs/Float32', data=float(altitude))
 
 
 def depth_message(types: MessageTypes, frame: Any, t: float = 0.0) -> Any | None:

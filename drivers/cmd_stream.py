@@ -1,8 +1,10 @@
 """``python -m drivers stream DEVICE --port PATH [--baud N]``: read a sensor and publish its messages on the bus.
 
 The messages go onto the in-process bus under the topic map's names and are printed as JSON lines (topic, type,
-time, fields). With ``--ros1`` they are also published on a ROS 1 graph (the project's pure-Python transport,
-ROS_MASTER_URI or ``--master``) by a node named as SONIA's provider (provider_imu, provider_dvl, provider_depth).
+time, fields); the pathfinder publishes its beam ranges and altitude besides its velocity, and ``--count`` counts
+the messages of every topic. With ``--ros1`` they are also published on a ROS 1 graph (the project's pure-Python
+transport, ROS_MASTER_URI or ``--master``) by a node named as SONIA's provider (provider_imu, provider_dvl,
+provider_depth).
 """
 
 from __future__ import annotations
@@ -68,8 +70,9 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError('--tcp and --configure are for the pathfinder DVL')
     types = default_types()
     bus = Bus(types, WallClock())
-    spec = TopicMap.default()[device.topic_key]
-    driver = SensorDriver(bus, spec.name, spec.typename, device.build)
+    outputs = device.outputs(TopicMap.default())  # the pathfinder: velocity, then beam ranges and altitude
+    (spec, build), *extras = outputs
+    driver = SensorDriver(bus, spec.name, spec.typename, build, [(s.name, s.typename, b) for s, b in extras])
     done = threading.Event()
     lock = threading.Lock()
     seen = [0]
@@ -99,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
         if args.ros1:
             from proc_control.ros1 import Ros1Bridge  # only when asked: the transport is not needed otherwise
 
-            bridge = Ros1Bridge(bus, args.node or NODE_NAMES[args.device], publish=[spec], master_uri=args.master)
+            node = args.node or NODE_NAMES[args.device]
+            bridge = Ros1Bridge(bus, node, publish=[s for s, _ in outputs], master_uri=args.master)
             if not bridge.start(wait_master=2.0):
                 print('drivers stream: ROS master not reachable yet; retrying in the background', file=sys.stderr)
         reader.start()
@@ -117,6 +121,8 @@ def run(args: argparse.Namespace) -> int:
         if bridge is not None:
             bridge.close()
     stats = {**reader.stats(), 'published': driver.published, 'skipped': driver.skipped}
+    if driver.extra_published:
+        stats['extra_published'] = driver.extra_published
     print(json.dumps(jsonable({'stats': stats})), file=sys.stderr)
     return 0
 

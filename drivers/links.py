@@ -333,30 +333,47 @@ class TcpCommander:
 
 
 class SensorDriver:
-    """Turns decoded items into bus messages and publishes them on one topic; counts what it skipped.
+    """Turns decoded items into bus messages and publishes them on one topic (and extra ones); counts what it skipped.
 
     ``build(types, item, t)`` returns a message or None (an error reply, an invalid ensemble); rejected frames are
-    only counted (the decoder's stats say why).
+    only counted (the decoder's stats say why). ``extras`` are further ``(topic, typename, build)`` outputs of the
+    same items (the DVL's beam ranges and altitude), each built independently of the main message; ``published``
+    and ``skipped`` count the main topic, ``extra_published`` counts per extra topic.
     """
 
-    def __init__(self, bus: Any, topic: str, typename: str, build: Callable[[Any, Any, float], Any]) -> None:
+    def __init__(
+        self,
+        bus: Any,
+        topic: str,
+        typename: str,
+        build: Callable[[Any, Any, float], Any],
+        extras: Sequence[tuple[str, str, Callable[[Any, Any, float], Any]]] = (),
+    ) -> None:
         self.bus = bus
         self.build = build
         self.publisher = bus.advertise(topic, typename)
+        self.extras = tuple((bus.advertise(t, typename_), b) for t, typename_, b in extras)
         self.published = 0
         self.skipped = 0
         self.rejected = 0
+        self.extra_published = {t: 0 for t, _, _ in extras}
 
     def handle(self, item: Any) -> None:
         if isinstance(item, Rejected):
             self.rejected += 1
             return
-        msg = self.build(self.bus.types, item, self.bus.clock.now())
+        t = self.bus.clock.now()
+        msg = self.build(self.bus.types, item, t)
         if msg is None:
             self.skipped += 1
-            return
-        self.publisher.publish(msg)
-        self.published += 1
+        else:
+            self.publisher.publish(msg)
+            self.published += 1
+        for publisher, build in self.extras:
+            extra = build(self.bus.types, item, t)
+            if extra is not None:
+                publisher.publish(extra)
+                self.extra_published[publisher.topic] += 1
 
 
 class ThrusterBridge:

@@ -6,10 +6,11 @@ from __future__ import annotations
 import math
 import struct
 
+import numpy as np
 import pytest
 
 from drivers import pathfinder as pf
-from drivers.bus_messages import dvl_message
+from drivers.bus_messages import dvl_altitude_message, dvl_message, dvl_ranges_message
 from drivers.framing import FrameError, Rejected, decode_all
 from proc_control.messages import default_types
 
@@ -102,7 +103,7 @@ def test_pd45_every_single_bit_flip_is_rejected(pd5):
             assert all(isinstance(x, Rejected) for x in items), (i, bit)
 
 
-def pd0_bytes(bt_vel=(-250, 40, -10, 5), coord_ex=0b10 << 3) -> bytes:
+def pd0_bytes(bt_vel=(-250, 40, -10, 5), coord_ex=0b10 << 3, bt_ranges=((1 << 16) | 0x1234, 500, 501, 0)) -> bytes:
     """PD0 with fixed leader (58 B), variable leader (77 B) and bottom track (81 B), offsets from the guide."""
     fixed = bytearray(58)
     put(fixed, 0, 'H', 0x0000)
@@ -123,13 +124,13 @@ def pd0_bytes(bt_vel=(-250, 40, -10, 5), coord_ex=0b10 << 3) -> bytes:
     var[60] = 0xAB  # beyond the decoded part: kept as sent
     bt = bytearray(81)
     put(bt, 0, 'H', 0x0600)
-    for i, r in enumerate((0x1234, 500, 501, 0)):
-        put(bt, 16 + 2 * i, 'H', r)
+    for i, r in enumerate(bt_ranges):
+        put(bt, 16 + 2 * i, 'H', r & 0xFFFF)  # range LSB (cm)
+        bt[77 + i] = r >> 16  # range MSB
     for i, v in enumerate(bt_vel):
         put(bt, 24 + 2 * i, 'h', v)
     for i, v in enumerate((1, -2, 3, 4)):
         put(bt, 50 + 2 * i, 'h', v)
-    bt[77:81] = bytes([1, 0, 0, 0])  # range MSB of beam 1
     other = bytes([0x00, 0x01]) + bytes(10)  # a velocity-profile data type, not decoded
     sections = [bytes(fixed), bytes(var), bytes(bt), other]
     head = 6 + 2 * len(sections)
@@ -164,6 +165,59 @@ def test_pd0_leaders_bottom_track_and_sign_convention():
     assert (msg.velocity1, msg.velocity2) == (-0.001, 0.002) and msg.header.frame_id == '/Vessel'
     # The encoder rebuilds the same ensemble.
     assert pf.encode_pd0(f.fixed, f.variable, f.bottom, [bytes([0x00, 0x01]) + bytes(10)]) == data
+
+
+def ranges_and_altitude(frame):
+    types = default_types()
+    ranges, altitude = dvl_ranges_message(types, frame, 0.0), dvl_altitude_message(types, frame, 0.0)
+    # Both survive the ROS 1 wire (float32 data, NaN kept).
+    back = types.deserialize(types.serialize(ranges), 'std_msgs/Float32MultiArray') if ranges is not None else None
+    alt = types.deserialize(types.serialize(altitude), 'std_msgs/Float32').data if altitude is not None else None
+    return back, alt
+
+
+@pytest.mark.parametrize('pd5', [False, True])
+def test_pd45_beam_ranges_and_altitude_messages(pd5):
+    ranges, altitude = ranges_and_altitude(one(pd4_bytes(ranges=(230, 231, 229, 0), pd5=pd5)))
+    # cm -> m per beam, NaN for the beam without bottom detection; altitude = mean of the three that detected it.
+    np.testing.assert_array_equal(ranges.data, np.array([2.30, 2.31, 2.29, math.nan], dtype=np.float32))
+    assert ranges.data.dtype == np.float32 and [(d.label, d.size, d.stride) for d in ranges.layout.dim] == [
+        ('beam', 4, 4)
+    ]
+    assert altitude == np.float32(2.30)
+    _, alt1 = ranges_and_altitude(one(pd4_bytes(ranges=(0, 0, 0, 1234))))
+    assert alt1 == np.float32(12.34)  # one beam is enough
+    # No beam detected the bottom: altitude unknown, neither message (the velocity message does not depend on it).
+    f = one(pd4_bytes(ranges=(0, 0, 0, 0), pd5=pd5))
+    assert ranges_and_altitude(f) == (None, None) and dvl_message(default_types(), f, 0.0) is not None
+
+
+def test_pd45_ranges_without_a_valid_velocity_still_give_the_altitude():
+    f = one(pd4_bytes(vel=(-32768, -32768, -32768, -32768), ranges=(400, 410, 0, 420)))
+    assert dvl_message(default_types(), f, 0.0) is None
+    ranges, altitude = ranges_and_altitude(f)
+    np.testing.assert_array_equal(ranges.data, np.array([4.0, 4.1, math.nan, 4.2], dtype=np.float32))
+    assert altitude == np.float32(4.1)
+
+
+def test_pd0_bottom_track_ranges_and_altitude_messages():
+    # 24-bit ranges: the MSB byte of beam 1 counts 65536 cm.
+    ranges, altitude = ranges_and_altitude(one(pd0_bytes(bt_ranges=((1 << 16) | 0x1234, 500, 0, 501))))
+    r1 = ((1 << 16) | 0x1234) / 100.0
+    np.testing.assert_array_equal(ranges.data, np.array([r1, 5.00, math.nan, 5.01], dtype=np.float32))
+    assert altitude == np.float32((r1 + 5.00 + 5.01) / 3)
+    _, altitude = ranges_and_altitude(one(pd0_bytes(bt_ranges=(300, 310, 320, 330))))
+    assert altitude == np.float32(3.15)
+    assert ranges_and_altitude(one(pd0_bytes(bt_ranges=(0, 0, 0, 0)))) == (None, None)
+
+
+def test_frames_without_ranges_give_no_ranges_or_altitude():
+    types = default_types()
+    no_bottom = one(pf.encode_pd0(variable=one(pd0_bytes()).variable))
+    assert no_bottom.bottom is None
+    line = one(pf.encode_pd6_line('BI', (24, -6, -20, -4, 'A')))
+    for frame in (no_bottom, line):
+        assert dvl_ranges_message(types, frame, 0.0) is None and dvl_altitude_message(types, frame, 0.0) is None
 
 
 def test_pd0_and_pd4_agree_on_the_vessel_velocity():

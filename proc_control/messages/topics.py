@@ -19,7 +19,9 @@ class TopicSpec:
     name: str
     typename: str
     latched: bool = False
-    direction: str = 'in'  # 'in' = the control process subscribes, 'out' = it publishes
+    # 'in' = the control process subscribes, 'out' = it publishes, 'driver' = a driver publishes it and the control
+    # process neither subscribes nor advertises it (its ROS bridge takes only 'in' and 'out')
+    direction: str = 'in'
 
 
 def _s(key: str, name: str, typename: str, direction: str = 'in', latched: bool = False) -> TopicSpec:
@@ -66,6 +68,10 @@ _DEFAULTS: tuple[TopicSpec, ...] = (
     _s('mpc_solve_time', '/proc_control/mpc_solve_time', 'std_msgs/Float32', 'out'),
     _s('pos_rot', '/pos_rot', 'geometry_msgs/Pose', 'out'),
     _s('gazebo_model_state', '/gazebo/set_model_state', 'gazebo_msgs/ModelState', 'out'),
+    # published by the DVL driver besides 'dvl': altitude (m, mean of the beams that detected the bottom) and the
+    # four beam ranges (m, NaN for a beam without detection)
+    _s('dvl_altitude', '/provider_dvl/dvl_altitude', 'std_msgs/Float32', 'driver'),
+    _s('dvl_ranges', '/provider_dvl/dvl_ranges', 'std_msgs/Float32MultiArray', 'driver'),
     # drivers and simulator
     _s('rs485_tx', '/interface_rs485/dataRx', 'sonia_common/SendRS485Msg', 'out'),
     _s('sim_truth', '/proc_simulation/true_state', 'nav_msgs/Odometry', 'out'),
