@@ -119,7 +119,6 @@ class ControlNode:
         self.hold: np.ndarray | None = None
         self.runtime_gains: Gains | None = None
         self.twist = np.zeros(6)
-        self.pending_waypoints: list[Any] = []
         self.errors = 0
         self.refusals = 0
         self.last_solve_ms = math.nan
@@ -151,7 +150,7 @@ class ControlNode:
             'add_pose': lambda m: self._add_poses([m], 0),
             'multi_addpose': lambda m: self._add_poses(list(m.pose), int(m.interpolation_method)),
             'set_mpc_gains': self._on_gains,
-            'seed_add_pose': self.pending_waypoints.append,
+            'seed_add_pose': self._on_seed_add_pose,
             'compute_trajectory': self._on_compute_trajectory,
             'clear_waypoints': self._on_clear_waypoints,
         }
@@ -277,15 +276,24 @@ class ControlNode:
         self.target.reset()
         self.target_reached = False
 
+    # the seed's flow (2021): add_pose queues waypoints, compute_trajectory generates them, clear_waypoints drops them
+    def _on_seed_add_pose(self, msg: Any) -> None:
+        status, message = self.trajectory.add_pending(msg)
+        if status != 0:
+            self._refuse(f'waypoint refused (status {status}): {message}')
+
     def _on_compute_trajectory(self, msg: Any) -> None:
-        if msg.data and self.pending_waypoints:
-            poses, self.pending_waypoints[:] = list(self.pending_waypoints), []
-            self._add_poses(poses, 0)
+        if msg.data and self.trajectory.pending:
+            position, quaternion = self._start_pose()
+            status, message = self.trajectory.compute(position, quaternion)
+            if status != 0:
+                return self._refuse(f'waypoints refused (status {status}): {message}')
+            self.target.reset()
+            self.target_reached = False
 
     def _on_clear_waypoints(self, msg: Any) -> None:
         if msg.data:
-            self.pending_waypoints.clear()
-            self._clear_trajectory()
+            self._clear_trajectory()  # drops the pending waypoints too
 
     # ------------------------------------------------------------------------------------------------------------
     # control

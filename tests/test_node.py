@@ -309,3 +309,23 @@ def test_planner_trajectory_points_are_followed() -> None:
     assert rig.node.refusals == 0
     rig.run_for(15.0)
     assert abs(rig.x[2] - (START_DEPTH + 0.5)) < 0.03
+
+
+def test_seed_topics_queue_compute_and_clear_waypoints() -> None:
+    rig = make_rig()
+    rig.run_for(0.3)
+    rig.mode(2)  # the seed's trajectory mode
+    rig.send('seed_add_pose', _submerge_waypoint(1.0))
+    rig.send('seed_add_pose', _submerge_waypoint(1.2, 30.0))
+    assert rig.node.trajectory.horizon(1) is None and len(rig.node.trajectory.pending) == 2
+    rig.send('compute_trajectory', TYPES.new('std_msgs/Bool', data=True))
+    assert rig.node.trajectory.horizon(1) is not None and rig.node.trajectory.pending == ()
+    rig.run_for(30.0)
+    assert abs(rig.x[2] - 1.2) < 0.05 and rig.node.target_reached
+    rig.send('seed_add_pose', _submerge_waypoint(2.0))
+    rig.send('clear_waypoints', TYPES.new('std_msgs/Bool', data=True))
+    rig.send('compute_trajectory', TYPES.new('std_msgs/Bool', data=True))
+    assert rig.node.trajectory.horizon(1) is None, 'cleared waypoints are not computed'
+    rig.send('seed_add_pose', _submerge_waypoint(9.0))  # deeper than max_depth 5 m: SONIA's −6, on compute
+    rig.send('compute_trajectory', TYPES.new('std_msgs/Bool', data=True))
+    assert rig.node.trajectory.horizon(1) is None and rig.node.refusals == 1
