@@ -254,9 +254,12 @@ class GarbagePublisher:
                 return
             with sock:
                 self.sessions += 1
-                read_header(sock)
-                sock.sendall(self.reply + self.stream)
-                sock.recv(1)  # until the subscriber hangs up
+                try:
+                    read_header(sock)
+                    sock.sendall(self.reply + self.stream)
+                    sock.recv(1)  # until the subscriber hangs up
+                except (HeaderError, OSError):
+                    continue  # the subscriber hung up first (it reconnects or the test is over)
 
     def close(self) -> None:
         self.rpc.shutdown()
