@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import wait_for
 from drivers import pathfinder, rs485, vn100
 from drivers.bus_messages import dvl_message, imu_message, pwm_message
 from drivers.devices import DEVICES
@@ -84,15 +85,6 @@ def device(tmp_path):
     dev = FakeDevice(tmp_path / 'IMU')
     yield dev
     dev.close()
-
-
-def wait_for(predicate, timeout: float = WAIT) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.002)
-    return predicate()
 
 
 def qmr(i: int) -> bytes:

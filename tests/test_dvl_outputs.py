@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from conftest import wait_for
 from drivers import pathfinder as pf
 from drivers.devices import DEVICES
 from drivers.links import SensorDriver, SerialReader
@@ -46,15 +47,6 @@ def _ranges_m(i: int) -> tuple[float | None, ...]:
     return (None,) * 4 if i % 3 == 0 else ((200 + i) / 100, None, (210 + i) / 100, (220 + i) / 100)
 
 
-def _wait_for(predicate, timeout: float = WAIT) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.002)
-    return predicate()
-
-
 def test_three_messages_on_their_topics_through_a_pseudo_terminal(tmp_path: Path) -> None:
     n = 60
     bus = Bus(default_types(), WallClock())
@@ -72,7 +64,7 @@ def test_three_messages_on_their_topics_through_a_pseudo_terminal(tmp_path: Path
         with SerialReader(str(port), pf.PathfinderDecoder(), driver.handle, baud=115200) as reader:
             assert reader.connected.wait(WAIT)
             os.write(master, b''.join(frames))
-            assert _wait_for(lambda: driver.published == n and driver.extra_published[ALTITUDE.name] == 40)
+            assert wait_for(lambda: driver.published == n and driver.extra_published[ALTITUDE.name] == 40)
     finally:
         os.close(master)
         os.close(slave)
