@@ -26,22 +26,13 @@ from typing import Any
 
 from proc_control.cli_support import CommandError
 from proc_control.config import ConfigError, load_vehicle
-from sim.cmd_run import write_outputs
+from sim.cmd_run import add_scenario_arguments, write_outputs
 
 FAULT_OPTIONS = ('corrupt', 'drop', 'unplug', 'latency', 'drift')
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument('scenario', help='shipped scenario (simulation1, prequalification, station_keeping) or a YAML')
-    parser.add_argument('--vehicle', default='auv8', help='auv8, auv7 or a vehicle YAML (default auv8)')
-    parser.add_argument('--profile', default=None, help='controller profile overlaid on the vehicle, e.g. seed2021')
-    parser.add_argument('--out', required=True, type=Path, help='output folder (created if missing)')
-    parser.add_argument('--seed', type=int, default=None, help="plant random seed (default: the scenario's)")
-    parser.add_argument('--duration', type=float, default=None, help="wall-clock seconds (default: the scenario's)")
-    parser.add_argument('--no-disturbance', action='store_true', help='switch the disturbances off')
-    parser.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
-    parser.add_argument('--json', action='store_true', help='print the metrics as one JSON object')
-    parser.add_argument('--check', action='store_true', help='exit 1 when an acceptance item of the scenario fails')
+    add_scenario_arguments(parser, "wall-clock seconds (default: the scenario's)")
     dev = parser.add_argument_group('devices')
     dev.add_argument('--imu-format', choices=('binary', 'ascii'), default='binary', help='VN-100 output (binary)')
     dev.add_argument('--imu-rate', type=int, default=200, help='VN-100 output rate, Hz (default 200)')

@@ -34,12 +34,17 @@ SUMMARY_KEYS = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_scenario_arguments(parser, "simulated seconds (default: the scenario's)")
+
+
+def add_scenario_arguments(parser: argparse.ArgumentParser, duration_help: str) -> None:
+    """The options `sim run` and `sim hil` share; only what --duration counts differs."""
     parser.add_argument('scenario', help='shipped scenario (simulation1, prequalification, station_keeping) or a YAML')
     parser.add_argument('--vehicle', default='auv8', help='auv8, auv7 or a vehicle YAML (default auv8)')
     parser.add_argument('--profile', default=None, help='controller profile overlaid on the vehicle, e.g. seed2021')
     parser.add_argument('--out', required=True, type=Path, help='output folder (created if missing)')
     parser.add_argument('--seed', type=int, default=None, help="random seed (default: the scenario's)")
-    parser.add_argument('--duration', type=float, default=None, help="simulated seconds (default: the scenario's)")
+    parser.add_argument('--duration', type=float, default=None, help=duration_help)
     parser.add_argument('--no-disturbance', action='store_true', help='switch the disturbances off')
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     parser.add_argument('--json', action='store_true', help='print the metrics as one JSON object')
