@@ -548,7 +548,12 @@ def test_restarted_rosmaster_gets_everything_registered_again(
         return pubs.get('/survivor/status') == ['/survivor'] and subs.get('/survivor/cmd') == ['/survivor']
 
     wait_for(registered, 10, 'our topics on the new master')
-    assert logged(caplog, 'restarted', logging.WARNING) or logged(caplog, 'is back', logging.WARNING)
+    # the node logs right after re-registering: the master may answer before the log line is written
+    wait_for(
+        lambda: logged(caplog, 'restarted', logging.WARNING) or logged(caplog, 'is back', logging.WARNING),
+        5,
+        'the re-registration logged as a warning',
+    )
     assert rosmaster.proc.pid != old_pid
     assert run_tool(rosmaster, 'rostopic', 'echo', '-n', '1', '/survivor/status').startswith('data: "alive"')
     peers(TALKER, '/survivor/cmd', 'after')
