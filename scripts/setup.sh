@@ -7,8 +7,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON=${PYTHON:-python3}
 VENV=${VENV:-.venv}
-ROS1_DEBS="python3-rospy python3-rosmaster python3-rostopic python3-rosbag python3-genpy python3-std-msgs \
-python3-geometry-msgs python3-sensor-msgs python3-nav-msgs python3-rosgraph-msgs python3-roslaunch"
+# the one list of Debian test packages: first word of each non-comment line
+ROS1_DEBS=$(sed -e 's/#.*//' scripts/debian-test-packages.txt | awk 'NF {print $1}' | tr '\n' ' ')
 
 if ! "$PYTHON" -c 'import venv, ensurepip' >/dev/null 2>&1; then
     if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then

@@ -2,19 +2,23 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
 ROS_PYTHON = '/usr/bin/python3'
-SHARED = Path(__file__).resolve().parents[1].parent / 'shared'
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / 'shared'
+DEBIAN_TEST_PACKAGES = ROOT / 'scripts' / 'debian-test-packages.txt'
 LEGACY_BAG = SHARED / 'data' / 'legacy_bags' / '2017-06-04-21-52-57.bag'
 
 
@@ -30,21 +34,76 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
                 item.add_marker(skip)
 
 
-def _ros1_missing() -> str | None:
-    if not Path(ROS_PYTHON).exists():
-        return f'{ROS_PYTHON} not found'
-    probe = subprocess.run(
-        [ROS_PYTHON, '-c', 'import rospy, rosgraph, genpy, rosbag, std_msgs.msg, sensor_msgs.msg'],
-        capture_output=True,
-        text=True,
-        check=False,
+@dataclass(frozen=True)
+class DebianPackage:
+    """One line of scripts/debian-test-packages.txt: a package and the modules and commands the tests use from it."""
+
+    name: str
+    modules: tuple[str, ...]
+    commands: tuple[str, ...]
+
+    def uses(self) -> str:
+        return ', '.join([*(f'module {m}' for m in self.modules), *(f'command {c}' for c in self.commands)])
+
+
+def read_debian_packages(path: Path = DEBIAN_TEST_PACKAGES) -> list[DebianPackage]:
+    """Parse the one list of Debian test packages (``package  module:NAME  cmd:NAME ...``, ``#`` comments)."""
+    packages = []
+    for number, raw in enumerate(path.read_text(encoding='utf-8').splitlines(), 1):
+        words = raw.split('#', 1)[0].split()
+        if not words:
+            continue
+        modules, commands = [], []
+        for word in words[1:]:
+            kind, _, name = word.partition(':')
+            if kind not in ('module', 'cmd') or not name:
+                raise ValueError(f'{path}:{number}: {word!r} is neither module:NAME nor cmd:NAME')
+            (modules if kind == 'module' else commands).append(name)
+        packages.append(DebianPackage(words[0], tuple(modules), tuple(commands)))
+    return packages
+
+
+_FIND_MODULES = 'import importlib.util as u, sys; print(" ".join(m for m in sys.argv[1:] if u.find_spec(m) is None))'
+
+
+def missing_debian_packages(
+    packages: list[DebianPackage], python: str = ROS_PYTHON, which: Callable[[str], str | None] = shutil.which
+) -> list[DebianPackage]:
+    """The packages of which a module does not import under ``python`` or a command is not on PATH."""
+    modules = [m for p in packages for m in p.modules]
+    if not Path(python).exists():
+        absent = set(modules)
+    else:
+        probe = subprocess.run([python, '-c', _FIND_MODULES, *modules], capture_output=True, text=True, check=False)
+        absent = set(modules) if probe.returncode else set(probe.stdout.split())
+    return [p for p in packages if absent.intersection(p.modules) or any(which(c) is None for c in p.commands)]
+
+
+def missing_report(missing: list[DebianPackage]) -> str:
+    """One message naming every missing package, what the tests use from it, and how to install them."""
+    lines = [f'  {p.name}: {p.uses()}' for p in missing]
+    names = ' '.join(p.name for p in missing)
+    return '\n'.join(
+        [
+            f'real ROS 1 test peers missing ({len(missing)} Debian packages, listed in {DEBIAN_TEST_PACKAGES.name}):',
+            *lines,
+            f'install them: apt-get install {names}   (or, as root: bash scripts/setup.sh test)',
+        ]
     )
-    if probe.returncode:
-        return 'Debian ROS 1 packages missing: ' + probe.stderr.strip().splitlines()[-1]
-    for tool in ('rosmaster', 'rostopic', 'rosbag'):
-        if not shutil.which(tool):
-            return f'{tool} not on PATH'
-    return None
+
+
+@functools.cache
+def _ros1_missing() -> str | None:
+    missing = missing_debian_packages(read_debian_packages())
+    return missing_report(missing) if missing else None
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Under CI=true every ROS peer must be there: stop at once, naming the missing packages, not deep in the run."""
+    if os.environ.get('CI') == 'true':
+        missing = _ros1_missing()
+        if missing:
+            pytest.exit(f'CI=true: {missing}', returncode=pytest.ExitCode.USAGE_ERROR)
 
 
 @pytest.fixture(scope='session')
@@ -54,7 +113,7 @@ def ros1() -> str:
     if missing:
         if os.environ.get('CI') == 'true':
             pytest.fail(f'CI=true requires real ROS 1: {missing}')
-        pytest.skip(f'real ROS 1 not available: {missing}')
+        pytest.skip(missing)
     return ROS_PYTHON
 
 
