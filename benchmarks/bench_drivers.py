@@ -29,9 +29,10 @@ from collections.abc import Callable
 import numpy as np
 
 from drivers import depth, pathfinder, rs485, vn100
+from drivers.adapters import SensorDriver
 from drivers.bus_messages import imu_message
 from drivers.framing import crc16_xmodem, sum16, xor8
-from drivers.links import SensorDriver, SerialReader
+from drivers.links import SerialReader
 from proc_control.messages import Bus, TopicMap, WallClock, default_types
 
 TARGETS = {'vn100-binary': 100_000, 'pd4': 100_000, 'vn100-ascii': 50_000, 'isdpt': 50_000, 'pd6': 50_000}

@@ -16,12 +16,12 @@ import sys
 import threading
 import time
 
+from drivers.adapters import SensorDriver
 from drivers.devices import DEVICES, jsonable
 from drivers.links import (
     DVL_COMMAND_PORT,
     DVL_DATA_PORT,
     LinkError,
-    SensorDriver,
     SerialReader,
     TcpCommander,
     UdpReader,

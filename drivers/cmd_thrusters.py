@@ -10,7 +10,7 @@ SendRS485Msg goes out on it, from a node named as SONIA's provider (provider_thr
 in-process bus (:class:`ThrusterProvider` embedded in a process that publishes it).
 
 The link is :class:`drivers.links.SerialReader` (reopened when the port is lost; a write while it is down is
-counted as failed, never raised) and the conversion is :class:`drivers.links.ThrusterBridge` (out-of-range PWM
+counted as failed, never raised) and the conversion is :class:`drivers.adapters.ThrusterBridge` (out-of-range PWM
 clipped to the vehicle's pwm_min/pwm_max and counted, a message without eight values refused and counted).
 
 On exit (SIGINT, SIGTERM from ``docker stop``, ``--duration``) one neutral frame (every thruster at
@@ -35,9 +35,10 @@ import threading
 import time
 from typing import Any
 
+from drivers.adapters import ThrusterBridge
 from drivers.bus_messages import pwm_message
 from drivers.devices import jsonable
-from drivers.links import SerialReader, ThrusterBridge
+from drivers.links import SerialReader
 from drivers.rs485 import Rs485Decoder, Rs485Ids
 from proc_control.cli_support import CommandError, print_json
 from proc_control.config import ConfigError, VehicleConfig, load_vehicle, vehicle_from_environment

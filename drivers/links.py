@@ -1,10 +1,10 @@
 """Links: serial ports (pyserial), UDP data and TCP commands (the DVL on Ethernet), each with its reader thread.
 
 A reader thread owns its port: it reads what is there, feeds the protocol decoder, and hands every decoded item
-to ``on_item`` (normally :meth:`SensorDriver.handle`, which publishes on the bus: the bus only queues, so the
-control loop, spinning in its own thread, is never blocked by a device). When the port disappears (unplugged
-USB adapter, closed pseudo-terminal) the thread closes it, counts a disconnect and tries to reopen it every
-``reconnect_interval`` seconds until it returns. No bytes for ``timeout`` seconds counts one timeout (and the
+to ``on_item`` (normally :meth:`drivers.adapters.SensorDriver.handle`, which publishes on the bus: the bus only
+queues, so the control loop, spinning in its own thread, is never blocked by a device). When the port disappears
+(unplugged USB adapter, closed pseudo-terminal) the thread closes it, counts a disconnect and tries to reopen it
+every ``reconnect_interval`` seconds until it returns. No bytes for ``timeout`` seconds counts one timeout (and the
 decoder is flushed, so a frame cut by the silence is reported, not kept). Counters: :meth:`stats`.
 """
 
@@ -21,8 +21,7 @@ from typing import Any
 
 import serial
 
-from drivers import bus_messages
-from drivers.framing import DriverError, Rejected, StreamDecoder
+from drivers.framing import DriverError, StreamDecoder
 
 DVL_HOST = '192.168.0.32'  # SONIA's PathFinder (sonia-interface.md)
 DVL_DATA_PORT = 1035  # UDP, PD4/PD5 ensembles
@@ -330,99 +329,3 @@ class TcpCommander:
 
     def close(self) -> None:
         self._close_socket()
-
-
-class SensorDriver:
-    """Turns decoded items into bus messages and publishes them on one topic (and extra ones); counts what it skipped.
-
-    ``build(types, item, t)`` returns a message or None (an error reply, an invalid ensemble); rejected frames are
-    only counted (the decoder's stats say why). ``extras`` are further ``(topic, typename, build)`` outputs of the
-    same items (the DVL's beam ranges and altitude), each built independently of the main message; ``published``
-    and ``skipped`` count the main topic, ``extra_published`` counts per extra topic.
-    """
-
-    def __init__(
-        self,
-        bus: Any,
-        topic: str,
-        typename: str,
-        build: Callable[[Any, Any, float], Any],
-        extras: Sequence[tuple[str, str, Callable[[Any, Any, float], Any]]] = (),
-    ) -> None:
-        self.bus = bus
-        self.build = build
-        self.publisher = bus.advertise(topic, typename)
-        self.extras = tuple((bus.advertise(t, typename_), b) for t, typename_, b in extras)
-        self.published = 0
-        self.skipped = 0
-        self.rejected = 0
-        self.extra_published = {t: 0 for t, _, _ in extras}
-
-    def handle(self, item: Any) -> None:
-        if isinstance(item, Rejected):
-            self.rejected += 1
-            return
-        t = self.bus.clock.now()
-        msg = self.build(self.bus.types, item, t)
-        if msg is None:
-            self.skipped += 1
-        else:
-            self.publisher.publish(msg)
-            self.published += 1
-        for publisher, build in self.extras:
-            extra = build(self.bus.types, item, t)
-            if extra is not None:
-                publisher.publish(extra)
-                self.extra_published[publisher.topic] += 1
-
-
-class ThrusterBridge:
-    """thruster_pwm (UInt16MultiArray) on the bus -> SendRS485Msg on the bus and/or bytes on an RS-485 port.
-
-    Values outside ``pwm_range`` (the vehicle's power.pwm_min/max) are clipped and counted.
-
-    Runs in the subscriber's callback (bus.spin_once thread); the port write has a short timeout and a failure
-    is counted, never raised, so the control loop is not blocked by a missing board.
-    """
-
-    def __init__(
-        self,
-        bus: Any,
-        pwm_topic: str,
-        rs485_topic: str | None,
-        ids: Any,
-        write: Callable[[bytes], bool] | None = None,
-        slave: int | None = None,
-        pwm_range: tuple[int, int] = (1100, 1900),
-    ) -> None:
-        self.bus = bus
-        self.pwm_range = pwm_range
-        self.clipped = 0
-        self.ids = ids
-        self.slave = slave
-        self.write = write
-        self.sent = 0
-        self.failed = 0
-        self.refused = 0
-        self.publisher = bus.advertise(rs485_topic, 'sonia_common/SendRS485Msg') if rs485_topic else None
-        self.subscription = bus.subscribe(pwm_topic, 'std_msgs/UInt16MultiArray', self.on_pwm)
-
-    def on_pwm(self, msg: Any) -> None:
-        lo, hi = self.pwm_range
-        values = [int(v) for v in msg.data]
-        if any(not lo <= v <= hi for v in values):
-            # Never pass an out-of-range command to the ESCs: clip, and count it (the node should not send one).
-            self.clipped += 1
-            msg = bus_messages.pwm_message(self.bus.types, [min(hi, max(lo, v)) for v in values])
-        try:
-            send = bus_messages.rs485_message(self.bus.types, msg, self.ids, self.slave)
-        except DriverError:
-            self.refused += 1  # not 8 values, or out of u16 range
-            return
-        if self.publisher is not None:
-            self.publisher.publish(send)
-        if self.write is not None:
-            if self.write(bus_messages.rs485_bytes(send)):
-                self.sent += 1
-            else:
-                self.failed += 1

@@ -46,10 +46,11 @@ import numpy as np
 
 from drivers import pathfinder as pf
 from drivers import vn100
+from drivers.adapters import SensorDriver, ThrusterBridge
 from drivers.depth import DepthDecoder, encode_isdpt
 from drivers.devices import DEVICES
 from drivers.framing import DriverError
-from drivers.links import SensorDriver, SerialReader, TcpCommander, ThrusterBridge, UdpReader
+from drivers.links import SerialReader, TcpCommander, UdpReader
 from drivers.pathfinder import PathfinderDecoder
 from drivers.rs485 import Rs485Decoder, Rs485Ids
 from drivers.vn100 import Vn100Decoder, VnError, VnReply

@@ -18,10 +18,11 @@ import pytest
 
 from conftest import wait_for
 from drivers import pathfinder, rs485, vn100
+from drivers.adapters import SensorDriver, ThrusterBridge
 from drivers.bus_messages import dvl_message, imu_message, pwm_message
 from drivers.devices import DEVICES
 from drivers.framing import decode_all
-from drivers.links import SensorDriver, SerialReader, TcpCommander, ThrusterBridge, UdpReader
+from drivers.links import SerialReader, TcpCommander, UdpReader
 from proc_control.messages import Bus, TopicMap, WallClock, default_types
 
 ROOT = Path(__file__).resolve().parents[1]

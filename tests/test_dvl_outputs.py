@@ -19,8 +19,9 @@ import numpy as np
 
 from conftest import wait_for
 from drivers import pathfinder as pf
+from drivers.adapters import SensorDriver
 from drivers.devices import DEVICES
-from drivers.links import SensorDriver, SerialReader
+from drivers.links import SerialReader
 from proc_control.messages import Bus, TopicMap, WallClock, default_types
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from drivers import rs485
+from drivers.adapters import ThrusterBridge
 from drivers.bus_messages import pwm_message, rs485_bytes, rs485_message
 from drivers.framing import FrameError, Rejected, decode_all
-from drivers.links import ThrusterBridge
 from proc_control.messages import Bus, SimClock, TopicMap, default_types
 
 
