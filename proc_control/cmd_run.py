@@ -7,6 +7,7 @@ hands the node a bus. The node itself never imports a transport, a driver or the
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import logging
 import os
@@ -16,12 +17,13 @@ import time
 
 from proc_control.cli_support import CommandError
 from proc_control.config import ConfigError, load_vehicle, vehicle_from_environment
-from proc_control.health import HealthServer, health_port
+from proc_control.health import ENV_PORT, HealthServer, health_port
 from proc_control.messages import Bus, Executor, TopicMap, WallClock, default_types, parse_remap_args
 from proc_control.messages.errors import MessageError
 from proc_control.node import ControlNode, NodeOptions
 
 LOG = logging.getLogger('proc_control')
+LOG_LEVELS = ('DEBUG', 'INFO', 'WARNING', 'ERROR', 'CRITICAL')
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,7 +41,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--health-port', type=int, default=None, help='local health endpoint port (0: off)')
     parser.add_argument('--unity-bridge', action='store_true', help='publish /pos_rot for Unity')
     parser.add_argument('--gazebo-bridge', action='store_true', help='publish /gazebo/set_model_state')
-    parser.add_argument('--log-level', default='INFO')
+    parser.add_argument(
+        '--log-level',
+        type=str.upper,
+        choices=LOG_LEVELS,
+        default='INFO',
+        help='log threshold (case-insensitive): %(choices)s; default %(default)s',
+    )
     parser.add_argument('ros_args', nargs='*', help='ROS arguments: __name:=NAME, /from:=/to remappings')
 
 
@@ -58,9 +66,14 @@ def run(args: argparse.Namespace) -> int:
     closers = []
     node_name = 'proc_control'
     stop = threading.Event()
+    node: ControlNode | None = None
     try:
+        # local resources first: a start-up that fails here has told the ROS master nothing
+        server = _bind_health(args.health_port, lambda: node.health() if node else {'healthy': False})
+        if server is not None:
+            closers.append(server.close)
         if args.transport == 'ros1':
-            from proc_control.ros1 import Ros1Bridge, control_topics
+            from proc_control.ros1 import LocalAddressError, Ros1Bridge, control_topics
 
             publish, subscribe = control_topics(topics)
             bridge = Ros1Bridge(
@@ -73,7 +86,10 @@ def run(args: argparse.Namespace) -> int:
                 on_shutdown=lambda reason: (LOG.warning('ROS shutdown request: %s', reason), stop.set()),
             )
             closers.append(bridge.close)
-            bridge.start(wait_master=0.0)
+            try:
+                bridge.start(wait_master=0.0)
+            except LocalAddressError as exc:
+                raise CommandError(str(exc)) from None
             node_name = bridge.node.name.lstrip('/')
             logging.getLogger('proc_control').addHandler(bridge.rosout_handler())
             overrides = bridge.parameters()
@@ -97,10 +113,8 @@ def run(args: argparse.Namespace) -> int:
         closers.append(node.close)
         if args.sim:
             closers.append(_attach_sim(cfg, bus, args.sim, args.seed))
-        port = health_port(args.health_port)
-        if port:
-            server = HealthServer(node.health, port).start()
-            closers.append(server.close)
+        if server is not None:
+            server.start()
             LOG.info('health on 127.0.0.1:%d', server.port)
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
@@ -119,6 +133,26 @@ def run(args: argparse.Namespace) -> int:
             except Exception:
                 LOG.exception('error while shutting down')
     return 0
+
+
+def _bind_health(option: int | None, report) -> HealthServer | None:
+    """The health endpoint's socket, bound (not yet serving), or None when turned off."""
+    try:
+        port = health_port(option)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    if not port:
+        return None
+    try:
+        return HealthServer(report, port)
+    except OSError as exc:
+        where = '--health-port' if option is not None else f'--health-port (or {ENV_PORT})'
+        if exc.errno == errno.EADDRINUSE:
+            raise CommandError(
+                f'health port {port} is already in use (another proc_control running?): '
+                f'choose a free port with {where}, or 0 to turn the endpoint off'
+            ) from None
+        raise CommandError(f'health port {port}: {exc.strerror or exc}; set another with {where}') from None
 
 
 def _attach_sim(cfg, bus: Bus, scenario: str, seed: int | None):

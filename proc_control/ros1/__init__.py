@@ -28,7 +28,14 @@ A node on its own::
 """
 
 from proc_control.ros1.bridge import Ros1Bridge, control_topics, split_directions
-from proc_control.ros1.errors import GraphNameError, HeaderError, MasterError, MasterUnreachableError, Ros1Error
+from proc_control.ros1.errors import (
+    GraphNameError,
+    HeaderError,
+    LocalAddressError,
+    MasterError,
+    MasterUnreachableError,
+    Ros1Error,
+)
 from proc_control.ros1.master import MasterClient
 from proc_control.ros1.names import NodeIdentity, RosArgs, node_identity, parse_ros_args, resolve_name
 from proc_control.ros1.node import Publisher, Ros1Node
@@ -39,6 +46,7 @@ from proc_control.ros1.tcpros import Publication, Subscription
 __all__ = [
     'GraphNameError',
     'HeaderError',
+    'LocalAddressError',
     'MasterClient',
     'MasterError',
     'MasterUnreachableError',

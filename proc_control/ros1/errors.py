@@ -21,3 +21,7 @@ class HeaderError(Ros1Error):
 
 class GraphNameError(Ros1Error):
     """A ROS graph name or a command-line remapping was malformed."""
+
+
+class LocalAddressError(Ros1Error):
+    """Our servers cannot listen on the advertised host (ROS_IP / ROS_HOSTNAME not an address of this machine)."""

@@ -99,6 +99,7 @@ class NodeIdentity:
     master_uri: str
     host: str  # advertised in our URIs and bound by our servers
     remaps: Mapping[str, str]
+    host_source: str = 'the machine hostname'  # where ``host`` came from, for error messages
 
     def resolve(self, name: str) -> str:
         """A topic or parameter name resolved against our namespace, then remapped."""
@@ -120,7 +121,14 @@ def node_identity(
     if not base or not _VALID.match(base):
         raise GraphNameError(f'invalid node name {base!r}')
     name = resolve_name(base, namespace, '/')
-    host = args.hostname or args.ip or env.get('ROS_HOSTNAME') or env.get('ROS_IP') or socket.gethostname()
+    sources = (
+        ('__hostname:=', args.hostname),
+        ('__ip:=', args.ip),
+        ('ROS_HOSTNAME', env.get('ROS_HOSTNAME')),
+        ('ROS_IP', env.get('ROS_IP')),
+        ('the machine hostname', socket.gethostname()),
+    )
+    host_source, host = next((src, value) for src, value in sources if value)
     uri = master_uri or args.master or env.get('ROS_MASTER_URI') or DEFAULT_MASTER_URI
     remaps = {resolve_name(s, namespace, name): resolve_name(d, namespace, name) for s, d in args.remaps.items()}
-    return NodeIdentity(name, namespace, uri, host, MappingProxyType(remaps))
+    return NodeIdentity(name, namespace, uri, host, MappingProxyType(remaps), host_source)

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import atexit
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from proc_control.messages import MessageTypes, default_types, ros1_name
-from proc_control.ros1.errors import MasterUnreachableError, Ros1Error
+from proc_control.ros1.errors import LocalAddressError, MasterUnreachableError, Ros1Error
 from proc_control.ros1.master import MasterClient
 from proc_control.ros1.names import NodeIdentity, node_identity
 from proc_control.ros1.slave import SlaveServer
@@ -117,8 +118,7 @@ class Ros1Node:
         with self._lock:
             if self._slave is not None:
                 raise Ros1Error(f'node {self.name} already started')
-            self._tcpros = TcprosServer(self.identity.host, self.publication, self.name)
-            self._slave = SlaveServer(self, self.identity.host)
+            self._bind_servers()
             for sub in self._subs.values():
                 sub.own_uri = self._slave.uri  # never connect to ourselves when we also publish the topic
             self._tcpros.start()
@@ -133,6 +133,22 @@ class Ros1Node:
                 f'no ROS master answered at {self.master.uri} within {wait_master:g} s (check ROS_MASTER_URI)'
             )
         return self.registered
+
+    def _bind_servers(self) -> None:
+        """Listen for TCPROS and the slave API on our host before the master hears of us (nothing to undo there)."""
+        host = self.identity.host
+        try:
+            self._tcpros = TcprosServer(host, self.publication, self.name)
+            self._slave = SlaveServer(self, host)
+        except OSError as exc:
+            if self._tcpros is not None:
+                self._tcpros.close()
+                self._tcpros = None
+            reason = os.strerror(exc.errno) if exc.errno else str(exc)
+            raise LocalAddressError(
+                f'cannot listen on {host!r} ({reason}): {host!r} comes from {self.identity.host_source}, '
+                'which must name an address of this machine (set ROS_IP or ROS_HOSTNAME, or __ip:=)'
+            ) from None
 
     def close(self) -> None:
         """Unregister every topic (if the master is there), then stop all connections and servers."""
