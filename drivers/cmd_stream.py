@@ -45,11 +45,11 @@ def _address(text: str, default_port: int) -> tuple[str, int]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument('device', choices=STREAMABLE)
+    parser.add_argument('device', choices=STREAMABLE, help=f'the sensor: {", ".join(STREAMABLE)}')
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument('--port', help='serial device (e.g. /dev/IMU)')
     src.add_argument('--udp', help=f'pathfinder only: listen for ensembles on HOST:PORT (SONIA: port {DVL_DATA_PORT})')
-    parser.add_argument('--baud', type=int, default=115200)
+    parser.add_argument('--baud', type=int, default=115200, help='serial speed with --port (default 115200)')
     parser.add_argument(
         '--tcp', help=f'pathfinder only: command port HOST:PORT (SONIA: 192.168.0.32:{DVL_COMMAND_PORT})'
     )

@@ -112,7 +112,7 @@ class ThrusterProvider:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--port', required=True, help='RS-485 serial device (SONIA: /dev/RS485)')
-    parser.add_argument('--baud', type=int, default=115200)
+    parser.add_argument('--baud', type=int, default=115200, help='serial speed (default 115200)')
     parser.add_argument(
         '--vehicle', default=None, help='auv8, auv7 or a YAML path (default: from AUV / LOCAL_AUV, else auv8)'
     )

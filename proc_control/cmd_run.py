@@ -33,10 +33,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help='auv8, auv7 or a YAML path (default: from AUV/LOCAL_AUV as sonia-deploy, else auv8)',
     )
     parser.add_argument('--profile', default=None, help='controller profile overlay, e.g. seed2021')
-    parser.add_argument('--transport', choices=('inproc', 'ros1'), default='inproc')
-    parser.add_argument('--sim', metavar='SCENARIO', default=None, help='the simulator plant replaces the sensors')
+    parser.add_argument(
+        '--transport',
+        choices=('inproc', 'ros1'),
+        default='inproc',
+        help='inproc: the in-process bus only (default); ros1: join the ROS 1 graph at ROS_MASTER_URI as proc_control',
+    )
+    parser.add_argument(
+        '--sim',
+        metavar='SCENARIO',
+        default=None,
+        help=f"the simulator's plant replaces the sensors: a shipped scenario ({_scenario_names()}) or a scenario YAML",
+    )
     parser.add_argument('--seed', type=int, default=None, help="simulator seed (with --sim; default: the scenario's)")
-    parser.add_argument('--state-from', choices=('sensors', 'odometry'), default='sensors')
+    parser.add_argument(
+        '--state-from',
+        choices=('sensors', 'odometry'),
+        default='sensors',
+        help='sensors: estimate the state from IMU, DVL and depth (default); '
+        'odometry: take the whole state from /proc_navigation/odom',
+    )
     parser.add_argument('--duration', type=float, default=None, help='stop after this many seconds')
     parser.add_argument('--health-port', type=int, default=None, help='local health endpoint port (0: off)')
     parser.add_argument('--unity-bridge', action='store_true', help='publish /pos_rot for Unity')
@@ -49,6 +65,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help='log threshold (case-insensitive): %(choices)s; default %(default)s',
     )
     parser.add_argument('ros_args', nargs='*', help='ROS arguments: __name:=NAME, /from:=/to remappings')
+
+
+def _scenario_names() -> str:
+    """The simulator's shipped scenarios, for --help (the simulator is optional here, as in _attach_sim)."""
+    try:
+        return ', '.join(importlib.import_module('sim.scenario').shipped_scenarios())
+    except ModuleNotFoundError:
+        return 'none: the simulator is not installed'
 
 
 def run(args: argparse.Namespace) -> int:

@@ -11,7 +11,7 @@ from proc_control.health import ENV_PORT, health_port, query
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--port', type=int, default=None, help=f'health port (default ${ENV_PORT} or 11350)')
-    parser.add_argument('--host', default='127.0.0.1')
+    parser.add_argument('--host', default='127.0.0.1', help='address of the health endpoint (default 127.0.0.1)')
     parser.add_argument('--timeout', type=float, default=2.0, help='seconds to wait for an answer')
     parser.add_argument('--json', action='store_true', help='print the report as one JSON object')
 

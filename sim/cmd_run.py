@@ -39,7 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_scenario_arguments(parser: argparse.ArgumentParser, duration_help: str) -> None:
     """The options `sim run` and `sim hil` share; only what --duration counts differs."""
-    parser.add_argument('scenario', help='shipped scenario (simulation1, prequalification, station_keeping) or a YAML')
+    from sim.scenario import shipped_scenarios
+
+    parser.add_argument('scenario', help=f'shipped scenario ({", ".join(shipped_scenarios())}) or a scenario YAML')
     parser.add_argument('--vehicle', default='auv8', help='auv8, auv7 or a vehicle YAML (default auv8)')
     parser.add_argument('--profile', default=None, help='controller profile overlaid on the vehicle, e.g. seed2021')
     parser.add_argument('--out', required=True, type=Path, help='output folder (created if missing)')
