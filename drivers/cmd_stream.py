@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import signal
 import sys
 import threading
@@ -63,6 +64,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # stderr: the link's state (port missing, lost, back); stdout stays the JSON lines
+    logging.basicConfig(level=logging.INFO, format='%(asctime)s %(levelname)s %(name)s: %(message)s')
     device = DEVICES[args.device]
     if args.udp and args.device != 'pathfinder':
         raise CommandError('--udp is for the pathfinder DVL')

@@ -11,6 +11,8 @@ decoder is flushed, so a frame cut by the silence is reported, not kept). Counte
 from __future__ import annotations
 
 import contextlib
+import logging
+import os
 import select
 import socket
 import threading
@@ -22,6 +24,8 @@ from typing import Any
 import serial
 
 from drivers.framing import DriverError, StreamDecoder
+
+log = logging.getLogger(__name__)
 
 DVL_HOST = '192.168.0.32'  # SONIA's PathFinder (sonia-interface.md)
 DVL_DATA_PORT = 1035  # UDP, PD4/PD5 ensembles
@@ -128,6 +132,7 @@ class SerialReader(_Reader):
         self.write_timeout = write_timeout
         self._serial: serial.Serial | None = None
         self._write_lock = threading.Lock()
+        self._down_said = False  # the port's absence was logged once; later retries go to DEBUG
 
     def write(self, data: bytes) -> bool:
         """Send bytes (commands, RS-485 frames); False when the port is down or the write timed out.
@@ -154,8 +159,19 @@ class SerialReader(_Reader):
     def _open(self) -> serial.Serial | None:
         try:
             ser = serial.Serial(self.port, self.baud, timeout=self.poll, write_timeout=self.write_timeout)
-        except (serial.SerialException, OSError, ValueError):
+        except (serial.SerialException, OSError, ValueError) as exc:
+            reason = os.strerror(exc.errno) if getattr(exc, 'errno', None) else str(exc)
+            if self._down_said:
+                log.debug('serial port %s still unavailable (%s)', self.port, reason)
+            else:
+                self._down_said = True
+                log.warning(
+                    'serial port %s unavailable (%s); retrying every %g s', self.port, reason, self.reconnect_interval
+                )
             return None
+        if self._down_said:
+            log.info('serial port %s open', self.port)
+            self._down_said = False
         self.link.opens += 1
         return ser
 
@@ -163,6 +179,8 @@ class SerialReader(_Reader):
         ser, self._serial = self._serial, None
         self.connected.clear()
         self.link.disconnects += 1
+        log.warning('serial port %s lost; reopening every %g s', self.port, self.reconnect_interval)
+        self._down_said = True
         self._deliver(self.decoder.flush())
         if ser is not None:
             with contextlib.suppress(serial.SerialException, OSError):

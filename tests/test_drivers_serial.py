@@ -466,3 +466,57 @@ def test_write_to_a_stuck_device_fails_instead_of_blocking(device):
         drained = device.read_available(timeout=1.0, want=len(chunk) * results.count(True))
         assert len(drained) >= len(chunk)
         assert port.write(b'again') is True
+
+
+def test_stream_cli_says_once_that_the_port_is_missing_then_that_it_opened(tmp_path):
+    """`drivers stream vn100 --port /dev/IMU` with no device: one warning with the reason and the retry period (the
+    retries every 0.2 s stay at DEBUG), then one line when the device appears, and its messages flow."""
+    path = tmp_path / 'IMU'
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'drivers', 'stream', 'vn100', '--port', str(path), '--count', '2', '--duration', '30'],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    dev = None
+    try:
+        time.sleep(1.5)  # several retry periods without a device
+        dev = FakeDevice(path)
+        deadline = time.monotonic() + 30
+        i = 0
+        while proc.poll() is None and time.monotonic() < deadline:
+            dev.write(qmr(i))
+            i += 1
+            time.sleep(0.02)
+        out, err = proc.communicate(timeout=WAIT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        if dev is not None:
+            dev.close()
+    assert proc.returncode == 0, err
+    log = [line for line in err.decode().splitlines() if 'serial port' in line]
+    assert len(log) == 2, err
+    assert 'WARNING' in log[0] and f'serial port {path} unavailable (No such file or directory)' in log[0]
+    assert 'retrying every 0.2 s' in log[0]
+    assert 'INFO' in log[1] and log[1].endswith(f'serial port {path} open')
+    assert len(out.decode().splitlines()) == 2
+
+
+def test_serial_reader_reports_a_lost_port_once(device, caplog):
+    reader = SerialReader(str(device.path), vn100.Vn100Decoder(), reconnect_interval=0.01)
+    with caplog.at_level('DEBUG', logger='drivers.links'), reader:
+        assert reader.connected.wait(WAIT)
+        device.unplug()
+        assert wait_for(lambda: reader.link.disconnects == 1)
+        time.sleep(0.2)  # about 20 failed reopens
+        device.plug()
+        assert wait_for(lambda: reader.link.opens == 2)
+    records = [(r.levelname, r.getMessage()) for r in caplog.records]
+    loud = [r for r in records if r[0] != 'DEBUG']
+    assert loud == [
+        ('WARNING', f'serial port {device.path} lost; reopening every 0.01 s'),
+        ('INFO', f'serial port {device.path} open'),
+    ]
+    assert sum('still unavailable' in m for _, m in records) >= 5
