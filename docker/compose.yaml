@@ -4,10 +4,14 @@
 # On a laptop, with a ros-master:   ADRESS_IP=127.0.0.1 AUV=LOCAL docker compose -f docker/compose.yaml --profile local up
 # Closed loop against the simulator: ADRESS_IP=127.0.0.1 AUV=LOCAL docker compose -f docker/compose.yaml --profile simulation up
 name: sonia-control
+# Container names carry the prefix sonia-control-: SONIA's own containers are called proc_control, provider_imu, ...
+# and run beside these on the same host.
 
+# ADRESS_IP is required (as in sonia-deploy) in every profile: Compose interpolates every service before it filters
+# profiles, so a default here would silently point the sub's containers at 127.0.0.1.
 x-sonia-env: &sonia-env
-  ROS_MASTER_URI: http://${ADRESS_IP:-127.0.0.1}:11311
-  ROS_IP: ${ADRESS_IP:-127.0.0.1}
+  ROS_MASTER_URI: "http://${ADRESS_IP:?set ADRESS_IP to the ROS address of this machine (sub: hostname -I; laptop: 127.0.0.1)}:11311"
+  ROS_IP: "${ADRESS_IP:?set ADRESS_IP to the ROS address of this machine (sub: hostname -I; laptop: 127.0.0.1)}"
   AUV: ${AUV:-LOCAL}
   LOCAL_AUV: ${LOCAL_AUV:-AUV8}
 
@@ -20,7 +24,7 @@ x-sonia-image: &sonia-image
 services:
   proc_control:
     <<: *sonia-image
-    container_name: proc_control
+    container_name: sonia-control-proc_control
     network_mode: host
     environment: *sonia-env
     restart: unless-stopped
@@ -30,7 +34,7 @@ services:
   # proc_control for its health, which says nothing about a driver: it is disabled for them.
   provider_imu:
     <<: *sonia-image
-    container_name: provider_imu
+    container_name: sonia-control-provider_imu
     network_mode: host
     environment: *sonia-env
     privileged: true
@@ -45,7 +49,7 @@ services:
 
   provider_depth:
     <<: *sonia-image
-    container_name: provider_depth
+    container_name: sonia-control-provider_depth
     network_mode: host
     environment: *sonia-env
     privileged: true
@@ -61,7 +65,7 @@ services:
   # The PathFinder on Ethernet (SONIA: 192.168.0.32, commands TCP 1033, PD4 ensembles UDP 1035): no device.
   provider_dvl:
     <<: *sonia-image
-    container_name: provider_dvl
+    container_name: sonia-control-provider_dvl
     network_mode: host
     environment: *sonia-env
     entrypoint: ["python", "-m", "drivers", "stream", "pathfinder", "--udp", "0.0.0.0:1035",
@@ -75,7 +79,7 @@ services:
   # AUV / LOCAL_AUV (as the entrypoint does). On `docker stop` (SIGTERM) it sends one neutral frame before exiting.
   provider_thruster:
     <<: *sonia-image
-    container_name: provider_thruster
+    container_name: sonia-control-provider_thruster
     network_mode: host
     environment: *sonia-env
     privileged: true
@@ -90,7 +94,7 @@ services:
 
   ros-master:
     image: ros:noetic-ros-core
-    container_name: ros-master
+    container_name: sonia-control-ros-master
     network_mode: host
     command: ["roscore"]
     restart: unless-stopped
@@ -98,7 +102,7 @@ services:
 
   proc_control_sim:
     <<: *sonia-image
-    container_name: proc_control_sim
+    container_name: sonia-control-proc_control_sim
     network_mode: host
     environment:
       <<: *sonia-env
