@@ -8,6 +8,10 @@ and p99 in µs. Baseline in the same run: the least work a decoder must do (stru
 the checksum, no framing, no resynchronisation): "ratio" = baseline time / ours (1.0 = as fast as the minimum).
 Targets (issue #7): >= 100 k frames/s for VN-100 binary and PD4, >= 50 k/s for ASCII.
 
+Adversarial (``--adversarial``): every worst-case pattern of drivers/adversarial.py decoded at 10 KB and 1 MB
+(median of ``--repeat`` runs, CPU time): µs per byte at each size and their ratio (1.0 = linear; the quadratic
+PathFinder decoder of issue 19 spent 5.25 s on one 64 KB datagram of ':', a ratio of ~100 here).
+
 Latency: a writer thread writes one VN-100 frame at a time into the master side of a pty (every 2 ms); the
 SerialReader on the slave decodes it, builds the sensor_msgs/Imu and publishes on the bus; a bus tap takes the
 time. Baseline: the raw pty hop (write -> a thread blocked in read wakes up). Target: p99 <= 2 ms.
@@ -28,10 +32,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from drivers import depth, pathfinder, rs485, vn100
+from drivers import adversarial, depth, pathfinder, rs485, vn100
 from drivers.adapters import SensorDriver
 from drivers.bus_messages import imu_message
-from drivers.framing import crc16_xmodem, sum16, xor8
+from drivers.framing import crc16_xmodem, decode_all, sum16, xor8
 from drivers.links import SerialReader
 from proc_control.messages import Bus, TopicMap, WallClock, default_types
 
@@ -227,13 +231,50 @@ def bench_raw_pty(count: int, period: float) -> dict:
     return {'latency_ms_median': statistics.median(lat), 'latency_ms_p99': pct(lat, 99)}
 
 
+def bench_adversarial(repeat: int, sizes: tuple[int, int] = (10_000, 1_000_000)) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    for name, pats in adversarial.patterns().items():
+        for label, unit in pats.items():
+            per_byte = []
+            for size in sizes:
+                data = adversarial.repeat(unit, size)
+                runs = []
+                for _ in range(repeat if size < 100_000 else max(1, repeat // 3)):
+                    dec = adversarial.DECODERS[name]()
+                    t0 = time.process_time()
+                    decode_all(dec, data)
+                    runs.append(time.process_time() - t0)
+                per_byte.append(statistics.median(runs) / size * 1e6)
+            out[f'{name}/{label}'] = {
+                'us_per_byte_small': per_byte[0],
+                'us_per_byte_large': per_byte[1],
+                'ratio_large_to_small': per_byte[1] / per_byte[0] if per_byte[0] > 0 else None,
+                'sizes': list(sizes),
+            }
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--frames', type=int, default=20000)
     parser.add_argument('--repeat', type=int, default=7)
     parser.add_argument('--latency', type=int, default=1000, help='frames for the serial-to-bus latency')
     parser.add_argument('--json', action='store_true')
+    parser.add_argument(
+        '--adversarial', action='store_true', help='only the worst-case inputs: µs/byte at 10 KB and 1 MB, ratio'
+    )
     args = parser.parse_args(argv)
+    if args.adversarial:
+        adv = bench_adversarial(args.repeat)
+        if args.json:
+            print(json.dumps(adv, indent=2))
+            return 0
+        print(f'{"decoder/pattern":36s} {"µs/B 10KB":>10s} {"µs/B 1MB":>10s} {"ratio":>6s}')
+        for k, r in adv.items():
+            ratio = r['ratio_large_to_small']
+            print(f'{k:36s} {r["us_per_byte_small"]:10.3f} {r["us_per_byte_large"]:10.3f} '
+                  f'{"-" if ratio is None else f"{ratio:6.2f}"}')  # fmt: skip
+        return 0
     decode = bench_decode(args.frames, args.repeat)
     raw = bench_raw_pty(args.latency, 0.002)
     latency = {k: bench_latency(args.latency, 0.002, k) for k in ('ascii', 'binary')}

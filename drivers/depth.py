@@ -95,6 +95,7 @@ class DepthDecoder(StreamDecoder):
     """``$ISDPT`` sentences on a byte stream."""
 
     max_frame = MAX_SENTENCE
+    syncs = (SYNC,)
 
     def __init__(self, require_checksum: bool | None = None) -> None:
         """``require_checksum``: True / False, or None (default) = required once a checksummed sentence was seen."""
@@ -102,15 +103,16 @@ class DepthDecoder(StreamDecoder):
         self.require_checksum = require_checksum
         self._seen_checksum = False
 
-    def _find_sync(self, buf: bytearray, pos: int) -> int:
-        return buf.find(SYNC, pos)
-
     def _decode_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
-        nl = buf.find(b'\n', start, start + MAX_SENTENCE)
-        if nl < 0:
+        nl = self._next(buf, b'\n', start)
+        if nl < 0 or nl - start >= MAX_SENTENCE:
             if len(buf) - start >= MAX_SENTENCE:
+                # Only a '$' less than MAX_SENTENCE bytes before the next end of line (or buffer end) may end.
+                limit = nl if nl >= 0 else len(buf)
+                self._resume = max(start + 1, limit - MAX_SENTENCE + 1)
                 return self._reject('malformed', 'depth sentence without end of line', buf, start, start + 1), 0
             if final:
+                self._resume = len(buf)  # the rest is one cut sentence
                 return self._reject('truncated', 'depth sentence cut short', buf, start, len(buf)), 0
             return NEED
         require = self._seen_checksum if self.require_checksum is None else self.require_checksum

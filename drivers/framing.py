@@ -1,9 +1,15 @@
 """Stream framing shared by every protocol: resynchronisation after garbage, rejected frames, counters.
 
-A protocol module subclasses :class:`StreamDecoder` and implements ``_find_sync`` (where the next candidate frame
-may start) and ``_decode_at`` (decode the candidate there: a frame, a rejection, or "need more bytes"). The base
+A protocol module subclasses :class:`StreamDecoder`, lists the byte strings that may start a frame (``syncs``) and
+implements ``_decode_at`` (decode the candidate there: a frame, a rejection, or "need more bytes"). The base
 class keeps the buffer, skips garbage, and after a rejected candidate moves on by one byte so that a valid frame
 hidden inside a corrupted one is still found. Decoders never raise on input bytes; they are pure (no I/O).
+
+Work is linear in the input whatever it holds (all sync bytes, repeated partial headers, maximal length claims):
+every search for a byte string goes through :meth:`StreamDecoder._next`, which remembers, per string, where the
+next occurrence is (or how far the buffer holds none), so no byte is searched twice for the same string; and a
+candidate's own work is bounded by ``max_frame``. ``stats.scanned`` counts the bytes searched, ``stats.candidates``
+the candidates tried: tests assert linearity on these counts, benchmarks/bench_drivers.py on time.
 
 The checksum algorithms live here as plain functions; which one a protocol uses, over which bytes, and every
 protocol constant stay in the protocol's own module.
@@ -15,6 +21,8 @@ import binascii
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 
 class DriverError(Exception):
@@ -53,6 +61,8 @@ class DecoderStats:
     truncated: int = 0  # ...of which: cut short (end of input, silence on the line)
     resyncs: int = 0
     garbage_bytes: int = 0
+    scanned: int = 0  # bytes examined by sync and end-of-frame searches (linear-time evidence)
+    candidates: int = 0  # frame candidates tried
     by_type: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
@@ -64,6 +74,8 @@ class DecoderStats:
             'truncated': self.truncated,
             'resyncs': self.resyncs,
             'garbage_bytes': self.garbage_bytes,
+            'scanned': self.scanned,
+            'candidates': self.candidates,
             'by_type': dict(self.by_type),
         }
 
@@ -80,18 +92,60 @@ class StreamDecoder:
 
     #: a candidate longer than this without completing is rejected (protects the buffer from garbage)
     max_frame: int = 4096
+    #: the byte strings a frame may start with
+    syncs: tuple[bytes, ...] = ()
 
     def __init__(self) -> None:
         self._buf = bytearray()
         self._offset = 0  # stream offset of _buf[0]
         self._quiet_skip = False  # the bytes after a rejected candidate are not reported again as garbage
+        #: per searched string: (from, hit, to) in stream offsets: its first occurrence starting in [from, to) is
+        #: at hit, or there is none there (hit = -1)
+        self._seen: dict[bytes, tuple[int, int, int]] = {}
+        #: set by ``_decode_at`` with a rejection: the buffer index to resume at when no frame can start before it
+        self._resume = -1
         self.stats = DecoderStats()
         #: set to a list to record the (start, end) stream offsets of every accepted frame (tests, tools)
         self.spans: list[tuple[int, int]] | None = None
 
+    # -- searching --------------------------------------------------------------------------------------------
+    def _next(self, buf: bytearray, needle: bytes, pos: int) -> int:
+        """Buffer index of the first ``needle`` starting at or after ``pos``, or -1: amortised O(1) per call.
+
+        Callers ask at non-decreasing stream positions (the drain only moves forward), so each string's search
+        resumes where the last one stopped instead of rescanning the buffer.
+        """
+        off = self._offset
+        p = off + pos
+        seen = self._seen.get(needle)
+        if seen is not None:
+            lo, hit, hi = seen
+            if lo <= p:
+                if hit >= p:
+                    return hit - off
+                if hit < 0 and p <= hi:
+                    pos = hi - off  # nothing in [p, hi): search only the bytes that arrived since
+        i = buf.find(needle, pos)
+        end = len(buf)
+        self.stats.scanned += (i + len(needle) if i >= 0 else end) - pos
+        if i >= 0:
+            self._seen[needle] = (p, off + i, off + i + 1)
+            return i
+        self._seen[needle] = (p, -1, off + max(pos, end - len(needle) + 1))
+        return -1
+
+    def _first(self, buf: bytearray, needles: Iterable[bytes], pos: int) -> int:
+        """Buffer index of the first occurrence of any of ``needles`` at or after ``pos``, or -1."""
+        best = -1
+        for needle in needles:
+            i = self._next(buf, needle, pos)
+            if i >= 0 and (best < 0 or i < best):
+                best = i
+        return best
+
     # -- protocol hooks ---------------------------------------------------------------------------------------
-    def _find_sync(self, buf: bytearray, pos: int) -> int:  # pragma: no cover - abstract
-        raise NotImplementedError
+    def _find_sync(self, buf: bytearray, pos: int) -> int:
+        return self._first(buf, self.syncs, pos)
 
     def _decode_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:  # pragma: no cover
         """At a sync position: ``(frame, end)`` or ``(Rejected, end)`` or ``NEED``; ``final`` = no more bytes."""
@@ -129,6 +183,7 @@ class StreamDecoder:
                 break
             if start > pos:
                 self._skip(out, buf, pos, start)
+            stats.candidates += 1
             res = self._decode_at(buf, start, final)
             if res is NEED:
                 if n - start > self.max_frame:
@@ -145,7 +200,10 @@ class StreamDecoder:
                     stats.truncated += item.kind == 'truncated'
                 out.append(item)
                 self._quiet_skip = True
-                pos = start + 1  # resynchronise just after the false sync
+                # Resynchronise just after the false sync, or further when the protocol knows no frame starts
+                # before (a run of sync bytes none of which can complete: one rejection, not one per byte).
+                pos = self._resume if self._resume > start else start + 1
+                self._resume = -1
             else:
                 stats.frames += 1
                 kind = item.kind
@@ -162,7 +220,13 @@ class StreamDecoder:
 
     def _tail_keep(self, buf: bytearray, pos: int) -> int:
         """How many trailing bytes might start a frame once more bytes arrive (protocols with 2-byte syncs)."""
-        return 0
+        keep = 0
+        for sync in self.syncs:
+            for k in range(min(len(sync) - 1, len(buf) - pos), keep, -1):
+                if buf.endswith(sync[:k]):
+                    keep = k
+                    break
+        return keep
 
     def _skip(self, out: list[Any], buf: bytearray, a: int, b: int) -> None:
         self.stats.garbage_bytes += b - a
@@ -203,8 +267,13 @@ def crc16_xmodem(data: bytes | bytearray | memoryview, crc: int = 0) -> int:
 
 
 def sum16(data: bytes | bytearray | memoryview) -> int:
-    """Sum of the bytes modulo 65536."""
+    """Sum of the bytes modulo 65536 (numpy for long data: a 4 KiB PD0 claim costs 4 µs, not 40)."""
+    if len(data) > _NUMPY_SUM:
+        return int(np.frombuffer(data, np.uint8).sum(dtype=np.uint64)) & 0xFFFF
     return sum(data) & 0xFFFF
+
+
+_NUMPY_SUM = 256  # below this, the builtin is faster than numpy's call overhead
 
 
 _HEX = frozenset(b'0123456789ABCDEF')

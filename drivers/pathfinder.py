@@ -599,17 +599,8 @@ class PathfinderDecoder(StreamDecoder):
     """PD0, PD4/PD5 and PD6/PD13 mixed on one stream (serial port) or one datagram at a time (UDP)."""
 
     max_frame = PD0_MAX + 2
-
-    def _find_sync(self, buf: bytearray, pos: int) -> int:
-        best = -1
-        for needle in (PD0_SYNC, b'\x7d', b':'):
-            i = buf.find(needle, pos)
-            if i >= 0 and (best < 0 or i < best):
-                best = i
-        return best
-
-    def _tail_keep(self, buf: bytearray, pos: int) -> int:
-        return 1 if len(buf) > pos and buf[-1] == 0x7F else 0
+    syncs = (PD0_SYNC, bytes([PD45_SYNC]), bytes([PD6_SYNC]))
+    _binary_syncs = (PD0_SYNC, bytes([PD45_SYNC]))
 
     def _decode_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
         b0 = buf[start]
@@ -629,18 +620,7 @@ class PathfinderDecoder(StreamDecoder):
                 return self._reject('checksum', f'PD{4 + sid} checksum mismatch', buf, start, end), end
             return _unpack_pd45(buf, start, sid), end
         if b0 == PD6_SYNC:
-            nl = buf.find(b'\n', start, start + MAX_PD6)
-            stop = nl if nl >= 0 else len(buf)
-            if buf.find(b'\x7d', start, stop) >= 0 or buf.find(PD0_SYNC, start, stop) >= 0:
-                return self._reject('malformed', 'PD6 line broken by a binary ensemble', buf, start, start + 1), 0
-            if nl < 0:
-                if n >= MAX_PD6:
-                    return self._reject('malformed', 'PD6 line without end of line', buf, start, start + 1), 0
-                return self._trunc(buf, start) if final else NEED
-            try:
-                return parse_pd6_line(buf[start : nl + 1]), nl + 1
-            except FrameError as exc:
-                return self._reject(exc.kind, str(exc), buf, start, nl + 1), nl + 1
+            return self._pd6_at(buf, start, final)
         # PD0
         if n < 6:
             return self._trunc(buf, start) if final else NEED
@@ -667,3 +647,27 @@ class PathfinderDecoder(StreamDecoder):
 
     def _trunc(self, buf: bytearray, start: int) -> tuple[Any, int]:
         return self._reject('truncated', 'frame cut short', buf, start, len(buf)), len(buf)
+
+    def _pd6_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
+        nl = self._next(buf, b'\n', start)
+        far = nl < 0 or nl - start >= MAX_PD6  # no end of line within the longest line
+        binary = self._first(buf, self._binary_syncs, start)
+        if binary >= 0 and binary < (min(len(buf), start + MAX_PD6) if far else nl):
+            # Every ':' before the binary sync is broken by it too: resume there, one rejection for the run.
+            self._resume = binary
+            return self._reject('malformed', 'PD6 line broken by a binary ensemble', buf, start, start + 1), 0
+        if far:
+            if len(buf) - start >= MAX_PD6:
+                # A ':' less than MAX_PD6 bytes before the next end of line (or the end of the buffer) may still
+                # make a line; every one before cannot.
+                limit = nl if nl >= 0 else len(buf)
+                self._resume = max(start + 1, min(limit - MAX_PD6 + 1, binary if binary >= 0 else limit))
+                return self._reject('malformed', 'PD6 line without end of line', buf, start, start + 1), 0
+            if not final:
+                return NEED
+            self._resume = len(buf)  # no end of line nor binary sync to come: the rest is one cut line
+            return self._trunc(buf, start)
+        try:
+            return parse_pd6_line(buf[start : nl + 1]), nl + 1
+        except FrameError as exc:
+            return self._reject(exc.kind, str(exc), buf, start, nl + 1), nl + 1

@@ -113,9 +113,7 @@ def parse_frame(frame: bytes | bytearray) -> Rs485Frame:
 
 class Rs485Decoder(StreamDecoder):
     max_frame = 7 + 255
-
-    def _find_sync(self, buf: bytearray, pos: int) -> int:
-        return buf.find(b'\x3a', pos)
+    syncs = (bytes([START]),)
 
     def _decode_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
         if len(buf) - start < 4:

@@ -25,6 +25,7 @@ from drivers.framing import NEED, FrameError, Need, Rejected, StreamDecoder, crc
 # -- ASCII ----------------------------------------------------------------------------------------------------
 ASCII_SYNC = 0x24  # '$'
 BINARY_SYNC = 0xFA
+_BINARY = bytes([BINARY_SYNC])
 MAX_ASCII = 512  # longest sentence accepted (VN-100 sentences are < 200 bytes)
 
 _V3 = ('x', 'y', 'z')
@@ -212,20 +213,12 @@ class Vn100Decoder(StreamDecoder):
     """
 
     max_frame = 1024
+    syncs = (bytes([ASCII_SYNC]), bytes([BINARY_SYNC]))
 
     def __init__(self, accept_unchecked: bool = True) -> None:
         super().__init__()
         self.accept_unchecked = accept_unchecked
         self._layouts: dict[bytes, _Layout | FrameError] = {}
-
-    def _find_sync(self, buf: bytearray, pos: int) -> int:
-        a = buf.find(b'$', pos)
-        b = buf.find(b'\xfa', pos)
-        if a < 0:
-            return b
-        if b < 0:
-            return a
-        return a if a < b else b
 
     def _decode_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
         if buf[start] == BINARY_SYNC:
@@ -234,14 +227,22 @@ class Vn100Decoder(StreamDecoder):
 
     # -- ASCII ------------------------------------------------------------------------------------------------
     def _ascii_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
-        nl = buf.find(b'\n', start, start + MAX_ASCII)
-        # A binary sync inside the candidate: no sentence contains 0xFA, give the binary frame its chance now.
-        if buf.find(b'\xfa', start, nl if nl >= 0 else len(buf)) >= 0:
+        nl = self._next(buf, b'\n', start)
+        far = nl < 0 or nl - start >= MAX_ASCII  # no end of line within the longest sentence
+        binary = self._next(buf, _BINARY, start)
+        # A binary sync inside the candidate: no sentence contains 0xFA, give the binary frame its chance now
+        # (and every '$' before it is broken the same way: resume there).
+        if binary >= 0 and binary < (min(len(buf), start + MAX_ASCII) if far else nl):
+            self._resume = binary
             return self._reject('malformed', 'ASCII sentence broken by a binary frame', buf, start, start + 1), 0
-        if nl < 0:
+        if far:
             if len(buf) - start >= MAX_ASCII:
+                # Only a '$' less than MAX_ASCII bytes before the next end of line (or buffer end) may still end.
+                limit = nl if nl >= 0 else len(buf)
+                self._resume = max(start + 1, min(limit - MAX_ASCII + 1, binary if binary >= 0 else limit))
                 return self._reject('malformed', 'ASCII sentence without end of line', buf, start, start + 1), 0
             if final:
+                self._resume = len(buf)  # the rest is one cut sentence
                 return self._reject('truncated', 'ASCII sentence cut short', buf, start, len(buf)), 0
             return NEED
         end = nl + 1

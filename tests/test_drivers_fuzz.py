@@ -15,8 +15,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from drivers import depth, pathfinder, rs485, vn100
-from drivers.framing import Rejected
+from drivers import adversarial, depth, pathfinder, rs485, vn100
+from drivers.framing import Rejected, decode_all
 
 # -- independent checksums -------------------------------------------------------------------------------------
 
@@ -290,3 +290,58 @@ def test_vn100_binary_encoder_round_trip(data):
         return
     (frame,) = decode_checked('vn100', vn100.encode_binary(fields))
     assert dict(frame.fields) == fields
+
+
+# -- adversarial worst cases: work linear in the input (counted, not timed; time is in benchmarks/bench_drivers) --
+
+ADVERSARIAL = [(name, label) for name, pats in adversarial.patterns().items() for label in pats]
+
+
+@pytest.mark.parametrize(('name', 'label'), ADVERSARIAL)
+def test_adversarial_input_costs_linear_work(name, label):
+    unit = adversarial.patterns()[name][label]
+    per_byte = []
+    for size in (4_000, 64_000):
+        data = adversarial.repeat(unit, size)
+        dec = adversarial.DECODERS[name]()
+        dec.spans = []
+        items = decode_all(dec, data)
+        for a, b in dec.spans:
+            assert FORMATS[name][1](data[a:b])
+        assert sum(not isinstance(x, Rejected) for x in items) == len(dec.spans)
+        # Every byte searched a bounded number of times per sync string, at most one candidate per byte.
+        assert dec.stats.scanned <= 8 * size, (name, label, dec.stats.scanned / size)
+        assert dec.stats.candidates <= size + 16  # + the pending candidate tried again at the flush
+        per_byte.append((dec.stats.scanned / size, dec.stats.candidates / size))
+    (s_small, _), (s_large, _) = per_byte
+    # 16 times the input, the same search work per byte (a quadratic search would make it ~16 times larger).
+    assert s_large <= 1.25 * s_small + 0.5, per_byte
+
+
+def test_max_length_datagram_of_colons_is_one_rejection():
+    # Issue 19 item 3: one 65 507-byte datagram of ':' took 5.25 s (three buffer-wide searches per byte).
+    dec = pathfinder.PathfinderDecoder()
+    items = decode_all(dec, b':' * 65_507)
+    assert [x.kind for x in items] == ['malformed', 'truncated']
+    assert dec.stats.scanned <= 3 * 65_507 + 10 and dec.stats.candidates <= 3
+    # and the next real ensemble decodes at once
+    pd4 = pd_pool()[0]
+    assert decode_all(dec, pd4)[0].kind == 'PD4'
+
+
+@pytest.mark.parametrize('name', sorted(FORMATS))
+def test_byte_at_a_time_feeding_costs_linear_work(name):
+    # A serial line delivers one byte per read at low baud: a pending candidate must not be rescanned per byte.
+    pats = adversarial.patterns()[name]
+    data = b''.join(adversarial.repeat(unit, 1500) for unit in pats.values()) + b''.join(FORMATS[name][2]())
+    dec = adversarial.DECODERS[name]()
+    dec.spans = []
+    items = []
+    for i in range(len(data)):
+        items += dec.feed(data[i : i + 1])
+    items += dec.flush()
+    whole = decode_all(adversarial.DECODERS[name](), data)
+    assert [x for x in items if not isinstance(x, Rejected)] == [x for x in whole if not isinstance(x, Rejected)]
+    assert dec.stats.scanned <= 8 * len(data) and dec.stats.candidates <= 2 * len(data)
+    for a, b in dec.spans:
+        assert FORMATS[name][1](data[a:b])
