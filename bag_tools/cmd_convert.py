@@ -13,9 +13,9 @@ import sys
 from bag_tools.convert import ConvertError, convert
 from bag_tools.progress import progress_bar
 from bag_tools.reader import BagReadError
+from bag_tools.writer import RecordingError
 from proc_control.cli_support import CommandError, print_json
 from proc_control.messages import default_types
-from proc_control.recording import RecordingError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -16,10 +16,10 @@ from bag_tools.adapters import ADAPTERS
 from bag_tools.progress import progress_bar
 from bag_tools.reader import BagReadError
 from bag_tools.replay import Replay, ReplayError, ReplayOptions
+from bag_tools.writer import RecordingError
 from proc_control.cli_support import CommandError, print_json
 from proc_control.config import ConfigError, load_vehicle
 from proc_control.messages import MessageError, TopicMap, default_types, parse_remap_args
-from proc_control.recording import RecordingError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -14,8 +14,8 @@ from typing import Any
 
 from bag_tools.decoding import Decoder
 from bag_tools.reader import open_reader
+from bag_tools.writer import BAG_COMPRESSIONS, MCAP_COMPRESSIONS, BagWriter, ConnectionInfo, container_of
 from proc_control.messages import MessageTypes
-from proc_control.recording import BAG_COMPRESSIONS, MCAP_COMPRESSIONS, BagWriter, ConnectionInfo, container_of
 
 
 class ConvertError(Exception):

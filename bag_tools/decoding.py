@@ -15,8 +15,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from bag_tools.writer import ConnectionInfo
 from proc_control.messages import MessageError, MessageTypes, UnknownTypeError, ros1_name, store_name
-from proc_control.recording import ConnectionInfo
 
 _SEPARATOR = '=' * 80
 

@@ -24,11 +24,18 @@ from typing import IO
 
 import lz4.frame
 
-from proc_control.recording import ConnectionInfo
+from bag_tools.writer import (
+    BAG_MAGIC,
+    OP_BAG_HEADER,
+    OP_CHUNK,
+    OP_CHUNK_INFO,
+    OP_CONNECTION,
+    OP_INDEX,
+    OP_MSG,
+    ConnectionInfo,
+)
 
-BAG_MAGIC = b'#ROSBAG V2.0\n'
 MCAP_MAGIC = b'\x89MCAP0\r\n'
-OP_MSG, OP_BAG_HEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 3, 4, 5, 6, 7
 _U32 = struct.Struct('<I')
 _U64 = struct.Struct('<Q')
 _TIME = struct.Struct('<II')

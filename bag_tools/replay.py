@@ -27,10 +27,10 @@ from bag_tools.adapters import AdapterError, make_adapter
 from bag_tools.analysis import looks_like_euler_degrees
 from bag_tools.decoding import Decoder
 from bag_tools.reader import BagReader, open_reader
+from bag_tools.writer import BagRecorder
 from proc_control.config import VehicleConfig
 from proc_control.messages import Bus, Envelope, Executor, MessageError, SimClock, TopicMap
 from proc_control.messages.types import MessageTypes
-from proc_control.recording import BagRecorder
 
 EPS = 1e-6  # s: record times this close to a timer's due time count as simultaneous
 MARKER_KEYS = ('thrust_command', 'thruster_pwm', 'thruster_newton')

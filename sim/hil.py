@@ -463,7 +463,7 @@ class HilRig:
         bus = control.bus
         self.collector = LogCollector(self.topics)
         if self.bag_path is not None:
-            from proc_control.recording import BagRecorder
+            from bag_tools.writer import BagRecorder
 
             self.recorder = BagRecorder(self.bag_path, self.types, latched=[s.name for s in self.topics if s.latched])
         bus.add_tap(self._tap)

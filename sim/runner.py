@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from bag_tools.writer import BagRecorder
 from proc_control.config import VehicleConfig
 from proc_control.messages import Bus, Executor, SimClock, TopicMap, default_types
 from proc_control.messages.clock import Clock, Timer
@@ -32,7 +33,6 @@ from proc_control.model import VehicleModel
 from proc_control.model.buoyancy import floating_depth
 from proc_control.model.kinematics import quat_from_euler
 from proc_control.node import ControlNode
-from proc_control.recording import BagRecorder
 from sim.disturbances import disturbances_from_settings
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
 from sim.noise import noise_from_settings

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from bag_tools.reader import open_reader
+from bag_tools.writer import BagRecorder
 from conftest import LEGACY_BAG
 from proc_control.config import load_vehicle
 from proc_control.messages import Bus, Executor, SimClock, TopicMap, default_types
 from proc_control.model.kinematics import euler_from_quat
-from proc_control.recording import BagRecorder
 
 TOPICS = TopicMap.default()
 GAINS_YAML = """base: auv8
@@ -33,7 +33,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 @pytest.fixture(scope='module')
 def sim_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A 6 s station-keeping run of the simulator (node + plant + sensors), recorded by proc_control.recording."""
+    """A 6 s station-keeping run of the simulator (node + plant + sensors), recorded by bag_tools.writer."""
     from sim.runner import run_scenario
     from sim.scenario import load_scenario
 
@@ -264,7 +264,7 @@ def test_progress_bar_only_on_a_terminal(sim_bag: Path, tmp_path: Path) -> None:
 
 
 def test_replay_of_a_truncated_recording_stops_at_the_damage(sim_bag: Path, tmp_path: Path) -> None:
-    from proc_control.recording import BagWriter
+    from bag_tools.writer import BagWriter
 
     chunked = tmp_path / 'chunked.bag'  # the same recording in 64 kB chunks, as a long pool bag would be
     with open_reader(sim_bag) as r, BagWriter(chunked, 'lz4', chunk_size=64 * 1024) as w:

@@ -263,7 +263,7 @@ def test_info_flags_the_legacy_recording() -> None:
 
 
 def _recorded_mcap(path: Path, seconds: float = 20.0) -> int:
-    """An MCAP (zstd, several chunks) of IMU + depth recorded from the bus by proc_control.recording."""
+    """An MCAP (zstd, several chunks) of IMU + depth recorded from the bus by bag_tools.writer."""
     from proc_control.messages import Bus, Executor, SimClock, header
 
     types = default_types()
@@ -271,7 +271,7 @@ def _recorded_mcap(path: Path, seconds: float = 20.0) -> int:
     bus = Bus(types, clock)
     imu = bus.advertise(TOPICS['imu'].name, TOPICS['imu'].typename)
     depth = bus.advertise(TOPICS['depth'].name, TOPICS['depth'].typename)
-    from proc_control.recording import BagRecorder
+    from bag_tools.writer import BagRecorder
 
     with BagRecorder(path, types, 'zstd', chunk_size=64 * 1024) as rec:  # several chunks in a small file
         bus.add_tap(rec.record)

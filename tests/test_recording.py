@@ -1,4 +1,4 @@
-"""proc_control.recording: bus recordings read back by the real ROS 1 rosbag and by the mcap library."""
+"""bag_tools.writer: bus recordings read back by the real ROS 1 rosbag and by the mcap library."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bag_tools.writer import BagRecorder, BagWriter, ConnectionInfo, RecordingError, roslz4_compress
 from proc_control.messages import Bus, Executor, SimClock, TopicMap, default_types
-from proc_control.recording import BagRecorder, BagWriter, ConnectionInfo, RecordingError, roslz4_compress
 
 TOPICS = TopicMap.default()
 

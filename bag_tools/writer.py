@@ -1,33 +1,39 @@
-"""Recording to ROS 1 bags (.bag, format 2.0) and ROS1-profile MCAP (.mcap), chosen by the file's extension.
+"""Writers for ROS 1 bags (.bag, format 2.0) and ROS1-profile MCAP (.mcap), chosen by the file's extension.
 
-One writer for the whole project: the simulator records bus traffic with ``BagRecorder`` (a bus tap), and
-bag_tools writes converted and replayed files with ``BagWriter`` (raw bytes, so types it does not know keep the
-md5sum and definition stored in the source file).
+One writer for the whole project (the reader is :mod:`bag_tools.reader`): the simulator records bus traffic with
+``BagRecorder`` (a bus tap), and bag_tools writes converted and replayed files with ``BagWriter`` (raw bytes, so
+types it does not know keep the md5sum and definition stored in the source file).
+
+The ROS 1 bag layout is written here (``_Ros1Writer``), not borrowed from a library's internals: records, chunks,
+per-chunk index data and the closing connection and chunk-info records, in the field order rosbag and rosbags use
+(so files are byte-identical to what rosbags' writer produced before). MCAP goes through the ``mcap`` library's
+public writer.
 
 Output is written to a temporary file in the destination's folder and renamed onto ``path`` only by ``close()``:
 a crash or an exception never leaves a half-written file under the final name.
 
-LZ4 in .bag: rosbags' writer emits LZ4 frames with linked blocks and a content-size field, which ROS 1's roslz4
-(C++ rosbag and the Python ``rosbag`` module) rejects as "malformed data". roslz4 accepts exactly the frames it
-writes itself: independent blocks, no block checksum, no content size, a content checksum, 1 MB block size.
+LZ4 in .bag: roslz4 (C++ rosbag and the Python ``rosbag`` module) rejects LZ4 frames with linked blocks or a
+content-size field as "malformed data"; it accepts exactly the frames it writes itself: independent blocks, no
+block checksum, no content size, a content checksum, 1 MB block size.
 """
 
 from __future__ import annotations
 
+import bz2
+import io
 import os
 import secrets
 import struct
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
 import lz4.frame
-from rosbags.rosbag1 import Writer as _Rosbag1Writer
 
 from proc_control.messages.bus import Envelope
-from proc_control.messages.types import MessageTypes, ros1_name, store_name
+from proc_control.messages.types import MessageTypes, ros1_name
 
 BAG_COMPRESSIONS = ('none', 'bz2', 'lz4')
 MCAP_COMPRESSIONS = ('none', 'lz4', 'zstd')
@@ -85,44 +91,185 @@ def roslz4_compress(data: bytes) -> bytes:
     )
 
 
-# A message data record: header (op=0x02, conn, time) then the data length, in the field order rosbags writes.
+BAG_MAGIC = b'#ROSBAG V2.0\n'
+OP_MSG, OP_BAG_HEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 3, 4, 5, 6, 7
+_BAG_HEADER_SIZE = 4096  # the bag header record is padded to this size so it can be rewritten in place on close
+_U32 = struct.Struct('<I')
+_NO_START = 2**63 - 1
+# A message data record: header (op=0x02, conn, time) then the data length, in the field order rosbag writes.
 _MSG_RECORD = struct.Struct('<II4sI5sII5sIII')
 _MSG_HEADER_LEN = (4 + 4) + (4 + 9) + (4 + 13)
 
 
-class _Ros1Writer(_Rosbag1Writer):
-    """rosbags' ROS 1 writer with roslz4-compatible LZ4 chunks and a faster message record writer."""
+def _header(fields: list[tuple[str, bytes]], op: int | None = None) -> bytes:
+    """A record header: u32 total length, then ``u32 len + name=value`` per field (``op`` first when given)."""
+    items = ([('op', bytes([op]))] if op is not None else []) + fields
+    body = b''.join(_U32.pack(len(k) + 1 + len(v)) + k.encode() + b'=' + v for k, v in items)
+    return _U32.pack(len(body)) + body
 
-    def set_compression(self, fmt: _Rosbag1Writer.CompressionFormat) -> None:
-        super().set_compression(fmt)
-        if fmt == self.CompressionFormat.LZ4:
-            self.compressor = roslz4_compress
 
-    def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
-        """As rosbags' write (same bytes), packed in one call: this is the per-message cost of every recording."""
-        chunk = self.chunks[-1]
+def _time(t_ns: int) -> bytes:
+    sec, nsec = divmod(t_ns, 1_000_000_000)
+    return struct.pack('<II', sec, nsec)
+
+
+@dataclass
+class _Connection:
+    id: int
+    topic: str
+    typename: str  # ROS 1 spelling, pkg/Name
+    md5sum: str
+    msgdef: str
+    callerid: str | None
+    latching: bool
+
+
+class _Chunk:
+    """The chunk being filled: its records, time span and, per connection (in first-message order), the
+    (time, offset) of each message. Once written, only the per-connection counts are kept."""
+
+    def __init__(self) -> None:
+        self.data = io.BytesIO()
+        self.pos = -1  # file offset once written
+        self.start = _NO_START
+        self.end = 0
+        self.index: dict[int, list[tuple[int, int]]] = {}
+        self.counts: dict[int, int] = {}
+
+
+class _Ros1Writer:
+    """ROS 1 bag v2.0 writer (chunked, optionally bz2 or roslz4-compatible LZ4)."""
+
+    def __init__(self, path: Path, compression: str = 'none', chunk_threshold: int = 1 << 20) -> None:
+        self.compression = compression
+        self.compress: Callable[[bytes], bytes] = {
+            'none': lambda x: x,
+            'bz2': lambda x: bz2.compress(x, 9),
+            'lz4': roslz4_compress,
+        }[compression]
+        self.chunk_threshold = chunk_threshold
+        self.connections: list[_Connection] = []
+        self.chunks: list[_Chunk] = []
+        self.chunk = _Chunk()
+        self.bio: IO[bytes] = path.open('xb')
+        self.bio.write(BAG_MAGIC)
+        self._bag_header(0, 0, 0)
+
+    def _bag_header(self, index_pos: int, conn_count: int, chunk_count: int) -> None:
+        rec = _header(
+            [
+                ('index_pos', struct.pack('<Q', index_pos)),
+                ('conn_count', _U32.pack(conn_count)),
+                ('chunk_count', _U32.pack(chunk_count)),
+            ],
+            OP_BAG_HEADER,
+        )
+        pad = _BAG_HEADER_SIZE - 4 - len(rec)
+        self.bio.write(rec + _U32.pack(pad) + b' ' * pad)
+
+    def add_connection(self, info: ConnectionInfo, typename: str) -> _Connection:
+        conn = _Connection(
+            len(self.connections), info.topic, typename, info.md5sum, info.msgdef, info.callerid, info.latching
+        )
+        if any(
+            (c.topic, c.typename, c.md5sum, c.msgdef, c.callerid, c.latching)
+            == (conn.topic, conn.typename, conn.md5sum, conn.msgdef, conn.callerid, conn.latching)
+            for c in self.connections
+        ):
+            raise RecordingError(f'connection {info.topic} ({typename}) added twice')
+        self._write_connection(conn, self.chunk.data)
+        self.connections.append(conn)
+        return conn
+
+    @staticmethod
+    def _write_connection(conn: _Connection, out: IO[bytes]) -> None:
+        out.write(_header([('conn', _U32.pack(conn.id)), ('topic', conn.topic.encode())], OP_CONNECTION))
+        fields = [
+            ('topic', conn.topic.encode()),
+            ('type', conn.typename.encode()),
+            ('md5sum', conn.md5sum.encode()),
+            ('message_definition', conn.msgdef.encode()),
+        ]
+        if conn.callerid is not None:
+            fields.append(('callerid', conn.callerid.encode()))
+        if conn.latching:
+            fields.append(('latching', b'1'))
+        out.write(_header(fields))
+
+    def write(self, conn: _Connection, t_ns: int, data: bytes | memoryview) -> None:
+        """One message data record, packed in one call: this is the per-message cost of every recording."""
+        chunk = self.chunk
         buf = chunk.data
-        chunk.connections[connection.id].append((timestamp, buf.tell()))
-        if timestamp < chunk.start:
-            chunk.start = timestamp
-        if timestamp > chunk.end:
-            chunk.end = timestamp
-        sec, nsec = divmod(timestamp, 1_000_000_000)
+        entries = chunk.index.get(conn.id)
+        if entries is None:
+            entries = chunk.index[conn.id] = []
+        entries.append((t_ns, buf.tell()))
+        if t_ns < chunk.start:
+            chunk.start = t_ns
+        if t_ns > chunk.end:
+            chunk.end = t_ns
+        sec, nsec = divmod(t_ns, 1_000_000_000)
         buf.write(
-            _MSG_RECORD.pack(
-                _MSG_HEADER_LEN, 4, b'op=\x02', 9, b'conn=', connection.id, 13, b'time=', sec, nsec, len(data)
-            )
+            _MSG_RECORD.pack(_MSG_HEADER_LEN, 4, b'op=\x02', 9, b'conn=', conn.id, 13, b'time=', sec, nsec, len(data))
         )
         buf.write(data)
         if buf.tell() > self.chunk_threshold:
-            self.write_chunk(chunk)
+            self._write_chunk()
 
-    def write_chunk(self, chunk: Any) -> None:
-        """As rosbags', then keep only the per-connection counts the closing chunk-info records need: the
-        per-message index is on disk already, so memory does not grow with the length of a recording."""
-        super().write_chunk(chunk)
-        if chunk.pos != -1:
-            chunk.connections = {cid: range(len(items)) for cid, items in chunk.connections.items()}
+    def _write_chunk(self) -> None:
+        chunk = self.chunk
+        size = chunk.data.tell()
+        if size == 0:
+            return
+        bio = self.bio
+        chunk.pos = bio.tell()
+        bio.write(_header([('compression', self.compression.encode()), ('size', _U32.pack(size))], OP_CHUNK))
+        data = self.compress(chunk.data.getvalue())
+        bio.write(_U32.pack(len(data)) + data)
+        for cid, entries in chunk.index.items():
+            bio.write(
+                _header([('ver', _U32.pack(1)), ('conn', _U32.pack(cid)), ('count', _U32.pack(len(entries)))], OP_INDEX)
+            )
+            bio.write(_U32.pack(len(entries) * 12) + b''.join(_time(t) + _U32.pack(off) for t, off in entries))
+        # The per-message index is on disk now: keep only the counts the chunk-info records need, so memory does
+        # not grow with the length of a recording.
+        chunk.counts = {cid: len(entries) for cid, entries in chunk.index.items()}
+        chunk.index = {}
+        chunk.data.close()
+        self.chunks.append(chunk)
+        self.chunk = _Chunk()
+
+    def close(self) -> None:
+        """Write the last chunk, the connection and chunk-info records, then the final bag header."""
+        self._write_chunk()
+        bio = self.bio
+        index_pos = bio.tell()
+        for conn in self.connections:
+            self._write_connection(conn, bio)
+        for chunk in self.chunks:
+            bio.write(
+                _header(
+                    [
+                        ('ver', _U32.pack(1)),
+                        ('chunk_pos', struct.pack('<Q', chunk.pos)),
+                        ('start_time', _time(0 if chunk.start == _NO_START else chunk.start)),
+                        ('end_time', _time(chunk.end)),
+                        ('count', _U32.pack(len(chunk.counts))),
+                    ],
+                    OP_CHUNK_INFO,
+                )
+            )
+            bio.write(
+                _U32.pack(len(chunk.counts) * 8)
+                + b''.join(_U32.pack(c) + _U32.pack(n) for c, n in chunk.counts.items())
+            )
+        bio.seek(len(BAG_MAGIC))
+        self._bag_header(index_pos, len(self.connections), len(self.chunks))
+        bio.close()
+
+    def abort(self) -> None:
+        if not self.bio.closed:
+            self.bio.close()
 
 
 def _temp_path(path: Path) -> Path:
@@ -146,12 +293,7 @@ class BagWriter:
         self._stream: IO[bytes] | None = None
         try:
             if self.kind == 'bag':
-                self._bag = _Ros1Writer(self.tmp)
-                if chunk_size:
-                    self._bag.chunk_threshold = chunk_size
-                if compression != 'none':
-                    self._bag.set_compression(_Ros1Writer.CompressionFormat[compression.upper()])
-                self._bag.open()
+                self._bag = _Ros1Writer(self.tmp, compression, chunk_size or 1 << 20)
             else:
                 from mcap.writer import CompressionType
                 from mcap.writer import Writer as McapWriter
@@ -171,14 +313,7 @@ class BagWriter:
         self._check_open()
         typename = ros1_name(info.typename)
         if self.kind == 'bag':
-            conn: Any = self._bag.add_connection(
-                info.topic,
-                store_name(typename),
-                msgdef=info.msgdef,
-                md5sum=info.md5sum,
-                callerid=info.callerid,
-                latching=1 if info.latching else None,
-            )
+            conn: Any = self._bag.add_connection(info, typename)
         else:
             key = (typename, info.msgdef)
             schema = self._schemas.get(key)
