@@ -514,13 +514,12 @@ class _ReferenceInjector:
             raise ReplayError(f'{cfg.source}: no trajectory mode in the mode table to hold or follow a reference')
         self.waypoints = None
         if reference != 'hold':
-            from proc_control.cli_support import CommandError
-            from proc_control.trajectory.cmd_trajectory import load_request
+            from proc_control.trajectory.request import WaypointFileError, load_request
             from proc_control.trajectory.waypoint import Waypoint
 
             try:
                 _, _, interpolation, waypoints = load_request(Path(reference))
-            except CommandError as exc:
+            except WaypointFileError as exc:
                 raise ReplayError(f'--reference: {exc}') from None
             poses = [_addpose(types, w) for w in waypoints if isinstance(w, Waypoint)]
             self.waypoints = types.new('sonia_common/MultiAddPose', interpolation_method=interpolation, pose=poses)
