@@ -9,9 +9,9 @@ COMMANDS = {
     ),
     'analyze': (
         'thruster matrix, trim, equilibrium, linearisation, poles, ranks (seed §6)',
-        'proc_control.model.cmd_analyze',
+        'proc_control.cmd_analyze',
     ),
-    'trajectory': ('generate a trajectory from a waypoints YAML', 'proc_control.trajectory.cmd_trajectory'),
+    'trajectory': ('generate a trajectory from a waypoints YAML', 'proc_control.cmd_trajectory'),
     'status': ('health of the running control process (exit 0 healthy, 1 otherwise)', 'proc_control.cmd_status'),
 }
 
