@@ -22,6 +22,7 @@ import enum
 import json
 import logging
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -35,6 +36,7 @@ from proc_control.messages import Bus, SimClock, TopicMap, header, quat_from_ros
 from proc_control.model import VehicleModel, f
 from proc_control.mpc import MpcController, MpcStatus
 from proc_control.trajectory import TargetReachedDetector, TrajectoryManager
+from proc_control.watchdog import PeriodWatchdog
 
 LOG = logging.getLogger('proc_control.node')
 AUV_STATES_RATE = 50.0  # Hz, as SONIA's proc_control
@@ -53,6 +55,9 @@ class NodeStatus(enum.IntEnum):
     DVL_LOST = 15
     CONTROLLER_ERROR = 16
     OPEN_LOOP = 17
+    # MpcInfo only: the watchdog saw a control period > safety.control_period_factor × mpc.ts within its window
+    # (MpcInfo has no field for a duration; the figures are in the status JSON). is_mpc_alive is false meanwhile.
+    PERIOD_MISSED = 18
 
 
 @dataclass(frozen=True)
@@ -90,6 +95,13 @@ class ControlNode:
         # simulation must give the same outputs bit for bit, so the solver is bounded by iterations only there.
         simulated = isinstance(bus.clock, SimClock)
         self.mpc = MpcController(cfg, self.model, solver_settings={'time_limit': 1e10} if simulated else None)
+        # The period is measured on the machine's monotonic clock live (wall time may jump), on the bus's clock
+        # in simulation and replay (deterministic there).
+        self.watchdog = PeriodWatchdog(
+            cfg.safety.control_period_factor * cfg.mpc.ts,
+            cfg.safety.watchdog_window,
+            bus.clock.now if simulated else time.monotonic,
+        )
         self.t200 = T200.from_power(cfg.power)
         self.estimator = StateEstimator(cfg)
         self.trajectory = TrajectoryManager(cfg, ts=cfg.mpc.ts)
@@ -322,6 +334,7 @@ class ControlNode:
         return np.tile(self.hold, (p, 1)), False
 
     def control_step(self, t: float) -> None:
+        self.watchdog.tick()
         est = self.estimator
         est.propagate(t)
         n = self.cfg.n_thrusters
@@ -445,13 +458,15 @@ class ControlNode:
             min_thrust=float(self.cfg.mpc.tmin),
         )
         closed_loop = self.status < int(NodeStatus.IDLE) or self.status == int(NodeStatus.DVL_HOLD)
+        on_time = self.watchdog.report().ok
+        status = self.status if on_time else int(NodeStatus.PERIOD_MISSED)
         info = tp.new(
             'sonia_common/MpcInfo',
-            is_mpc_alive=bool(closed_loop),
+            is_mpc_alive=bool(closed_loop and on_time),
             target_reached=self.target_reached,
             is_trajectory_done=bool(self.trajectory.is_done),
             thrusters_status=np.ones(self.cfg.n_thrusters, dtype=bool),
-            mpc_status=int(np.clip(self.status, -128, 127)),
+            mpc_status=int(np.clip(status, -128, 127)),
             mpc_mode=self.mode,
             currentGains=mpc_gains,
         )
@@ -463,7 +478,8 @@ class ControlNode:
         self._publish('status', tp.new('std_msgs/String', data=json.dumps(self.health(t), allow_nan=False)))
 
     def health(self, t: float | None = None) -> dict[str, Any]:
-        """What `python -m proc_control status` reports; healthy = no controller error and fresh sensors."""
+        """What `python -m proc_control status` reports; healthy = no controller error, fresh sensors and the
+        control step on time (``control_period``: the watchdog's figures, see proc_control.watchdog)."""
         now = self.bus.clock.now() if t is None else t
         e = self.estimator
 
@@ -476,11 +492,12 @@ class ControlNode:
             NodeStatus.CONTROLLER_ERROR,
             MpcStatus.ZERO_THRUST,
         )
+        period = self.watchdog.report()
         return {
             'node': self.options.node_name,
             'vehicle': self.cfg.name,
             't': round(now, 3),
-            'healthy': not stale,
+            'healthy': not stale and period.ok,
             'mode': self.mode,
             'killed': self.killed,
             'dry_run': self.dry_run,
@@ -492,4 +509,5 @@ class ControlNode:
             'errors': self.errors,
             'refusals': self.refusals,
             'sensor_counters': e.counters.__dict__,
+            'control_period': period.to_dict(),
         }

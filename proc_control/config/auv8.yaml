@@ -69,6 +69,8 @@ safety:
   dvl_timeout: 0.3            # s without DVL -> hold on the model-predicted velocity
   dvl_hold_time: 2.0          # s of model-predicted velocity before neutral thrust
   dvl_max_speed: 10.0         # m/s, SONIA rejects |v| >= this
+  control_period_factor: 2.0  # a control period > this × mpc.ts (one step missed) makes health unhealthy
+  watchdog_window: 30.0       # s of control periods behind the watchdog's max / p99 (and a miss's unhealthy time)
 estimation:
   imu_rate: 100.0             # Hz expected
   depth_gain: 0.2             # complementary-filter weight of a depth sample against dead reckoning (0..1]

@@ -124,6 +124,9 @@ class Safety:
     dvl_timeout: float
     dvl_hold_time: float
     dvl_max_speed: float
+    # a control period longer than this many mpc.ts is a miss (one step skipped): health unhealthy, MpcInfo not alive
+    control_period_factor: float = 2.0
+    watchdog_window: float = 30.0  # s over which the watchdog reports max / p99 and a miss keeps health unhealthy
 
 
 @dataclass(frozen=True)
@@ -382,7 +385,13 @@ def build_config(data: Mapping[str, Any], source: str = '<config>') -> VehicleCo
         r.number('safety/dvl_timeout', positive=True),
         r.number('safety/dvl_hold_time', minimum=0.0),
         r.number('safety/dvl_max_speed', positive=True),
+        r.number('safety/control_period_factor', Safety.control_period_factor, positive=True),
+        r.number('safety/watchdog_window', Safety.watchdog_window, positive=True),
     )
+    if safety.control_period_factor <= 1:
+        raise r.fail(
+            'safety/control_period_factor', f'must be > 1 (periods of mpc/ts), got {safety.control_period_factor:g}'
+        )
     est = Estimation(
         r.number('estimation/imu_rate', positive=True),
         r.number('estimation/depth_gain', positive=True),

@@ -10,6 +10,9 @@ import threading
 from proc_control.messages.bus import Bus
 from proc_control.messages.clock import ClockError, SimClock
 
+# Messages delivered between two looks at the timers in ``spin``: ~200 cheap sensor callbacks take a few ms.
+DELIVERY_BATCH = 200
+
 
 class Executor:
     def __init__(self, bus: Bus) -> None:
@@ -34,18 +37,25 @@ class Executor:
         clock.set(t_end)
         self.bus.spin_once()
 
-    def spin(self, stop: threading.Event, max_wait: float = 0.05) -> None:
-        """Wall time: until ``stop`` is set, deliver messages as they come and fire timers when due."""
+    def spin(self, stop: threading.Event, max_wait: float = 0.05, batch: int = DELIVERY_BATCH) -> None:
+        """Wall time: until ``stop`` is set, deliver messages as they come and fire timers when due.
+
+        At most ``batch`` messages are delivered between two looks at the timers, so a flood on any input delays
+        a due timer (the control step) by at most ``batch`` callbacks; what the flood loses is decided by each
+        subscription's queue (oldest dropped, see proc_control.messages.bus)."""
+        if batch < 1:
+            raise ValueError(f'batch must be >= 1, got {batch}')
         clock = self.clock
         while not stop.is_set():
-            self.bus.spin_once()
+            self.bus.spin_once(batch)
             now = clock.now()
             popped = clock.pop_due(now)
             while popped is not None:
                 due, callback = popped
                 callback(now if now - due > 1.0 else due)
-                self.bus.spin_once()
-                popped = clock.pop_due(clock.now())
+                self.bus.spin_once(batch)
+                now = clock.now()
+                popped = clock.pop_due(now)
             nxt = clock.next_due()
             timeout = max_wait if nxt is None else min(max_wait, max(0.0, nxt - clock.now()))
             if timeout > 0:

@@ -1,0 +1,94 @@
+"""The control period watchdog: how regularly the control step really runs (issue 19, item 2).
+
+The node calls ``tick()`` at the start of every control step; ``report()`` may be called from any thread (the health
+endpoint's), so a stall in progress is seen while it lasts: the time since the last step counts as a period.
+A period longer than ``limit`` is a miss; the node is unhealthy while a miss lies within the last ``window`` seconds
+or the current period already exceeds the limit.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PeriodReport:
+    """Figures over the last ``window`` seconds (s); ``missed`` counts every miss since start."""
+
+    last: float | None  # the last completed period
+    max: float | None
+    p99: float | None
+    count: int  # periods in the window
+    missed: int
+    missed_in_window: int
+    since_last: float | None  # the period running now (s since the last step began)
+    ok: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        def r(v: float | None) -> float | None:
+            return None if v is None else round(v, 4)
+
+        return {
+            'last_s': r(self.last),
+            'max_s': r(self.max),
+            'p99_s': r(self.p99),
+            'count': self.count,
+            'missed': self.missed,
+            'missed_in_window': self.missed_in_window,
+            'since_last_s': r(self.since_last),
+            'ok': self.ok,
+        }
+
+
+class PeriodWatchdog:
+    """``now``: a monotonic time source in seconds (time.monotonic live, the simulated clock in simulation)."""
+
+    def __init__(self, limit: float, window: float, now: Callable[[], float]) -> None:
+        if not (math.isfinite(limit) and limit > 0 and math.isfinite(window) and window > 0):
+            raise ValueError(f'watchdog limit and window must be positive, got {limit!r}, {window!r}')
+        self.limit = float(limit)
+        self.window = float(window)
+        self._now = now
+        self._lock = threading.Lock()
+        self._periods: deque[tuple[float, float]] = deque()  # (end time, period)
+        self._last_tick: float | None = None
+        self.missed = 0
+
+    def tick(self) -> None:
+        t = self._now()
+        with self._lock:
+            if self._last_tick is not None:
+                period = t - self._last_tick
+                self._periods.append((t, period))
+                if period > self.limit:
+                    self.missed += 1
+            self._last_tick = t
+            self._trim(t)
+
+    def _trim(self, t: float) -> None:
+        periods = self._periods
+        while periods and periods[0][0] < t - self.window:
+            periods.popleft()
+
+    def report(self) -> PeriodReport:
+        t = self._now()
+        with self._lock:
+            self._trim(t)
+            values = np.array([p for _, p in self._periods])
+            last_tick = self._last_tick
+            missed = self.missed
+        since = None if last_tick is None else t - last_tick
+        in_window = int(np.count_nonzero(values > self.limit))
+        stalled = since is not None and since > self.limit
+        if values.size:
+            last, peak, p99 = float(values[-1]), float(values.max()), float(np.percentile(values, 99))
+        else:
+            last = peak = p99 = None
+        return PeriodReport(last, peak, p99, int(values.size), missed, in_window, since, not stalled and in_window == 0)

@@ -1,0 +1,141 @@
+"""Issue 19 item 2: the control step runs on time whatever arrives (in-process bus, wall clock, the live plant).
+
+Each test runs the node against sim.live's plant (station keeping) on a WallClock bus with the real executor, attacks
+one input, and measures the PWM message times: no gap > 0.3 s (generous: the test machines are loaded; the period
+p99 is printed for the report), and the health report carries the watchdog's figures.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import pytest
+
+from proc_control.config import load_vehicle
+from proc_control.messages import Bus, Executor, TopicMap, WallClock, default_types
+from proc_control.node import ControlNode, NodeStatus
+from proc_control.watchdog import PeriodWatchdog
+from sim.live import attach_live
+
+CFG = load_vehicle('auv8')
+TOPICS = TopicMap.default()
+MAX_GAP = 0.3  # s
+
+
+class LiveRig:
+    """Node + live plant (station_keeping) on a wall-clock bus, the executor in its own thread."""
+
+    def __init__(self, scenario: str = 'station_keeping') -> None:
+        self.bus = Bus(default_types(), WallClock())
+        self.node = ControlNode(CFG, self.bus, TOPICS)
+        self.pwm = self.bus.subscribe(TOPICS.name('thruster_pwm'), 'std_msgs/UInt16MultiArray', None, queue_size=None)
+        self.close_plant = attach_live(CFG, self.bus, scenario, seed=1)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=Executor(self.bus).spin, args=(self.stop,), daemon=True)
+
+    def __enter__(self) -> LiveRig:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close_plant()
+        self.stop.set()
+        self.thread.join(10.0)
+        self.node.close()
+
+    def publish(self, key: str, msg: Any) -> None:
+        self.bus.publish(TOPICS.name(key), msg, TOPICS[key].typename)
+
+    def pwm_times(self) -> np.ndarray:
+        return np.array([e.t for e in self.pwm.take()])
+
+
+def gaps(times: np.ndarray) -> tuple[float, float]:
+    d = np.diff(times)
+    return float(d.max()), float(np.percentile(d, 99))
+
+
+def test_watchdog_counts_misses_and_sees_a_stall_in_progress() -> None:
+    now = [0.0]
+    dog = PeriodWatchdog(0.2, 30.0, lambda: now[0])
+    for _ in range(11):
+        dog.tick()
+        now[0] += 0.1
+    rep = dog.report()
+    assert rep.count == 10 and rep.last == pytest.approx(0.1) and rep.max == pytest.approx(0.1) and rep.ok
+    now[0] += 0.5  # a stall, still running: seen before the next tick
+    rep = dog.report()
+    assert not rep.ok and rep.since_last == pytest.approx(0.6) and rep.missed == 0
+    dog.tick()
+    rep = dog.report()
+    assert rep.missed == 1 and rep.missed_in_window == 1 and rep.max == pytest.approx(0.6) and not rep.ok
+    for _ in range(301):  # 30 s of good periods: the miss leaves the window
+        now[0] += 0.1
+        dog.tick()
+    rep = dog.report()
+    assert rep.ok and rep.missed == 1 and rep.missed_in_window == 0 and rep.max == pytest.approx(0.1)
+
+
+def test_health_and_controller_info_report_a_missed_period() -> None:
+    """A callback that blocks the executor 0.6 s (what generating 3 M trajectory rows in it did): health says so
+    while it lasts, the miss is counted, and MpcInfo says not alive / PERIOD_MISSED."""
+    with LiveRig() as rig:
+        info = rig.bus.subscribe(TOPICS.name('controller_info'), 'sonia_common/MpcInfo', None, queue_size=None)
+        blocker = rig.bus.subscribe('/test/block', 'std_msgs/Bool', lambda m: time.sleep(0.6))
+        time.sleep(2.5)
+        before = rig.node.health()
+        rig.bus.publish('/test/block', rig.bus.new('std_msgs/Bool', data=True))
+        time.sleep(0.45)
+        during = rig.node.health()
+        time.sleep(1.5)
+        after = rig.node.health()
+        blocker.close()
+        infos = [e.msg for e in info.take()]
+    assert before['healthy'] and before['control_period']['ok'] and before['control_period']['missed'] == 0
+    assert not during['healthy'] and during['control_period']['since_last_s'] > 0.3
+    period = after['control_period']
+    assert not after['healthy'] and period['missed'] == 1 and period['max_s'] > 0.55 and period['last_s'] < 0.2
+    assert any(m.mpc_status == int(NodeStatus.PERIOD_MISSED) and not m.is_mpc_alive for m in infos)
+    assert infos[0].is_mpc_alive
+
+
+def test_depth_flood_does_not_slow_the_control_step() -> None:
+    """A publisher of valid depth messages in another thread at ~75 k msg/s (the issue's rate; PWM fell to 1.1 Hz).
+    Unthrottled, an in-process publisher mostly measures the GIL: the ROS test floods over real TCPROS instead."""
+    stop = threading.Event()
+    sent = [0]
+
+    def flood(rig: LiveRig) -> None:
+        pub = rig.bus.advertise(TOPICS.name('depth'), 'std_msgs/Float32')
+        msg = rig.bus.new('std_msgs/Float32', data=1.5)
+        start = time.monotonic()
+        while not stop.is_set():
+            for _ in range(750):
+                pub.publish(msg)
+            sent[0] += 750
+            ahead = start + sent[0] / 75_000 - time.monotonic()
+            if ahead > 0:
+                time.sleep(ahead)
+
+    with LiveRig() as rig:
+        time.sleep(2.0)
+        rig.pwm.take()
+        attacker = threading.Thread(target=flood, args=(rig,), daemon=True)
+        t0 = time.monotonic()
+        attacker.start()
+        time.sleep(4.0)
+        stop.set()
+        attacker.join(5.0)
+        rate = sent[0] / (time.monotonic() - t0)
+        times = rig.pwm_times()
+        health = rig.node.health()
+        dropped = sum(s.dropped for s in rig.bus._topics[TOPICS.name('depth')].subscriptions)
+    worst, p99 = gaps(times)
+    print(f'depth flood {rate:.0f} msg/s: PWM max gap {worst:.3f} s, p99 {p99:.3f} s, {len(times)} PWM')
+    assert rate > 30_000  # a flood, not a trickle
+    assert len(times) >= 30 and worst < MAX_GAP
+    assert 'control_period' in health and health['control_period']['count'] > 30
+    assert dropped > 0  # the policy: oldest depth samples dropped, not queued without end
