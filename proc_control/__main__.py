@@ -13,6 +13,10 @@ COMMANDS = {
     ),
     'trajectory': ('generate a trajectory from a waypoints YAML', 'proc_control.cmd_trajectory'),
     'status': ('health of the running control process (exit 0 healthy, 1 otherwise)', 'proc_control.cmd_status'),
+    'msgs': (
+        'write the sonia_common and gazebo_msgs types as Python packages for rostopic/rosbag, and catkin packages',
+        'proc_control.cmd_msgs',
+    ),
 }
 
 if __name__ == '__main__':
