@@ -263,3 +263,21 @@ def test_writing_the_packages_needs_no_ros(python: str) -> None:
     proc = subprocess.run([python, '-c', code], capture_output=True, text=True, timeout=60, check=False)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == '[]'
+
+
+def test_rosbag_check_and_rostopic_read_a_recording_with_sonia_types(ros1: str, msgs_dir: Path, tmp_path: Path) -> None:
+    from test_recording import _record
+
+    bag = tmp_path / 'rec.bag'
+    _record(bag, 'none')
+    env = {**os.environ, 'PYTHONPATH': str(msgs_dir)}
+    check = subprocess.run(['rosbag', 'check', str(bag)], env=env, capture_output=True, text=True, timeout=60)
+    assert check.returncode == 0, check.stderr
+    assert 'sonia_common' not in check.stdout  # without the packages: "sonia_common/BodyVelocityDVL ... rules missing"
+    topic = TOPICS['dvl'].name
+    echo = subprocess.run(
+        ['rostopic', 'echo', '-b', str(bag), '-n', '2', topic], env=env, capture_output=True, text=True, timeout=60
+    )
+    assert echo.returncode == 0, echo.stderr
+    docs = [yaml.safe_load(d) for d in echo.stdout.split('---') if d.strip()]
+    assert [(d['xVelBtm'], d['velocity1']) for d in docs] == [(0.0, 0.0), (0.5, 5.0)]
