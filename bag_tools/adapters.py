@@ -21,7 +21,7 @@ import numpy as np
 
 from bag_tools.analysis import looks_like_euler_degrees
 from proc_control.messages import MessageTypes, quat_to_ros
-from proc_control.model.kinematics import quat_from_euler, rotation_matrix
+from proc_control.model.quaternion import quat_from_euler, rotation_matrix
 
 ADAPTERS = ('auv7-odometry',)
 

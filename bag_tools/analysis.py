@@ -21,8 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from proc_control.messages import MessageTypes, store_name
-from proc_control.model.kinematics import rotation_from_euler, rotation_matrix
+from proc_control.messages import MessageTypes, quat_from_ros, store_name
+from proc_control.model.kinematics import rotation_from_euler
+from proc_control.model.quaternion import rotation_matrix
 
 GAP_FACTOR = 5.0
 QUAT_TOL = 1e-2
@@ -271,7 +272,7 @@ def odometry_rotation(orientation: Any, roll_flipped: bool = False) -> np.ndarra
     if looks_like_euler_degrees(orientation):
         roll = math.radians(orientation.x) + (math.pi if roll_flipped else 0.0)
         return rotation_from_euler(roll, math.radians(orientation.y), math.radians(orientation.z))
-    q = np.array([orientation.w, orientation.x, orientation.y, orientation.z])
+    q = quat_from_ros(orientation)
     n = float(np.linalg.norm(q))
     if not math.isfinite(n) or abs(n - 1.0) > QUAT_TOL:
         return None

@@ -30,6 +30,7 @@ from bag_tools.reader import BagReader, open_reader
 from bag_tools.writer import BagRecorder
 from proc_control.config import VehicleConfig
 from proc_control.messages import Bus, Envelope, Executor, MessageError, SimClock, TopicMap
+from proc_control.messages.convert import odometry_state
 from proc_control.messages.types import MessageTypes
 
 EPS = 1e-6  # s: record times this close to a timer's due time count as simultaneous
@@ -387,8 +388,7 @@ class Replay:
             elif env.topic == state_topic:
                 state = series['state']
                 if state.wants():
-                    p, o = env.msg.pose.pose.position, env.msg.pose.pose.orientation
-                    state.add(env.t, np.array([p.x, p.y, p.z, o.w, o.x, o.y, o.z]))
+                    state.add(env.t, odometry_state(env.msg)[:7])
                 else:
                     state.skip()
 

@@ -29,7 +29,7 @@ from bag_tools.replay import Replay, ReplayOptions
 from bag_tools.writer import BagRecorder
 from proc_control.config import load_vehicle
 from proc_control.messages import Bus, Executor, SimClock, TopicMap, default_types, header, quat_to_ros
-from proc_control.model.kinematics import quat_from_euler
+from proc_control.model.quaternion import quat_from_euler
 
 T0 = 1_700_000_000.0
 

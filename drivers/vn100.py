@@ -21,6 +21,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from drivers.framing import NEED, FrameError, Need, Rejected, StreamDecoder, crc16_xmodem, hex_checksum, xor8
+from proc_control.messages.convert import wxyz_from_xyzw, xyzw_from_wxyz
+from proc_control.model.quaternion import quat_from_euler
 
 # -- ASCII ----------------------------------------------------------------------------------------------------
 ASCII_SYNC = 0x24  # '$'
@@ -520,26 +522,12 @@ def reset(checksum: str = 'xor') -> bytes:
 # -- attitude conventions (VectorNav side of the edge) ---------------------------------------------------------
 
 
-def quat_wxyz_from_vn(quat_xyzw: Sequence[float]) -> tuple[float, float, float, float]:
-    """VectorNav (x, y, z, w), scalar last -> model order [w, x, y, z], scalar first (seed §4.3)."""
-    x, y, z, w = quat_xyzw
-    return (w, x, y, z)
-
-
-def quat_vn_from_wxyz(q_wxyz: Sequence[float]) -> tuple[float, float, float, float]:
-    """Model order [w, x, y, z] -> VectorNav (x, y, z, w), e.g. to emulate the sensor in hardware-in-the-loop."""
-    w, x, y, z = q_wxyz
-    return (x, y, z, w)
+# VectorNav's quaternion is scalar last like ROS's: the order flips in proc_control.messages.convert only.
+quat_wxyz_from_vn = wxyz_from_xyzw
+quat_vn_from_wxyz = xyzw_from_wxyz
 
 
 def quat_wxyz_from_ypr(yaw_deg: float, pitch_deg: float, roll_deg: float) -> tuple[float, float, float, float]:
     """VectorNav yaw, pitch, roll (ZYX, degrees, body w.r.t. NED) -> unit quaternion [w, x, y, z] (Fossen 2.4)."""
-    cy, sy = math.cos(math.radians(yaw_deg) / 2), math.sin(math.radians(yaw_deg) / 2)
-    cp, sp = math.cos(math.radians(pitch_deg) / 2), math.sin(math.radians(pitch_deg) / 2)
-    cr, sr = math.cos(math.radians(roll_deg) / 2), math.sin(math.radians(roll_deg) / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
+    w, x, y, z = quat_from_euler(math.radians(roll_deg), math.radians(pitch_deg), math.radians(yaw_deg)).tolist()
+    return (w, x, y, z)

@@ -32,7 +32,7 @@ import numpy as np
 from proc_control.actuation import T200
 from proc_control.config import Gains, VehicleConfig
 from proc_control.estimation import StateEstimator
-from proc_control.messages import Bus, SimClock, TopicMap, header, quat_from_ros
+from proc_control.messages import Bus, SimClock, TopicMap, header, quat_from_ros, ros_quat_fields
 from proc_control.model import VehicleModel, f
 from proc_control.mpc import MpcController, MpcStatus
 from proc_control.trajectory import TargetReachedDetector, TrajectoryManager
@@ -412,7 +412,9 @@ class ControlNode:
         """nav_msgs/Odometry of a 13-row (pose NED, body twist); built from the classes: 60 times a second."""
         c = self._odom_classes
         x, y, z, qw, qx, qy, qz, u, v, w, p, q, r = row.tolist()
-        pose = c['Pose'](position=c['Point'](x=x, y=y, z=z), orientation=c['Quaternion'](x=qx, y=qy, z=qz, w=qw))
+        pose = c['Pose'](
+            position=c['Point'](x=x, y=y, z=z), orientation=c['Quaternion'](**ros_quat_fields((qw, qx, qy, qz)))
+        )
         twist = c['Twist'](linear=c['Vector3'](x=u, y=v, z=w), angular=c['Vector3'](x=p, y=q, z=r))
         return c['Odometry'](
             header=header(self.types, max(t, 0.0), frame),

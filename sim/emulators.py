@@ -42,7 +42,7 @@ from drivers import pathfinder as pf
 from drivers import vn100
 from drivers.framing import FrameError
 from drivers.rs485 import Rs485Decoder, Rs485Frame, Rs485Ids
-from proc_control.model.kinematics import euler_from_quat, rotation_matrix
+from proc_control.model.quaternion import euler_from_quat, rotation_matrix
 
 #: Earth's field in NED at Montréal, Gauss (order of magnitude: 0.54 G, inclination 70°, declination −14°). The
 #: control node does not use the magnetometer; the VN-100 output carries it, so it is not left at zero.

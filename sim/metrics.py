@@ -41,9 +41,9 @@ from typing import Any
 import numpy as np
 
 from proc_control.messages.bus import Envelope
-from proc_control.messages.convert import stamp_to_sec
+from proc_control.messages.convert import odometry_state, stamp_to_sec
 from proc_control.messages.topics import TopicMap
-from proc_control.model.kinematics import attitude_error_angle
+from proc_control.model.quaternion import attitude_error_angle
 
 N_STATES = 13
 
@@ -74,13 +74,6 @@ class RunLog:
     solve_ms: np.ndarray = field(default_factory=lambda: _empty())
     t_target: np.ndarray = field(default_factory=lambda: _empty())
     target: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
-
-
-def odometry_state(msg: Any) -> np.ndarray:
-    """nav_msgs/Odometry (SONIA's auv_states convention: NED pose, body twist) -> 13-state vector."""
-    p, o = msg.pose.pose.position, msg.pose.pose.orientation
-    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
-    return np.array([p.x, p.y, p.z, o.w, o.x, o.y, o.z, lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=float)
 
 
 class LogCollector:

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from proc_control.model.kinematics import quat_from_rotvec, quat_mul
+from proc_control.model.quaternion import quat_from_rotvec, quat_mul
 
 
 class NoiseError(ValueError):

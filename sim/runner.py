@@ -28,10 +28,10 @@ from bag_tools.writer import BagRecorder
 from proc_control.config import VehicleConfig
 from proc_control.messages import Bus, Executor, SimClock, TopicMap, default_types
 from proc_control.messages.clock import Clock, Timer
-from proc_control.messages.convert import quat_to_ros
+from proc_control.messages.convert import quat_to_ros, ros_quat_fields
 from proc_control.model import VehicleModel
 from proc_control.model.buoyancy import floating_depth
-from proc_control.model.kinematics import quat_from_euler
+from proc_control.model.quaternion import quat_from_euler
 from proc_control.node import ControlNode
 from sim.disturbances import disturbances_from_settings
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
@@ -143,7 +143,7 @@ def truth_message(classes: dict[str, Any], t: float, x: np.ndarray) -> Any:
     stamp = c['Time'](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
     v = [float(a) for a in x]
     pose = c['Pose'](
-        position=c['Point'](x=v[0], y=v[1], z=v[2]), orientation=c['Quaternion'](x=v[4], y=v[5], z=v[6], w=v[3])
+        position=c['Point'](x=v[0], y=v[1], z=v[2]), orientation=c['Quaternion'](**ros_quat_fields(v[3:7]))
     )
     twist = c['Twist'](linear=c['Vector3'](x=v[7], y=v[8], z=v[9]), angular=c['Vector3'](x=v[10], y=v[11], z=v[12]))
     return c['Odometry'](

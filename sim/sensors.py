@@ -24,6 +24,7 @@ import numpy as np
 from proc_control.config import VehicleConfig
 from proc_control.estimation import dvl_rotation
 from proc_control.messages.bus import Bus
+from proc_control.messages.convert import ros_quat_fields
 from proc_control.messages.topics import TopicMap
 
 IMU_FRAME = 'imu'
@@ -136,7 +137,7 @@ class EmulatedSensors:
         V, z9 = self._Vector3, np.zeros(9)
         return self._Imu(
             header=self._header(t, IMU_FRAME, self._seq),
-            orientation=self._Quaternion(x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0])),
+            orientation=self._Quaternion(**ros_quat_fields(q)),
             orientation_covariance=z9,
             angular_velocity=V(x=float(omega[0]), y=float(omega[1]), z=float(omega[2])),
             angular_velocity_covariance=z9.copy(),

@@ -17,7 +17,7 @@ from bag_tools.writer import BagRecorder
 from conftest import LEGACY_BAG
 from proc_control.config import load_vehicle
 from proc_control.messages import Bus, Executor, SimClock, TopicMap, default_types
-from proc_control.model.kinematics import euler_from_quat
+from proc_control.model.quaternion import euler_from_quat
 
 TOPICS = TopicMap.default()
 GAINS_YAML = """base: auv8

@@ -94,7 +94,7 @@ def test_vn100_ascii_vnqmr_with_the_magnetometer_rotated_into_the_body():
     f = frame.fields
     assert np.allclose([f['qw'], f['qx'], f['qy'], f['qz']], Q, atol=1e-4)
     mag = np.array([f['mag_x'], f['mag_y'], f['mag_z']])
-    from proc_control.model.kinematics import rotation_matrix
+    from proc_control.model.quaternion import rotation_matrix
 
     assert np.allclose(rotation_matrix(Q) @ mag, vn.mag_ned, atol=5e-4)  # body -> NED gives the field back
 

@@ -8,7 +8,7 @@ import pytest
 from proc_control.config import load_vehicle
 from proc_control.model import VehicleModel, f, quat_from_euler
 from proc_control.model.euler import euler_state_to_quat, f_euler, jacobians_euler, quat_state_to_euler
-from proc_control.model.kinematics import euler_from_quat
+from proc_control.model.quaternion import euler_from_quat
 
 
 @pytest.fixture(scope='module')

@@ -97,7 +97,7 @@ def test_bad_quaternions_raise():
 
 
 def test_rotate_in_floats_equals_the_rotation_matrix() -> None:
-    from proc_control.model.kinematics import quat_normalize, rotate, rotation_matrix
+    from proc_control.model.quaternion import quat_normalize, rotate, rotation_matrix
 
     rng = np.random.default_rng(7)
     for _ in range(50):

@@ -8,7 +8,7 @@ import yaml
 
 from proc_control.config import load_vehicle
 from proc_control.messages import default_types
-from proc_control.model.kinematics import quat_from_euler
+from proc_control.model.quaternion import quat_from_euler
 from proc_control.trajectory import Waypoint, generate
 from sim.scenario import ScenarioError, addpose_msg, load_scenario, parse_scenario, shipped_scenarios
 

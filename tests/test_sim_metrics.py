@@ -12,7 +12,7 @@ import pytest
 from proc_control.config import load_vehicle
 from proc_control.messages import Bus, SimClock, TopicMap, default_types
 from proc_control.messages.convert import header, quat_to_ros
-from proc_control.model.kinematics import quat_from_euler
+from proc_control.model.quaternion import quat_from_euler
 from sim.metrics import (
     Limits,
     LogCollector,

@@ -8,7 +8,7 @@ import matplotlib.image as mpimg
 import numpy as np
 
 from proc_control.config import load_vehicle
-from proc_control.model.kinematics import quat_from_euler
+from proc_control.model.quaternion import quat_from_euler
 from sim.metrics import Limits, RunLog
 from sim.report import PLOTS, write_plots
 from sim.scenario import load_scenario

@@ -11,7 +11,7 @@ import pytest
 from proc_control.config import load_vehicle
 from proc_control.estimation.estimator import StateEstimator
 from proc_control.messages import Bus, Executor, SimClock, TopicMap, default_types, quat_from_ros
-from proc_control.model.kinematics import attitude_error_angle, quat_from_euler, rotation_matrix
+from proc_control.model.quaternion import attitude_error_angle, quat_from_euler, rotation_matrix
 from sim.sensors import EmulatedSensors, depth_value, dvl_rotation, dvl_values, imu_values
 
 CFG = load_vehicle('auv8')

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from proc_control.config import load_vehicle
-from proc_control.model.kinematics import quat_from_euler
+from proc_control.model.quaternion import quat_from_euler
 from proc_control.trajectory import TargetReachedDetector
 
 TOL = load_vehicle('auv8').target_reached  # 0.2 m, 0.3 rad, 3 s

@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 
 from proc_control.config import load_vehicle
-from proc_control.model.kinematics import quat_from_euler
+from proc_control.model.quaternion import quat_from_euler, quat_mul_batch, rotation_matrix_batch
 from proc_control.trajectory import Status, TrajectoryError, Waypoint, generate
-from proc_control.trajectory.quaternion import quat_mul_batch, rotation_matrix_batch
 
 CFG = load_vehicle('auv8')
 TS = CFG.mpc.ts

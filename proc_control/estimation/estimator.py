@@ -22,7 +22,9 @@ from typing import Any
 import numpy as np
 
 from proc_control.config import VehicleConfig
-from proc_control.model.kinematics import quat_normalize, rotate, rotation_from_euler
+from proc_control.messages.convert import odometry_state, wxyz_from_ros
+from proc_control.model.kinematics import rotation_from_euler
+from proc_control.model.quaternion import quat_normalize, rotate
 
 INVALID_DVL_M_S = -32.768  # the PathFinder's −32768 mm/s "no bottom lock" code, once divided by 1000
 
@@ -90,8 +92,8 @@ class StateEstimator:
 
     # -- sensors ---------------------------------------------------------------------------------------------
     def on_imu(self, msg: Any, t: float) -> bool:
-        o, av = msg.orientation, msg.angular_velocity
-        q = (float(o.w), float(o.x), float(o.y), float(o.z))  # ROS (x, y, z, w) -> scalar first
+        av = msg.angular_velocity
+        q = wxyz_from_ros(msg.orientation)
         w = (float(av.x), float(av.y), float(av.z))
         norm = math.sqrt(sum(c * c for c in q))
         if not all(math.isfinite(c) for c in (*q, *w)) or not 0.5 < norm < 1.5:
@@ -137,9 +139,7 @@ class StateEstimator:
 
     def on_odometry(self, msg: Any, t: float) -> bool:
         """nav_msgs/Odometry as the whole state: pose in NED, twist in the body frame (as /proc_nav/auv_states)."""
-        p, o = msg.pose.pose.position, msg.pose.pose.orientation
-        lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
-        x = np.array([p.x, p.y, p.z, o.w, o.x, o.y, o.z, lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=float)
+        x = odometry_state(msg)
         norm = float(np.linalg.norm(x[3:7]))
         if not np.all(np.isfinite(x)) or not 0.5 < norm < 1.5:
             self._counts['rejected_imu'] += 1

@@ -2,7 +2,18 @@
 
 from proc_control.messages.bus import Bus, BusError, Envelope, Publisher, Subscription
 from proc_control.messages.clock import Clock, ClockError, SimClock, Timer, WallClock
-from proc_control.messages.convert import header, quat_from_ros, quat_to_ros, sec_to_stamp, stamp_to_sec
+from proc_control.messages.convert import (
+    header,
+    odometry_state,
+    quat_from_ros,
+    quat_to_ros,
+    ros_quat_fields,
+    sec_to_stamp,
+    stamp_to_sec,
+    wxyz_from_ros,
+    wxyz_from_xyzw,
+    xyzw_from_wxyz,
+)
 from proc_control.messages.errors import MessageError, UnknownTypeError
 from proc_control.messages.executor import Executor
 from proc_control.messages.topics import TopicMap, TopicSpec, parse_remap_args
@@ -27,11 +38,16 @@ __all__ = [
     'WallClock',
     'default_types',
     'header',
+    'odometry_state',
     'parse_remap_args',
     'quat_from_ros',
     'quat_to_ros',
     'ros1_name',
+    'ros_quat_fields',
     'sec_to_stamp',
     'stamp_to_sec',
     'store_name',
+    'wxyz_from_ros',
+    'wxyz_from_xyzw',
+    'xyzw_from_wxyz',
 ]

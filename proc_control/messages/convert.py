@@ -1,11 +1,16 @@
 """Conversions at the message edge: the one place where ROS quaternions and stamps meet the model's arrays.
 
-ROS's geometry_msgs/Quaternion is (x, y, z, w); the model uses scalar first, q = [η, ε1, ε2, ε3] (seed §4.3).
+ROS's geometry_msgs/Quaternion is (x, y, z, w), and so is VectorNav's quaternion (scalar last); the model uses
+scalar first, q = [η, ε1, ε2, ε3] (seed §4.3). The component order flips here and nowhere else: `wxyz_from_xyzw`
+and `xyzw_from_wxyz` for plain sequences, `quat_from_ros`/`wxyz_from_ros` for a message, `ros_quat_fields` and
+`quat_to_ros` to build one. This package imports nothing else of the project, so the algebra is not here but in
+`proc_control.model.quaternion`.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -13,15 +18,45 @@ import numpy as np
 from proc_control.messages.types import MessageTypes
 
 
+def wxyz_from_xyzw(q_xyzw: Sequence[float]) -> tuple[float, float, float, float]:
+    """Scalar last (x, y, z, w), as on ROS messages and VectorNav frames -> model order (w, x, y, z)."""
+    x, y, z, w = q_xyzw
+    return (w, x, y, z)
+
+
+def xyzw_from_wxyz(q_wxyz: Sequence[float]) -> tuple[float, float, float, float]:
+    """Model order (w, x, y, z) -> scalar last (x, y, z, w), as on ROS messages and VectorNav frames."""
+    w, x, y, z = q_wxyz
+    return (x, y, z, w)
+
+
+def wxyz_from_ros(msg: Any) -> tuple[float, float, float, float]:
+    """geometry_msgs/Quaternion -> (w, x, y, z) as plain floats (not normalised), for per-sample paths."""
+    return wxyz_from_xyzw((float(msg.x), float(msg.y), float(msg.z), float(msg.w)))
+
+
 def quat_from_ros(msg: Any) -> np.ndarray:
     """geometry_msgs/Quaternion (x, y, z, w) -> model array [w, x, y, z] (not normalised)."""
-    return np.array([msg.w, msg.x, msg.y, msg.z], dtype=float)
+    return np.array(wxyz_from_ros(msg), dtype=float)
 
 
-def quat_to_ros(types: MessageTypes, q: np.ndarray) -> Any:
+def ros_quat_fields(q: Sequence[float] | np.ndarray) -> dict[str, float]:
+    """Model [w, x, y, z] -> the fields of a geometry_msgs/Quaternion, to build one from its class or type name."""
+    x, y, z, w = xyzw_from_wxyz([float(v) for v in q])
+    return {'x': x, 'y': y, 'z': z, 'w': w}
+
+
+def quat_to_ros(types: MessageTypes, q: Sequence[float] | np.ndarray) -> Any:
     """Model array [w, x, y, z] -> geometry_msgs/Quaternion (x, y, z, w)."""
-    w, x, y, z = (float(v) for v in q)
-    return types.new('geometry_msgs/Quaternion', x=x, y=y, z=z, w=w)
+    return types.new('geometry_msgs/Quaternion', **ros_quat_fields(q))
+
+
+def odometry_state(msg: Any) -> np.ndarray:
+    """nav_msgs/Odometry (SONIA's auv_states convention: NED pose, body twist) -> the model's 13-state vector
+    [position, quaternion (w, x, y, z), linear, angular] (the layout of `proc_control.model.state`)."""
+    p, lin, ang = msg.pose.pose.position, msg.twist.twist.linear, msg.twist.twist.angular
+    q = wxyz_from_ros(msg.pose.pose.orientation)
+    return np.array([p.x, p.y, p.z, *q, lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=float)
 
 
 def stamp_to_sec(stamp: Any) -> float:

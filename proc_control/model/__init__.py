@@ -3,7 +3,7 @@
 from proc_control.model.dynamics import C_A, C_RB, C, D, f, g, generalized_force, kinetic_energy, rk4_step
 from proc_control.model.euler import euler_state_to_quat, f_euler, jacobians_euler, quat_state_to_euler
 from proc_control.model.jacobians import jacobians
-from proc_control.model.kinematics import (
+from proc_control.model.quaternion import (
     KinematicsError,
     attitude_error_angle,
     euler_from_quat,

@@ -16,7 +16,7 @@ import numpy as np
 from proc_control.model.buoyancy import bounded_buoyancy, floating_depth
 from proc_control.model.dynamics import g
 from proc_control.model.euler import f_euler, jacobians_euler
-from proc_control.model.kinematics import quat_from_euler
+from proc_control.model.quaternion import quat_from_euler
 from proc_control.model.vehicle import ModelError, VehicleModel
 
 ZERO_POLE_TOLERANCE = 1e-9  # |λ| below this (1/s) counts as a pure integrator

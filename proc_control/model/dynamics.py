@@ -20,7 +20,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from proc_control.model.kinematics import rotation_matrix, skew
+from proc_control.model.kinematics import skew
+from proc_control.model.quaternion import rotation_matrix
 from proc_control.model.vehicle import ModelError, VehicleModel
 
 Buoyancy = float | Callable[[float], float] | None

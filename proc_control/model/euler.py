@@ -15,7 +15,8 @@ import numpy as np
 
 from proc_control.model.dynamics import Buoyancy, _buoyancy_value, _vector, generalized_force, nu_dot
 from proc_control.model.jacobians import coriolis_damping_jacobian, restoring_jacobian_rows
-from proc_control.model.kinematics import T_euler, euler_from_quat, quat_from_euler, rotation_from_euler
+from proc_control.model.kinematics import T_euler, rotation_from_euler
+from proc_control.model.quaternion import euler_from_quat, quat_from_euler
 from proc_control.model.vehicle import ModelError, VehicleModel
 
 N_STATES_EULER = 12

@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from proc_control.model.kinematics import quat_from_euler, rotation_matrix, skew
+from proc_control.model.kinematics import skew
+from proc_control.model.quaternion import quat_from_euler, rotation_matrix
 
 
 class ModelError(ValueError):

@@ -13,80 +13,15 @@ SONIA's output weights on (qw, qx, qy, qz) keep their meaning: to second order i
 q − q_ref = T_q(q_ref)·φ_e, so Σ wᵢ²·(qᵢ − q_ref,ᵢ)² = φ_eᵀ·T_q(q_ref)ᵀ·diag(w²)·T_q(q_ref)·φ_e. With four equal
 weights w this is (w²/4)·|φ_e|², i.e. w²/4 per rad² about every axis.
 
-All functions are vectorised over the horizon (rows) and return new arrays.
+All functions are vectorised over the horizon (rows) and return new arrays; the quaternion algebra they use is
+`proc_control.model.quaternion`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-
-def canonical(q: np.ndarray) -> np.ndarray:
-    """Unit quaternions (rows, scalar first) with a non-negative scalar part: one representative of ±q."""
-    q = np.asarray(q, dtype=float)
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
-    out = q / n
-    return np.where(out[..., :1] < 0.0, -out, out)
-
-
-def conj_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a* ⊗ b for one quaternion a (4,) and rows b (n, 4), scalar first (Fossen 2011 eq. 2.58)."""
-    aw, ax, ay, az = a[0], -a[1], -a[2], -a[3]
-    bw, bx, by, bz = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=1,
-    )
-
-
-def mul_exp(q0: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    """Rows q0 ⊗ exp(φ/2) for one unit quaternion q0 (4,) and rotation vectors φ (n, 3) in rad."""
-    angle = np.linalg.norm(phi, axis=1)
-    half = 0.5 * angle
-    # sin(|φ|/2)/|φ| → 1/2 as |φ| → 0
-    s = np.where(angle > 1e-9, np.sin(half) / np.where(angle > 1e-9, angle, 1.0), 0.5)
-    bw = np.cos(half)
-    bx, by, bz = s * phi[:, 0], s * phi[:, 1], s * phi[:, 2]
-    aw, ax, ay, az = q0
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=1,
-    )
-
-
-def rotvec(q: np.ndarray) -> np.ndarray:
-    """Rotation vectors (n, 3), rad, of unit quaternions (n, 4), taking the short way (angle ≤ π)."""
-    q = np.where(q[:, :1] < 0.0, -q, q)
-    v = q[:, 1:]
-    s = np.linalg.norm(v, axis=1)
-    angle = 2.0 * np.arctan2(s, q[:, 0])
-    # angle/sin(angle/2) → 2 as the angle → 0
-    k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
-    return k[:, None] * v
-
-
-def T_q_rows(q: np.ndarray) -> np.ndarray:
-    """T_q(q) (n, 4, 3) for rows of quaternions: ė = T_q(q)·ω (seed §4.5.2, Fossen 2011 eq. 2.84)."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return 0.5 * np.stack(
-        [
-            np.stack([-x, -y, -z], axis=1),
-            np.stack([w, -z, y], axis=1),
-            np.stack([z, w, -x], axis=1),
-            np.stack([-y, x, w], axis=1),
-        ],
-        axis=1,
-    )
+from proc_control.model.kinematics import T_q_batch
 
 
 def attitude_weights(w_q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
@@ -99,5 +34,5 @@ def attitude_weights(w_q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
     w2 = np.asarray(w_q, dtype=float) ** 2
     if np.all(w2 == w2[0]):
         return np.broadcast_to(0.25 * w2[0] * np.eye(3), (q_ref.shape[0], 3, 3)).copy()
-    tq = T_q_rows(q_ref)
+    tq = T_q_batch(q_ref)
     return np.einsum('nia,i,nib->nab', tq, w2, tq)

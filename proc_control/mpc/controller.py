@@ -51,7 +51,15 @@ import numpy as np
 import osqp
 
 from proc_control.model import ModelError, VehicleModel, f, jacobians, rk4_step
-from proc_control.mpc.attitude import T_q_rows, attitude_weights, canonical, conj_mul, mul_exp, rotvec
+from proc_control.model.kinematics import T_q_batch
+from proc_control.model.quaternion import (
+    canonical_batch,
+    quat_conj,
+    quat_from_rotvec_batch,
+    quat_mul_batch,
+    rotvec_batch,
+)
+from proc_control.mpc.attitude import attitude_weights
 from proc_control.mpc.discretize import zoh
 from proc_control.mpc.qp import NS, NX, QpLayout
 
@@ -261,7 +269,7 @@ class MpcController:
             self._x_prev = None
             return self._fallback(MpcStatus.NON_FINITE, t0)
         x0 = x.copy()
-        x0[3:7] = canonical(x[3:7])
+        x0[3:7] = canonical_batch(x[3:7])
         ref = ref.copy()
         ref[:, 3:7] = ref[:, 3:7] / ref_qn[:, None]
         try:
@@ -314,7 +322,7 @@ class MpcController:
         # linearisation, reduced to the error state [δp, φ, ν]: x = x0 ⊕ δ, ∂q/∂φ = T_q(q0), φ = 4·T_q(q0)ᵀ·δq
         A13, B13 = jacobians(self.model, x0, u_prev, tau_ext=self._d)
         f0 = f(self.model, x0, u_prev, tau_ext=self._d)
-        tq = T_q_rows(q0[None, :])[0]
+        tq = T_q_batch(q0[None, :])[0]
         Ar = np.empty((NX, NX))
         Ar[:, :3] = self._reduce_rows(A13[:, :3], tq)
         Ar[:, 3:6] = self._reduce_rows(A13[:, 3:7] @ tq, tq)
@@ -330,7 +338,8 @@ class MpcController:
         # stage targets in error coordinates and their weights
         target = np.empty((p, NX))
         target[:, :3] = ref[:, :3] - x0[:3]
-        target[:, 3:6] = rotvec(canonical(conj_mul(q0, ref[:, 3:7])))  # shortest rotation q0 -> q_ref
+        # shortest rotation q0 -> q_ref
+        target[:, 3:6] = rotvec_batch(canonical_batch(quat_mul_batch(quat_conj(q0), ref[:, 3:7])))
         target[:, 6:] = ref[:, 7:] - x0[7:]
         Q = np.zeros((p, NX, NX))
         Q[:, [0, 1, 2], [0, 1, 2]] = w.pos
@@ -391,7 +400,7 @@ class MpcController:
         dx = self._G @ z[self.layout.U] + self._xi
         out = np.empty((self.p, N_STATES))
         out[:, :3] = x0[:3] + dx[:, :3]
-        out[:, 3:7] = canonical(mul_exp(x0[3:7], dx[:, 3:6]))
+        out[:, 3:7] = canonical_batch(quat_mul_batch(x0[3:7], quat_from_rotvec_batch(dx[:, 3:6])))
         out[:, 7:] = x0[7:] + dx[:, 6:]
         return out
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline, PchipInterpolator, make_interp_spline
 
-from proc_control.trajectory.quaternion import quat_exp_batch, quat_mul_batch, rotation_matrix_batch
+from proc_control.model.quaternion import quat_exp_batch, quat_mul_batch, rotation_matrix_batch
 from proc_control.trajectory.status import Status, TrajectoryError
 from proc_control.trajectory.waypoint import ResolvedPose, as_waypoint, resolve, validate_start, validate_waypoint
 

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from proc_control.messages.convert import wxyz_from_ros
 from proc_control.trajectory.generator import generate
 from proc_control.trajectory.status import Status, TrajectoryError
 from proc_control.trajectory.waypoint import Waypoint, as_waypoint, validate_waypoint
@@ -93,7 +94,7 @@ class TrajectoryManager:
                 velocities = list(point.velocities)
                 for j, tf in enumerate(point.transforms):
                     tr, rq = tf.translation, tf.rotation
-                    row = [tr.x, tr.y, tr.z, rq.w, rq.x, rq.y, rq.z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+                    row = [tr.x, tr.y, tr.z, *wxyz_from_ros(rq), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
                     if j < len(velocities):
                         lin, ang = velocities[j].linear, velocities[j].angular
                         row[7:] = [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]

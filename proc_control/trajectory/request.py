@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import yaml
 
-from proc_control.model.kinematics import quat_from_euler
+from proc_control.model.quaternion import quat_from_euler
 from proc_control.trajectory.status import TrajectoryError
 from proc_control.trajectory.waypoint import Waypoint
 

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from proc_control.model.kinematics import attitude_error_angle
+from proc_control.model.quaternion import attitude_error_angle
 
 
 class TargetReachedDetector:

@@ -14,8 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from proc_control.model.kinematics import euler_from_quat, quat_conj, quat_from_euler, quat_mul, rotation_matrix
-from proc_control.trajectory.quaternion import quat_log
+from proc_control.model.quaternion import (
+    euler_from_quat,
+    quat_conj,
+    quat_from_euler,
+    quat_log,
+    quat_mul,
+    rotation_matrix,
+)
 from proc_control.trajectory.status import Status, TrajectoryError
 
 FRAMES = {

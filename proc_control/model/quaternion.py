@@ -1,0 +1,215 @@
+"""The one home of the quaternion algebra: unit quaternions scalar first, q = [η, ε1, ε2, ε3] (seed §4.3).
+
+q rotates body vectors into NED, R(q) = I + 2η·S(ε) + 2·S(ε)² (seed §4.5.2, Fossen 2011 eq. 2.72); Euler angles
+(φ, θ, ψ) are ZYX in radians (seed §4.5.1). Each formula is written once, over components, and serves both forms:
+- single quaternions (`quat_mul`, `rotation_matrix`, ...) unpack to plain floats: per-sample paths pay no numpy
+  call per component;
+- rows of quaternions (`*_batch`, (..., 4) arrays) evaluate the same expressions on numpy columns.
+Every function returns new values and leaves its inputs untouched. Signs are only normalised where a docstring says
+so: the trajectory generator relies on the sign of a quaternion to tell a turn of θ from one of θ − 2π.
+
+The order of components on ROS messages and VectorNav frames (scalar last) is converted in
+`proc_control.messages.convert`, nowhere else. `scipy.spatial.transform.Rotation` (scalar last) is the reference in
+the tests; it is not used here because its per-call overhead is larger than the math for one pose.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import TypeVar
+
+import numpy as np
+
+ArrayLike = Sequence[float] | np.ndarray
+_T = TypeVar('_T', float, np.ndarray)
+
+
+class KinematicsError(ValueError):
+    """An attitude input has the wrong shape or is degenerate (zero quaternion, non-finite values)."""
+
+
+def _vec(v: ArrayLike, n: int, name: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.shape != (n,):
+        raise KinematicsError(f'{name}: expected shape ({n},), got {a.shape}')
+    return a
+
+
+def _columns(q: ArrayLike) -> list[np.ndarray]:
+    return list(np.moveaxis(np.asarray(q, dtype=float), -1, 0))
+
+
+# --- the formulas, over components (floats or numpy columns) ---------------------------------------------------
+
+
+def _hamilton(aw: _T, ax: _T, ay: _T, az: _T, bw: _T, bx: _T, by: _T, bz: _T) -> tuple[_T, _T, _T, _T]:
+    """a ⊗ b, scalar first (Fossen 2011 eq. 2.58)."""
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def _rotation(w: _T, x: _T, y: _T, z: _T) -> tuple[_T, _T, _T, _T, _T, _T, _T, _T, _T]:
+    """R(q) row by row (Fossen 2011 eq. 2.72); assumes ‖q‖ = 1."""
+    return (
+        1 - 2 * (y * y + z * z),
+        2 * (x * y - w * z),
+        2 * (x * z + w * y),
+        2 * (x * y + w * z),
+        1 - 2 * (x * x + z * z),
+        2 * (y * z - w * x),
+        2 * (x * z - w * y),
+        2 * (y * z + w * x),
+        1 - 2 * (x * x + y * y),
+    )
+
+
+# --- single quaternions ----------------------------------------------------------------------------------------
+
+
+def quat_normalize(q: ArrayLike) -> np.ndarray:
+    """e / ‖e‖ (seed §4.6); the sign is kept. Raises KinematicsError for a zero or non-finite quaternion."""
+    a = _vec(q, 4, 'q')
+    n = math.sqrt(float(a @ a))
+    if not math.isfinite(n) or n < 1e-12:
+        raise KinematicsError(f'q: cannot normalise {a.tolist()}')
+    return a / n
+
+
+def quat_conj(q: ArrayLike) -> np.ndarray:
+    """Conjugate [η, −ε] (the inverse rotation for a unit quaternion)."""
+    w, x, y, z = _vec(q, 4, 'q').tolist()
+    return np.array([w, -x, -y, -z])
+
+
+def quat_mul(a: ArrayLike, b: ArrayLike) -> np.ndarray:
+    """Hamilton product a ⊗ b, scalar first (Fossen 2011 eq. 2.58): rotation b followed by a in the fixed frame."""
+    return np.array(_hamilton(*_vec(a, 4, 'a').tolist(), *_vec(b, 4, 'b').tolist()))
+
+
+def rotation_matrix(q: ArrayLike) -> np.ndarray:
+    """R(q) = E1(q), body -> NED (seed §4.5.2 "E1", Fossen 2011 eq. 2.72). Assumes ‖q‖ = 1."""
+    return np.array(_rotation(*_vec(q, 4, 'q').tolist())).reshape(3, 3)
+
+
+def rotate(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
+    """R(q)·v (body -> NED) in plain floats, for per-sample paths where a 3 × 3 array costs more than the math.
+
+    Same formula as ``rotation_matrix``; assumes ‖q‖ = 1."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotation(*q)
+    a, b, c = v
+    return (r00 * a + r01 * b + r02 * c, r10 * a + r11 * b + r12 * c, r20 * a + r21 * b + r22 * c)
+
+
+def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Unit quaternion of the ZYX Euler angles (rad): q = qz(ψ) ⊗ qy(θ) ⊗ qx(φ) (MATLAB eul2quat 'ZYX')."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return np.array(
+        [
+            cy * cp * cr + sy * sp * sr,
+            cy * cp * sr - sy * sp * cr,
+            cy * sp * cr + sy * cp * sr,
+            sy * cp * cr - cy * sp * sr,
+        ]
+    )
+
+
+def euler_from_quat(q: ArrayLike) -> np.ndarray:
+    """ZYX Euler angles [φ, θ, ψ] (rad) of a quaternion (normalised first); θ clamped at ±π/2 (Fossen 2011 eq. 2.96)."""
+    w, x, y, z = quat_normalize(q).tolist()
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - x * z))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+def quat_from_rotvec(phi: ArrayLike) -> np.ndarray:
+    """Exact quaternion exponential exp(φ/2) of a rotation vector φ (rad): [cos(|φ|/2), sin(|φ|/2)·φ/|φ|]."""
+    a = _vec(phi, 3, 'phi')
+    angle = math.sqrt(float(a @ a))
+    if angle < 1e-12:
+        return np.array([1.0, *(0.5 * a).tolist()])
+    s = math.sin(0.5 * angle) / angle
+    return np.array([math.cos(0.5 * angle), *(s * a).tolist()])
+
+
+def quat_log(q: ArrayLike) -> np.ndarray:
+    """Unit q -> rotation vector φ = θ·axis with θ = 2·atan2(|ε|, η) ∈ [0, 2π]: a negative η gives θ > π."""
+    a = np.asarray(q, dtype=float)
+    n = float(np.linalg.norm(a[1:]))
+    if n < 1e-15:
+        return np.zeros(3)
+    return 2.0 * np.arctan2(n, a[0]) * a[1:] / n
+
+
+def quat_error(q: ArrayLike, q_ref: ArrayLike) -> np.ndarray:
+    """Error quaternion q_e = q_ref* ⊗ q (rotation from the reference to q, in the reference frame), sign chosen so
+    that η ≥ 0 (the shortest rotation; q and −q are the same attitude)."""
+    qe = quat_mul(quat_conj(quat_normalize(q_ref)), quat_normalize(q))
+    return -qe if qe[0] < 0 else qe
+
+
+def quat_angle(q: ArrayLike) -> float:
+    """Rotation angle 2·atan2(|ε|, |η|) in [0, π] of a quaternion (rad)."""
+    w, x, y, z = _vec(q, 4, 'q').tolist()
+    return 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
+
+
+def attitude_error_angle(q: ArrayLike, q_ref: ArrayLike) -> float:
+    """Angle (rad, in [0, π]) of the rotation between two attitudes: 2·atan2(|ε_e|, η_e) with q_e = quat_error."""
+    return quat_angle(quat_error(q, q_ref))
+
+
+# --- rows of quaternions (..., 4) ------------------------------------------------------------------------------
+
+
+def quat_mul_batch(a: ArrayLike, b: ArrayLike) -> np.ndarray:
+    """Hamilton product a ⊗ b (Fossen 2011 eq. 2.58) over (..., 4) arrays, broadcasting."""
+    return np.stack(_hamilton(*_columns(a), *_columns(b)), axis=-1)
+
+
+def rotation_matrix_batch(q: ArrayLike) -> np.ndarray:
+    """R(q), body -> NED (Fossen 2011 eq. 2.72), for (..., 4) unit quaternions -> (..., 3, 3)."""
+    cols = _columns(q)
+    return np.stack(_rotation(*cols), axis=-1).reshape((*cols[0].shape, 3, 3))
+
+
+def quat_exp_batch(phi: ArrayLike) -> np.ndarray:
+    """Rotation vectors (..., 3) -> unit quaternions (..., 4): [cos(θ/2), sin(θ/2)·axis], θ = |φ| (may exceed π)."""
+    phi = np.asarray(phi, dtype=float)
+    theta = np.linalg.norm(phi, axis=-1, keepdims=True)
+    safe = np.where(theta > 1e-15, theta, 1.0)
+    return np.concatenate((np.cos(theta / 2), np.sin(theta / 2) * phi / safe), axis=-1)
+
+
+def quat_from_rotvec_batch(phi: np.ndarray) -> np.ndarray:
+    """Rows of rotation vectors φ (n, 3), rad -> exp(φ/2) (n, 4), the batch form of `quat_from_rotvec`."""
+    angle = np.linalg.norm(phi, axis=1)
+    half = 0.5 * angle
+    # sin(|φ|/2)/|φ| → 1/2 as |φ| → 0
+    s = np.where(angle > 1e-9, np.sin(half) / np.where(angle > 1e-9, angle, 1.0), 0.5)
+    return np.stack([np.cos(half), s * phi[:, 0], s * phi[:, 1], s * phi[:, 2]], axis=1)
+
+
+def rotvec_batch(q: np.ndarray) -> np.ndarray:
+    """Rotation vectors (n, 3), rad, of unit quaternions (n, 4), taking the short way (angle ≤ π)."""
+    q = np.where(q[:, :1] < 0.0, -q, q)
+    v = q[:, 1:]
+    s = np.linalg.norm(v, axis=1)
+    angle = 2.0 * np.arctan2(s, q[:, 0])
+    # angle/sin(angle/2) → 2 as the angle → 0
+    k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
+    return k[:, None] * v
+
+
+def canonical_batch(q: ArrayLike) -> np.ndarray:
+    """Unit quaternions (rows, scalar first) with a non-negative scalar part: one representative of ±q."""
+    a = np.asarray(q, dtype=float)
+    out = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    return np.where(out[..., :1] < 0.0, -out, out)
