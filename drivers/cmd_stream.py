@@ -22,6 +22,7 @@ from drivers.devices import DEVICES, jsonable
 from drivers.links import (
     DVL_COMMAND_PORT,
     DVL_DATA_PORT,
+    DVL_HOST,
     LinkError,
     SerialReader,
     TcpCommander,
@@ -50,6 +51,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument('--port', help='serial device (e.g. /dev/IMU)')
     src.add_argument('--udp', help=f'pathfinder only: listen for ensembles on HOST:PORT (SONIA: port {DVL_DATA_PORT})')
+    parser.add_argument(
+        '--udp-sender',
+        default=None,
+        metavar='HOST',
+        help=f'with --udp: decode only datagrams from HOST, drop and count the others (default: the --tcp host, '
+        f"else SONIA's DVL {DVL_HOST}; 'any' accepts every sender)",
+    )
     parser.add_argument('--baud', type=int, default=115200, help='serial speed with --port (default 115200)')
     parser.add_argument(
         '--tcp', help=f'pathfinder only: command port HOST:PORT (SONIA: 192.168.0.32:{DVL_COMMAND_PORT})'
@@ -97,7 +105,9 @@ def run(args: argparse.Namespace) -> int:
         reader = SerialReader(args.port, device.decoder(), driver.handle, baud=args.baud)
     else:
         try:
-            reader = UdpReader(_address(args.udp, DVL_DATA_PORT), device.decoder(), driver.handle)
+            sender = args.udp_sender or (_address(args.tcp, DVL_COMMAND_PORT)[0] if args.tcp else DVL_HOST)
+            sender = None if sender == 'any' else sender
+            reader = UdpReader(_address(args.udp, DVL_DATA_PORT), device.decoder(), driver.handle, sender=sender)
         except LinkError as exc:
             raise CommandError(str(exc)) from None
     bridge = None

@@ -214,7 +214,12 @@ class SerialReader(_Reader):
 
 
 class UdpReader(_Reader):
-    """Datagrams on ``bind`` (host, port); each datagram is fed whole, then flushed (datagram = frame boundary)."""
+    """Datagrams on ``bind`` (host, port); each datagram is fed whole, then flushed (datagram = frame boundary).
+
+    A UDP socket takes datagrams from anyone on the network: only those from ``sender`` (the device's host, by
+    default SONIA's PathFinder at ``DVL_HOST``) are decoded; the others are dropped and counted
+    (``foreign_datagrams``, the first one logged with its source). ``sender=None`` accepts every source.
+    """
 
     def __init__(
         self,
@@ -223,8 +228,11 @@ class UdpReader(_Reader):
         on_item: Callable[[Any], None] | None = None,
         timeout: float = 0.5,
         poll: float = 0.05,
+        sender: str | None = DVL_HOST,
     ) -> None:
         super().__init__(decoder, on_item, timeout, f'udp-{bind[0]}:{bind[1]}')
+        self.sender = None if sender is None else _resolve(sender)
+        self.foreign_datagrams = 0
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(bind)
@@ -235,11 +243,14 @@ class UdpReader(_Reader):
         self.address = self.sock.getsockname()
         self.connected.set()
 
+    def stats(self) -> dict[str, Any]:
+        return {**super().stats(), 'foreign_datagrams': self.foreign_datagrams}
+
     def _run(self) -> None:
         try:
             while not self._stop.is_set():
                 try:
-                    data = self.sock.recv(65535)
+                    data, source = self.sock.recvfrom(65535)
                 except TimeoutError:
                     self._idle()
                     continue
@@ -247,11 +258,27 @@ class UdpReader(_Reader):
                     self.link.read_errors += 1
                     self._stop.wait(0.05)
                     continue
+                if self.sender is not None and source[0] != self.sender:
+                    if not self.foreign_datagrams:
+                        log.warning(
+                            'UDP %s:%d: dropping datagrams from %s:%d (only %s is accepted)',
+                            *self.address[:2], *source[:2], self.sender,
+                        )  # fmt: skip
+                    self.foreign_datagrams += 1
+                    continue
                 self._got(data)
                 self._deliver(self.decoder.flush())
         finally:
             self.sock.close()
             self.connected.clear()
+
+
+def _resolve(host: str) -> str:
+    """The IPv4 address datagrams from ``host`` carry as their source."""
+    try:
+        return socket.gethostbyname(host)
+    except OSError as exc:
+        raise LinkError(f'cannot resolve the UDP sender {host!r}: {exc}') from None
 
 
 class TcpCommander:

@@ -44,6 +44,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     dev.add_argument('--dvl-port', help='a real PathFinder on a serial port')
     dev.add_argument('--dvl-udp', metavar='HOST:PORT', help='a real PathFinder on Ethernet: where its ensembles arrive')
     dev.add_argument('--dvl-tcp', metavar='HOST:PORT', help="the real PathFinder's command port (with --dvl-udp)")
+    dev.add_argument(
+        '--dvl-sender',
+        metavar='HOST',
+        help="with --dvl-udp: take datagrams only from HOST (default: the --dvl-tcp host, else SONIA's DVL address)",
+    )
     dev.add_argument('--depth-port', help='a real depth sensor (serial device path)')
     dev.add_argument('--thruster-port', help='a real thruster board (RS-485 serial device path)')
     faults = parser.add_argument_group('fault injection')
@@ -164,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
             dvl_port=args.dvl_port,
             dvl_udp=_address('dvl-udp', args.dvl_udp),
             dvl_tcp=_address('dvl-tcp', args.dvl_tcp),
+            dvl_sender=args.dvl_sender,
             depth_port=args.depth_port,
             thruster_port=args.thruster_port,
             faults=parse_faults(args),

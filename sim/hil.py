@@ -50,7 +50,7 @@ from drivers.adapters import SensorDriver, ThrusterBridge
 from drivers.depth import DepthDecoder, encode_isdpt
 from drivers.devices import DEVICES
 from drivers.framing import DriverError
-from drivers.links import SerialReader, TcpCommander, UdpReader
+from drivers.links import DVL_HOST, SerialReader, TcpCommander, UdpReader
 from drivers.pathfinder import PathfinderDecoder
 from drivers.rs485 import Rs485Decoder, Rs485Ids
 from drivers.vn100 import Vn100Decoder, VnError, VnReply
@@ -108,6 +108,7 @@ class HilOptions:
     dvl_port: str | None = None  # a real DVL on a serial port
     dvl_udp: tuple[str, int] | None = None  # a real DVL on Ethernet: where its PD4/PD5 datagrams arrive
     dvl_tcp: tuple[str, int] | None = None  # ... and its command port (None: it is configured already)
+    dvl_sender: str | None = None  # ... the only host its datagrams are taken from (default: dvl_tcp's, else DVL_HOST)
     depth_port: str | None = None
     thruster_port: str | None = None
     faults: Mapping[str, Faults] = field(default_factory=dict)
@@ -180,6 +181,7 @@ class Ports:
     dvl_udp: tuple[str, int] | None = None  # bind address for PD4/PD5 datagrams
     dvl_tcp: tuple[str, int] | None = None  # the DVL's command port
     dvl_serial: str | None = None
+    dvl_sender: str | None = DVL_HOST  # the only source whose UDP datagrams are decoded (None: any)
 
 
 class ControlProcess:
@@ -214,7 +216,9 @@ class ControlProcess:
             if ports.dvl_serial is not None:
                 self.readers['dvl'] = SerialReader(ports.dvl_serial, PathfinderDecoder(), dvl)
             else:
-                self.readers['dvl'] = UdpReader(ports.dvl_udp or ('127.0.0.1', 0), PathfinderDecoder(), dvl)
+                self.readers['dvl'] = UdpReader(
+                    ports.dvl_udp or ('127.0.0.1', 0), PathfinderDecoder(), dvl, sender=ports.dvl_sender
+                )
                 if ports.dvl_tcp is not None:
                     self.dvl_commands = TcpCommander(ports.dvl_tcp)
             self.readers['depth'] = SerialReader(ports.depth, DepthDecoder(), self.drivers['depth'].handle)
@@ -457,6 +461,8 @@ class HilRig:
             dvl_udp=opts.dvl_udp,
             dvl_tcp=dvl_tcp,
             dvl_serial=dvl_serial,
+            # the emulator sends from loopback; a real DVL from its command host, else SONIA's address
+            dvl_sender='127.0.0.1' if not opts.real_dvl else opts.dvl_sender or (opts.dvl_tcp or (DVL_HOST,))[0],
         )
         self.control = control = ControlProcess(cfg, self.topics, ports, self.types)
         self._closers.append(control.close)

@@ -247,7 +247,7 @@ def test_dvl_over_udp_on_loopback():
     good = pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.25, 0.5, -0.125, 0.0), (2, 2, 2, 2)))
     bad = bytearray(good)
     bad[7] ^= 1
-    with UdpReader(('127.0.0.1', 0), pathfinder.PathfinderDecoder(), driver.handle) as reader:
+    with UdpReader(('127.0.0.1', 0), pathfinder.PathfinderDecoder(), driver.handle, sender='127.0.0.1') as reader:
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             for datagram in (
@@ -265,6 +265,73 @@ def test_dvl_over_udp_on_loopback():
     msgs = [e.msg for e in sub.take()]
     assert [(m.xVelBtm, m.yVelBtm, m.zVelBtm) for m in msgs] == [(0.25, 0.5, -0.125)] * 2 + [(1.0, 0.0, 0.0)]
     assert stats['frames'] == 3 and stats['bad_checksums'] == 1 and stats['malformed'] + stats['resyncs'] >= 1
+
+
+def _udp_from(host: str) -> socket.socket:
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind((host, 0))  # 127.0.0.0/8 is all loopback on Linux: two distinct senders on one machine
+    return tx
+
+
+def test_dvl_udp_decodes_only_its_device_datagrams():
+    # Issue 19 item 3: the UDP socket took datagrams from any sender (a 64 KB datagram of ':' cost 5 s of CPU).
+    bus = Bus(default_types(), WallClock())
+    spec = TopicMap.default()['dvl']
+    driver = SensorDriver(bus, spec.name, spec.typename, dvl_message)
+    sub = bus.subscribe(spec.name, spec.typename, queue_size=None)
+    real = pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.25, 0.5, -0.125, 0.0), (2, 2, 2, 2)))
+    spoof = pathfinder.encode_pd45(pathfinder.pd4_from_velocity((9.0, -9.0, 9.0, 0.0), (2, 2, 2, 2)))
+    device, attacker = _udp_from('127.0.0.2'), _udp_from('127.0.0.1')
+    try:
+        with UdpReader(('127.0.0.1', 0), pathfinder.PathfinderDecoder(), driver.handle, sender='127.0.0.2') as reader:
+            # one big datagram at a time: the socket's receive buffer (~200 KB) must not drop them
+            for i in range(5):
+                attacker.sendto(spoof, reader.address)
+                attacker.sendto(b':' * 65_507, reader.address)
+                assert wait_for(lambda i=i: reader.foreign_datagrams == 2 * i + 2)
+            for i in range(3):
+                device.sendto(b':' * 65_507, reader.address)  # the device's own garbage: decoded, linear work
+                assert wait_for(lambda i=i: reader.decoder.stats.bytes == (i + 1) * 65_507)
+            device.sendto(real, reader.address)
+            assert wait_for(lambda: driver.published == 1 and reader.foreign_datagrams == 10)
+            stats = reader.stats()
+    finally:
+        device.close()
+        attacker.close()
+    assert [(m.xVelBtm, m.yVelBtm, m.zVelBtm) for m in (e.msg for e in sub.take())] == [(0.25, 0.5, -0.125)]
+    assert stats['foreign_datagrams'] == 10 and stats['frames'] == 1
+    assert stats['bytes'] == 3 * 65_507 + len(real)  # the foreign bytes never reached the decoder
+    assert stats['scanned'] <= 4 * stats['bytes']
+
+
+def test_dvl_udp_default_sender_is_sonias_dvl_and_none_accepts_any():
+    real = pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.25, 0.5, -0.125, 0.0), (2, 2, 2, 2)))
+    tx = _udp_from('127.0.0.1')
+    frames: list = []
+    try:
+        with UdpReader(('127.0.0.1', 0), pathfinder.PathfinderDecoder(), frames.append) as strict:
+            assert strict.sender == '192.168.0.32'
+            tx.sendto(real, strict.address)
+            assert wait_for(lambda: strict.foreign_datagrams == 1)
+        assert frames == []
+        with UdpReader(('127.0.0.1', 0), pathfinder.PathfinderDecoder(), frames.append, sender=None) as anyone:
+            tx.sendto(real, anyone.address)
+            assert wait_for(lambda: len(frames) == 1)
+            assert anyone.foreign_datagrams == 0
+    finally:
+        tx.close()
+
+
+def test_stream_cli_udp_sender_option(tmp_path):
+    # drivers stream --udp: the sender option is validated at start (an unresolvable host: exit 2, one line)
+    cmd = ['stream', 'pathfinder', '--udp', '127.0.0.1:0', '--udp-sender', 'no.such.host.invalid', '--duration', '0.1']
+    proc = subprocess.run(
+        [sys.executable, '-m', 'drivers', *cmd],
+        cwd=ROOT, capture_output=True, text=True, timeout=WAIT, env={**os.environ, 'PYTHONPATH': str(ROOT)},
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert "cannot resolve the UDP sender 'no.such.host.invalid'" in proc.stderr
+    assert 'Traceback' not in proc.stderr
 
 
 def test_dvl_configuration_script_over_tcp_with_reconnect():

@@ -102,7 +102,7 @@ def _send_until_done(proc: subprocess.Popen, port: int, frames: list[bytes], don
 def test_stream_cli_over_udp_prints_the_three_topics() -> None:
     port = _udp_port()
     proc = subprocess.Popen(
-        [*STREAM, '--udp', f'127.0.0.1:{port}', '--count', '9'],
+        [*STREAM, '--udp', f'127.0.0.1:{port}', '--udp-sender', '127.0.0.1', '--count', '9'],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -155,7 +155,7 @@ def test_stream_cli_ros1_publishes_ranges_and_altitude_to_rospy(rosmaster) -> No
     port = _udp_port()
     listener = rosmaster.peer(LISTENER, DVL.name, RANGES.name, ALTITUDE.name)
     stream = subprocess.Popen(
-        [*STREAM, '--udp', f'127.0.0.1:{port}', '--ros1', '--quiet', '--duration', '60'],
+        [*STREAM, '--udp', f'127.0.0.1:{port}', '--udp-sender', '127.0.0.1', '--ros1', '--quiet', '--duration', '60'],
         cwd=ROOT,
         env=rosmaster.env,
         stdout=subprocess.PIPE,

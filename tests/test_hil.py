@@ -438,7 +438,7 @@ def test_real_thruster_board_and_real_dvl_on_udp():
     thread = threading.Thread(target=real_devices, daemon=True)
     thread.start()
     try:
-        options = HilOptions(thruster_port=board_line.path, dvl_udp=('127.0.0.1', dvl_port))
+        options = HilOptions(thruster_port=board_line.path, dvl_udp=('127.0.0.1', dvl_port), dvl_sender='127.0.0.1')
         result = run_hil(CFG, load_scenario('simulation1'), options, None, 3.0)
     finally:
         stop.set()
