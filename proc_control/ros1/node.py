@@ -20,6 +20,7 @@ from proc_control.messages import MessageTypes, default_types, ros1_name
 from proc_control.ros1.errors import LocalAddressError, MasterUnreachableError, Ros1Error
 from proc_control.ros1.master import MasterClient
 from proc_control.ros1.names import NodeIdentity, node_identity
+from proc_control.ros1.peers import PeerLog
 from proc_control.ros1.slave import SlaveServer
 from proc_control.ros1.tcpros import Publication, Subscription, TcprosServer
 
@@ -90,6 +91,7 @@ class Ros1Node:
         self._master_pid: int | None = None
         self._reminded = 0.0
         self._closed = False
+        self.peers = PeerLog()  # the nodes connected to our topics, one log line per arrival and departure
 
     # -- lifecycle ----------------------------------------------------------------------------------------
     @property
@@ -198,6 +200,7 @@ class Ros1Node:
             if name in self._pubs:
                 raise Ros1Error(f'{self.name} already publishes {name}')
             pub = self._pubs[name] = Publication(name, typename, md5, definition, self.name, latched, queue_size)
+            pub.on_peer = self.peers
         self._register_one(lambda: self.master.register_publisher(name, typename, self.uri))
         return Publisher(pub, self.types)
 
@@ -236,6 +239,7 @@ class Ros1Node:
                 tcp_nodelay,
                 own_uri=self._slave.uri if self._slave else '',
             )
+            sub.on_peer = self.peers
             self._subs[name] = sub
         self._register_one(lambda: sub.update_publishers(self.master.register_subscriber(name, typename, self.uri)))
         return sub

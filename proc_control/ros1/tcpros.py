@@ -21,12 +21,14 @@ from collections.abc import Callable, Iterable
 from proc_control.ros1 import rpc
 from proc_control.ros1.errors import HeaderError, Ros1Error
 from proc_control.ros1.header import encode_header, frame, read_header, split_frames
+from proc_control.ros1.peers import PeerEvent
 
 log = logging.getLogger(__name__)
 
 ANY = '*'  # rospy's TOPIC_ANYTYPE: rostopic echo and rosbag record subscribe with md5sum '*'
 _RECV = 1 << 18
 MAX_FRAME = 1 << 28  # bytes; a longer length prefix is garbage: drop the connection instead of buffering forever
+PEER_CHECK_PERIOD = 0.5  # s: an idle outgoing connection checks this often whether its subscriber hung up
 ERROR_LOG_PERIOD = 10.0  # s between repeated reports of failing callbacks on one topic
 _conn_ids = itertools.count(1)
 _MISMATCH_WORDS = ('md5sum', 'datatype', 'types do not match')  # in rospy's (and our) refusal messages
@@ -65,9 +67,11 @@ class _OutConnection:
     def _run(self) -> None:
         while True:
             with self._cond:
-                while not self._queue and not self._closed:
-                    self._cond.wait()
-                if self._closed:
+                gone = False
+                while not self._queue and not self._closed and not gone:
+                    # an idle topic (latched status, a bridge never fed) still notices its subscriber leaving
+                    gone = not self._cond.wait(PEER_CHECK_PERIOD) and not self.alive()
+                if self._closed or gone:
                     break
                 # everything queued in one write: fewer syscalls under load, same bytes on the wire
                 batch = b''.join(self._queue)
@@ -76,7 +80,7 @@ class _OutConnection:
             try:
                 self.sock.sendall(batch)
             except OSError as exc:
-                log.info('subscriber %s left %s (%s)', self.peer, self._pub.topic, exc)
+                log.debug('subscriber %s left %s (%s)', self.peer, self._pub.topic, exc)
                 break
             self.sent += count
         self._pub._remove(self)
@@ -126,6 +130,7 @@ class Publication:
         self._conns: list[_OutConnection] = []
         self._latched: bytes | None = None
         self._closed = False
+        self.on_peer: PeerEvent | None = None  # the node's PeerLog: one INFO line per peer joining or leaving
 
     @property
     def wanted(self) -> bool:
@@ -139,7 +144,6 @@ class Publication:
             conns = list(self._conns)
         dead = [c for c in conns if not c.alive()]
         for conn in dead:
-            log.info('subscriber %s left %s', conn.peer, self.topic)
             self._remove(conn)
             conn.close()
         return [c for c in conns if c not in dead]
@@ -184,7 +188,7 @@ class Publication:
                 conn.push(self._latched)
             self._conns = [*self._conns, conn]  # copy-on-write: publish() iterates without the lock
         conn.start()
-        log.debug('subscriber %s connected to %s', peer, self.topic)
+        self._peer(conn, True)
 
     def _check(self, header: dict[str, str]) -> str | None:
         for required in ('topic', 'md5sum', 'callerid'):
@@ -201,6 +205,13 @@ class Publication:
     def _remove(self, conn: _OutConnection) -> None:
         with self._lock:
             self._conns = [c for c in self._conns if c is not conn]
+            closing = self._closed
+        if not closing:
+            self._peer(conn, False)
+
+    def _peer(self, conn: _OutConnection, joined: bool) -> None:
+        if self.on_peer is not None:
+            self.on_peer('subscriber', conn.peer, self.topic, conn.id, joined)
 
     def close(self) -> None:
         with self._lock:
@@ -250,9 +261,9 @@ class _InConnection:
                     return
                 if self.connected:
                     backoff = 0.1  # it had worked: reconnect promptly
-                    failures = 0
+                    failures = 1  # its leaving is the peer log's line; the retries are detail
                 failures += 1
-                # the first failure in a row is worth a line; the retries after it only at debug level
+                # the first failure of a publisher never reached is worth a line; the retries only at debug level
                 log.log(
                     logging.INFO if failures == 1 else logging.DEBUG,
                     '%s: publisher %s unavailable (%s); retrying in %.1f s',
@@ -262,7 +273,9 @@ class _InConnection:
                     backoff,
                 )
             finally:
-                self.connected = False
+                if self.connected:
+                    self.connected = False
+                    self._sub._peer(self, False)
                 sock, self._sock = self._sock, None
                 if sock is not None:
                     sock.close()
@@ -306,7 +319,7 @@ class _InConnection:
             _nodelay(sock)
         sock.settimeout(None)
         self.connected = True
-        log.debug('connected to publisher %s of %s', self.peer, sub.topic)
+        sub._peer(self, True)
         sub._on_header(header)
         buf = bytearray()
         while not self._stop.is_set():
@@ -371,6 +384,11 @@ class Subscription:
         self._lock = threading.Lock()
         self._conns: dict[str, _InConnection] = {}
         self._closed = False
+        self.on_peer: PeerEvent | None = None  # as Publication.on_peer
+
+    def _peer(self, conn: _InConnection, joined: bool) -> None:
+        if self.on_peer is not None and not (self._closed and not joined):
+            self.on_peer('publisher', conn.peer, self.topic, conn.id, joined)
 
     @property
     def connections(self) -> list[_InConnection]:
