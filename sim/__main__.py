@@ -5,6 +5,7 @@ from proc_control.cli_support import run_cli
 COMMANDS = {
     'run': ('closed-loop simulation of a scenario: bag, plots and metrics in --out', 'sim.cmd_run'),
     'hil': ("hardware-in-the-loop: the simulator speaks the sensors' serial protocols", 'sim.cmd_hil'),
+    'campaign': ('scenarios x plant variants x seeds on Dask: results table, summary, HTML report', 'sim.cmd_campaign'),
 }
 
 if __name__ == '__main__':

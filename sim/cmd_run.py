@@ -48,6 +48,14 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, duration_help: str) 
     parser.add_argument('--seed', type=int, default=None, help="random seed (default: the scenario's)")
     parser.add_argument('--duration', type=float, default=None, help=duration_help)
     parser.add_argument('--no-disturbance', action='store_true', help='switch the disturbances off')
+    parser.add_argument(
+        '--set',
+        action='append',
+        default=[],
+        metavar='KEY=VALUE',
+        help='override a scenario key (dotted path, YAML value), e.g. --set plant.physics.cdl.scale=0.8; repeatable '
+        '(a campaign row gives the --set options that rerun it)',
+    )
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     parser.add_argument('--json', action='store_true', help='print the metrics as one JSON object')
     parser.add_argument('--check', action='store_true', help='exit 1 when an acceptance item of the scenario fails')
@@ -61,14 +69,14 @@ def _write_json(path: Path, obj: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from sim.metrics import MetricsError
-    from sim.scenario import ScenarioError, load_scenario
+    from sim.scenario import ScenarioError, load_scenario, parse_set_options
 
     try:
         cfg = load_vehicle(args.vehicle, profile=args.profile)
     except ConfigError as exc:
         raise CommandError(str(exc)) from None
     try:
-        scenario = load_scenario(args.scenario).with_options(
+        scenario = load_scenario(args.scenario, parse_set_options(args.set)).with_options(
             seed=args.seed, duration=args.duration, disturbances=False if args.no_disturbance else None
         )
     except ScenarioError as exc:

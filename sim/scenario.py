@@ -21,8 +21,9 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
+import yaml
 
-from proc_control.config.loader import check_number, read_yaml_mapping
+from proc_control.config.loader import check_number, merge, read_yaml_mapping
 from proc_control.trajectory import TrajectoryError, Waypoint
 from proc_control.trajectory.waypoint import validate_waypoint
 
@@ -160,17 +161,82 @@ def shipped_scenarios() -> tuple[str, ...]:
     return tuple(sorted(e.name[:-5] for e in root.iterdir() if e.name.endswith('.yaml')))
 
 
-def load_scenario(scenario: str | Path) -> Scenario:
-    """A shipped scenario name (``simulation1``) or a path to a YAML file -> frozen Scenario."""
+def scenario_mapping(scenario: str | Path) -> tuple[dict[str, Any], str]:
+    """A shipped scenario name or a YAML path -> (its raw mapping, source label), not yet validated."""
     text = str(scenario)
     if text in shipped_scenarios():
         entry = resources.files('sim') / 'scenarios' / f'{text}.yaml'
-        return parse_scenario(_read(entry, f'{text}.yaml'), f'{text}.yaml')
+        return _read(entry, f'{text}.yaml'), f'{text}.yaml'
     path = Path(text)
     if not path.suffix and not path.exists():
         shipped = ', '.join(shipped_scenarios())
         raise ScenarioError(f'{text}: unknown scenario (shipped: {shipped}; or give a YAML path)')
-    return parse_scenario(_read(path, text), text)
+    return _read(path, text), text
+
+
+def load_scenario(scenario: str | Path, overlay: Mapping[str, Any] | None = None) -> Scenario:
+    """A shipped scenario name (``simulation1``) or a path to a YAML file -> frozen Scenario.
+
+    ``overlay`` (nested, dotted keys allowed: ``{'plant.physics.cdl.scale': 0.8}``) is deep-merged into the file's
+    mapping before validation: ``sim run --set`` and the campaign variants (sim.campaign) use it."""
+    data, source = scenario_mapping(scenario)
+    if overlay:
+        data = apply_overlay(data, overlay, source)
+        source = f'{source} (with overrides)'
+    return parse_scenario(data, source)
+
+
+def unflatten_dotted(overlay: Mapping[str, Any], source: str = '<overlay>') -> dict[str, Any]:
+    """``{'a.b': 1, 'a': {'c': 2}}`` -> ``{'a': {'b': 1, 'c': 2}}``; a key set twice is an error naming it."""
+    out: dict[str, Any] = {}
+    for key, value in overlay.items():
+        parts = str(key).split('.')
+        if not all(parts):
+            raise ScenarioError(f'{source}: {key!r}: empty part in a dotted key')
+        node = out
+        for i, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ScenarioError(f'{source}: {".".join(parts[: i + 1])}: set both to a value and as a mapping')
+            node = child
+        leaf = unflatten_dotted(value, source) if isinstance(value, Mapping) else value
+        if parts[-1] in node:
+            leaf = _join(node[parts[-1]], leaf, str(key), source)
+        node[parts[-1]] = leaf
+    return out
+
+
+def _join(a: Any, b: Any, where: str, source: str) -> Any:
+    """Two parts of one overlay that meet at ``where``: mappings join, a value given twice is an error."""
+    if not (isinstance(a, dict) and isinstance(b, dict)):
+        raise ScenarioError(f'{source}: {where}: given twice')
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _join(out[k], v, f'{where}.{k}', source) if k in out else v
+    return out
+
+
+def apply_overlay(data: Mapping[str, Any], overlay: Mapping[str, Any], source: str = '<overlay>') -> dict[str, Any]:
+    """A new scenario mapping: ``overlay`` (dotted keys allowed) deep-merged into ``data`` (overlay wins)."""
+    return merge(data, unflatten_dotted(overlay, source))
+
+
+def parse_set_options(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
+    """``--set KEY=VALUE`` options -> an overlay; VALUE is YAML (``0.8``, ``true``, ``[0, 0, 0.01]``)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition('=')
+        key = key.strip()
+        if not sep or not key:
+            raise ScenarioError(f'--set {item!r}: expected KEY=VALUE (e.g. plant.physics.cdl.scale=0.8)')
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ScenarioError(f'--set {key}: value {text!r} is not valid YAML ({exc})') from None
+        if key in out:
+            raise ScenarioError(f'--set {key}: given twice')
+        out[key] = value
+    return out
 
 
 def _read(entry: Any, source: str) -> dict[str, Any]:

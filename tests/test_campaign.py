@@ -1,0 +1,254 @@
+"""sim campaign: campaign files, overlays (sim run --set), runs on Dask (local and a separately started cluster),
+resume, determinism across worker counts, reproducibility of each row alone, the summary and the HTML report."""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from bag_tools.batch import read_results
+from conftest import free_port
+from proc_control.cli_support import run_cli
+from sim.__main__ import COMMANDS
+from sim.campaign import METRIC_COLUMNS, CampaignError, parse_campaign
+from sim.scenario import ScenarioError, load_scenario, parse_set_options, unflatten_dotted
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = {
+    'name': 'tiny',
+    'description': 'two scenarios, two plants, two seeds, 3 s each',
+    'scenarios': ['station_keeping', 'simulation1'],
+    'seeds': [1, 2],
+    'set': {'duration': 3.0},
+    'variants': {'list': [{'name': 'still', 'set': {}}, {'name': 'current', 'set': {'current': [0.05, 0.02, 0.0]}}]},
+    'acceptance': {'final_position_error_m': {'p95': 0.05}, 'max_thrust_violation_n': {'max': 0.0}},
+    'worst': {'by': 'rms_position_error_m', 'count': 2},
+}
+
+
+def sim(*args: str) -> int:
+    return run_cli('sim', 'test', COMMANDS, list(args))
+
+
+def write_campaign(path: Path, data: dict) -> Path:
+    path.write_text(yaml.safe_dump(data), encoding='utf-8')
+    return path
+
+
+def metrics_by_run(out: Path) -> dict[str, dict]:
+    return {r['run_id']: {k: r[k] for k in METRIC_COLUMNS} for r in read_results(out / 'results.csv')}
+
+
+# -- campaign files -----------------------------------------------------------------------------------------
+def test_random_variants_are_seeded_bounded_rounded_and_do_not_depend_on_the_count():
+    spec = {
+        'scenarios': ['station_keeping'],
+        'variants': {'random': {'count': 20, 'seed': 7, 'nominal': True, 'parameters': {
+            'current': {'uniform': [[-0.1, -0.1, 0.0], [0.1, 0.1, 0.0]]},
+            'noise.enabled': {'choice': [True, False]},
+            'duration': {'normal': [10.0, 3.0], 'clip': [5.0, 12.0]},
+        }}},
+    }  # fmt: skip
+    a = parse_campaign(spec)
+    assert len(a.variants) == 21 and a.variants[0].name == 'nominal' and a.variants[0].overlay == {}
+    assert a.parameters == ('current', 'noise.enabled', 'duration')
+    currents = np.array([v.overlay['current'] for v in a.variants[1:]])
+    assert np.all(np.abs(currents[:, :2]) <= 0.1) and np.all(currents[:, 2] == 0.0)
+    assert len({tuple(c) for c in currents}) == 20  # really drawn
+    durations = [v.overlay['duration'] for v in a.variants[1:]]
+    assert min(durations) >= 5.0 and max(durations) <= 12.0
+    assert all(float(f'{d:.6g}') == d for d in durations)
+    assert {v.overlay['noise.enabled'] for v in a.variants[1:]} == {True, False}
+    again = parse_campaign(spec)
+    assert [v.overlay for v in again.variants] == [v.overlay for v in a.variants]
+    spec['variants']['random']['count'] = 5
+    fewer = parse_campaign(spec)
+    assert [v.overlay for v in fewer.variants] == [v.overlay for v in a.variants[:6]]
+
+
+def test_grid_is_the_cartesian_product_and_seeds_expand():
+    c = parse_campaign({
+        'scenarios': ['station_keeping'], 'seeds': {'count': 3, 'start': 4},
+        'variants': {'grid': {'current': [[0, 0, 0], [0.1, 0, 0]], 'noise.enabled': [True, False]}},
+    })  # fmt: skip
+    assert c.seeds == (4, 5, 6)
+    assert [v.overlay for v in c.variants] == [
+        {'current': [0, 0, 0], 'noise.enabled': True}, {'current': [0, 0, 0], 'noise.enabled': False},
+        {'current': [0.1, 0, 0], 'noise.enabled': True}, {'current': [0.1, 0, 0], 'noise.enabled': False},
+    ]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ('change', 'message'),
+    [
+        ({'bogus': 1}, 'bogus: unknown key'),
+        ({'scenarios': ['no_such']}, 'no_such: no such scenario'),
+        ({'seeds': [1, 1]}, 'a seed is given twice'),
+        ({'variants': {'random': {'count': 2, 'parameters': {'duration': {'uniform': [5, 2]}}}}}, 'lower bound'),
+        ({'variants': {'random': {'count': 2, 'parameters': {'duration': {'gauss': [5, 2]}}}}}, 'exactly one of'),
+        ({'variants': {'grid': {'rates.dvl': [20.0, 33.0]}}}, 'variant rates.dvl=33.0 of station_keeping'),
+        ({'variants': {'grid': {'rates.dvl': [20.0, 33.0]}}}, 'must divide the plant rate'),
+        ({'set': {'duration': -1}}, 'duration'),
+        ({'acceptance': {'final_position_error_m': {'p42': 1}}}, 'unknown statistic'),
+        ({'acceptance': {'nope': {'p95': 1}}}, 'acceptance.nope: unknown metric'),
+        ({'worst': {'by': 'nope'}}, 'worst.by'),
+    ],
+)
+def test_a_bad_campaign_is_one_error_naming_the_key(change, message):
+    with pytest.raises(CampaignError, match=message.replace('.', r'\.').replace('[', r'\[')):
+        parse_campaign({'scenarios': ['station_keeping'], **change}, 'c.yaml')
+
+
+def test_overlays_dotted_keys_and_set_options():
+    assert unflatten_dotted({'a.b': 1, 'a': {'c': 2}, 'd': [1, 2]}) == {'a': {'b': 1, 'c': 2}, 'd': [1, 2]}
+    with pytest.raises(ScenarioError, match='a.b: given twice'):
+        unflatten_dotted({'a.b': 1, 'a': {'b': 2}})
+    assert parse_set_options(['duration=2.5', 'current=[0.1, 0, 0]', 'noise.enabled=false']) == {
+        'duration': 2.5, 'current': [0.1, 0, 0], 'noise.enabled': False
+    }  # fmt: skip
+    with pytest.raises(ScenarioError, match='expected KEY=VALUE'):
+        parse_set_options(['duration'])
+    s = load_scenario('station_keeping', {'duration': 2.5, 'current': [0.1, 0.0, 0.0], 'rates.dvl': 10.0})
+    assert (s.duration, s.rates.dvl, s.current_ned.tolist()) == (2.5, 10.0, [0.1, 0.0, 0.0])
+    with pytest.raises(ScenarioError, match='rates.bogus: unknown key'):
+        load_scenario('station_keeping', {'rates.bogus': 1})
+
+
+def test_sim_run_takes_set_options(tmp_path, capsys):
+    assert sim('run', 'station_keeping', '--out', str(tmp_path), '--no-plots', '--json', '--set', 'duration=2.5') == 0
+    assert json.loads(capsys.readouterr().out)['duration_s'] == 2.5
+    assert sim('run', 'station_keeping', '--out', str(tmp_path), '--set', 'rates.bogus=1') == 2
+    assert 'rates.bogus: unknown key' in capsys.readouterr().err
+
+
+# -- running campaigns --------------------------------------------------------------------------------------
+@pytest.fixture(scope='module')
+def tiny(tmp_path_factory):
+    """The tiny campaign run with 1 and with 2 local workers."""
+    pytest.importorskip('distributed')
+    base = tmp_path_factory.mktemp('campaign')
+    path = write_campaign(base / 'tiny.yaml', TINY)
+    outs = {}
+    for workers in (1, 2):
+        out = base / f'w{workers}'
+        assert sim('campaign', str(path), '--out', str(out), '--workers', str(workers), '--json') == 0
+        outs[workers] = out
+    return path, outs
+
+
+def test_campaign_rows_summary_and_determinism_across_worker_counts(tiny, capsys):
+    _, outs = tiny
+    rows = read_results(outs[2] / 'results.csv')
+    assert len(rows) == 8 and {r['status'] for r in rows} == {'ok'}
+    assert {(r['scenario'], r['variant'], r['seed']) for r in rows} == {
+        (s, v, seed) for s in ('station_keeping', 'simulation1') for v in ('still', 'current') for seed in (1, 2)
+    }
+    assert {json.dumps(r['param:current']) for r in rows} == {'null', '[0.05, 0.02, 0.0]'}
+    # Plants differ: the current changes the errors; seeds differ: the noise changes them.
+    m = metrics_by_run(outs[2])
+    assert m['simulation1-v000-s1'] != m['simulation1-v001-s1'] != m['simulation1-v001-s2']
+    assert metrics_by_run(outs[1]) == m  # identical per-run metrics with 1 and 2 workers
+    assert len({r['worker'] for r in read_results(outs[2] / 'results.csv')}) == 2
+    summary = json.loads((outs[2] / 'summary.json').read_text())
+    sk = [r['rms_position_error_m'] for r in rows if r['scenario'] == 'station_keeping']
+    got = summary['stats']['station_keeping']['rms_position_error_m']
+    assert got['p95'] == pytest.approx(float(np.percentile(sk, 95)), abs=1e-6) and got['max'] == max(sk)
+    item = summary['acceptance']['simulation1']['p95 final_position_error_m']
+    assert item['threshold'] == 0.05 and item['passed'] is (item['value'] <= 0.05)
+    assert summary['acceptance']['simulation1']['failed_runs'] == {
+        'metric': 'failed_runs', 'stat': 'count', 'threshold': 0, 'value': 0, 'passed': True
+    }  # fmt: skip
+    worst = sorted(rows, key=lambda r: -r['rms_position_error_m'])[:2]
+    assert [w['run_id'] for w in summary['worst_runs']] == [w['run_id'] for w in worst]
+    for w in worst:
+        assert (outs[2] / 'runs' / w['run_id'] / 'errors.png').stat().st_size > 1000
+
+
+def test_each_row_reruns_alone_with_its_command(tiny, tmp_path):
+    _, outs = tiny
+    row = next(r for r in read_results(outs[2] / 'results.csv') if r['run_id'] == 'simulation1-v001-s2')
+    argv = shlex.split(row['command'])
+    assert argv[:4] == ['python', '-m', 'sim', 'run'] and '--set' in argv and 'current=[0.05,0.02,0.0]' in argv
+    argv[argv.index('--out') + 1] = str(tmp_path / 'rerun')
+    env = {**os.environ, 'PYTHONPATH': str(ROOT)}
+    proc = subprocess.run([sys.executable, *argv[1:], '--no-plots', '--json'], capture_output=True, text=True,
+                          env=env, timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads(proc.stdout)
+    for key in METRIC_COLUMNS:
+        if key in metrics:
+            assert metrics[key] == row[key], key
+
+
+def test_resume_after_a_kill_runs_only_the_missing_runs(tiny, tmp_path, capsys):
+    path, outs = tiny
+    out = tmp_path / 'killed'
+    shutil.copytree(outs[2], out)
+    lines = (out / 'results.csv').read_text().splitlines(keepends=True)
+    kept = lines[:6]  # header + 5 finished runs
+    (out / 'results.csv').write_text(''.join(kept) + lines[6][:25])  # and a line torn by the kill
+    assert sim('campaign', str(path), '--out', str(out), '--workers', '1') == 2
+    assert '--resume' in capsys.readouterr().err
+    assert sim('campaign', str(path), '--out', str(out), '--workers', '1', '--resume', '--json') == 0
+    after = (out / 'results.csv').read_text().splitlines(keepends=True)
+    assert after[:6] == kept and len(after) == 9  # finished rows untouched, three runs added
+    assert metrics_by_run(out) == metrics_by_run(outs[2])
+    changed = write_campaign(tmp_path / 'changed.yaml', {**TINY, 'seeds': [1, 3]})
+    assert sim('campaign', str(changed), '--out', str(out), '--resume') == 2
+    assert 'different plan' in capsys.readouterr().err
+
+
+def _dask_cli(*args: str) -> list[str]:
+    exe = Path(sys.executable).with_name('dask')
+    return [str(exe), *args] if exe.exists() else [sys.executable, '-m', 'dask', *args]
+
+
+def test_campaign_on_a_separately_started_dask_cluster(tiny, tmp_path):
+    from dask.distributed import Client
+
+    path, outs = tiny
+    port = free_port()
+    address = f'tcp://127.0.0.1:{port}'
+    env = {**os.environ, 'PYTHONPATH': str(ROOT)}
+    procs = [subprocess.Popen(_dask_cli('scheduler', '--host', '127.0.0.1', '--port', str(port), '--no-dashboard'),
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]  # fmt: skip
+    try:
+        for _ in range(2):
+            procs.append(subprocess.Popen(
+                _dask_cli('worker', address, '--nthreads', '1', '--host', '127.0.0.1', '--no-dashboard'),
+                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            ))  # fmt: skip
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                with Client(address, timeout='5s') as client:
+                    client.wait_for_workers(2, timeout=60)
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
+        out = tmp_path / 'remote'
+        assert sim('campaign', str(path), '--out', str(out), '--scheduler', address, '--no-report', '--json') == 0
+        assert metrics_by_run(out) == metrics_by_run(outs[2])
+        workers = {r['worker'] for r in read_results(out / 'results.csv')}
+        assert len(workers) == 2 and all(w.startswith('tcp://127.0.0.1:') for w in workers)
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
