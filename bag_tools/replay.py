@@ -32,6 +32,7 @@ from proc_control.config import VehicleConfig
 from proc_control.messages import Bus, Envelope, Executor, MessageError, SimClock, TopicMap
 from proc_control.messages.convert import odometry_state
 from proc_control.messages.types import MessageTypes
+from proc_control.model.state import POSE
 
 EPS = 1e-6  # s: record times this close to a timer's due time count as simultaneous
 MARKER_KEYS = ('thrust_command', 'thruster_pwm', 'thruster_newton')
@@ -388,7 +389,7 @@ class Replay:
             elif env.topic == state_topic:
                 state = series['state']
                 if state.wants():
-                    state.add(env.t, odometry_state(env.msg)[:7])
+                    state.add(env.t, odometry_state(env.msg)[POSE])
                 else:
                     state.skip()
 

@@ -34,6 +34,7 @@ from proc_control.config import Gains, VehicleConfig
 from proc_control.estimation import StateEstimator
 from proc_control.messages import Bus, SimClock, TopicMap, header, quat_from_ros, ros_quat_fields
 from proc_control.model import VehicleModel, f
+from proc_control.model.state import N_STATES, POSITION, QUATERNION, VELOCITY
 from proc_control.mpc import MpcController, MpcStatus
 from proc_control.trajectory import TargetReachedDetector, TrajectoryManager
 from proc_control.watchdog import PeriodWatchdog
@@ -69,9 +70,9 @@ class NodeOptions:
 
 
 def _pose_row(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
-    row = np.zeros(13)
-    row[0:3] = position
-    row[3:7] = quaternion
+    row = np.zeros(N_STATES)
+    row[POSITION] = position
+    row[QUATERNION] = quaternion
     return row
 
 
@@ -232,7 +233,7 @@ class ControlNode:
         self.target.reset()
         self.target_reached = False
         x = self.estimator.state()
-        self.hold = _pose_row(x[0:3], x[3:7])
+        self.hold = _pose_row(x[POSITION], x[QUATERNION])
 
     def _on_kill(self, msg: Any) -> None:
         killed = not bool(msg.data)  # SONIA: data true means NOT killed
@@ -270,7 +271,7 @@ class ControlNode:
 
     def _start_pose(self) -> tuple[np.ndarray, np.ndarray]:
         x = self.estimator.state()
-        return x[0:3], x[3:7]
+        return x[POSITION], x[QUATERNION]
 
     def _add_poses(self, poses: list[Any], interpolation: int) -> None:
         position, quaternion = self._start_pose()
@@ -323,14 +324,14 @@ class ControlNode:
             scale = np.array([mpc.max_linear_velocity] * 3 + [mpc.max_angular_velocity] * 3)
             # SONIA: velocity = (lin.x, lin.y, lin.z, −ang.x, −ang.y, −ang.z) over the horizon
             vel = self.twist * np.array([1, 1, 1, -1, -1, -1]) * scale
-            row = _pose_row(x[0:3], x[3:7])
-            row[7:13] = vel
+            row = _pose_row(x[POSITION], x[QUATERNION])
+            row[VELOCITY] = vel
             return np.tile(row, (p, 1)), False
         ref = self.trajectory.horizon(p)
         if ref is not None:
             return ref, True
         if self.hold is None:
-            self.hold = _pose_row(x[0:3], x[3:7])
+            self.hold = _pose_row(x[POSITION], x[QUATERNION])
         return np.tile(self.hold, (p, 1)), False
 
     def control_step(self, t: float) -> None:
@@ -378,7 +379,9 @@ class ControlNode:
         last = self.trajectory.last_sample if from_buffer else ref[-1]
         if behaviour in ('trajectory', 'single_waypoint') and last is not None:
             self.target_reached = bool(
-                self.target.update(t, x[0:3], x[3:7], last[0:3], last[3:7], self.trajectory.is_done)
+                self.target.update(
+                    t, x[POSITION], x[QUATERNION], last[POSITION], last[QUATERNION], self.trajectory.is_done
+                )
             )
             self._publish('target_reached', self.types.new('std_msgs/Bool', data=self.target_reached))
             self._publish('seed_target_reached', self.types.new('std_msgs/Bool', data=self.target_reached))

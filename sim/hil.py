@@ -60,6 +60,7 @@ from proc_control.estimation import dvl_rotation
 from proc_control.messages import Bus, Executor, TopicMap, WallClock, default_types
 from proc_control.messages.bus import Envelope
 from proc_control.model import VehicleModel
+from proc_control.model.state import QUATERNION
 from proc_control.node import ControlNode, NodeStatus
 from sim.emulators import (
     EmulatorError,
@@ -596,7 +597,7 @@ class HilRig:
         if self.noise is not None:
             v = self.noise.dvl(v)
         x = self._x
-        self.devices['dvl'].send(max(self._rel(t), 0.0), self.dvl.frame(v, float(x[2]), ypr_deg(x[3:7])))
+        self.devices['dvl'].send(max(self._rel(t), 0.0), self.dvl.frame(v, float(x[2]), ypr_deg(x[QUATERNION])))
 
     def _emit_depth(self, t: float) -> None:
         d = depth_value(self._x, self._depth_pose)

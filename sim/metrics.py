@@ -44,8 +44,7 @@ from proc_control.messages.bus import Envelope
 from proc_control.messages.convert import odometry_state, stamp_to_sec
 from proc_control.messages.topics import TopicMap
 from proc_control.model.quaternion import attitude_error_angle
-
-N_STATES = 13
+from proc_control.model.state import ANGULAR_VELOCITY, LINEAR_VELOCITY, N_STATES, POSITION, QUATERNION
 
 
 class MetricsError(ValueError):
@@ -224,10 +223,10 @@ def tracking_errors(log: RunLog, reference_lead_s: float = 0.0) -> tuple[np.ndar
     if len(t_ref) == 0:
         raise MetricsError('no reference recorded: the controller never published one')
     p_true = np.column_stack([np.interp(t_ref, tt, xt[:, i]) for i in range(3)])
-    e_pos = np.linalg.norm(p_true - x_ref[:, :3], axis=1)
+    e_pos = np.linalg.norm(p_true - x_ref[:, POSITION], axis=1)
     nearest = np.clip(np.searchsorted(tt, t_ref), 1, len(tt) - 1)
     nearest = np.where(np.abs(tt[nearest - 1] - t_ref) <= np.abs(tt[nearest] - t_ref), nearest - 1, nearest)
-    pairs = zip(xt[nearest, 3:7], x_ref[:, 3:7], strict=True)
+    pairs = zip(xt[nearest, QUATERNION], x_ref[:, QUATERNION], strict=True)
     e_att = np.array([math.degrees(attitude_error_angle(q, q_ref)) for q, q_ref in pairs])
     return t_ref, e_pos, e_att
 
@@ -247,8 +246,8 @@ def velocity_violation(x: np.ndarray, max_linear: float, max_angular: float) -> 
     x = np.asarray(x, dtype=float)
     if x.size == 0:
         return 0.0
-    lin = np.max(np.abs(x[:, 7:10])) / max_linear - 1.0
-    ang = np.max(np.abs(x[:, 10:13])) / max_angular - 1.0
+    lin = np.max(np.abs(x[:, LINEAR_VELOCITY])) / max_linear - 1.0
+    ang = np.max(np.abs(x[:, ANGULAR_VELOCITY])) / max_angular - 1.0
     return float(max(0.0, lin, ang))
 
 
@@ -257,7 +256,7 @@ def _navigation_error(log: RunLog) -> float | None:
         return None
     t = float(log.t_est[-1])
     p_true = np.array([np.interp(t, log.t_truth, log.x_truth[:, i]) for i in range(3)])
-    return _r(float(np.linalg.norm(log.x_est[-1, :3] - p_true)))
+    return _r(float(np.linalg.norm(log.x_est[-1, POSITION] - p_true)))
 
 
 def _r(v: float, digits: int = 5) -> float:
@@ -297,7 +296,7 @@ def compute_metrics(
         'samples': len(e_pos),
     }
     if gate is not None:
-        crossings = gate_crossings(log.t_truth, log.x_truth[:, :3], gate.position, gate.width, gate.height)
+        crossings = gate_crossings(log.t_truth, log.x_truth[:, POSITION], gate.position, gate.width, gate.height)
         forward = [c for c in crossings if c.direction > 0]
         back = [c for c in crossings if c.direction < 0]
         out['gate_crossings'] = [c.as_dict() for c in crossings]

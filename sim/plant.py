@@ -16,6 +16,7 @@ import numpy as np
 
 from proc_control.model import VehicleModel, rk4_step
 from proc_control.model.buoyancy import submerged_volume
+from proc_control.model.state import N_STATES, QUATERNION
 from sim.disturbances import Disturbances
 
 
@@ -42,12 +43,12 @@ class Plant:
         t0: float = 0.0,
     ) -> None:
         x = np.array(x0, dtype=float)
-        if x.shape != (13,) or not np.all(np.isfinite(x)):
+        if x.shape != (N_STATES,) or not np.all(np.isfinite(x)):
             raise PlantError(f'x0: expected 13 finite values, got {np.shape(x0)}')
-        n = float(np.linalg.norm(x[3:7]))
+        n = float(np.linalg.norm(x[QUATERNION]))
         if n < 1e-9:
             raise PlantError('x0: zero quaternion')
-        x[3:7] /= n
+        x[QUATERNION] /= n
         self.model = model
         self.disturbances = disturbances
         self.current_ned = None

@@ -16,6 +16,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from proc_control.model.state import POSITION, QUATERNION
 from sim.metrics import Limits, RunLog, gate_crossings, tracking_errors
 
 TRUE_STYLE = {'color': 'tab:blue', 'lw': 1.6, 'label': 'true state (plant)'}
@@ -81,10 +82,10 @@ def plot_quaternion(log: RunLog, out: Path, name: str, lead: float) -> Path:
     """Figures 55–58 / 65: η, ε1, ε2, ε3 of the plant against the reference."""
     fig = Figure(figsize=(10, 9), layout='constrained')
     axes = fig.subplots(4, 1, sharex=True)
-    q_true = _continuous(log.x_truth[:, 3:7])
+    q_true = _continuous(log.x_truth[:, QUATERNION])
     t_ref = _ref_t(log, lead)
     like = np.column_stack([np.interp(t_ref, log.t_truth, q_true[:, i]) for i in range(4)]) if len(t_ref) else None
-    q_ref = _continuous(log.x_ref[:, 3:7], like)
+    q_ref = _continuous(log.x_ref[:, QUATERNION], like)
     for i, (ax, label) in enumerate(zip(axes, ('η (qw)', 'ε1 (qx)', 'ε2 (qy)', 'ε3 (qz)'), strict=True)):
         ax.plot(log.t_truth, q_true[:, i], **TRUE_STYLE)
         ax.plot(t_ref, q_ref[:, i], **REF_STYLE)
@@ -138,7 +139,7 @@ def plot_path(log: RunLog, out: Path, name: str, scenario: Any | None = None) ->
     fig = Figure(figsize=(15, 6.5), layout='constrained')
     ax = fig.add_subplot(1, 2, 1, projection='3d')
     top = fig.add_subplot(1, 2, 2)
-    p, r = log.x_truth[:, :3], log.x_ref[:, :3]
+    p, r = log.x_truth[:, POSITION], log.x_ref[:, POSITION]
     gate = getattr(scenario, 'gate', None)
     pole = getattr(scenario, 'pole', None)
 

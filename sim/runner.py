@@ -32,6 +32,7 @@ from proc_control.messages.convert import quat_to_ros, ros_quat_fields
 from proc_control.model import VehicleModel
 from proc_control.model.buoyancy import floating_depth
 from proc_control.model.quaternion import quat_from_euler
+from proc_control.model.state import N_STATES, POSITION, QUATERNION
 from proc_control.node import ControlNode
 from sim.disturbances import disturbances_from_settings
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
@@ -62,11 +63,11 @@ def initial_state(scenario: Scenario, model: VehicleModel) -> np.ndarray:
     """The plant's x0: the scenario's start pose, at rest (at the floating depth of the bounded-buoyancy plant
     when the scenario starts at the surface)."""
     roll, pitch, yaw = np.radians(scenario.start.orientation_deg)
-    x0 = np.zeros(13)
-    x0[0:3] = scenario.start.position
+    x0 = np.zeros(N_STATES)
+    x0[POSITION] = scenario.start.position
     if scenario.start.at_surface:
         x0[2] = floating_depth(model)
-    x0[3:7] = quat_from_euler(float(roll), float(pitch), float(yaw))
+    x0[QUATERNION] = quat_from_euler(float(roll), float(pitch), float(yaw))
     return x0
 
 
@@ -101,7 +102,7 @@ def schedule_events(
     pose = T.new(
         'geometry_msgs/Pose',
         position=T.new('geometry_msgs/Point', x=float(x0[0]), y=float(x0[1]), z=float(x0[2])),
-        orientation=quat_to_ros(T, x0[3:7]),
+        orientation=quat_to_ros(T, x0[QUATERNION]),
     )
     # The simulator tells the node where the vehicle starts (SONIA's /proc_simulation/start_simulation): dead
     # reckoning has no absolute x, y otherwise.
@@ -143,7 +144,7 @@ def truth_message(classes: dict[str, Any], t: float, x: np.ndarray) -> Any:
     stamp = c['Time'](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
     v = [float(a) for a in x]
     pose = c['Pose'](
-        position=c['Point'](x=v[0], y=v[1], z=v[2]), orientation=c['Quaternion'](**ros_quat_fields(v[3:7]))
+        position=c['Point'](x=v[0], y=v[1], z=v[2]), orientation=c['Quaternion'](**ros_quat_fields(v[QUATERNION]))
     )
     twist = c['Twist'](linear=c['Vector3'](x=v[7], y=v[8], z=v[9]), angular=c['Vector3'](x=v[10], y=v[11], z=v[12]))
     return c['Odometry'](

@@ -26,6 +26,7 @@ from proc_control.estimation import dvl_rotation
 from proc_control.messages.bus import Bus
 from proc_control.messages.convert import ros_quat_fields
 from proc_control.messages.topics import TopicMap
+from proc_control.model.state import LINEAR_VELOCITY, POSE
 
 IMU_FRAME = 'imu'
 DVL_FRAME = 'dvl'
@@ -56,12 +57,12 @@ def imu_values(x: np.ndarray, x_prev: np.ndarray | None, dt: float, g: float) ->
 
 def dvl_values(x: np.ndarray, r_dvl: np.ndarray) -> np.ndarray:
     """Body velocity ν1 of ``x`` expressed in the DVL frame: R_dvlᵀ·ν1 (m/s)."""
-    return r_dvl.T @ np.asarray(x[7:10], dtype=float)
+    return r_dvl.T @ np.asarray(x[LINEAR_VELOCITY], dtype=float)
 
 
 def depth_value(x: np.ndarray, depth_pose: np.ndarray) -> float:
     """Depth (m, positive down) of the sensor at ``depth_pose`` (body frame) on the vehicle in state ``x``."""
-    _, _, z, qw, qx, qy, qz = (float(a) for a in x[:7])
+    _, _, z, qw, qx, qy, qz = (float(a) for a in x[POSE])
     rx, ry, rz = (float(a) for a in depth_pose)
     # z + (R(q)·r)_z with the third row of R(q)
     return z + 2.0 * (qx * qz - qw * qy) * rx + 2.0 * (qy * qz + qw * qx) * ry + (1.0 - 2.0 * (qx * qx + qy * qy)) * rz

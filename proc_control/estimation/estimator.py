@@ -25,6 +25,7 @@ from proc_control.config import VehicleConfig
 from proc_control.messages.convert import odometry_state, wxyz_from_ros
 from proc_control.model.kinematics import rotation_from_euler
 from proc_control.model.quaternion import quat_normalize, rotate
+from proc_control.model.state import ANGULAR_VELOCITY, LINEAR_VELOCITY, POSITION, QUATERNION, VELOCITY, rest_state
 
 INVALID_DVL_M_S = -32.768  # the PathFinder's −32768 mm/s "no bottom lock" code, once divided by 1000
 
@@ -56,8 +57,7 @@ class StateEstimator:
         self._dvl_max = cfg.safety.dvl_max_speed
         self._k_depth = cfg.estimation.depth_gain
         self._k_dvl = cfg.estimation.dvl_gain
-        self.x = np.zeros(13)
-        self.x[3] = 1.0
+        self.x = rest_state()
         self.t: float | None = None  # time the position was last integrated to
         self.last_imu: float | None = None
         self.last_dvl: float | None = None
@@ -83,7 +83,7 @@ class StateEstimator:
         if self.t is not None and t > self.t:
             dt = t - self.t
             x = self.x
-            vn = rotate(x[3:7].tolist(), x[7:10].tolist())
+            vn = rotate(x[QUATERNION].tolist(), x[LINEAR_VELOCITY].tolist())
             x[0] += vn[0] * dt
             x[1] += vn[1] * dt
             x[2] += vn[2] * dt
@@ -103,8 +103,8 @@ class StateEstimator:
         x = self.x
         # keep the hemisphere continuous: q and −q are the same attitude
         sign = -1.0 if q[0] * x[3] + q[1] * x[4] + q[2] * x[5] + q[3] * x[6] < 0 else 1.0
-        x[3:7] = [sign * c / norm for c in q]
-        x[10:13] = w
+        x[QUATERNION] = [sign * c / norm for c in q]
+        x[ANGULAR_VELOCITY] = w
         self.last_imu = t
         self._counts['imu'] += 1
         return True
@@ -129,7 +129,7 @@ class StateEstimator:
             self._counts['rejected_depth'] += 1
             return False
         self.propagate(t)
-        z_meas = d - rotate(self.x[3:7].tolist(), self._depth_pose)[2]
+        z_meas = d - rotate(self.x[QUATERNION].tolist(), self._depth_pose)[2]
         first = self.last_depth is None
         self.x[2] = z_meas if first else self.x[2] + self._k_depth * (z_meas - self.x[2])
         self.last_depth = t
@@ -140,11 +140,11 @@ class StateEstimator:
     def on_odometry(self, msg: Any, t: float) -> bool:
         """nav_msgs/Odometry as the whole state: pose in NED, twist in the body frame (as /proc_nav/auv_states)."""
         x = odometry_state(msg)
-        norm = float(np.linalg.norm(x[3:7]))
+        norm = float(np.linalg.norm(x[QUATERNION]))
         if not np.all(np.isfinite(x)) or not 0.5 < norm < 1.5:
             self._counts['rejected_imu'] += 1
             return False
-        x[3:7] = quat_normalize(x[3:7])
+        x[QUATERNION] = quat_normalize(x[QUATERNION])
         self.x = x
         self.t = t
         self.last_odometry = self.last_imu = self.last_dvl = t
@@ -156,7 +156,7 @@ class StateEstimator:
         self.propagate(t)
         xdot = derivative(self.x)
         if np.all(np.isfinite(xdot)):
-            self.x[7:10] = self.x[7:10] + xdot[7:10] * dt
+            self.x[LINEAR_VELOCITY] = self.x[LINEAR_VELOCITY] + xdot[LINEAR_VELOCITY] * dt
 
     # -- resets ------------------------------------------------------------------------------------------------
     def reset_position(self) -> None:
@@ -166,6 +166,6 @@ class StateEstimator:
 
     def set_pose(self, position: np.ndarray, quaternion: np.ndarray) -> None:
         """Initial condition from a simulator (geometry_msgs/Pose): pose set, velocities zeroed."""
-        self.x[0:3] = position
-        self.x[3:7] = quat_normalize(quaternion)
-        self.x[7:13] = 0.0
+        self.x[POSITION] = position
+        self.x[QUATERNION] = quat_normalize(quaternion)
+        self.x[VELOCITY] = 0.0

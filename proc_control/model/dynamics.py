@@ -1,6 +1,7 @@
 """The 13-state quaternion model ẋ = f(x, u) (seed §4.15) and its fixed-step RK4 integration.
 
-x = [x y z η ε1 ε2 ε3 u v w p q r]: NED position (m), unit quaternion body -> NED, body velocities ν (m/s, rad/s).
+x = [x y z η ε1 ε2 ε3 u v w p q r]: NED position (m), unit quaternion body -> NED, body velocities ν (m/s, rad/s);
+the layout is named in `proc_control.model.state`.
 
     η̇ = E(q)·ν                                             (seed §4.5.2)
     M·ν̇_r + C(ν_r)·ν_r + D(ν_r)·ν_r + g(q) = T·u + τ_ext     (seed §4.7, Fossen 2011 eq. 10.1)
@@ -22,11 +23,10 @@ import numpy as np
 
 from proc_control.model.kinematics import skew
 from proc_control.model.quaternion import rotation_matrix
+from proc_control.model.state import N_STATES, QUATERNION
 from proc_control.model.vehicle import ModelError, VehicleModel
 
 Buoyancy = float | Callable[[float], float] | None
-
-N_STATES = 13
 
 
 # --- textbook matrices (numpy, for reading and tests) -------------------------------------------------------------
@@ -116,7 +116,7 @@ def nu_dot(model: VehicleModel, k: Sequence[float], nu: Sequence[float], tau: Se
 
     k = R(q)ᵀ·[0 0 1]ᵀ, the down direction in the body frame; then g = −[(W − B)·k; (W·rg − B·rb) × k].
     """
-    m, (xg, yg, zg), Ib, a, dl, dq, W, (wx, wy, wz), (bx, by, bz), Mi, _ = model.consts
+    m, (xg, yg, zg), Ib, a, dl, dq, W, (wx, wy, wz), (bx, by, bz), Mi = model.consts  # HotConstants, in field order
     u, v, w, p, q, r = nu
     k0, k1, k2 = k
     # Newton–Euler rigid body, Fossen 2011 eq. 3.49–3.50: m(ω×v + ω×(ω×rg)), ω×(Iω) + m·rg×(ω×v)
@@ -223,8 +223,8 @@ def f(
 def _renormalized(xs: list[float]) -> list[float]:
     n = math.sqrt(xs[3] * xs[3] + xs[4] * xs[4] + xs[5] * xs[5] + xs[6] * xs[6])
     if not n > 1e-12 or not math.isfinite(n):
-        raise ModelError(f'x: degenerate quaternion {xs[3:7]}')
-    xs[3:7] = [xs[3] / n, xs[4] / n, xs[5] / n, xs[6] / n]
+        raise ModelError(f'x: degenerate quaternion {xs[QUATERNION]}')
+    xs[QUATERNION] = [xs[3] / n, xs[4] / n, xs[5] / n, xs[6] / n]
     return xs
 
 

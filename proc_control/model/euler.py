@@ -17,6 +17,7 @@ from proc_control.model.dynamics import Buoyancy, _buoyancy_value, _vector, gene
 from proc_control.model.jacobians import coriolis_damping_jacobian, restoring_jacobian_rows
 from proc_control.model.kinematics import T_euler, rotation_from_euler
 from proc_control.model.quaternion import euler_from_quat, quat_from_euler
+from proc_control.model.state import N_STATES, POSITION, QUATERNION, VELOCITY
 from proc_control.model.vehicle import ModelError, VehicleModel
 
 N_STATES_EULER = 12
@@ -88,8 +89,8 @@ def jacobians_euler(
 
 def quat_state_to_euler(x: Sequence[float] | np.ndarray) -> np.ndarray:
     """13-state [p, q, ν] -> 12-state [p, (φ, θ, ψ), ν]."""
-    xs = np.array(_vector(x, 13, 'x'))
-    return np.concatenate([xs[:3], euler_from_quat(xs[3:7]), xs[7:]])
+    xs = np.array(_vector(x, N_STATES, 'x'))
+    return np.concatenate([xs[POSITION], euler_from_quat(xs[QUATERNION]), xs[VELOCITY]])
 
 
 def euler_state_to_quat(x: Sequence[float] | np.ndarray) -> np.ndarray:

@@ -11,7 +11,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from proc_control.model.dynamics import N_STATES, _vector
+from proc_control.model.dynamics import _vector
+from proc_control.model.state import N_STATES, POSE, QUATERNION, VELOCITY
 from proc_control.model.vehicle import ModelError, VehicleModel
 
 
@@ -25,7 +26,8 @@ def coriolis_damping_jacobian(model: VehicleModel, nu: Sequence[float]) -> list[
     damping      diag(cdl + 2·cdq·|ν|)
     using S(a)·S(b) = b·aᵀ − (a·b)·I.
     """
-    m, rg, Ib, a, dl, dq, *_ = model.consts
+    c = model.consts
+    m, rg, Ib, a, dl, dq = c.m, c.rg, c.I_b, c.added, c.cdl, c.cdq
     u, v, w, p, q, r = nu
     lin, om = (u, v, w), (p, q, r)
     S_om = ((0.0, -r, q), (r, 0.0, -p), (-q, p, 0.0))
@@ -66,7 +68,8 @@ def coriolis_damping_jacobian(model: VehicleModel, nu: Sequence[float]) -> list[
 
 def restoring_jacobian_rows(model: VehicleModel, dk: Sequence[Sequence[float]], B: float) -> list[list[float]]:
     """−∂g/∂ξ (6 × len(ξ)) from ∂k/∂ξ (3 rows), k = R(q)ᵀ·[0 0 1]ᵀ: −g = [(W − B)·k; (W·rg − B·rb) × k]."""
-    _, _, _, _, _, _, W, (wx, wy, wz), (bx, by, bz), _, _ = model.consts
+    c = model.consts
+    W, (wx, wy, wz), (bx, by, bz) = c.W, c.W_rg, c.rb
     rx, ry, rz = wx - B * bx, wy - B * by, wz - B * bz
     wb = W - B
     k0, k1, k2 = dk
@@ -132,7 +135,7 @@ def jacobians(
         [0.0, 0.0, 0.0, hq, -hr, 0.0, hp, *z6[:3], hz, hw, -hx],
         [0.0, 0.0, 0.0, hr, hq, -hp, 0.0, *z6[:3], -hy, hx, hw],
     ]
-    A[:7] = top
+    A[POSE] = top
     dk = (
         (-2.0 * qy, 2.0 * qz, -2.0 * qw, 2.0 * qx),
         (2.0 * qx, 2.0 * qw, 2.0 * qz, 2.0 * qy),
@@ -140,7 +143,9 @@ def jacobians(
     )
     G = restoring_jacobian_rows(model, dk, Bf)
     N = coriolis_damping_jacobian(model, (u1, v1, w1, p, q, r))
-    A[7:, 3:] = model.M_inv @ np.array([gi + [-c for c in ni] for gi, ni in zip(G, N, strict=True)])
+    # ∂ν̇/∂[q; ν]: the position does not enter the dynamics
+    rows = [gi + [-c for c in ni] for gi, ni in zip(G, N, strict=True)]
+    A[VELOCITY, QUATERNION.start :] = model.M_inv @ np.array(rows)
     Bm = np.zeros((N_STATES, model.n_thrusters))
-    Bm[7:] = model.M_inv_T
+    Bm[VELOCITY] = model.M_inv_T
     return A, Bm

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -68,6 +68,26 @@ def thruster_matrix(physics: Any) -> np.ndarray:
     return np.column_stack(cols)
 
 
+class HotConstants(NamedTuple):
+    """Plain-float copies of the model's constants for the per-call paths (`dynamics.nu_dot`, the Jacobians), where
+    numpy's call overhead dominates at this size. Matrices are flattened row-major; units as in `VehicleModel`.
+
+    `nu_dot` unpacks the tuple by position (it is called four times per RK4 step; reading ten attributes costs
+    ~0.1 µs more per call), so the field order is part of the contract: append new fields at the end.
+    """
+
+    m: float  # mass (kg)
+    rg: tuple[float, float, float]  # centre of gravity in the body frame (m)
+    I_b: tuple[float, ...]  # inertia about the body origin, 9 values row-major (kg·m²)
+    added: tuple[float, ...]  # diag(M_A), 6 positive values (kg, kg·m²)
+    cdl: tuple[float, ...]  # linear damping, 6 values (N·s/m, N·m·s/rad)
+    cdq: tuple[float, ...]  # quadratic damping, 6 values (N·s²/m², N·m·s²/rad²)
+    W: float  # weight m·g (N)
+    W_rg: tuple[float, float, float]  # W·rg (N·m)
+    rb: tuple[float, float, float]  # centre of buoyancy in the body frame (m)
+    M_inv: tuple[float, ...]  # M⁻¹, 36 values row-major
+
+
 @dataclass(frozen=True, eq=False)
 class VehicleModel:
     """Constants of the Fossen 6-DOF model M·ν̇ + C(ν)·ν + D(ν)·ν + g(q) = T·u + τ (seed §4.7, §4.15).
@@ -96,8 +116,7 @@ class VehicleModel:
     T: np.ndarray
     M_inv_T: np.ndarray  # ∂ν̇/∂u, constant
     n_thrusters: int
-    # Plain-float copies for the hot path (numpy call overhead dominates at this size).
-    consts: tuple = field(repr=False, default=())
+    consts: HotConstants = field(repr=False)
 
     @classmethod
     def from_physics(cls, physics: Any) -> VehicleModel:
@@ -131,18 +150,18 @@ class VehicleModel:
         minv = np.linalg.inv(mass_matrix)
         T = thruster_matrix(physics)
         W, B = m * grav, rho * grav * vol
-        consts = (
-            m,
-            tuple(rg.tolist()),
-            tuple(inertia.ravel().tolist()),
-            tuple(added.tolist()),
-            tuple(cdl.tolist()),
-            tuple(cdq.tolist()),
-            W,
-            tuple((W * rg).tolist()),
-            tuple(rb.tolist()),
-            tuple(minv.ravel().tolist()),
-            rho * grav,
+        wrg_x, wrg_y, wrg_z = (W * rg).tolist()
+        consts = HotConstants(
+            m=m,
+            rg=(float(rg[0]), float(rg[1]), float(rg[2])),
+            I_b=tuple(inertia.ravel().tolist()),
+            added=tuple(added.tolist()),
+            cdl=tuple(cdl.tolist()),
+            cdq=tuple(cdq.tolist()),
+            W=W,
+            W_rg=(wrg_x, wrg_y, wrg_z),
+            rb=(float(rb[0]), float(rb[1]), float(rb[2])),
+            M_inv=tuple(minv.ravel().tolist()),
         )
         return cls(
             m=m,

@@ -59,11 +59,10 @@ from proc_control.model.quaternion import (
     quat_mul_batch,
     rotvec_batch,
 )
+from proc_control.model.state import N_STATES, POSITION, QUATERNION, VELOCITY
 from proc_control.mpc.attitude import attitude_weights
 from proc_control.mpc.discretize import zoh
-from proc_control.mpc.qp import NS, NX, QpLayout
-
-N_STATES = 13
+from proc_control.mpc.qp import E_ATTITUDE, E_POSITION, E_VELOCITY, NS, NX, QpLayout
 
 
 class MpcError(ValueError):
@@ -144,7 +143,7 @@ def _weights(gains: Any, n_u: int) -> _Weights:
             raise MpcError(f'gains.{name}: expected {n} finite non-negative weights, got {np.asarray(a).tolist()}')
         arrays[name] = a
     ov = arrays['ov']
-    return _Weights(ov[:3] ** 2, ov[3:7].copy(), ov[7:] ** 2, arrays['mv'] ** 2, arrays['mvr'] ** 2)
+    return _Weights(ov[POSITION] ** 2, ov[QUATERNION].copy(), ov[VELOCITY] ** 2, arrays['mv'] ** 2, arrays['mvr'] ** 2)
 
 
 class MpcController:
@@ -263,15 +262,15 @@ class MpcController:
         if x.shape != (N_STATES,):
             raise MpcError(f'x: expected shape ({N_STATES},), got {x.shape}')
         ref = self._reference(reference)
-        qn = math.sqrt(float(x[3:7] @ x[3:7])) if np.all(np.isfinite(x)) else math.nan
-        ref_qn = np.linalg.norm(ref[:, 3:7], axis=1) if np.all(np.isfinite(ref)) else np.array([math.nan])
+        qn = math.sqrt(float(x[QUATERNION] @ x[QUATERNION])) if np.all(np.isfinite(x)) else math.nan
+        ref_qn = np.linalg.norm(ref[:, QUATERNION], axis=1) if np.all(np.isfinite(ref)) else np.array([math.nan])
         if not (qn > 1e-9 and np.all(ref_qn > 1e-9)):
             self._x_prev = None
             return self._fallback(MpcStatus.NON_FINITE, t0)
         x0 = x.copy()
-        x0[3:7] = canonical_batch(x[3:7])
+        x0[QUATERNION] = canonical_batch(x[QUATERNION])
         ref = ref.copy()
-        ref[:, 3:7] = ref[:, 3:7] / ref_qn[:, None]
+        ref[:, QUATERNION] = ref[:, QUATERNION] / ref_qn[:, None]
         try:
             self._update_disturbance(x0)
             status, iterations, z = self._solve(x0, ref)
@@ -305,28 +304,28 @@ class MpcController:
         if self._x_prev is None or self.disturbance_gain == 0.0:
             return
         predicted = rk4_step(self.model, self._x_prev, self._u_prev, self.ts, tau_ext=self._d)
-        innovation = x0[7:] - predicted[7:]
+        innovation = x0[VELOCITY] - predicted[VELOCITY]
         d = self._d + self.disturbance_gain * (self.model.M @ innovation) / self.ts
         if np.all(np.isfinite(d)):
             self._d = np.clip(d, -self._d_max, self._d_max)
 
     def _steady_thrust(self, x_ref: np.ndarray) -> np.ndarray:
         """Minimum-norm thrust holding x_ref (its velocity included) against restoring forces and d̂."""
-        acc = f(self.model, x_ref, np.zeros(self.n_u), tau_ext=self._d)[7:]
+        acc = f(self.model, x_ref, np.zeros(self.n_u), tau_ext=self._d)[VELOCITY]
         return np.clip(self._T_pinv @ (-(self.model.M @ acc)), self.tmin, self.tmax)
 
     def _solve(self, x0: np.ndarray, ref: np.ndarray) -> tuple[MpcStatus, int, np.ndarray | None]:
         lay, w, p = self.layout, self._weights, self.p
         u_prev = self._u_prev
-        q0 = x0[3:7]
+        q0 = x0[QUATERNION]
         # linearisation, reduced to the error state [δp, φ, ν]: x = x0 ⊕ δ, ∂q/∂φ = T_q(q0), φ = 4·T_q(q0)ᵀ·δq
         A13, B13 = jacobians(self.model, x0, u_prev, tau_ext=self._d)
         f0 = f(self.model, x0, u_prev, tau_ext=self._d)
         tq = T_q_batch(q0[None, :])[0]
         Ar = np.empty((NX, NX))
-        Ar[:, :3] = self._reduce_rows(A13[:, :3], tq)
-        Ar[:, 3:6] = self._reduce_rows(A13[:, 3:7] @ tq, tq)
-        Ar[:, 6:] = self._reduce_rows(A13[:, 7:], tq)
+        Ar[:, E_POSITION] = self._reduce_rows(A13[:, POSITION], tq)
+        Ar[:, E_ATTITUDE] = self._reduce_rows(A13[:, QUATERNION] @ tq, tq)
+        Ar[:, E_VELOCITY] = self._reduce_rows(A13[:, VELOCITY], tq)
         Br = self._reduce_rows(B13, tq)
         cr = self._reduce_rows(f0[:, None], tq)[:, 0] - Br @ u_prev
         Ad, Bd, cd = zoh(Ar, Br, cr, self.ts)
@@ -337,13 +336,13 @@ class MpcController:
 
         # stage targets in error coordinates and their weights
         target = np.empty((p, NX))
-        target[:, :3] = ref[:, :3] - x0[:3]
+        target[:, E_POSITION] = ref[:, POSITION] - x0[POSITION]
         # shortest rotation q0 -> q_ref
-        target[:, 3:6] = rotvec_batch(canonical_batch(quat_mul_batch(quat_conj(q0), ref[:, 3:7])))
-        target[:, 6:] = ref[:, 7:] - x0[7:]
+        target[:, E_ATTITUDE] = rotvec_batch(canonical_batch(quat_mul_batch(quat_conj(q0), ref[:, QUATERNION])))
+        target[:, E_VELOCITY] = ref[:, VELOCITY] - x0[VELOCITY]
         Q = np.zeros((p, NX, NX))
         Q[:, [0, 1, 2], [0, 1, 2]] = w.pos
-        Q[:, 3:6, 3:6] = attitude_weights(w.quat, ref[:, 3:7])
+        Q[:, E_ATTITUDE, E_ATTITUDE] = attitude_weights(w.quat, ref[:, QUATERNION])
         Q[:, [6, 7, 8, 9, 10, 11], [6, 7, 8, 9, 10, 11]] = w.vel
         GtQ = np.transpose(G, (0, 2, 1)) @ Q  # (p, n_U, 12)
         P, qv = self._P, np.zeros(lay.n)
@@ -365,10 +364,10 @@ class MpcController:
 
         # soft velocity limits: ν0 + G_ν·U + ξ_ν ∓ s within ±v_max
         A = self._A
-        G_nu = G[:, 6:, :].reshape(p * NS, lay.n_U)
+        G_nu = G[:, E_VELOCITY, :].reshape(p * NS, lay.n_U)
         A[lay.vel_upper, lay.U] = G_nu
         A[lay.vel_lower, lay.U] = G_nu
-        free = (x0[7:] + xi[:, 6:]).ravel()
+        free = (x0[VELOCITY] + xi[:, E_VELOCITY]).ravel()
         v_max = np.tile(self.v_max, p)
         self._u[lay.vel_upper] = v_max - free
         self._l[lay.vel_lower] = -v_max - free
@@ -391,17 +390,17 @@ class MpcController:
     def _reduce_rows(M13: np.ndarray, tq: np.ndarray) -> np.ndarray:
         """Rows of a 13-row matrix mapped to the 12 error-state rows: the quaternion rows by 4·T_q(q0)ᵀ."""
         out = np.empty((NX, M13.shape[1]))
-        out[:3] = M13[:3]
-        out[3:6] = 4.0 * tq.T @ M13[3:7]
-        out[6:] = M13[7:]
+        out[E_POSITION] = M13[POSITION]
+        out[E_ATTITUDE] = 4.0 * tq.T @ M13[QUATERNION]
+        out[E_VELOCITY] = M13[VELOCITY]
         return out
 
     def _predicted(self, x0: np.ndarray, z: np.ndarray) -> np.ndarray:
         dx = self._G @ z[self.layout.U] + self._xi
         out = np.empty((self.p, N_STATES))
-        out[:, :3] = x0[:3] + dx[:, :3]
-        out[:, 3:7] = canonical_batch(quat_mul_batch(x0[3:7], quat_from_rotvec_batch(dx[:, 3:6])))
-        out[:, 7:] = x0[7:] + dx[:, 6:]
+        out[:, POSITION] = x0[POSITION] + dx[:, E_POSITION]
+        out[:, QUATERNION] = canonical_batch(quat_mul_batch(x0[QUATERNION], quat_from_rotvec_batch(dx[:, E_ATTITUDE])))
+        out[:, VELOCITY] = x0[VELOCITY] + dx[:, E_VELOCITY]
         return out
 
     def _fallback(self, status: MpcStatus, t0: float, iterations: int = 0) -> MpcResult:

@@ -24,7 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-NX = 12  # error state: δp (3), φ (3), ν (6)
+NX = 12  # error state [δp, φ, ν] of the QP (mpc.attitude): δp (m), φ (rad, frame of q0), ν as in the model
+E_POSITION = slice(0, 3)  # δp
+E_ATTITUDE = slice(3, 6)  # φ
+E_VELOCITY = slice(6, 12)  # ν
 NS = 6  # one slack per velocity axis
 
 

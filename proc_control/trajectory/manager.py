@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from proc_control.messages.convert import wxyz_from_ros
+from proc_control.model.state import POSITION, QUATERNION, VELOCITY
 from proc_control.trajectory.generator import generate
 from proc_control.trajectory.status import Status, TrajectoryError
 from proc_control.trajectory.waypoint import Waypoint, as_waypoint, validate_waypoint
@@ -69,7 +70,7 @@ class TrajectoryManager:
             return int(Status.INTERPOLATION), f'malformed waypoint: {exc}'
         if self.running:
             last = self._buffer[-1]  # type: ignore[index]
-            start_position, start_quaternion = last[0:3], last[3:7]
+            start_position, start_quaternion = last[POSITION], last[QUATERNION]
         try:
             traj = generate(start_position, start_quaternion, wps, interpolation, self._limits, self.ts)
         except TrajectoryError as exc:
@@ -97,7 +98,7 @@ class TrajectoryManager:
                     row = [tr.x, tr.y, tr.z, *wxyz_from_ros(rq), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
                     if j < len(velocities):
                         lin, ang = velocities[j].linear, velocities[j].angular
-                        row[7:] = [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]
+                        row[VELOCITY] = [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]
                     rows.append(row)
         except (AttributeError, TypeError) as exc:
             return int(Status.INTERPOLATION), f'malformed trajectory point: {exc}'
@@ -107,10 +108,10 @@ class TrajectoryManager:
         bad = ~np.all(np.isfinite(ref), axis=1)
         if np.any(bad):
             return int(Status.INTERPOLATION), f'sample {int(np.argmax(bad))}: non-finite value'
-        norm = np.linalg.norm(ref[:, 3:7], axis=1)
+        norm = np.linalg.norm(ref[:, QUATERNION], axis=1)
         if np.any(norm < 0.5):
             return int(Status.INTERPOLATION), f'sample {int(np.argmax(norm < 0.5))}: quaternion norm {norm.min():.3g}'
-        ref[:, 3:7] /= norm[:, None]
+        ref[:, QUATERNION] /= norm[:, None]
         z = ref[:, 2]
         max_depth = self._cfg.trajectory.max_depth
         if np.any(z > max_depth):
@@ -118,11 +119,11 @@ class TrajectoryManager:
         if np.any(z < 0):
             return int(Status.MAY_SURFACE), f'sample {int(np.argmin(z))}: depth {z.min():.3f} m above the surface'
         # No hemisphere flips: each quaternion takes the sign closest to its predecessor's.
-        prev = self._buffer[-1, 3:7] if self.running else ref[0, 3:7]  # type: ignore[index]
+        prev = self._buffer[-1, QUATERNION] if self.running else ref[0, QUATERNION]  # type: ignore[index]
         for k in range(len(ref)):
-            if np.dot(ref[k, 3:7], prev) < 0:
-                ref[k, 3:7] *= -1
-            prev = ref[k, 3:7]
+            if np.dot(ref[k, QUATERNION], prev) < 0:
+                ref[k, QUATERNION] *= -1
+            prev = ref[k, QUATERNION]
         self._append(ref, skip_first=False)
         return int(Status.VALID), f'{len(ref)} planner samples'
 
