@@ -32,6 +32,8 @@ class AdapterError(ValueError):
 
 @dataclass(frozen=True)
 class Auv7Odometry:
+    """Adapter of AUV7-era odometry (Euler degrees in the quaternion, NED twist) to the current convention."""
+
     types: MessageTypes
     roll_flipped: bool
 

@@ -39,6 +39,8 @@ _FLOATS = ('float32', 'float64')
 
 @dataclass
 class FieldIssue:
+    """A kind of bad field value on one topic: how many, when first seen and one example."""
+
     count: int = 0
     first_t: float | None = None
     example: str = ''
@@ -84,6 +86,8 @@ class OdometryFrames:
 
 @dataclass
 class TopicStats:
+    """Per-topic statistics of a bag: counts, time span, rate, gaps, decode failures and bad values."""
+
     topic: str
     typename: str
     count: int = 0

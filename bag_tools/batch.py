@@ -48,6 +48,8 @@ class BatchError(Exception):
 
 @dataclass(frozen=True)
 class Job:
+    """One run of a batch: its id, the columns known before it runs and the worker's argument."""
+
     run_id: str
     fields: Mapping[str, Any]  # columns known before the run (JSON-able)
     payload: Any  # picklable argument of the worker function
@@ -55,6 +57,8 @@ class Job:
 
 @dataclass(frozen=True)
 class BatchSummary:
+    """Outcome of a batch: runs done, skipped (resumed), failed or lost, wall time (s) and the results file."""
+
     total: int
     skipped: int  # already in results.csv (--resume)
     ok: int
@@ -173,7 +177,7 @@ class ResultsTable:
             reader = csv.reader(io.StringIO(text))
             header = tuple(next(reader, ()))
             if header != self.columns:
-                raise BatchError(f'{path}: its columns differ from this plan\'s; the plan changed, use another --out')
+                raise BatchError(f"{path}: its columns differ from this plan's; the plan changed, use another --out")
             for values in reader:
                 if len(values) == len(self.columns):
                     row = dict(zip(self.columns, values, strict=True))

@@ -24,6 +24,8 @@ class ConvertError(Exception):
 
 @dataclass
 class ConvertResult:
+    """What a conversion wrote: message counts per topic, topics passed through undecoded, damage, notes."""
+
     source: str
     output: str
     compression: str

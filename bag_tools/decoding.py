@@ -23,6 +23,8 @@ _SEPARATOR = '=' * 80
 
 @dataclass(frozen=True)
 class TypeCheck:
+    """A recorded message type against the current definition: both md5sums and the verdict."""
+
     typename: str
     md5_file: str
     md5_current: str | None

@@ -18,6 +18,8 @@ COMMAND_KEYS = ('thruster_pwm', 'thruster_newton', 'thrust_command')
 
 @dataclass
 class Inspection:
+    """The report of ``bag_tools info``: format, per-topic statistics, checks, damage and anomalies."""
+
     path: Path
     kind: str
     compression: str

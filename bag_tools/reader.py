@@ -64,6 +64,8 @@ class _DamageError(Exception):
 
 @dataclass
 class ReadStats:
+    """Progress of a bag reader: messages and chunks read, time (ns) of the last message."""
+
     messages: int = 0
     chunks: int = 0
     last_t_ns: int | None = None

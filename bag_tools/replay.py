@@ -54,6 +54,8 @@ class ReplayError(Exception):
 
 @dataclass(frozen=True)
 class ReplayOptions:
+    """Choices of a replay: state source, legacy adapter, reference, remaps, what to record and plot."""
+
     state_from: str | None = None  # None: sensors when IMU and DVL are recorded, else odometry
     adapter: str = 'auto'  # 'auto' (use a detected one and report it), 'none' (refuse legacy data), or a name
     reference: str = 'auto'  # 'auto' (recorded set_mode/waypoints, else hold), 'hold', or a waypoints YAML path
@@ -140,6 +142,8 @@ class ReplayPlan:
 
 @dataclass
 class ReplayResult:
+    """A replay's summary (JSON-able) and its decimated time series for the plots."""
+
     summary: dict[str, Any]
     series: dict[str, Decimated] = field(default_factory=dict)
 

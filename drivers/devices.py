@@ -23,6 +23,8 @@ Builder = Callable[[Any, Any, float], Any]  # (types, frame, t) -> message or No
 
 @dataclass(frozen=True)
 class Device:
+    """A driver kind: its stream decoder and the builder of its bus message(s) from decoded frames."""
+
     name: str
     decoder: Callable[[], StreamDecoder]
     build: Builder | None

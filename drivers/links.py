@@ -38,6 +38,8 @@ class LinkError(DriverError):
 
 @dataclass
 class LinkStats:
+    """Counters of one serial or UDP link (opens, drops, timeouts, errors, writes) and the last receive time."""
+
     opens: int = 0
     disconnects: int = 0
     timeouts: int = 0

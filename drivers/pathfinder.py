@@ -123,6 +123,8 @@ class Pd45:
 
 @dataclass(frozen=True, slots=True)
 class Pd5Extra:
+    """The fields PD5 adds to PD4, in the ensemble's raw units (see the comments)."""
+
     salinity: int  # ppt
     depth: int  # dm
     pitch: int  # 0.01 deg

@@ -47,6 +47,8 @@ class Rs485Ids:
 
 @dataclass(frozen=True, slots=True)
 class Rs485Frame:
+    """One RS-485 frame of SONIA's boards: slave address, command and data bytes."""
+
     slave: int
     cmd: int
     data: bytes
@@ -112,6 +114,8 @@ def parse_frame(frame: bytes | bytearray) -> Rs485Frame:
 
 
 class Rs485Decoder(StreamDecoder):
+    """Stream decoder of RS-485 frames (start byte, slave, command, length, data, checksum, end byte)."""
+
     max_frame = 7 + 255
     syncs = (bytes([START]),)
 

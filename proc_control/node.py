@@ -63,6 +63,8 @@ class NodeStatus(enum.IntEnum):
 
 @dataclass(frozen=True)
 class NodeOptions:
+    """How the node is wired: where the state comes from and which simulator bridges it publishes."""
+
     state_from: str = 'sensors'  # or 'odometry': take the whole state from the odometry_in topic
     unity_bridge: bool = False  # publish /pos_rot (seed §9.3)
     gazebo_bridge: bool = False  # publish /gazebo/set_model_state
@@ -77,6 +79,9 @@ def _pose_row(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
 
 
 class ControlNode:
+    """The control process on a bus: subscribes the inputs, runs estimation, mode logic, trajectory and MPC
+    at ``mpc.ts`` under the safety rules of the module docstring, and publishes thrust, PWM and status."""
+
     def __init__(
         self,
         cfg: VehicleConfig,

@@ -89,6 +89,8 @@ class CampaignError(ValueError):
 
 @dataclass(frozen=True)
 class Variant:
+    """One plant or controller variant of a campaign: its index, name and flat overlay of settings."""
+
     index: int
     name: str
     overlay: Mapping[str, Any]  # dotted key -> value (flat)
@@ -96,6 +98,8 @@ class Variant:
 
 @dataclass(frozen=True)
 class Campaign:
+    """A campaign file, validated: scenarios x variants x seeds, the acceptance thresholds and the report's choices."""
+
     name: str
     source: str
     description: str
@@ -156,6 +160,8 @@ def _bounds(source: str, key: str, spec: Any, n: int = 2) -> list[Any]:
 # -- parameter distributions --------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Distribution:
+    """How one campaign parameter is drawn: uniform, normal, a choice or fixed, optionally clipped."""
+
     key: str
     kind: str  # uniform, normal, choice, fixed
     args: tuple[Any, ...]
@@ -332,9 +338,7 @@ def _variants(source: str, value: Any) -> tuple[str, tuple[Variant, ...], tuple[
             if not isinstance(spec[k], list) or not spec[k]:
                 raise _fail(source, f'variants.grid.{k}', f'expected a non-empty list of values, got {spec[k]!r}')
         combos = itertools.product(*(spec[k] for k in keys))
-        variants = tuple(
-            Variant(i, _grid_name(keys, c), dict(zip(keys, c, strict=True))) for i, c in enumerate(combos)
-        )
+        variants = tuple(Variant(i, _grid_name(keys, c), dict(zip(keys, c, strict=True))) for i, c in enumerate(combos))
         return 'grid', variants, tuple(keys)
     if kind == 'list':
         if not isinstance(spec, list) or not spec:

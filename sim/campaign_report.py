@@ -121,7 +121,7 @@ def sensitivity_figure(metric: str, rows: Sequence[Mapping[str, Any]], parameter
         ax.set_xlabel(p, fontsize=8)
         ax.set_ylabel(metric, fontsize=8)
         ax.grid(True, alpha=0.3)
-    for ax in axes[len(params):]:
+    for ax in axes[len(params) :]:
         ax.set_visible(False)
     axes[0].legend(fontsize=7)
     fig.suptitle(f'{metric} against the drawn plant parameters')
@@ -180,7 +180,8 @@ def render(folder: Path) -> str:
         '<h2>Acceptance</h2>',
         f'<p>Campaign accepted: <span class="{"pass" if summary["accepted"] else "fail"}">'
         f'{"yes" if summary["accepted"] else "no"}</span>'
-        + ('' if summary['missing'] == 0 else f' ({summary["missing"]} runs not finished)') + '</p>',
+        + ('' if summary['missing'] == 0 else f' ({summary["missing"]} runs not finished)')
+        + '</p>',
     ]
     acc_rows = []
     for s, items in summary['acceptance'].items():

@@ -120,9 +120,7 @@ def summarise(folder: Path) -> dict[str, Any]:
             for r in rows
             if failed(r)
         ],
-        'worst_runs': [
-            {'run_id': r['run_id'], by: r[by], 'command': r['command']} for r in worst_runs(meta, rows)
-        ],
+        'worst_runs': [{'run_id': r['run_id'], by: r[by], 'command': r['command']} for r in worst_runs(meta, rows)],
     }
     return _clean(summary)
 

@@ -88,6 +88,8 @@ class Faults:
 
 @dataclass
 class FaultCounts:
+    """What the fault injector did to one device's frames."""
+
     frames: int = 0  # frames handed to the injector
     sent: int = 0  # frames that reached the link
     dropped: int = 0
@@ -319,6 +321,8 @@ class BinaryOutput:
 
 
 class VnCommandError(Exception):
+    """A command the emulated VN-100 refuses; ``code`` is the sensor's error code."""
+
     def __init__(self, code: int) -> None:
         super().__init__(vn100.ERROR_CODES.get(code, 'error'))
         self.code = code
@@ -706,6 +710,8 @@ class PathfinderCommandServer:
 # -- thruster board ---------------------------------------------------------------------------------------------
 @dataclass
 class BoardCounts:
+    """What the emulated thruster board received and applied."""
+
     frames: int = 0  # valid RS-485 frames
     pwm_frames: int = 0  # thruster commands applied
     other_frames: int = 0  # other slaves or commands (ignored)

@@ -330,6 +330,8 @@ class ControlProcess:
 # -- the simulator side -----------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class HilResult:
+    """Outcome of a hardware-in-the-loop run: metrics, the log, the bag and the PWM the board applied."""
+
     scenario: Scenario
     metrics: dict[str, Any]
     log: RunLog  # times since the plant's start

@@ -145,6 +145,8 @@ class Limits:
 
 @dataclass(frozen=True)
 class GateCrossing:
+    """One crossing of a gate's plane by the true trajectory, and whether it went through the gate."""
+
     t: float  # s
     direction: int  # +1 forward (increasing x), −1 back
     offset_m: float  # y − y_gate (m)

@@ -52,6 +52,8 @@ class SimulationError(RuntimeError):
 
 @dataclass(frozen=True)
 class RunResult:
+    """Outcome of ``sim run``: the scenario, its metrics, the log, the bag and the wall time (s)."""
+
     scenario: Scenario
     metrics: dict[str, Any]
     log: RunLog

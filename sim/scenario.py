@@ -66,6 +66,8 @@ def addpose_msg(types: Any, wp: Waypoint) -> Any:
 
 @dataclass(frozen=True)
 class StartPose:
+    """Where the vehicle starts: NED position (m) and ZYX attitude (deg), or floating at the surface."""
+
     position: np.ndarray  # m, NED
     orientation_deg: np.ndarray  # roll, pitch, yaw (deg), ZYX
     at_surface: bool = False  # start floating at rest: depth = the plant's floating depth, position[2] ignored
@@ -105,11 +107,15 @@ class Gate:
 
 @dataclass(frozen=True)
 class Pole:
+    """A vertical pole of the scenario (an obstacle to go around)."""
+
     position: np.ndarray  # m, (x, y) NED of the vertical pole
 
 
 @dataclass(frozen=True)
 class Scenario:
+    """A scenario file, validated: start, mode, waypoints, duration (s), seed, events, rates, plant effects."""
+
     name: str
     source: str
     description: str

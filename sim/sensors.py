@@ -70,6 +70,8 @@ def depth_value(x: np.ndarray, depth_pose: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class SensorCounts:
+    """Messages published per emulated sensor."""
+
     imu: int
     dvl: int
     depth: int

@@ -38,26 +38,30 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Thruster:
-    name: str
-    position: np.ndarray  # m, body frame
-    angles_deg: np.ndarray  # SONIA's columns: rotation about z, then y, then x
+    """One thruster of ``physics.thrusters`` (seed §4.14, SONIA's ThrusterVector.m)."""
+
+    name: str  # T1..Tn, the column order of the thruster matrix and of every thrust vector
+    position: np.ndarray  # (3,) m, body frame
+    angles_deg: np.ndarray  # (3,) deg, SONIA's columns: rotation about z, then y, then x
 
 
 @dataclass(frozen=True)
 class Physics:
-    rho: float
-    g: float
-    mass: float
-    volume: float
-    sub_height: float
-    inertia: np.ndarray  # 3×3
-    rg: np.ndarray
-    rb: np.ndarray
-    cdl: np.ndarray  # 6
-    cdq: np.ndarray  # 6
-    added_mass: np.ndarray  # 6, SNAME sign (negative)
-    dvl_rotation: np.ndarray  # 3, rad, ZYX
-    depth_pose: np.ndarray  # 3, m
+    """``physics``: the constants of the Fossen model (seed §4.8–4.14) and the sensors' mounting; SI units."""
+
+    rho: float  # kg/m³, water density
+    g: float  # m/s²
+    mass: float  # kg
+    volume: float  # m³, displaced volume (B = ρ·g·V)
+    sub_height: float  # m, hull height over which the plant's buoyancy goes from 0 to B at the surface
+    inertia: np.ndarray  # (3, 3) kg·m², about the body origin
+    rg: np.ndarray  # (3,) m, centre of gravity, body frame
+    rb: np.ndarray  # (3,) m, centre of buoyancy, body frame
+    cdl: np.ndarray  # (6,) linear damping, N·s/m (surge, sway, heave) and N·m·s/rad (roll, pitch, yaw)
+    cdq: np.ndarray  # (6,) quadratic damping, N·s²/m² and N·m·s²/rad²
+    added_mass: np.ndarray  # (6,) SNAME derivatives X_u̇..N_ṙ (negative), kg and kg·m²
+    dvl_rotation: np.ndarray  # (3,) rad, DVL -> body as SONIA's ZYX triplet (yaw, pitch, roll)
+    depth_pose: np.ndarray  # (3,) m, depth sensor position, body frame
     thrusters: tuple[Thruster, ...]
 
     @property
@@ -73,33 +77,41 @@ class Physics:
 
 @dataclass(frozen=True)
 class Gains:
-    ov: np.ndarray  # 13
-    mv: np.ndarray  # n thrusters
-    mvr: np.ndarray  # n thrusters
+    """One MPC weight set of ``mpc.gains`` in SONIA's format (seed §7.3); weights are squared in the cost."""
+
+    ov: np.ndarray  # (13,) output weights, state order; cost ov²·error² with errors in m, -, m/s, rad/s
+    mv: np.ndarray  # (n,) weight on each thrust's distance to the steady-state thrust (error in N)
+    mvr: np.ndarray  # (n,) weight on each thrust's change from one step to the next (N)
 
 
 @dataclass(frozen=True)
 class MpcConfig:
-    tmax: float
-    tmin: float
-    p: int
-    m: int
-    ts: float
-    max_linear_velocity: float
-    max_angular_velocity: float
-    max_failures: int
-    gains: Mapping[str, Gains]
+    """``mpc``: horizon, sample time, thrust bounds and soft velocity limits of the controller (seed §7)."""
+
+    tmax: float  # N, largest thrust of one thruster (> 0)
+    tmin: float  # N, most negative thrust of one thruster (< 0)
+    p: int  # prediction horizon (steps)
+    m: int  # control horizon (moves; the rest is held, move blocking)
+    ts: float  # s, controller sample time
+    max_linear_velocity: float  # m/s, soft limit on |u|, |v|, |w|
+    max_angular_velocity: float  # rad/s, soft limit on |p|, |q|, |r|
+    max_failures: int  # consecutive solver failures before zero thrust
+    gains: Mapping[str, Gains]  # weight sets by name (the modes refer to them)
 
 
 @dataclass(frozen=True)
 class TargetReached:
-    linear_tolerance: float
-    angular_tolerance: float
-    time_in_tolerance: float
+    """``target_reached``: how close, and for how long, counts as at the target (seed §9.1)."""
+
+    linear_tolerance: float  # m, position error
+    angular_tolerance: float  # rad, attitude error angle
+    time_in_tolerance: float  # s, both within tolerance without a break
 
 
 @dataclass(frozen=True)
 class SpeedProfile:
+    """One of ``trajectory.speed_profiles`` (AddPose.speed): limits applied per axis to every sample."""
+
     acceleration: float  # m/s² (and rad/s² for angles)
     linear_speed: float  # m/s
     angular_speed: float  # rad/s
@@ -107,23 +119,29 @@ class SpeedProfile:
 
 @dataclass(frozen=True)
 class TrajectoryConfig:
-    max_depth: float
+    """``trajectory``: limits of the trajectory generator."""
+
+    max_depth: float  # m, deepest waypoint accepted (z, positive down)
     speed_profiles: tuple[SpeedProfile, ...]  # index = AddPose.speed (0 normal, 1 fast, 2 slow)
 
 
 @dataclass(frozen=True)
 class Mode:
-    number: int
-    behaviour: str
-    gains: str | None
+    """One entry of ``modes``: SONIA's mode number -> what the node does and with which weights."""
+
+    number: int  # as received on set_mode
+    behaviour: str  # one of BEHAVIOURS
+    gains: str | None  # name in mpc.gains ('runtime': the ones uploaded at run time); None for no MPC
 
 
 @dataclass(frozen=True)
 class Safety:
-    imu_timeout: float
-    dvl_timeout: float
-    dvl_hold_time: float
-    dvl_max_speed: float
+    """``safety``: sensor time-outs and the control-period watchdog (seed §9)."""
+
+    imu_timeout: float  # s without IMU -> neutral thrust
+    dvl_timeout: float  # s without DVL -> hold on the model-predicted velocity
+    dvl_hold_time: float  # s of model-predicted velocity before neutral thrust
+    dvl_max_speed: float  # m/s, a DVL sample with a component at least this large is rejected (SONIA's rule)
     # a control period longer than this many mpc.ts is a miss (one step skipped): health unhealthy, MpcInfo not alive
     control_period_factor: float = 2.0
     watchdog_window: float = 30.0  # s over which the watchdog reports max / p99 and a miss keeps health unhealthy
@@ -131,9 +149,11 @@ class Safety:
 
 @dataclass(frozen=True)
 class Estimation:
-    imu_rate: float
-    depth_gain: float
-    dvl_gain: float
+    """``estimation``: the complementary filter's rates and weights (proc_control.estimation)."""
+
+    imu_rate: float  # Hz expected from the IMU
+    depth_gain: float  # (0, 1], weight of a depth sample against dead reckoning
+    dvl_gain: float  # (0, 1], weight of a DVL sample against the current velocity
 
 
 @dataclass(frozen=True)
@@ -146,18 +166,22 @@ class Manual:
 
 @dataclass(frozen=True)
 class Power:
-    voltage: float
-    current_limit: float
-    pwm_min: int
-    pwm_max: int
-    pwm_neutral: int
+    """``power``: the thrusters' supply and PWM range (T-200 tables, seed §3.3)."""
+
+    voltage: float  # V, battery voltage for the T-200 tables (10-20)
+    current_limit: float  # A, what the power boards deliver to all thrusters together
+    pwm_min: int  # µs
+    pwm_max: int  # µs
+    pwm_neutral: int  # µs, zero thrust
     rs485_slave: int  # RS-485 address of the board that takes the thruster PWM frame
 
 
 @dataclass(frozen=True)
 class VehicleConfig:
-    name: str
-    source: str
+    """A whole vehicle file, validated and frozen (`load_vehicle`); passed to every part that needs it."""
+
+    name: str  # e.g. auv8
+    source: str  # the file (or files, with a profile) it was read from, for messages
     physics: Physics
     mpc: MpcConfig
     target_reached: TargetReached
@@ -167,10 +191,11 @@ class VehicleConfig:
     estimation: Estimation
     power: Power
     manual: Manual
-    topics: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+    topics: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))  # topic-map overrides
 
     @property
     def n_thrusters(self) -> int:
+        """Number of thrusters (columns of T, length of a thrust vector)."""
         return len(self.physics.thrusters)
 
 

@@ -38,6 +38,8 @@ def dvl_rotation(cfg: VehicleConfig) -> np.ndarray:
 
 @dataclass(frozen=True)
 class SensorCounters:
+    """Samples taken and rejected per sensor since the start (``StateEstimator.counters``)."""
+
     imu: int = 0
     dvl: int = 0
     depth: int = 0

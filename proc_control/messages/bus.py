@@ -49,6 +49,8 @@ class _Topic:
 
 
 class Subscription:
+    """One subscriber of a topic: its callback, or a bounded queue (the oldest dropped and counted)."""
+
     def __init__(self, bus: Bus, topic: str, callback: Callable[[Any], None] | None, queue_size: int | None) -> None:
         if queue_size is not None and queue_size < 1:
             raise BusError(f'queue_size must be >= 1 or None, got {queue_size}')
@@ -83,6 +85,8 @@ class Subscription:
 
 
 class Publisher:
+    """A handle to publish one topic with one message type on the bus."""
+
     def __init__(self, bus: Bus, topic: str, typename: str) -> None:
         self.topic = topic
         self.typename = typename

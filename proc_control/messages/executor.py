@@ -15,6 +15,9 @@ DELIVERY_BATCH = 200
 
 
 class Executor:
+    """Runs the bus: delivers queued messages and fires the clock's timers, in simulated time (``run_until``)
+    or on the wall clock (``spin``)."""
+
     def __init__(self, bus: Bus) -> None:
         self.bus = bus
         self.clock = bus.clock

@@ -15,6 +15,8 @@ from proc_control.messages.errors import MessageError
 
 @dataclass(frozen=True)
 class TopicSpec:
+    """One entry of the topic map: the key the code uses, the ROS name, the type, latching and direction."""
+
     key: str
     name: str
     typename: str

@@ -6,6 +6,8 @@ from enum import IntEnum
 
 
 class Status(IntEnum):
+    """SONIA's planner status codes: 0 valid; any other code refuses the request (nothing is applied)."""
+
     VALID = 0
     MAY_SURFACE = 1  # a waypoint or the interpolated path goes above the surface (z < 0)
     INTERPOLATION = -1  # unknown interpolation method, no waypoint, or a non-finite number to interpolate through
