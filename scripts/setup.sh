@@ -25,7 +25,7 @@ if [ "${1:-}" = test ]; then
         missing=""
         for p in $ROS1_DEBS; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
         if [ -n "$missing" ]; then
-            echo "setup: installing real ROS 1 test peers from Debian:$missing" >&2
+            echo "setup: installing the Debian test packages (real ROS 1 peers, chromium):$missing" >&2
             apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null
         fi
     elif [ "${CI:-}" = true ]; then

@@ -79,13 +79,16 @@ def missing_debian_packages(
     return [p for p in packages if absent.intersection(p.modules) or any(which(c) is None for c in p.commands)]
 
 
-def missing_report(missing: list[DebianPackage]) -> str:
+BROWSER_PACKAGES = ('chromium',)  # the headless browser of the report tests; every other listed package is ROS 1
+
+
+def missing_report(missing: list[DebianPackage], what: str = 'real ROS 1 test peers') -> str:
     """One message naming every missing package, what the tests use from it, and how to install them."""
     lines = [f'  {p.name}: {p.uses()}' for p in missing]
     names = ' '.join(p.name for p in missing)
     return '\n'.join(
         [
-            f'real ROS 1 test peers missing ({len(missing)} Debian packages, listed in {DEBIAN_TEST_PACKAGES.name}):',
+            f'{what} missing ({len(missing)} Debian packages, listed in {DEBIAN_TEST_PACKAGES.name}):',
             *lines,
             f'install them: apt-get install {names}   (or, as root: bash scripts/setup.sh test)',
         ]
@@ -93,17 +96,26 @@ def missing_report(missing: list[DebianPackage]) -> str:
 
 
 @functools.cache
+def _debian_missing(browser: bool) -> str | None:
+    """The report on the missing ROS 1 packages (``browser`` false) or on the missing browser (true)."""
+    wanted = [p for p in read_debian_packages() if (p.name in BROWSER_PACKAGES) == browser]
+    missing = missing_debian_packages(wanted)
+    if not missing:
+        return None
+    return missing_report(missing, 'headless browser' if browser else 'real ROS 1 test peers')
+
+
 def _ros1_missing() -> str | None:
-    missing = missing_debian_packages(read_debian_packages())
-    return missing_report(missing) if missing else None
+    return _debian_missing(False)
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
-    """Under CI=true every ROS peer must be there: stop at once, naming the missing packages, not deep in the run."""
+    """Under CI=true every listed peer must be there: stop at once, naming the missing packages, not deep in the
+    run."""
     if os.environ.get('CI') == 'true':
-        missing = _ros1_missing()
+        missing = [m for m in (_debian_missing(False), _debian_missing(True)) if m]
         if missing:
-            pytest.exit(f'CI=true: {missing}', returncode=pytest.ExitCode.USAGE_ERROR)
+            pytest.exit(f'CI=true: {" ".join(missing)}', returncode=pytest.ExitCode.USAGE_ERROR)
 
 
 @pytest.fixture(scope='session')
@@ -115,6 +127,17 @@ def ros1() -> str:
             pytest.fail(f'CI=true requires real ROS 1: {missing}')
         pytest.skip(missing)
     return ROS_PYTHON
+
+
+@pytest.fixture(scope='session')
+def chromium() -> str:
+    """Debian's chromium for the HTML report tests: skip (or fail under CI=true) when it is not installed."""
+    missing = _debian_missing(True)
+    if missing:
+        if os.environ.get('CI') == 'true':
+            pytest.fail(f'CI=true requires chromium: {missing}')
+        pytest.skip(missing)
+    return str(shutil.which('chromium'))
 
 
 def free_port() -> int:

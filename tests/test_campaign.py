@@ -252,3 +252,68 @@ def test_campaign_on_a_separately_started_dask_cluster(tiny, tmp_path):
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+
+
+# -- the report in a real headless browser ------------------------------------------------------------------
+HARNESS = """<!DOCTYPE html><html><body><pre id="result">pending</pre>
+<iframe id="page" src="REPORT" width="1200" height="900"></iframe>
+<script>
+window.addEventListener('load', () => {
+  const doc = document.getElementById('page').contentDocument;
+  const images = Array.from(doc.images).map(i => ({alt: i.alt, complete: i.complete, w: i.naturalWidth}));
+  const refs = Array.from(doc.querySelectorAll('[src],[href]'))
+    .map(e => e.getAttribute('src') || e.getAttribute('href'));
+  const scripts = doc.querySelectorAll('script').length;
+  document.getElementById('result').textContent = JSON.stringify({title: doc.title, images, refs, scripts});
+});
+</script></body></html>
+"""
+
+
+def open_in_chromium(chromium: str, report: Path, work: Path) -> tuple[dict, list[str]]:
+    """Load ``report`` in headless chromium (inside a harness page that inspects it once loaded): what the page
+    holds, and the console lines chromium logged for the report itself."""
+    work.mkdir(parents=True, exist_ok=True)
+    harness = work / 'harness.html'
+    harness.write_text(HARNESS.replace('REPORT', report.resolve().as_uri()), encoding='utf-8')
+    proc = subprocess.run(
+        [chromium, '--headless', '--no-sandbox', '--disable-gpu', '--disable-background-networking',
+         '--disable-component-update', '--disable-sync', '--no-first-run', f'--user-data-dir={work / "profile"}',
+         '--enable-logging=stderr', '--v=0', '--allow-file-access-from-files', '--virtual-time-budget=15000',
+         '--dump-dom', harness.as_uri()],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    start = proc.stdout.index('<pre id="result">') + len('<pre id="result">')
+    import html as html_module
+
+    result = json.loads(html_module.unescape(proc.stdout[start : proc.stdout.index('</pre>', start)]))
+    console = [ln for ln in proc.stderr.splitlines() if 'CONSOLE' in ln and report.name in ln]
+    return result, console
+
+
+def test_report_opens_offline_in_chromium_every_image_loads_and_nothing_is_logged(tiny, chromium, tmp_path):
+    _, outs = tiny
+    report = outs[2] / 'report.html'
+    text = report.read_text(encoding='utf-8')
+    assert 'http://' not in text and 'https://' not in text
+    result, console = open_in_chromium(chromium, report, tmp_path / 'good')
+    assert result['title'] == 'campaign tiny' and result['scripts'] == 0
+    # 6 metric distributions + 3 figures for each of the 2 worst runs
+    assert len(result['images']) == 6 + 2 * 3
+    assert all(i['complete'] and i['w'] > 100 for i in result['images']), result['images']
+    assert all(r.startswith('data:image/png;base64,') for r in result['refs'])
+    assert console == []
+    for item in ('p95 final_position_error_m', 'max max_thrust_violation_n', 'failed_runs'):
+        assert item in text
+    assert text.count('Rerun alone: <code>python -m sim run') == 2
+
+    # The probes can fail: a copy with a broken image, a missing file and a script error is caught.
+    broken = tmp_path / 'broken.html'
+    broken.write_text(text.replace('</body>', '<img alt="bad" src="data:image/png;base64,AAAA">'
+                                   '<img alt="gone" src="no_such.png"><script>console.error("boom")</script>'
+                                   '</body>'), encoding='utf-8')  # fmt: skip
+    result, console = open_in_chromium(chromium, broken, tmp_path / 'bad')
+    bad = {i['alt']: i['w'] for i in result['images'] if i['alt'] in ('bad', 'gone')}
+    assert bad == {'bad': 0, 'gone': 0}
+    assert len(console) == 1 and '"boom"' in console[0]
