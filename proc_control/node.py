@@ -37,6 +37,7 @@ from proc_control.model import VehicleModel, f
 from proc_control.model.state import N_STATES, POSITION, QUATERNION, VELOCITY
 from proc_control.mpc import MpcController, MpcStatus
 from proc_control.trajectory import TargetReachedDetector, TrajectoryManager
+from proc_control.trajectory.jobs import Outcome, TrajectoryJobs
 from proc_control.watchdog import PeriodWatchdog
 
 LOG = logging.getLogger('proc_control.node')
@@ -111,6 +112,7 @@ class ControlNode:
         self.t200 = T200.from_power(cfg.power)
         self.estimator = StateEstimator(cfg)
         self.trajectory = TrajectoryManager(cfg, ts=cfg.mpc.ts)
+        self.jobs = TrajectoryJobs(self.trajectory, threaded=not simulated)  # live: generated off the control path
         self.target = TargetReachedDetector(cfg.target_reached)
         self._alloc = np.linalg.pinv(self.model.T)
         self._odom_classes = {
@@ -165,8 +167,8 @@ class ControlNode:
             'initial_condition': self._on_initial_condition,
             'spacenav': self._on_twist,
             'send_trajectory_list': self._on_trajectory_point,
-            'add_pose': lambda m: self._add_poses([m], 0),
-            'multi_addpose': lambda m: self._add_poses(list(m.pose), int(m.interpolation_method)),
+            'add_pose': lambda m: self._add_poses([m], 0, 'add_pose'),
+            'multi_addpose': lambda m: self._add_poses(m.pose, int(m.interpolation_method), 'multi_addpose'),
             'set_mpc_gains': self._on_gains,
             'seed_add_pose': self._on_seed_add_pose,
             'compute_trajectory': self._on_compute_trajectory,
@@ -200,6 +202,7 @@ class ControlNode:
         for timer in self._timers:
             timer.cancel()
         self._subs.clear()
+        self.jobs.close()
 
     def _publish(self, key: str, msg: Any) -> None:
         self._pubs[key].publish(msg)
@@ -234,6 +237,7 @@ class ControlNode:
         LOG.info('%s: mode %d (%s)', self.options.node_name, number, self.cfg.modes[number].behaviour)
 
     def _clear_trajectory(self) -> None:
+        self.jobs.cancel()
         self.trajectory.clear()
         self.target.reset()
         self.target_reached = False
@@ -278,11 +282,18 @@ class ControlNode:
         x = self.estimator.state()
         return x[POSITION], x[QUATERNION]
 
-    def _add_poses(self, poses: list[Any], interpolation: int) -> None:
-        position, quaternion = self._start_pose()
-        status, message = self.trajectory.add_poses(position, quaternion, poses, interpolation)
-        if status != 0:  # the manager applies nothing unless the status is 0 (valid)
-            self._refuse(f'waypoints refused (status {status}): {message}')
+    def _add_poses(self, poses: Any, interpolation: int, what: str) -> None:
+        """Waypoints to generate (live: in the trajectory worker; the vehicle holds its target meanwhile)."""
+        outcome = self.jobs.submit(poses, interpolation, self._start_pose(), what)
+        if outcome is not None:
+            self._trajectory_outcome(outcome)
+        elif self.jobs.busy:
+            self.target.reset()  # a new goal is coming: the old one is not "reached"
+            self.target_reached = False
+
+    def _trajectory_outcome(self, outcome: Outcome) -> None:
+        if outcome.status != 0:  # nothing applied unless the status is 0 (valid)
+            self._refuse(f'{outcome.what}: waypoints refused (status {outcome.status}): {outcome.message}')
         else:
             self.target.reset()
             self.target_reached = False
@@ -302,12 +313,9 @@ class ControlNode:
 
     def _on_compute_trajectory(self, msg: Any) -> None:
         if msg.data and self.trajectory.pending:
-            position, quaternion = self._start_pose()
-            status, message = self.trajectory.compute(position, quaternion)
-            if status != 0:
-                return self._refuse(f'waypoints refused (status {status}): {message}')
-            self.target.reset()
-            self.target_reached = False
+            pending = self.trajectory.pending
+            self.trajectory.clear_waypoints()  # dropped once computed, as the seed does
+            self._add_poses(pending, 0, 'compute_trajectory')
 
     def _on_clear_waypoints(self, msg: Any) -> None:
         if msg.data:
@@ -341,6 +349,8 @@ class ControlNode:
 
     def control_step(self, t: float) -> None:
         self.watchdog.tick()
+        for outcome in self.jobs.poll():
+            self._trajectory_outcome(outcome)
         est = self.estimator
         est.propagate(t)
         n = self.cfg.n_thrusters
@@ -385,7 +395,7 @@ class ControlNode:
         if behaviour in ('trajectory', 'single_waypoint') and last is not None:
             self.target_reached = bool(
                 self.target.update(
-                    t, x[POSITION], x[QUATERNION], last[POSITION], last[QUATERNION], self.trajectory.is_done
+                    t, x[POSITION], x[QUATERNION], last[POSITION], last[QUATERNION], self._trajectory_done
                 )
             )
             self._publish('target_reached', self.types.new('std_msgs/Bool', data=self.target_reached))
@@ -452,6 +462,11 @@ class ControlNode:
                 ),
             )
 
+    @property
+    def _trajectory_done(self) -> bool:
+        """Done when the buffer is at its end and no trajectory is being generated."""
+        return bool(self.trajectory.is_done and not self.jobs.busy)
+
     def current_target(self) -> np.ndarray | None:
         last = self.trajectory.last_sample
         return last if last is not None else self.hold
@@ -474,7 +489,7 @@ class ControlNode:
             'sonia_common/MpcInfo',
             is_mpc_alive=bool(closed_loop and on_time),
             target_reached=self.target_reached,
-            is_trajectory_done=bool(self.trajectory.is_done),
+            is_trajectory_done=self._trajectory_done,
             thrusters_status=np.ones(self.cfg.n_thrusters, dtype=bool),
             mpc_status=int(np.clip(status, -128, 127)),
             mpc_mode=self.mode,
@@ -520,4 +535,8 @@ class ControlNode:
             'refusals': self.refusals,
             'sensor_counters': e.counters.__dict__,
             'control_period': period.to_dict(),
+            'trajectory': {
+                'generating': self.jobs.busy,
+                'remaining_s': round(self.trajectory.remaining * self.trajectory.ts, 3),
+            },
         }

@@ -7,6 +7,7 @@ p99 is printed for the report), and the health report carries the watchdog's fig
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from typing import Any
@@ -17,11 +18,14 @@ import pytest
 from proc_control.config import load_vehicle
 from proc_control.messages import Bus, Executor, TopicMap, WallClock, default_types
 from proc_control.node import ControlNode, NodeStatus
+from proc_control.trajectory.waypoint import Waypoint
 from proc_control.watchdog import PeriodWatchdog
 from sim.live import attach_live
+from sim.scenario import addpose_msg
 
 CFG = load_vehicle('auv8')
 TOPICS = TopicMap.default()
+TYPES = default_types()
 MAX_GAP = 0.3  # s
 
 
@@ -139,3 +143,81 @@ def test_depth_flood_does_not_slow_the_control_step() -> None:
     assert len(times) >= 30 and worst < MAX_GAP
     assert 'control_period' in health and health['control_period']['count'] > 30
     assert dropped > 0  # the policy: oldest depth samples dropped, not queued without end
+
+
+def _rss_mb() -> float:
+    with open('/proc/self/status') as f:
+        return next(int(line.split()[1]) for line in f if line.startswith('VmRSS')) / 1024
+
+
+def _addpose(types: Any, x: float, y: float = 0.0, z: float = 1.5, frame: int = 0) -> Any:
+    return addpose_msg(types, Waypoint((x, y, z), (0.0, 0.0, 30.0), frame=frame))
+
+
+def _attack(rig: LiveRig, send: Any, settle: float = 2.5, after: float = 2.0) -> tuple[np.ndarray, float]:
+    """Let the vehicle hold, send the attack, watch; (PWM times from the attack on, RSS growth in MB)."""
+    time.sleep(settle)
+    rig.pwm.take()
+    rss = _rss_mb()
+    send()
+    time.sleep(after)
+    return rig.pwm_times(), _rss_mb() - rss
+
+
+@pytest.mark.parametrize('x', [1e5, 1e6])
+def test_a_far_addpose_is_refused_without_stalling(x: float, caplog: pytest.LogCaptureFixture) -> None:
+    """x = 1e5 built 3 M rows in the control thread (4.15 s without PWM, 1.05 GB); 1e6 raised MemoryError."""
+    with caplog.at_level(logging.WARNING, logger='proc_control.node'), LiveRig() as rig:
+        times, grown = _attack(rig, lambda: rig.publish('add_pose', _addpose(rig.bus.types, x)))
+        health = rig.node.health()
+        target = rig.node.current_target()
+    worst, p99 = gaps(times)
+    print(f'AddPose x={x:g}: PWM max gap {worst:.3f} s, p99 {p99:.3f} s, RSS +{grown:.1f} MB')
+    assert worst < MAX_GAP and len(times) >= 15 and grown < 50
+    assert rig.node.refusals == 1 and health['trajectory'] == {'generating': False, 'remaining_s': 0.0}
+    assert any(
+        'add_pose: waypoints refused (status -1)' in r.message and 'max_duration' in r.message for r in caplog.records
+    )
+    assert target is not None and abs(target[0]) < 0.05  # still holding the station
+    assert health['control_period']['count'] > 30 and health['control_period']['max_s'] < MAX_GAP
+
+
+def test_multi_addpose_of_10000_poses_is_refused_and_200_are_generated_off_the_control_path(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """10 000 poses cost 1.78 s of the control step; max_waypoints (200) are generated in the worker thread."""
+    rng = np.random.default_rng(1)  # a zig-zag 60 m long at its largest
+
+    def multi(n: int) -> Any:
+        poses = [_addpose(TYPES, 0.3 * i, 0.3 * (i % 2) + rng.uniform(-0.05, 0.05)) for i in range(n)]
+        return TYPES.new('sonia_common/MultiAddPose', interpolation_method=0, pose=poses)
+
+    big, full = multi(10_000), multi(CFG.trajectory.max_waypoints)
+    with caplog.at_level(logging.WARNING, logger='proc_control.node'), LiveRig() as rig:
+        times, grown = _attack(rig, lambda: (rig.publish('multi_addpose', big), rig.publish('multi_addpose', full)))
+        health = rig.node.health()
+    worst, p99 = gaps(times)
+    print(f'MultiAddPose 10 000 + 200: PWM max gap {worst:.3f} s, p99 {p99:.3f} s, RSS +{grown:.1f} MB')
+    assert worst < MAX_GAP and len(times) >= 15
+    assert rig.node.refusals == 1
+    assert any('10000 waypoints: at most 200' in r.message for r in caplog.records)
+    assert health['trajectory']['remaining_s'] > 100  # the 200 were generated and are being followed
+
+
+def test_appended_trajectories_keep_memory_bounded() -> None:
+    """Each relative AddPose appends ~150 s; beyond trajectory/max_total_duration they are refused."""
+    with LiveRig() as rig:
+
+        def send() -> None:
+            for _ in range(40):
+                rig.publish('add_pose', _addpose(rig.bus.types, 50.0, z=0.0, frame=2))
+                time.sleep(0.05)
+
+        times, grown = _attack(rig, send, after=1.0)
+        remaining = rig.node.trajectory.remaining * CFG.mpc.ts
+        refusals = rig.node.refusals
+    worst, p99 = gaps(times)
+    print(f'40 appends: PWM max gap {worst:.3f} s, p99 {p99:.3f} s, RSS +{grown:.1f} MB, {remaining:.0f} s buffered')
+    assert worst < MAX_GAP
+    assert 3000 < remaining <= CFG.trajectory.max_total_duration and refusals >= 10
+    assert grown < 50

@@ -45,6 +45,9 @@ target_reached:
   time_in_tolerance: 3.0      # s
 trajectory:
   max_depth: 5.0              # m
+  max_waypoints: 200          # per request; more is refused (status -1): bounds the generation time
+  max_duration: 1200.0        # s of reference per trajectory (12 000 rows at 10 Hz); longer is refused (status -1)
+  max_total_duration: 3600.0  # s of reference in the buffer with appended trajectories; beyond is refused
   speed_profiles:             # SONIA's planner limits per axis
     normal: {acceleration: 0.1, linear_speed: 0.5, angular_speed: 0.5}
     fast: {acceleration: 0.15, linear_speed: 0.8, angular_speed: 0.8}

@@ -123,6 +123,10 @@ class TrajectoryConfig:
 
     max_depth: float  # m, deepest waypoint accepted (z, positive down)
     speed_profiles: tuple[SpeedProfile, ...]  # index = AddPose.speed (0 normal, 1 fast, 2 slow)
+    # Size bounds (issue 19): a request beyond them is refused (status -1) before anything is sampled.
+    max_waypoints: int = 200  # per AddPose / MultiAddPose / compute_trajectory request (and pending list)
+    max_duration: float = 1200.0  # s of reference per generated trajectory
+    max_total_duration: float = 3600.0  # s of reference in the buffer, appended trajectories included
 
 
 @dataclass(frozen=True)
@@ -403,7 +407,15 @@ def build_config(data: Mapping[str, Any], source: str = '<config>') -> VehicleCo
                 r.number(f'{key}/angular_speed', positive=True),
             )
         )
-    traj = TrajectoryConfig(r.number('trajectory/max_depth', positive=True), tuple(profiles))
+    traj = TrajectoryConfig(
+        r.number('trajectory/max_depth', positive=True),
+        tuple(profiles),
+        r.integer('trajectory/max_waypoints', TrajectoryConfig.max_waypoints, minimum=1),
+        r.number('trajectory/max_duration', TrajectoryConfig.max_duration, positive=True),
+        r.number('trajectory/max_total_duration', TrajectoryConfig.max_total_duration, positive=True),
+    )
+    if traj.max_total_duration < traj.max_duration:
+        raise r.fail('trajectory/max_total_duration', f'must be >= trajectory/max_duration ({traj.max_duration:g} s)')
     modes = _modes(r, mpc)
     safety = Safety(
         r.number('safety/imu_timeout', positive=True),

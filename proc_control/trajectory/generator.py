@@ -154,14 +154,19 @@ def generate(
     ts: float,
 ) -> Trajectory:
     """Validate and generate. ``waypoints``: Waypoint or sonia_common/AddPose; ``cfg``: the vehicle's
-    TrajectoryConfig (max_depth, speed_profiles) or the VehicleConfig holding it. Raises TrajectoryError (SONIA's
-    status code) on invalid input."""
+    TrajectoryConfig (max_depth, speed_profiles, size bounds) or the VehicleConfig holding it. Raises TrajectoryError
+    (SONIA's status code) on invalid input, and INTERPOLATION for more than cfg.max_waypoints waypoints or more than
+    cfg.max_duration s of reference, checked before the work they would cost (fitting, sampling)."""
     cfg = getattr(cfg, 'trajectory', cfg)
     p0, q0 = validate_start(start_position, start_quaternion)
     if not (math.isfinite(ts) and ts > 0):
         raise TrajectoryError(Status.INITIAL_CONDITION, f'sample time must be positive, got {ts!r}')
     if isinstance(interpolation, bool) or interpolation not in INTERPOLATIONS:
         raise TrajectoryError(Status.INTERPOLATION, f'unknown interpolation method {interpolation!r} (0, 1, 2)')
+    if len(waypoints) > cfg.max_waypoints:
+        raise TrajectoryError(
+            Status.INTERPOLATION, f'{len(waypoints)} waypoints: at most {cfg.max_waypoints} per trajectory'
+        )
     wps = [as_waypoint(w) for w in waypoints]
     if not wps:
         raise TrajectoryError(Status.INTERPOLATION, 'no waypoint')
@@ -179,8 +184,11 @@ def generate(
     rot_min = np.array([float(_trap_time(np.array(1.0), sd, sdd)) if math.isfinite(sd) else 0.0 for sd, sdd in rot])
 
     steps = np.diff(knots, axis=0)
+    # No axis can cover a segment faster than its distance at the profile's speed: a lower bound of the duration.
+    _check_duration(float(np.sum(np.max(np.abs(steps), axis=1) / vmax)), cfg.max_duration, 'at least ')
     durations = np.maximum(np.max(_trap_time(steps, vmax[:, None], amax[:, None]), axis=1), ts)
     durations = _fit_durations(knots, durations, pairs, rot_min, vmax, amax, interpolation, ts)
+    _check_duration(float(np.sum(durations)), cfg.max_duration, '')
     traj = _sample(knots, durations, speeds, pairs, poses, rot, q0, interpolation, ts)
     # The path between waypoints (a spline may overshoot) stays in the water column; a start slightly above the
     # surface or below the limit (sensor noise at the surface) is not held against the path leaving it.
@@ -190,6 +198,14 @@ def generate(
         k = int(np.argmax(z)) if np.any(z > hi + 1e-9) else int(np.argmin(z))
         _check_depth(float(z[k]), cfg.max_depth, f'interpolated path at t = {traj.t[k]:.1f} s')
     return traj
+
+
+def _check_duration(duration: float, max_duration: float, qualifier: str) -> None:
+    if duration > max_duration:
+        raise TrajectoryError(
+            Status.INTERPOLATION,
+            f'trajectory of {qualifier}{duration:.6g} s: longer than trajectory/max_duration = {max_duration:g} s',
+        )
 
 
 def _check_depth(z: float, max_depth: float, where: str) -> None:

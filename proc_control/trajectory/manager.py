@@ -3,6 +3,11 @@
 Holds sampled reference rows [x y z qw qx qy qz u v w p q r] at the controller period, hands out the next p of them
 (padded with the last), appends trajectories that arrive while one runs, and keeps the seed's pending-waypoint list
 (add_pose accumulates, compute_trajectory generates, clear_waypoints empties).
+
+Bounded (issue 19): a request of more than trajectory/max_waypoints waypoints or max_duration s is refused by the
+generator, and whatever would make the buffer hold more than max_total_duration s of reference from the current
+sample on is refused here (status -1), so memory stays bounded however often trajectories are appended.
+``plan`` (generation, pure) and ``append`` are apart so that the control process can generate off its control path.
 """
 
 from __future__ import annotations
@@ -48,6 +53,8 @@ class TrajectoryManager:
         self._cfg = cfg
         self.ts = float(cfg.mpc.ts if ts is None else ts)
         self._limits = feasible_limits(cfg)
+        self.max_rows = int(cfg.trajectory.max_total_duration / self.ts) + 1
+        self.max_waypoints = self._limits.max_waypoints
         self._buffer: np.ndarray | None = None
         self._index = 0
         self._pending: list[Waypoint] = []
@@ -64,19 +71,60 @@ class TrajectoryManager:
 
         Relative frames start from the given pose, or from the end of the running trajectory when one runs.
         Invalid input -> SONIA's non-zero code, a message naming the waypoint, and nothing applied."""
+        end = self.end_pose()
+        if end is not None:
+            start_position, start_quaternion = end
+        status, message, ref = self.plan(start_position, start_quaternion, poses, interpolation)
+        if ref is None:
+            return status, message
+        return self.append(ref, message)
+
+    def end_pose(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(position, quaternion) a new trajectory starts from while one runs (its last sample), else None."""
+        if not self.running:
+            return None
+        last = self._buffer[-1]  # type: ignore[index]
+        return last[POSITION], last[QUATERNION]
+
+    def plan(
+        self,
+        start_position: Sequence[float],
+        start_quaternion: Sequence[float],
+        poses: Iterable[Any],
+        interpolation: int = 0,
+    ) -> tuple[int, str, np.ndarray | None]:
+        """Generate from ``start`` without touching the buffer (safe in another thread): (status, message,
+        reference rows or None when refused)."""
         try:
+            poses = poses if isinstance(poses, Sequence) else list(poses)
+            if len(poses) > self._limits.max_waypoints:  # before converting them one by one
+                n, most = len(poses), self._limits.max_waypoints
+                return int(Status.INTERPOLATION), f'{n} waypoints: at most {most} per trajectory', None
             wps = [as_waypoint(p) for p in poses]
         except (AttributeError, TypeError, ValueError) as exc:
-            return int(Status.INTERPOLATION), f'malformed waypoint: {exc}'
-        if self.running:
-            last = self._buffer[-1]  # type: ignore[index]
-            start_position, start_quaternion = last[POSITION], last[QUATERNION]
+            return int(Status.INTERPOLATION), f'malformed waypoint: {exc}', None
         try:
             traj = generate(start_position, start_quaternion, wps, interpolation, self._limits, self.ts)
         except TrajectoryError as exc:
-            return int(exc.status), str(exc)
-        self._append(traj.reference())
-        return int(Status.VALID), f'{len(wps)} waypoint(s), {traj.duration:.1f} s, {len(traj.t)} samples'
+            return int(exc.status), str(exc), None
+        return (
+            int(Status.VALID),
+            f'{len(wps)} waypoint(s), {traj.duration:.1f} s, {len(traj.t)} samples',
+            traj.reference(),
+        )
+
+    def append(self, ref: np.ndarray, message: str = '', skip_first: bool = True) -> tuple[int, str]:
+        """Append planned rows (see ``plan``); refused (status -1, nothing applied) beyond max_total_duration."""
+        rows = self.remaining + 1 + len(ref) - (1 if skip_first else 0) if self.running else len(ref)
+        if rows > self.max_rows:
+            most = self._cfg.trajectory.max_total_duration
+            return (
+                int(Status.INTERPOLATION),
+                f'{rows * self.ts:.1f} s of reference with the running trajectory: '
+                f'longer than trajectory/max_total_duration = {most:g} s',
+            )
+        self._append(ref, skip_first)
+        return int(Status.VALID), message
 
     def add_multi(
         self, start_position: Sequence[float], start_quaternion: Sequence[float], msg: Any
@@ -91,6 +139,10 @@ class TrajectoryManager:
             points = [points]
         rows = []
         try:
+            count = sum(len(point.transforms) for point in points)
+            if count > self.max_rows:  # before building rows out of them one by one
+                most = self._cfg.trajectory.max_total_duration
+                return int(Status.INTERPOLATION), f'{count} planner samples: more than {most:g} s of reference'
             for point in points:
                 velocities = list(point.velocities)
                 for j, tf in enumerate(point.transforms):
@@ -124,11 +176,14 @@ class TrajectoryManager:
             if np.dot(ref[k, QUATERNION], prev) < 0:
                 ref[k, QUATERNION] *= -1
             prev = ref[k, QUATERNION]
-        self._append(ref, skip_first=False)
-        return int(Status.VALID), f'{len(ref)} planner samples'
+        return self.append(ref, f'{len(ref)} planner samples', skip_first=False)
 
     def add_pending(self, pose: Any) -> tuple[int, str]:
         """Seed's add_pose: queue one waypoint for the next compute()."""
+        if len(self._pending) >= self._limits.max_waypoints:
+            return int(
+                Status.INTERPOLATION
+            ), f'{len(self._pending)} waypoints pending: at most {self._limits.max_waypoints}'
         try:
             wp = as_waypoint(pose)
             validate_waypoint(wp, len(self._pending))

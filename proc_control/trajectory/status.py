@@ -10,7 +10,9 @@ class Status(IntEnum):
 
     VALID = 0
     MAY_SURFACE = 1  # a waypoint or the interpolated path goes above the surface (z < 0)
-    INTERPOLATION = -1  # unknown interpolation method, no waypoint, or a non-finite number to interpolate through
+    # unknown interpolation method, no waypoint, a non-finite number to interpolate through, or a request beyond the
+    # size bounds (trajectory/max_waypoints, max_duration, max_total_duration: SONIA has no code of its own for it)
+    INTERPOLATION = -1
     FRAME = -2
     SPEED = -3
     RADIUS = -4
