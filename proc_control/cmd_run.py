@@ -17,6 +17,7 @@ import time
 
 from proc_control.cli_support import CommandError
 from proc_control.config import ConfigError, load_vehicle, vehicle_from_environment
+from proc_control.config.loader import PARAMETER_SERVER
 from proc_control.health import ENV_PORT, HealthServer, health_port
 from proc_control.messages import Bus, Executor, TopicMap, WallClock, default_types, parse_remap_args
 from proc_control.messages.errors import MessageError
@@ -121,8 +122,11 @@ def run(args: argparse.Namespace) -> int:
                 LOG.info('vehicle parameters from the parameter server: %d values under /proc_control', len(overrides))
                 try:
                     cfg = load_vehicle(args.vehicle, args.profile, overrides)
-                except ConfigError as exc:
-                    raise CommandError(f'parameter server: {exc}') from None
+                except ConfigError as exc:  # an unknown key already names the parameter server; a bad value not
+                    text = str(exc)
+                    raise CommandError(
+                        text if text.startswith(PARAMETER_SERVER) else f'{PARAMETER_SERVER}: {text}'
+                    ) from None
         node = ControlNode(
             cfg,
             bus,

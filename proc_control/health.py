@@ -56,7 +56,8 @@ class HealthServer:
         return self
 
     def close(self) -> None:
-        self._server.shutdown()
+        if self._thread.is_alive():  # shutdown() waits for serve_forever: never call it on a server not started
+            self._server.shutdown()
         self._server.server_close()
 
 

@@ -8,6 +8,7 @@ one line naming the file, the key and what is wrong.
 from __future__ import annotations
 
 import copy
+import difflib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -26,8 +27,18 @@ BEHAVIOURS = ('idle', 'trajectory', 'single_waypoint', 'spacenav', 'open_loop')
 SPEED_PROFILE_NAMES = ('normal', 'fast', 'slow')  # index = AddPose.speed
 
 
+# SONIA's own parameters this controller does not use: their files carry them, so they are accepted and ignored.
+SONIA_UNUSED_KEYS = ('physics/hydro_pose', 'physics/sonar_pose')
+_META_KEYS = ('name', 'base')  # the vehicle's name; the shipped vehicle a file overrides
+_OPAQUE_KEYS = ('topics',)  # topic key -> name: TopicMap.remapped refuses an unknown topic key itself
+
+
 class ConfigError(ValueError):
-    """A configuration file is missing, malformed or physically invalid."""
+    """A configuration file is missing, malformed or physically invalid; ``missing``: the key path not found."""
+
+    def __init__(self, message: str, missing: str | None = None) -> None:
+        super().__init__(message)
+        self.missing = missing
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -210,11 +221,17 @@ class _Reader:
     def __init__(self, data: Mapping[str, Any], source: str) -> None:
         self.data = data
         self.source = source
+        self.read: set[str] = set()  # every key asked for: what a file may hold (unknown_keys)
 
     def fail(self, key: str, problem: str) -> ConfigError:
-        return ConfigError(f'{self.source}: {key}: {problem}')
+        return ConfigError(f'{self.source}: {key}: {problem}', key if problem == 'missing' else None)
+
+    def mark(self, key: str) -> None:
+        """``key`` is read, though not through raw() (iterated mappings)."""
+        self.read.add(key)
 
     def raw(self, key: str, default: Any = ...) -> Any:
+        self.read.add(key)
         node: Any = self.data
         for part in key.split('/'):
             if not isinstance(node, Mapping) or part not in node:
@@ -372,8 +389,13 @@ def resolve_vehicle(vehicle: str | Path) -> tuple[dict[str, Any], str]:
 def load_vehicle(
     vehicle: str | Path, profile: str | Path | None = None, overrides: Mapping[str, Any] | None = None
 ) -> VehicleConfig:
-    """Load, overlay a controller profile and overrides, validate, freeze."""
+    """Load, overlay a controller profile and overrides, validate, freeze.
+
+    A key no layer reads is refused, naming the layer (file, profile or ``parameter server`` for ``overrides``,
+    whose keys are SONIA's ``/proc_control/...`` names) and the closest known key.
+    """
     data, source = resolve_vehicle(vehicle)
+    layers: list[tuple[Mapping[str, Any], str, str]] = [(data, source, '')]
     if profile:
         ptext = str(profile)
         if ptext in SHIPPED_PROFILES:
@@ -382,13 +404,86 @@ def load_vehicle(
             pdata = _read_yaml(Path(ptext), ptext)
         data = merge(data, pdata)
         source = f'{source}+{ptext}'
+        layers.append((pdata, ptext, ''))
     if overrides:
-        data = merge(data, _unflatten(overrides))
-    return build_config(data, source)
+        odata = _unflatten(overrides)
+        data = merge(data, odata)
+        layers.append((odata, PARAMETER_SERVER, PARAMETER_PREFIX))
+    return build_config(data, source, layers)
 
 
-def build_config(data: Mapping[str, Any], source: str = '<config>') -> VehicleConfig:
+PARAMETER_SERVER = 'parameter server'
+PARAMETER_PREFIX = '/proc_control/'  # SONIA's names of the vehicle keys on the parameter server
+
+
+def _leaf_keys(tree: Mapping[str, Any], prefix: str = '') -> list[str]:
+    """Every key path of ``tree`` down to its values (lists and strings are values); opaque sections whole."""
+    out = []
+    for key, value in tree.items():
+        path = f'{prefix}{key}'
+        if isinstance(value, Mapping) and value and path not in _OPAQUE_KEYS:
+            out.extend(_leaf_keys(value, f'{path}/'))
+        else:
+            out.append(path)
+    return out
+
+
+def unknown_keys(tree: Mapping[str, Any], known: set[str]) -> list[tuple[str, str | None]]:
+    """(key path, closest known path or None) for every key of ``tree`` that ``known`` does not hold."""
+    accepted = known | set(SONIA_UNUSED_KEYS)
+    out = []
+    for path in _leaf_keys(tree):
+        top = path.split('/')[0]
+        if path in accepted or top in _META_KEYS or top in _OPAQUE_KEYS:
+            continue
+        out.append((path, _closest(path, accepted)))
+    return out
+
+
+def _closest(path: str, known: set[str]) -> str | None:
+    """A misspelt last part among its siblings (mpc/tmx -> mpc/tmax), else a misspelt section (mcp/tmax)."""
+    parent, _, last = path.rpartition('/')
+    siblings = {k.rpartition('/')[2]: k for k in known if k.rpartition('/')[0] == parent}
+    close = difflib.get_close_matches(last, sorted(siblings), n=1, cutoff=0.6)
+    if close:
+        return siblings[close[0]]
+    same_last = sorted(k for k in known if k.rpartition('/')[2] == last)
+    close = difflib.get_close_matches(path, same_last, n=1, cutoff=0.6)
+    return close[0] if close else None
+
+
+def _refuse_unknown(layers: list[tuple[Mapping[str, Any], str, str]], known: set[str], only: str | None = None) -> None:
+    """Raise for the first unknown key of the first layer that has one (``only``: just an unknown whose closest
+    known key is ``only``)."""
+    for tree, label, prefix in layers:
+        for path, close in unknown_keys(tree, known):
+            if only is not None and close != only:
+                continue
+            hint = f' (did you mean {prefix}{close}?)' if close else ''
+            raise ConfigError(f'{label}: {prefix}{path}: unknown key{hint}')
+
+
+def build_config(
+    data: Mapping[str, Any],
+    source: str = '<config>',
+    layers: list[tuple[Mapping[str, Any], str, str]] | None = None,
+) -> VehicleConfig:
+    """Validate and freeze ``data``; unknown keys of each layer ((tree, label, key prefix); default: ``data``
+    itself) are refused after a successful build, and a build failing on a missing key that an unknown key
+    resembles ("mpc/tmx" for "mpc/tmax") reports the unknown key instead."""
+    layers = layers if layers is not None else [(data, source, '')]
     r = _Reader(data, source)
+    try:
+        cfg = _build(r, source)
+    except ConfigError as exc:
+        if exc.missing:
+            _refuse_unknown(layers, r.read, only=exc.missing)
+        raise
+    _refuse_unknown(layers, r.read)
+    return cfg
+
+
+def _build(r: _Reader, source: str) -> VehicleConfig:
     physics = _physics(r)
     n = len(physics.thrusters)
     mpc = _mpc(r, n)
@@ -502,6 +597,7 @@ def _physics(r: _Reader) -> Physics:
     thrusters = []
     for tname, row in rows:
         key = f'physics/thrusters/{tname}'
+        r.mark(key)
         arr = parse_array(row, 6, lambda p, key=key: r.fail(key, f'thruster row malformed: {p}'))
         thrusters.append(Thruster(tname, _frozen(arr[:3]), _frozen(arr[3:])))
     added = r.array('physics/added_mass', 6)
@@ -553,7 +649,10 @@ def _mpc(r: _Reader, n: int) -> MpcConfig:
     gains = {}
     for gname, gdata in raw_gains.items():
         if not isinstance(gdata, Mapping) or not {'ov', 'mv', 'mvr'} <= set(gdata):
-            continue  # SONIA's partial sets (noDvl: mv only) are not full gain sets
+            # SONIA's partial sets (noDvl: mv only) are not full gain sets: their parts are known, and unused
+            for part in ('ov', 'mv', 'mvr'):
+                r.mark(f'mpc/gains/{gname}/{part}')
+            continue
         gains[str(gname)] = _gains(r, f'mpc/gains/{gname}', n)
     return MpcConfig(
         tmax=tmax,
@@ -580,6 +679,8 @@ def _modes(r: _Reader, mpc: MpcConfig) -> Mapping[int, Mode]:
             raise r.fail(f'modes/{key}', 'mode numbers must be integers') from None
         if not 0 <= number <= 255:
             raise r.fail(f'modes/{key}', 'mode numbers are std_msgs/UInt8 (0..255)')
+        r.mark(f'modes/{key}/behaviour')
+        r.mark(f'modes/{key}/gains')
         if not isinstance(spec, Mapping) or spec.get('behaviour') not in BEHAVIOURS:
             raise r.fail(f'modes/{key}/behaviour', f'expected one of {", ".join(BEHAVIOURS)}')
         gains = spec.get('gains')
