@@ -289,8 +289,6 @@ class Replay:
 
     # -- running ------------------------------------------------------------------------------------------
     def run(self, progress: Callable[[float], None] | None = None) -> ReplayResult:
-        from proc_control.node import ControlNode, NodeOptions
-
         wall0 = time.perf_counter()
         with open_reader(self.source) as reader:
             decoder = Decoder(self.types, reader.connections)
@@ -312,8 +310,7 @@ class Replay:
             latched = [s.name for s in self.topics if s.latched]
             recorder = BagRecorder(self.out, self.types, self.options.compression, topics=record, latched=latched)
             try:
-                result = self._loop(reader, decoder, plan, clock, bus, executor, recorder, ControlNode, NodeOptions,
-                                    progress)  # fmt: skip
+                result = self._loop(_Session(reader, decoder, plan, clock, bus, executor, recorder, progress))
             except BaseException:
                 recorder.abort()
                 raise
@@ -353,127 +350,8 @@ class Replay:
         reader.damage = None
         return first, marker
 
-    def _loop(
-        self,
-        reader: BagReader,
-        decoder: Decoder,
-        plan: ReplayPlan,
-        clock: SimClock,
-        bus: Bus,
-        executor: Executor,
-        recorder: BagRecorder,
-        node_cls: Any,
-        options_cls: Any,
-        progress: Callable[[float], None] | None,
-    ) -> ReplayResult:
-        tm, cfg = self.topics, self.cfg
-        feed, markers, compare = plan.feed, plan.markers, plan.compare
-        adapter = plan.adapter
-        pubs = {key: bus.advertise(tm[key].name, tm[key].typename, tm[key].latched) for key in set(feed.values())}
-        new_cmd: dict[str, np.ndarray | None] = {'thruster_pwm': None, 'thrust_command': None}
-        counts_out: dict[str, int] = {}
-        limit = self.options.plot_points
-        series = {
-            'new_pwm': Decimated(limit),
-            'recorded_pwm': Decimated(limit),
-            'new_thrust': Decimated(limit),
-            'state': Decimated(limit),
-        }
-        watch = {tm['thruster_pwm'].name: 'thruster_pwm', tm['thrust_command'].name: 'thrust_command'}
-        state_topic = tm['auv_states'].name
-
-        def tap(env: Envelope) -> None:
-            recorder.record(env)
-            if env.topic in out_names:
-                counts_out[env.topic] = counts_out.get(env.topic, 0) + 1
-            key = watch.get(env.topic)
-            if key is not None:
-                new_cmd[key] = _array(env.msg)
-                series['new_pwm' if key == 'thruster_pwm' else 'new_thrust'].add(env.t, new_cmd[key])
-            elif env.topic == state_topic:
-                state = series['state']
-                if state.wants():
-                    state.add(env.t, odometry_state(env.msg)[POSE])
-                else:
-                    state.skip()
-
-        out_names = {s.name for s in tm if s.direction == 'out'}
-        bus.add_tap(tap)
-        node = node_cls(cfg, bus, tm, options_cls(state_from=plan.state_from))
-        comparisons = {key: Comparison('us' if key == 'thruster_pwm' else 'N') for key in set(compare.values())}
-        fed: dict[str, int] = {}
-        dropped: dict[str, str] = {}
-        reference = _ReferenceInjector(self, plan.reference, bus, node)
-        last_marker = -math.inf
-        t_last = t_report = clock.now()
-        try:
-            for t_ns, cid, data in reader.messages():
-                t = t_ns * 1e-9
-                key = feed.get(cid)
-                mkey = markers.get(cid)
-                if key is None and mkey is None:
-                    continue
-                if mkey is not None:
-                    # the node's control step at t ran at this point of the recording: run it (and any timer
-                    # due within EPS of t) now
-                    last_marker = max(last_marker, t)
-                    due = clock.next_due()
-                    while due is not None and due <= t + EPS:
-                        executor.run_until(max(due, clock.now()))
-                        due = clock.next_due()
-                    if t > clock.now():
-                        executor.run_until(t)
-                    ckey = compare.get(cid)
-                    if ckey is not None:
-                        try:
-                            recorded = _array(decoder.decode(cid, data))
-                        except MessageError as exc:
-                            self.warnings.append(f't={t:.3f}: recorded {ckey} unreadable: {exc}')
-                        else:
-                            comparisons[ckey].add(recorded, new_cmd[ckey])
-                            if ckey == 'thruster_pwm':
-                                series['recorded_pwm'].add(t, recorded)
-                    continue
-                self._advance(executor, clock, t, last_marker, bool(markers))
-                try:
-                    msg = decoder.decode(cid, data)
-                    if adapter is not None and key == 'odometry_in':
-                        msg = adapter(msg)
-                except (MessageError, AdapterError) as exc:
-                    topic = reader.connections[cid].topic
-                    if topic not in dropped:
-                        dropped[topic] = f't={t:.3f}: {exc}'
-                    continue
-                pubs[key].publish(msg)
-                fed[key] = fed.get(key, 0) + 1
-                reference.after_input(t)
-                t_last = max(t_last, t)
-                if progress is not None and t - t_report >= 1.0:
-                    progress(t - t_report)
-                    t_report = t
-            end = max(t_last, clock.now(), last_marker if math.isfinite(last_marker) else t_last)
-            executor.run_until(end)
-            health = node.health()
-        finally:
-            node.close()
-            bus.remove_tap(tap)
-        for topic, why in dropped.items():
-            self.warnings.append(f'{topic}: messages dropped (undecodable), first {why}')
-        summary: dict[str, Any] = {
-            'state_from': plan.state_from,
-            'reference': reference.describe(),
-            'adapter': self.adapter_name,
-            'adapter_notes': self.adapter_notes,
-            'duration_s': end - self.clock_start,
-            'inputs_fed': fed,
-            'outputs': counts_out,
-            'comparison': {k: c.to_json() for k, c in comparisons.items()},
-            'node': {k: health[k] for k in ('mode', 'status', 'errors', 'refusals', 'sensor_on', 'sensor_counters')},
-            'thrusters': [th.name for th in cfg.physics.thrusters],
-        }
-        if not comparisons:
-            summary['comparison_note'] = 'no recorded thruster commands in the input: nothing to compare'
-        return ReplayResult(summary, series)
+    def _loop(self, session: _Session) -> ReplayResult:
+        return _Loop(self, session).run()
 
     @staticmethod
     def _advance(executor: Executor, clock: SimClock, t: float, last_marker: float, has_markers: bool) -> None:
@@ -498,13 +376,162 @@ class Replay:
             clock.set(t)
 
 
+@dataclass(frozen=True)
+class _Session:
+    """What one replay loop works with, built by Replay.run."""
+
+    reader: BagReader
+    decoder: Decoder
+    plan: ReplayPlan
+    clock: SimClock
+    bus: Bus
+    executor: Executor
+    recorder: BagRecorder
+    progress: Callable[[float], None] | None = None
+
+
+class _Outputs:
+    """The replay's bus tap: records everything published, counts the node's outputs, keeps its latest commands
+    and the plot series."""
+
+    def __init__(self, topics: TopicMap, recorder: BagRecorder, plot_points: int) -> None:
+        self.recorder = recorder
+        self.out_names = {s.name for s in topics if s.direction == 'out'}
+        self.counts: dict[str, int] = {}
+        self.new_cmd: dict[str, np.ndarray | None] = {'thruster_pwm': None, 'thrust_command': None}
+        self.series = {
+            'new_pwm': Decimated(plot_points),
+            'recorded_pwm': Decimated(plot_points),
+            'new_thrust': Decimated(plot_points),
+            'state': Decimated(plot_points),
+        }
+        self._watch = {topics['thruster_pwm'].name: 'thruster_pwm', topics['thrust_command'].name: 'thrust_command'}
+        self._state_topic = topics['auv_states'].name
+
+    def __call__(self, env: Envelope) -> None:
+        self.recorder.record(env)
+        if env.topic in self.out_names:
+            self.counts[env.topic] = self.counts.get(env.topic, 0) + 1
+        key = self._watch.get(env.topic)
+        if key is not None:
+            self.new_cmd[key] = _array(env.msg)
+            self.series['new_pwm' if key == 'thruster_pwm' else 'new_thrust'].add(env.t, self.new_cmd[key])
+        elif env.topic == self._state_topic:
+            state = self.series['state']
+            if state.wants():
+                state.add(env.t, odometry_state(env.msg)[POSE])
+            else:
+                state.skip()
+
+
+class _Loop:
+    """One pass over the recording (see the module doc): recorded control outputs place the node's steps and are
+    compared, recorded inputs are fed; the summary at the end."""
+
+    def __init__(self, replay: Replay, session: _Session) -> None:
+        from proc_control.node import ControlNode, NodeOptions
+
+        self.replay, self.s = replay, session
+        tm, bus, plan = replay.topics, session.bus, session.plan
+        self.pubs = {k: bus.advertise(tm[k].name, tm[k].typename, tm[k].latched) for k in set(plan.feed.values())}
+        self.outputs = _Outputs(tm, session.recorder, replay.options.plot_points)
+        bus.add_tap(self.outputs)
+        self.node = ControlNode(replay.cfg, bus, tm, NodeOptions(state_from=plan.state_from))
+        self.comparisons = {k: Comparison('us' if k == 'thruster_pwm' else 'N') for k in set(plan.compare.values())}
+        self.fed: dict[str, int] = {}
+        self.dropped: dict[str, str] = {}
+        self.reference = _ReferenceInjector(replay, plan.reference, bus)
+        self.last_marker = -math.inf
+        self.t_last = self.t_report = session.clock.now()
+
+    def run(self) -> ReplayResult:
+        s = self.s
+        try:
+            for t_ns, cid, data in s.reader.messages():
+                t = t_ns * 1e-9
+                if cid in s.plan.markers:
+                    self._marker(t, cid, data)
+                elif cid in s.plan.feed:
+                    self._input(t, cid, data)
+            end = max(self.t_last, s.clock.now(), self.last_marker if math.isfinite(self.last_marker) else self.t_last)
+            s.executor.run_until(end)
+            health = self.node.health()
+        finally:
+            self.node.close()
+            s.bus.remove_tap(self.outputs)
+        for topic, why in self.dropped.items():
+            self.replay.warnings.append(f'{topic}: messages dropped (undecodable), first {why}')
+        return ReplayResult(self._summary(end, health), self.outputs.series)
+
+    def _marker(self, t: float, cid: int, data: bytes) -> None:
+        """The node's control step at t ran at this point of the recording: run it (and any timer due within EPS
+        of t) now, then compare the recorded command with the new one."""
+        s = self.s
+        self.last_marker = max(self.last_marker, t)
+        due = s.clock.next_due()
+        while due is not None and due <= t + EPS:
+            s.executor.run_until(max(due, s.clock.now()))
+            due = s.clock.next_due()
+        if t > s.clock.now():
+            s.executor.run_until(t)
+        key = s.plan.compare.get(cid)
+        if key is None:
+            return
+        try:
+            recorded = _array(s.decoder.decode(cid, data))
+        except MessageError as exc:
+            self.replay.warnings.append(f't={t:.3f}: recorded {key} unreadable: {exc}')
+            return
+        self.comparisons[key].add(recorded, self.outputs.new_cmd[key])
+        if key == 'thruster_pwm':
+            self.outputs.series['recorded_pwm'].add(t, recorded)
+
+    def _input(self, t: float, cid: int, data: bytes) -> None:
+        s = self.s
+        key = s.plan.feed[cid]
+        Replay._advance(s.executor, s.clock, t, self.last_marker, bool(s.plan.markers))
+        try:
+            msg = s.decoder.decode(cid, data)
+            if s.plan.adapter is not None and key == 'odometry_in':
+                msg = s.plan.adapter(msg)
+        except (MessageError, AdapterError) as exc:
+            topic = s.reader.connections[cid].topic
+            if topic not in self.dropped:
+                self.dropped[topic] = f't={t:.3f}: {exc}'
+            return
+        self.pubs[key].publish(msg)
+        self.fed[key] = self.fed.get(key, 0) + 1
+        self.reference.after_input(t)
+        self.t_last = max(self.t_last, t)
+        if s.progress is not None and t - self.t_report >= 1.0:
+            s.progress(t - self.t_report)
+            self.t_report = t
+
+    def _summary(self, end: float, health: dict[str, Any]) -> dict[str, Any]:
+        replay, plan = self.replay, self.s.plan
+        summary: dict[str, Any] = {
+            'state_from': plan.state_from,
+            'reference': self.reference.describe(),
+            'adapter': replay.adapter_name,
+            'adapter_notes': replay.adapter_notes,
+            'duration_s': end - replay.clock_start,
+            'inputs_fed': self.fed,
+            'outputs': self.outputs.counts,
+            'comparison': {k: c.to_json() for k, c in self.comparisons.items()},
+            'node': {k: health[k] for k in ('mode', 'status', 'errors', 'refusals', 'sensor_on', 'sensor_counters')},
+            'thrusters': [th.name for th in replay.cfg.physics.thrusters],
+        }
+        if not self.comparisons:
+            summary['comparison_note'] = 'no recorded thruster commands in the input: nothing to compare'
+        return summary
+
+
 class _ReferenceInjector:
     """What the replay adds when the recording has no set_mode: not killed, then a mode that holds the pose at
     the moment sensor_on turns true ('hold'), or that follows the waypoints of a YAML file."""
 
-    def __init__(self, replay: Replay, reference: str, bus: Bus, node: Any) -> None:
+    def __init__(self, replay: Replay, reference: str, bus: Bus) -> None:
         self.reference = reference
-        self.node = node
         self.bus = bus
         self.replay = replay
         self.sent_at: float | None = None
@@ -528,6 +555,8 @@ class _ReferenceInjector:
                 raise ReplayError(f'--reference: {exc}') from None
             poses = [_addpose(types, w) for w in waypoints if isinstance(w, Waypoint)]
             self.waypoints = types.new('sonia_common/MultiAddPose', interpolation_method=interpolation, pose=poses)
+        # the node says on the bus when it has its sensors (it publishes sensor_on at once when that happens)
+        self._sensor_on = bus.subscribe(tm['sensor_on'].name, tm['sensor_on'].typename, queue_size=10)
         kill = bus.advertise(tm['kill_switch'].name, tm['kill_switch'].typename, latched=True)
         kill.publish(types.new('std_msgs/Bool', data=True))  # data true = not killed
         self._mode = bus.advertise(tm['set_mode'].name, tm['set_mode'].typename)
@@ -537,7 +566,8 @@ class _ReferenceInjector:
         if self.reference == 'recorded' or self.sent_at is not None:
             return
         self.bus.spin_once()
-        if self.node.sensor_on:
+        if any(env.msg.data for env in self._sensor_on.take()):
+            self._sensor_on.close()
             types = self.replay.types
             self._mode.publish(types.new('std_msgs/UInt8', data=self.mode))
             self.bus.spin_once()

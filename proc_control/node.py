@@ -144,6 +144,7 @@ class ControlNode:
         self.last_solve_ms = math.nan
         self._subs = []
         self._pubs: dict[str, Any] = {}
+        self._sensor_on_said = False
         self._timers = []
         self._subscribe_inputs()
         for spec in self.topics:
@@ -181,8 +182,22 @@ class ControlNode:
             handlers['dvl'] = lambda m: self.estimator.on_dvl(m, self.bus.clock.now())
             handlers['depth'] = lambda m: self.estimator.on_depth(m, self.bus.clock.now())
         for key, handler in handlers.items():
+            if key in ('odometry_in', 'imu', 'dvl'):
+                handler = self._announcing_sensor_on(handler)
             spec = self.topics[key]
             self._subs.append(self.bus.subscribe(spec.name, spec.typename, self._safe(handler, spec.name)))
+
+    def _announcing_sensor_on(self, handler: Callable[[Any], None]) -> Callable[[Any], None]:
+        """sensor_on is published the moment it turns true (besides at INFO_RATE): a mission (or a replay) waiting
+        for it to send set_mode learns it from the bus at once."""
+
+        def run(msg: Any) -> None:
+            handler(msg)
+            if not self._sensor_on_said and self.sensor_on:
+                self._sensor_on_said = True
+                self._publish('sensor_on', self.types.new('std_msgs/Bool', data=True))
+
+        return run
 
     def _safe(self, fn: Callable[[Any], Any], what: str) -> Callable[[Any], None]:
         """A corrupted message or a bug in one handler is logged and counted; the control loop goes on."""

@@ -65,7 +65,15 @@ def make_rig(state_from: str = 'sensors', x0: np.ndarray | None = None) -> Rig:
         x = x0.copy()
     rig = Rig(node, bus, x)
     thrust = {'u': np.zeros(8)}
-    for key in ('thruster_pwm', 'thrust_command', 'controller_info', 'target_reached', 'status', 'auv_states'):
+    for key in (
+        'thruster_pwm',
+        'thrust_command',
+        'controller_info',
+        'target_reached',
+        'status',
+        'auv_states',
+        'sensor_on',
+    ):
         spec = TOPICS[key]
         rig.outputs[key] = []
         bus.subscribe(spec.name, spec.typename, rig.outputs[key].append, queue_size=None)
@@ -329,3 +337,21 @@ def test_seed_topics_queue_compute_and_clear_waypoints() -> None:
     rig.send('seed_add_pose', _submerge_waypoint(9.0))  # deeper than max_depth 5 m: SONIA's −6, on compute
     rig.send('compute_trajectory', TYPES.new('std_msgs/Bool', data=True))
     assert rig.node.trajectory.horizon(1) is None and rig.node.refusals == 1
+
+
+def test_sensor_on_is_published_the_moment_it_turns_true() -> None:
+    """Not only at the 1 Hz info rate: whoever waits for sensor_on on the bus (a replay, a mission) hears it at once."""
+    rig = make_rig()
+    rig.silent |= {'imu', 'dvl', 'depth'}
+    rig.run_for(1.05)  # one info round: sensor_on false
+    assert [m.data for m in rig.outputs['sensor_on']] == [False]
+    t0 = rig.bus.clock.now()
+    rig.silent.discard('imu')
+    rig.run_for(0.02)
+    assert [m.data for m in rig.outputs['sensor_on']] == [False]  # the IMU alone is not enough
+    rig.silent.discard('dvl')
+    rig.run_for(0.05)  # the first DVL message (every 5th plant tick)
+    assert [m.data for m in rig.outputs['sensor_on']] == [False, True]
+    assert rig.bus.clock.now() - t0 < 0.1 and rig.node.sensor_on
+    rig.run_for(1.0)
+    assert [m.data for m in rig.outputs['sensor_on']] == [False, True, True]  # then at the info rate, once
