@@ -317,3 +317,23 @@ def test_report_opens_offline_in_chromium_every_image_loads_and_nothing_is_logge
     bad = {i['alt']: i['w'] for i in result['images'] if i['alt'] in ('bad', 'gone')}
     assert bad == {'bad': 0, 'gone': 0}
     assert len(console) == 1 and '"boom"' in console[0]
+
+
+def test_compare_two_campaigns_and_two_runs(tiny, tmp_path, capsys):
+    _, outs = tiny
+    assert sim('compare', str(outs[1]), str(outs[2]), '--json') == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result['kind'] == 'campaign' and result['runs'] == [8, 8]
+    rms = result['stats']['simulation1']['rms_position_error_m']
+    assert rms['a'] == rms['b'] and rms['a']['runs'] == 4  # 1 and 2 workers: the same campaign
+    a, b = outs[2] / 'runs' / 'simulation1-v000-s1', outs[2] / 'runs' / 'simulation1-v001-s1'
+    assert sim('compare', str(a), str(b), '--out', str(tmp_path / 'cmp'), '--json') == 0
+    result = json.loads(capsys.readouterr().out)
+    rows = {r['run_id']: r for r in read_results(outs[2] / 'results.csv')}
+    m = result['metrics']['rms_position_error_m']
+    assert (m['a'], m['b']) == (rows[a.name]['rms_position_error_m'], rows[b.name]['rms_position_error_m'])
+    assert m['b_minus_a'] == pytest.approx(m['b'] - m['a'], abs=1e-6)
+    page = (tmp_path / 'cmp' / 'compare.html').read_text()
+    assert page.count('<img alt="comparison figure" src="data:image/png;base64,') == 2
+    assert sim('compare', str(outs[2]), str(a)) == 2
+    assert 'compare two runs or two campaigns' in capsys.readouterr().err
