@@ -24,6 +24,12 @@ LEGACY_BAG = SHARED / 'data' / 'legacy_bags' / '2017-06-04-21-52-57.bag'
 
 def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption('--run-slow', action='store_true', help='run long fuzz, soak and full-length scenario tests')
+    parser.addoption(
+        '--fuzz-inputs',
+        type=int,
+        default=200_000,
+        help='inputs per decoder of the decoder fuzz soak (with --run-slow; issue 19 acceptance: 10000000)',
+    )
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import struct
+from typing import Any
 
 import numpy as np
 import pytest
@@ -345,3 +346,140 @@ def test_byte_at_a_time_feeding_costs_linear_work(name):
     assert dec.stats.scanned <= 8 * len(data) and dec.stats.candidates <= 2 * len(data)
     for a, b in dec.spans:
         assert FORMATS[name][1](data[a:b])
+
+
+# -- the soak: >= 10^7 inputs per decoder with --run-slow --fuzz-inputs 10000000 (issue 19 acceptance) ---------
+
+
+def _crc16_table() -> list[int]:
+    # The table of the bit-by-bit reference above, for speed over millions of frames (still not binascii).
+    table = []
+    for byte in range(256):
+        crc = byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+        table.append(crc)
+    return table
+
+
+_CRC_TABLE = _crc16_table()
+
+
+def fast_crc16(data: bytes) -> int:
+    crc = 0
+    for byte in data:
+        crc = ((crc << 8) & 0xFFFF) ^ _CRC_TABLE[(crc >> 8) ^ byte]
+    return crc
+
+
+class Fuzzer:
+    """Seeded inputs for one decoder: mutated valid frames, random bytes, adversarial worst cases and mixtures."""
+
+    def __init__(self, name: str, seed: int) -> None:
+        import random
+
+        self.rng = random.Random(seed)
+        self.pool = FORMATS[name][2]()
+        self.adversarial = list(adversarial.patterns()[name].values())
+        self.syncs = adversarial.DECODERS[name]().syncs
+
+    def mutate(self, data: bytearray) -> None:
+        rng = self.rng
+        for _ in range(rng.randint(1, 3)):
+            op = rng.randrange(7)
+            i = rng.randrange(len(data) + 1)
+            if op == 0 and i < len(data):
+                data[i] ^= 1 << rng.randrange(8)
+            elif op == 1 and i < len(data):
+                data[i] = rng.randrange(256)
+            elif op == 2:
+                data.insert(i, rng.randrange(256))
+            elif op == 3 and i < len(data):
+                del data[i]
+            elif op == 4:
+                del data[i:]
+            elif op == 5:
+                data[i:i] = rng.choice(self.syncs)  # a sync string where it does not belong
+            else:
+                j = rng.randrange(len(data) + 1)
+                data[i:i] = data[min(i, j) : max(i, j)][:64]  # a repeated slice: partial headers twice
+
+    def __call__(self) -> bytes:
+        # Sizes kept small so that 10^7 inputs fit in an hour: linearity at large sizes is what the work-count
+        # tests above and benchmarks/bench_drivers.py --adversarial check; one input in 500 is up to 4 KiB.
+        rng = self.rng
+        r = rng.random()
+        if r < 0.6:
+            data = bytearray(rng.choice(self.pool))
+            self.mutate(data)
+        elif r < 0.75:
+            data = bytearray(rng.randbytes(rng.randrange(96)))
+        elif r < 0.9:
+            unit = rng.choice(self.adversarial)
+            size = rng.randrange(1, 4096) if rng.random() < 0.002 else rng.randrange(1, 160)
+            data = bytearray(adversarial.repeat(unit, size))
+            if rng.random() < 0.5:
+                data += rng.choice(self.pool)  # a valid frame after the attack must still decode
+            if rng.random() < 0.5:
+                self.mutate(data)
+        else:
+            data = bytearray()
+            for _ in range(rng.randrange(2, 5)):
+                data += rng.randbytes(rng.randrange(8)) + rng.choice(self.pool)
+            self.mutate(data)
+        return bytes(data)
+
+
+def soak_checks(name: str) -> Any:
+    """The independent acceptance check of an accepted frame's exact bytes (CRC by table for speed)."""
+    if name == 'vn100':
+        return lambda f: fast_crc16(f[1:]) == 0 if f[0] == 0xFA else ascii_ok(f, allow_crc=True) is True
+    return FORMATS[name][1]
+
+
+def soak(name: str, inputs: int, seed: int) -> dict[str, Any]:
+    """Decode ``inputs`` fuzzed inputs; count crashes, accepted bad frames and the work per byte."""
+    fuzz = Fuzzer(name, seed)
+    check = soak_checks(name)
+    make = adversarial.DECODERS[name]
+    out = {'inputs': 0, 'bytes': 0, 'frames': 0, 'crashes': 0, 'bad_accepted': 0, 'max_scanned_per_byte': 0.0,
+           'max_candidates_per_byte': 0.0, 'examples': []}  # fmt: skip
+    for k in range(inputs):
+        if k and k % 1_000_000 == 0:  # long runs (-s): progress, so a stopped run still has figures
+            print(f'soak {name}: {k} inputs, {out["crashes"]} crashes, {out["bad_accepted"]} bad accepted', flush=True)
+        data = fuzz()
+        dec = make()
+        dec.spans = []
+        try:
+            items = dec.feed(data) + dec.flush()
+        except Exception as exc:  # the soak counts what a unit test would stop at
+            out['crashes'] += 1
+            if len(out['examples']) < 5:
+                out['examples'].append(('crash', data.hex(), repr(exc)))
+            continue
+        out['inputs'] += 1
+        out['bytes'] += len(data)
+        out['frames'] += len(dec.spans)
+        for a, b in dec.spans:
+            if not check(data[a:b]):
+                out['bad_accepted'] += 1
+                if len(out['examples']) < 5:
+                    out['examples'].append(('accepted', data[a:b].hex()))
+        if sum(not isinstance(x, Rejected) for x in items) != len(dec.spans):
+            out['bad_accepted'] += 1
+        n = max(len(data), 64)  # tiny inputs: the fixed cost of a few searches is not a rate
+        out['max_scanned_per_byte'] = max(out['max_scanned_per_byte'], dec.stats.scanned / n)
+        out['max_candidates_per_byte'] = max(out['max_candidates_per_byte'], (dec.stats.candidates - 16) / n)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('name', sorted(FORMATS))
+def test_decoder_soak(name, request):
+    # --fuzz-inputs N per decoder (default: conftest); the 10^7 run's figures are in the helper's report.
+    inputs = request.config.getoption('--fuzz-inputs')
+    res = soak(name, inputs, seed=19_000 + sorted(FORMATS).index(name))
+    print(f'\nsoak {name}: {res}')
+    assert res['crashes'] == 0 and res['bad_accepted'] == 0, res['examples']
+    assert res['inputs'] == inputs
+    assert res['max_scanned_per_byte'] <= 8 and res['max_candidates_per_byte'] <= 1, res
