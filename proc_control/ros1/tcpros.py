@@ -15,8 +15,10 @@ import logging
 import socket
 import threading
 import time
+import urllib.parse
 from collections import deque
 from collections.abc import Callable, Iterable
+from typing import Any
 
 from proc_control.ros1 import rpc
 from proc_control.ros1.errors import HeaderError, Ros1Error
@@ -30,6 +32,14 @@ _RECV = 1 << 18
 MAX_FRAME = 1 << 28  # bytes; a longer length prefix is garbage: drop the connection instead of buffering forever
 PEER_CHECK_PERIOD = 0.5  # s: an idle outgoing connection checks this often whether its subscriber hung up
 ERROR_LOG_PERIOD = 10.0  # s between repeated reports of failing callbacks on one topic
+# Bounds against a hostile or broken graph (issue 19: 2 000 bogus publisher URIs started 2 000 threads retrying
+# forever; 800 idle TCP connections held 800 threads). Each limit costs nothing in a sane graph.
+MAX_PUBLISHERS = 32  # publisher connections per subscribed topic; further URIs are ignored and counted
+CONNECT_ATTEMPTS = 6  # consecutive failures (backoff 0.1 s doubling to 2 s) before a publisher is given up
+CONNECT_SLOTS = 4  # connection attempts running at once per subscription; the others wait their turn
+MAX_SUBSCRIBERS = 64  # subscriber connections per published topic; more are refused with an error header
+MAX_HANDSHAKES = 16  # inbound connections still sending their header; more are closed at once
+HANDSHAKE_TIMEOUT = 3.0  # s for a connecting peer to send its header
 _conn_ids = itertools.count(1)
 _MISMATCH_WORDS = ('md5sum', 'datatype', 'types do not match')  # in rospy's (and our) refusal messages
 
@@ -126,6 +136,7 @@ class Publication:
         self.latched = latched
         self.queue_size = queue_size
         self.published = 0
+        self.refused = 0  # subscribers refused because MAX_SUBSCRIBERS were connected
         self._lock = threading.Lock()
         self._conns: list[_OutConnection] = []
         self._latched: bytes | None = None
@@ -166,6 +177,16 @@ class Publication:
         if error:
             log.error('refused subscriber %s on %s: %s', peer, self.topic, error)
             _send_error(sock, error)
+            return
+        with self._lock:
+            full = len(self._conns) >= MAX_SUBSCRIBERS
+            self.refused += full
+        if full:
+            log.log(
+                logging.WARNING if self.refused == 1 else logging.DEBUG,
+                'refused subscriber %s on %s: %d subscribers already (the limit)', peer, self.topic, MAX_SUBSCRIBERS,
+            )  # fmt: skip
+            _send_error(sock, f'{self.topic} has {MAX_SUBSCRIBERS} subscribers already')
             return
         reply = {
             'callerid': self.caller_id,
@@ -229,7 +250,12 @@ def _send_error(sock: socket.socket, error: str) -> None:
 
 # ------------------------------------------------------------------------------------------------ subscribing
 class _InConnection:
-    """Our connection to one publisher: negotiate over XML-RPC, connect, read frames; retry until told to stop."""
+    """Our connection to one publisher: negotiate over XML-RPC, connect, read frames.
+
+    Failed attempts are retried with a doubling backoff, at most CONNECT_ATTEMPTS in a row (a session that worked
+    resets the count); then, or at once when the publisher's XML-RPC port refuses the connection (as rospy does:
+    the node is gone), the publisher is given up until the master lists it again.
+    """
 
     def __init__(self, sub: Subscription, uri: str) -> None:
         self.id = next(_conn_ids)
@@ -237,6 +263,8 @@ class _InConnection:
         self.peer = uri
         self.connected = False
         self.refused: str | None = None
+        self.gave_up = False
+        self.attempts = 0
         self.received = 0
         self._sub = sub
         self._stop = threading.Event()
@@ -250,6 +278,7 @@ class _InConnection:
         backoff = 0.1
         failures = 0
         while not self._stop.is_set():
+            self.attempts += 1
             try:
                 self._session()
             except _RefusedError as exc:
@@ -263,6 +292,13 @@ class _InConnection:
                     backoff = 0.1  # it had worked: reconnect promptly
                     failures = 1  # its leaving is the peer log's line; the retries are detail
                 failures += 1
+                gone = isinstance(exc.__cause__, ConnectionRefusedError) and not self.connected
+                if gone or failures >= CONNECT_ATTEMPTS:
+                    why = 'its node refuses connections' if gone else f'{failures} failed attempts'
+                    log.info('%s: giving up on publisher %s (%s: %s)', self._sub.topic, self.uri, why, exc)
+                    self.gave_up = True
+                    self._sub._forget(self)
+                    return
                 # the first failure of a publisher never reached is worth a line; the retries only at debug level
                 log.log(
                     logging.INFO if failures == 1 else logging.DEBUG,
@@ -285,14 +321,22 @@ class _InConnection:
 
     def _session(self) -> None:
         sub = self._sub
+        with sub._connect_slots:  # a bounded number of negotiations at once, however many URIs the master lists
+            if self._stop.is_set():
+                return
+            sock, header = self._negotiate()
+        self._read(sock, header)
+
+    def _negotiate(self) -> tuple[socket.socket, dict[str, str]]:
+        sub = self._sub
         proto = rpc.call(self.uri, 'requestTopic', sub.caller_id, sub.topic, [['TCPROS']], timeout=5.0)
         if not (isinstance(proto, list) and len(proto) == 3 and proto[0] == 'TCPROS'):
             raise Ros1Error(f'publisher {self.uri} offered no TCPROS for {sub.topic}: {proto!r}')
         _, host, port = proto
-        sock = socket.create_connection((host, int(port)), timeout=5.0)
+        if not isinstance(host, str) or not isinstance(port, int):
+            raise Ros1Error(f'publisher {self.uri} offered a bad TCPROS address for {sub.topic}: {proto!r}')
+        sock = socket.create_connection((host, port), timeout=5.0)
         self._sock = sock
-        if self._stop.is_set():
-            return
         request = {
             'callerid': sub.caller_id,
             'topic': sub.topic,
@@ -315,6 +359,10 @@ class _InConnection:
                 f'refused publisher {self.peer} on {sub.topic}: it sends [{header.get("type")}/{theirs}], '
                 f'we expect [{sub.typename}/{sub.md5sum}]'
             )
+        return sock, header
+
+    def _read(self, sock: socket.socket, header: dict[str, str]) -> None:
+        sub = self._sub
         if sub.tcp_nodelay:
             _nodelay(sock)
         sock.settimeout(None)
@@ -345,6 +393,17 @@ class _InConnection:
     def join(self, timeout: float) -> None:
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout)
+
+
+def is_publisher_uri(value: Any) -> bool:
+    """An XML-RPC URI a publisher can have (scheme and host, as rospy's is_publishers_list checks)."""
+    if not isinstance(value, str):
+        return False
+    try:
+        parsed = urllib.parse.urlparse(value)
+        return parsed.scheme in ('http', 'https') and bool(parsed.hostname)
+    except ValueError:  # e.g. an unclosed IPv6 bracket
+        return False
 
 
 class _RefusedError(Ros1Error):
@@ -381,7 +440,9 @@ class Subscription:
         self._error_logged = 0.0
         self._callback = callback
         self.own_uri = own_uri
+        self.ignored = 0  # publisher URIs not connected to: MAX_PUBLISHERS reached, or not an http URI
         self._lock = threading.Lock()
+        self._connect_slots = threading.BoundedSemaphore(CONNECT_SLOTS)
         self._conns: dict[str, _InConnection] = {}
         self._closed = False
         self.on_peer: PeerEvent | None = None  # as Publication.on_peer
@@ -395,25 +456,42 @@ class Subscription:
         with self._lock:
             return list(self._conns.values())
 
-    def update_publishers(self, uris: Iterable[str]) -> None:
-        """The master's current publisher list: connect to new ones, drop those gone (publisherUpdate)."""
-        wanted = {u for u in uris if u and u != self.own_uri}
+    def update_publishers(self, uris: Iterable[Any]) -> None:
+        """The master's publisher list (registerSubscriber, publisherUpdate): connect to the new ones.
+
+        As rospy does, a publisher missing from the list is not dropped (its connection ends when the publisher
+        closes it or stops answering), so an empty or forged list cannot cut us from the real publishers. At
+        most MAX_PUBLISHERS connections per topic; the URIs beyond are ignored, counted and logged.
+        """
+        wanted = [u for u in dict.fromkeys(u for u in uris if is_publisher_uri(u)) if u != self.own_uri]
+        started = []
         with self._lock:
             if self._closed:
                 return
-            gone = [c for u, c in self._conns.items() if u not in wanted]
-            # a refused connection is retried when the master lists the publisher again (it may have changed)
-            fresh = [u for u in wanted if u not in self._conns or self._conns[u].refused]
-            for conn in gone:
-                del self._conns[conn.uri]
-            started = []
-            for uri in fresh:
+            ignored = 0
+            for uri in wanted:
+                old = self._conns.get(uri)
+                # a refused or given-up connection is retried when the master lists the publisher again
+                if old is not None and not old.refused:
+                    continue
+                if old is None and len(self._conns) >= MAX_PUBLISHERS:
+                    ignored += 1
+                    continue
                 conn = self._conns[uri] = _InConnection(self, uri)
                 started.append(conn)
-        for conn in gone:
-            conn.stop()
+            self.ignored += ignored
+        if ignored:
+            log.warning(
+                '%s: %d publisher URIs ignored: %d connections already (the limit)', self.topic, ignored, MAX_PUBLISHERS
+            )
         for conn in started:
             conn.start()
+
+    def _forget(self, conn: _InConnection) -> None:
+        """A connection gave up: free its place (a later update for the same URI starts a new one)."""
+        with self._lock:
+            if self._conns.get(conn.uri) is conn:
+                del self._conns[conn.uri]
 
     def _on_header(self, header: dict[str, str]) -> None:
         self.last_header = header
@@ -459,6 +537,9 @@ class TcprosServer:
         self.host = host
         self.port = self._sock.getsockname()[1]
         self._closed = False
+        self._handshakes = threading.BoundedSemaphore(MAX_HANDSHAKES)
+        self.busy_refused = 0  # connections closed at once: MAX_HANDSHAKES already in progress
+        self.failed_handshakes = 0
         self._thread = threading.Thread(target=self._accept, name='tcpros-server', daemon=True)
 
     def start(self) -> None:
@@ -470,16 +551,33 @@ class TcprosServer:
                 sock, addr = self._sock.accept()
             except OSError:
                 return
+            if not self._handshakes.acquire(blocking=False):
+                # A flood of connections that say nothing: no thread each, close them (a real peer retries).
+                self.busy_refused += 1
+                log.log(
+                    logging.WARNING if self.busy_refused == 1 else logging.DEBUG,
+                    'inbound TCPROS connection from %s closed: %d handshakes in progress (the limit)',
+                    addr, MAX_HANDSHAKES,
+                )  # fmt: skip
+                sock.close()
+                continue
             threading.Thread(target=self._handshake, args=(sock, addr), name='tcpros-handshake', daemon=True).start()
 
     def _handshake(self, sock: socket.socket, addr: tuple) -> None:
         try:
-            sock.settimeout(10.0)  # a peer that connects and says nothing must not hold a thread forever
+            sock.settimeout(HANDSHAKE_TIMEOUT)  # a peer that connects and says nothing must not hold a thread
             header = read_header(sock)
         except (OSError, HeaderError) as exc:
-            log.warning('inbound TCPROS connection from %s failed: %s', addr, exc)
+            self.failed_handshakes += 1
+            # one line for the first, then at debug: hundreds of them must not flood the log (nor the GIL)
+            log.log(
+                logging.WARNING if self.failed_handshakes == 1 else logging.DEBUG,
+                'inbound TCPROS connection from %s failed: %s', addr, exc,
+            )  # fmt: skip
             sock.close()
+            self._handshakes.release()
             return
+        self._handshakes.release()
         if 'service' in header:
             log.error('refused service call from %s: this node offers no services', header.get('callerid', addr))
             _send_error(sock, f'{self._caller_id} offers no services')
