@@ -17,7 +17,13 @@ import time
 
 from proc_control.cli_support import CommandError
 from proc_control.config import ConfigError, load_vehicle, vehicle_from_environment
-from proc_control.config.loader import PARAMETER_SERVER
+from proc_control.config.loader import (
+    PARAMETER_PREFIX,
+    PARAMETER_SERVER,
+    VehicleConfig,
+    changed_parameters,
+    sonia_parameters,
+)
 from proc_control.health import ENV_PORT, HealthServer, health_port
 from proc_control.messages import Bus, Executor, TopicMap, WallClock, default_types, parse_remap_args
 from proc_control.messages.errors import MessageError
@@ -92,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
     node_name = 'proc_control'
     stop = threading.Event()
     node: ControlNode | None = None
+    running: list[VehicleConfig] = []  # the configuration the node runs with, once known (parameter changes)
     try:
         # local resources first: a start-up that fails here has told the ROS master nothing
         server = _bind_health(args.health_port, lambda: node.health() if node else {'healthy': False})
@@ -109,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
                 argv=args.ros_args,
                 # rosnode kill, or another node taking our name: stop rather than run on off the graph
                 on_shutdown=lambda reason: (LOG.warning('ROS shutdown request: %s', reason), stop.set()),
+                on_param=lambda key, _value: _parameter_changed(key, args, running, bridge, topics),
             )
             closers.append(bridge.close)
             try:
@@ -127,6 +135,16 @@ def run(args: argparse.Namespace) -> int:
                     raise CommandError(
                         text if text.startswith(PARAMETER_SERVER) else f'{PARAMETER_SERVER}: {text}'
                     ) from None
+        if args.transport == 'ros1':
+            from proc_control.ros1 import Ros1Error, SharedParameters
+
+            running.append(cfg)
+            shared = SharedParameters(bridge.node.master, sonia_parameters(cfg))
+            try:
+                shared.share(bridge.node.uri)
+                closers.append(shared.withdraw)
+            except Ros1Error as exc:  # the master is down: the node runs (and retries registering) regardless
+                LOG.warning('effective parameters not shared on the parameter server: %s', exc)
         node = ControlNode(
             cfg,
             bus,
@@ -161,6 +179,33 @@ def run(args: argparse.Namespace) -> int:
             except Exception:
                 LOG.exception('error while shutting down')
     return 0
+
+
+def _parameter_changed(key: str, args: argparse.Namespace, running: list[VehicleConfig], bridge, topics) -> None:
+    """A /proc_control parameter changed on the server: the node read them at start; say what a restart would do."""
+    if not running:
+        return
+    key = key.rstrip('/')
+    try:
+        new = load_vehicle(args.vehicle, args.profile, bridge.parameters())
+    except ConfigError as exc:
+        LOG.warning('parameter %s changed: the next start would refuse it: %s', key, exc)
+        return
+    changes = changed_parameters(running[0], new)
+    if not changes:
+        LOG.debug('parameter %s set to the value the node runs with', key)
+    for name, old, value in changes:
+        hint = ''
+        if name.startswith('mpc/gains/'):
+            hint = f'; gains change at run time on {topics["set_mpc_gains"].name} (sonia_common/MpcGains)'
+        LOG.warning(
+            'parameter %s%s changed to %r (running with %r): takes effect at restart%s',
+            PARAMETER_PREFIX,
+            name,
+            value,
+            old,
+            hint,
+        )
 
 
 def _bind_health(option: int | None, report) -> HealthServer | None:

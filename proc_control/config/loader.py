@@ -207,6 +207,9 @@ class VehicleConfig:
     power: Power
     manual: Manual
     topics: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))  # topic-map overrides
+    # every value the loader read, by its key path (physics/mass, mpc/gains/default/ov, ...), as parsed: SI floats,
+    # ints, read-only arrays, mode strings (sonia_parameters() writes them in SONIA's layout)
+    parameters: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
 
     @property
     def n_thrusters(self) -> int:
@@ -222,6 +225,13 @@ class _Reader:
         self.data = data
         self.source = source
         self.read: set[str] = set()  # every key asked for: what a file may hold (unknown_keys)
+        self.values: dict[str, Any] = {}  # every value read, parsed: VehicleConfig.parameters
+
+    def record(self, key: str, value: Any) -> Any:
+        """``value`` is the effective value of ``key`` (returned, for chaining)."""
+        self.read.add(key)
+        self.values[key] = value
+        return value
 
     def fail(self, key: str, problem: str) -> ConfigError:
         return ConfigError(f'{self.source}: {key}: {problem}', key if problem == 'missing' else None)
@@ -243,7 +253,8 @@ class _Reader:
 
     def number(self, key: str, default: Any = ..., positive: bool = False, minimum: float | None = None) -> float:
         # SONIA's parameter files write some numbers as strings: accepted here
-        return check_number(self.raw(key, default), lambda p: self.fail(key, p), positive, minimum, strings=True)
+        value = check_number(self.raw(key, default), lambda p: self.fail(key, p), positive, minimum, strings=True)
+        return self.record(key, value)
 
     def integer(self, key: str, default: Any = ..., minimum: int | None = None) -> int:
         value = self.number(key, default)
@@ -251,10 +262,10 @@ class _Reader:
             raise self.fail(key, f'expected an integer, got {value:g}')
         if minimum is not None and value < minimum:
             raise self.fail(key, f'must be >= {minimum}, got {int(value)}')
-        return int(value)
+        return self.record(key, int(value))
 
     def array(self, key: str, length: int | None = None, default: Any = ...) -> np.ndarray:
-        return parse_array(self.raw(key, default), length, lambda p: self.fail(key, p))
+        return self.record(key, parse_array(self.raw(key, default), length, lambda p: self.fail(key, p)))
 
 
 def check_number(
@@ -564,7 +575,33 @@ def _build(r: _Reader, source: str) -> VehicleConfig:
         power=power,
         manual=manual,
         topics=MappingProxyType({str(k): v for k, v in topics.items()}),
+        parameters=MappingProxyType(dict(r.values)),
     )
+
+
+def _sonia_value(value: Any) -> Any:
+    """A parsed value as SONIA's files write it: arrays as comma-separated strings (exact float repr)."""
+    if isinstance(value, np.ndarray):
+        return ', '.join(repr(float(x)) for x in value)
+    return value
+
+
+def sonia_parameters(cfg: VehicleConfig) -> dict[str, Any]:
+    """The effective configuration as flat parameter-server entries under SONIA's names
+    (``/proc_control/physics/mass: 35.42``, ``/proc_control/physics/I: '0.502, -0.0013, ...'``); loading them back
+    as ``overrides`` gives the same configuration."""
+    return {f'{PARAMETER_PREFIX}{key}': _sonia_value(value) for key, value in sorted(cfg.parameters.items())}
+
+
+def changed_parameters(old: VehicleConfig, new: VehicleConfig) -> list[tuple[str, Any, Any]]:
+    """(key, running value, new value) for every parameter whose effective value differs, values in SONIA's form."""
+    out = []
+    for key in sorted(set(old.parameters) | set(new.parameters)):
+        a, b = old.parameters.get(key), new.parameters.get(key)
+        same = np.array_equal(a, b) if isinstance(a, np.ndarray) and isinstance(b, np.ndarray) else a == b
+        if not same:
+            out.append((key, _sonia_value(a), _sonia_value(b)))
+    return out
 
 
 def _rs485_slave(r: _Reader) -> int:
@@ -597,8 +634,7 @@ def _physics(r: _Reader) -> Physics:
     thrusters = []
     for tname, row in rows:
         key = f'physics/thrusters/{tname}'
-        r.mark(key)
-        arr = parse_array(row, 6, lambda p, key=key: r.fail(key, f'thruster row malformed: {p}'))
+        arr = r.record(key, parse_array(row, 6, lambda p, key=key: r.fail(key, f'thruster row malformed: {p}')))
         thrusters.append(Thruster(tname, _frozen(arr[:3]), _frozen(arr[3:])))
     added = r.array('physics/added_mass', 6)
     if np.any(added > 0):
@@ -687,6 +723,9 @@ def _modes(r: _Reader, mpc: MpcConfig) -> Mapping[int, Mode]:
         if gains is not None and gains != 'runtime' and gains not in mpc.gains:
             raise r.fail(f'modes/{key}/gains', f'unknown gain set {gains!r} (have: {", ".join(mpc.gains)})')
         modes[number] = Mode(number, str(spec['behaviour']), None if gains is None else str(gains))
+        r.record(f'modes/{key}/behaviour', modes[number].behaviour)
+        if gains is not None:
+            r.record(f'modes/{key}/gains', modes[number].gains)
     if 0 not in modes or modes[0].behaviour != 'idle':
         raise r.fail('modes/0', 'mode 0 must exist and be idle')
     return MappingProxyType(modes)

@@ -39,7 +39,7 @@ from proc_control.ros1.errors import (
 from proc_control.ros1.master import MasterClient
 from proc_control.ros1.names import NodeIdentity, RosArgs, node_identity, parse_ros_args, resolve_name
 from proc_control.ros1.node import Publisher, Ros1Node
-from proc_control.ros1.params import flatten, read_parameters
+from proc_control.ros1.params import SharedParameters, flatten, nest, read_parameters
 from proc_control.ros1.rosout import RosoutHandler
 from proc_control.ros1.tcpros import Publication, Subscription
 
@@ -58,9 +58,11 @@ __all__ = [
     'Ros1Node',
     'RosArgs',
     'RosoutHandler',
+    'SharedParameters',
     'Subscription',
     'control_topics',
     'flatten',
+    'nest',
     'node_identity',
     'parse_ros_args',
     'read_parameters',

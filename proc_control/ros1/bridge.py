@@ -58,6 +58,7 @@ class Ros1Bridge:
         in_queue_size: int | None = None,
         master_poll: float = 1.0,
         on_shutdown: Callable[[str], None] | None = None,
+        on_param: Callable[[str, Any], None] | None = None,
     ) -> None:
         self.bus = bus
         self.node = Ros1Node(
@@ -68,6 +69,7 @@ class Ros1Bridge:
             master_uri=master_uri,
             master_poll=master_poll,
             on_shutdown=on_shutdown,
+            on_param=on_param,
         )
         self.publish_specs = tuple(publish)
         self.subscribe_specs = tuple(subscribe)

@@ -71,6 +71,13 @@ class MasterClient:
     def get_param_names(self) -> list[str]:
         return [str(n) for n in self._call('getParamNames')]
 
+    def subscribe_param(self, key: str, caller_api: str) -> Any:
+        """Have the master call our slave's paramUpdate when ``key`` or anything under it changes; its value now."""
+        return self._call('subscribeParam', caller_api, key)
+
+    def unsubscribe_param(self, key: str, caller_api: str) -> int:
+        return int(self._call('unsubscribeParam', caller_api, key))
+
     def search_param(self, key: str) -> str | None:
         try:
             return str(self._call('searchParam', key))
