@@ -108,6 +108,11 @@ def run(args: argparse.Namespace) -> int:
             from proc_control.ros1 import LocalAddressError, Ros1Bridge, control_topics
 
             publish, subscribe = control_topics(topics)
+
+            def on_shutdown(reason: str) -> None:
+                LOG.warning('ROS shutdown request: %s', reason)
+                stop.set()
+
             bridge = Ros1Bridge(
                 bus,
                 node_name,
@@ -115,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
                 subscribe,
                 argv=args.ros_args,
                 # rosnode kill, or another node taking our name: stop rather than run on off the graph
-                on_shutdown=lambda reason: (LOG.warning('ROS shutdown request: %s', reason), stop.set()),
+                on_shutdown=on_shutdown,
                 on_param=lambda key, _value: _parameter_changed(key, args, running, bridge, topics),
             )
             closers.append(bridge.close)

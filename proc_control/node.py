@@ -32,7 +32,7 @@ import numpy as np
 from proc_control.actuation import T200
 from proc_control.config import Gains, VehicleConfig
 from proc_control.estimation import StateEstimator
-from proc_control.messages import Bus, SimClock, TopicMap, header, quat_from_ros, ros_quat_fields
+from proc_control.messages import Bus, SimClock, Subscription, TopicMap, header, quat_from_ros, ros_quat_fields
 from proc_control.model import VehicleModel, f
 from proc_control.model.state import N_STATES, POSITION, QUATERNION, VELOCITY
 from proc_control.mpc import MpcController, MpcStatus
@@ -142,7 +142,7 @@ class ControlNode:
         self.errors = 0
         self.refusals = 0
         self.last_solve_ms = math.nan
-        self._subs = []
+        self._subs: list[Subscription] = []
         self._pubs: dict[str, Any] = {}
         self._sensor_on_said = False
         self._timers = []
@@ -158,12 +158,12 @@ class ControlNode:
     # ------------------------------------------------------------------------------------------------------------
     # wiring
     def _subscribe_inputs(self) -> None:
-        handlers: dict[str, Callable[[Any], None]] = {
+        handlers: dict[str, Callable[[Any], object]] = {
             'set_mode': self._on_set_mode,
             'kill_switch': self._on_kill,
-            'reset_pos': lambda m: m.data and self.estimator.reset_position(),
+            'reset_pos': self._on_reset_pos,
             'dry_run': self._on_dry_run,
-            'reset_trajectory': lambda m: m.data and self._clear_trajectory(),
+            'reset_trajectory': self._on_reset_trajectory,
             'start_simulation': self._on_initial_condition,
             'initial_condition': self._on_initial_condition,
             'spacenav': self._on_twist,
@@ -270,6 +270,14 @@ class ControlNode:
         elif not killed and self.killed:
             LOG.info('%s: kill switch released; mode stays 0', self.options.node_name)
             self.killed = False
+
+    def _on_reset_pos(self, msg: Any) -> None:
+        if msg.data:
+            self.estimator.reset_position()
+
+    def _on_reset_trajectory(self, msg: Any) -> None:
+        if msg.data:
+            self._clear_trajectory()
 
     def _on_dry_run(self, msg: Any) -> None:
         self.dry_run = bool(msg.data)

@@ -87,8 +87,9 @@ class PeriodWatchdog:
         since = None if last_tick is None else t - last_tick
         in_window = int(np.count_nonzero(values > self.limit))
         stalled = since is not None and since > self.limit
+        last: float | None = None
+        peak: float | None = None
+        p99: float | None = None
         if values.size:
             last, peak, p99 = float(values[-1]), float(values.max()), float(np.percentile(values, 99))
-        else:
-            last = peak = p99 = None
         return PeriodReport(last, peak, p99, int(values.size), missed, in_window, since, not stalled and in_window == 0)

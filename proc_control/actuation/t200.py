@@ -42,11 +42,16 @@ class T200Error(ValueError):
 class PowerSettings(Protocol):
     """What :meth:`T200.from_power` reads (``VehicleConfig.power``)."""
 
-    voltage: float
-    current_limit: float
-    pwm_min: int
-    pwm_max: int
-    pwm_neutral: int
+    @property
+    def voltage(self) -> float: ...
+    @property
+    def current_limit(self) -> float: ...
+    @property
+    def pwm_min(self) -> int: ...
+    @property
+    def pwm_max(self) -> int: ...
+    @property
+    def pwm_neutral(self) -> int: ...
 
 
 @dataclass(frozen=True)

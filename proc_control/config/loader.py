@@ -291,6 +291,7 @@ def check_number(
 
 def parse_array(value: Any, length: int | None, fail: Any) -> np.ndarray:
     """A YAML list or a SONIA comma string -> read-only float array of ``length`` (if given)."""
+    parts: list[Any]
     if isinstance(value, str):
         parts = [p.strip() for p in value.replace(';', ',').split(',') if p.strip()]
     elif isinstance(value, (list, tuple)):

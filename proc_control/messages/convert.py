@@ -61,7 +61,8 @@ def odometry_state(msg: Any) -> np.ndarray:
 
 def stamp_to_sec(stamp: Any) -> float:
     """builtin time (sec, nanosec) -> seconds as float."""
-    return stamp.sec + stamp.nanosec * 1e-9
+    t: float = stamp.sec + stamp.nanosec * 1e-9
+    return t
 
 
 def sec_to_stamp(types: MessageTypes, t: float) -> Any:

@@ -17,6 +17,7 @@ import shutil
 import tempfile
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any, cast
 
 from proc_control.messages.types import MessageTypes, ros1_name, shipped_definitions, store_name
 
@@ -41,6 +42,7 @@ _STRUCT = {
 }
 _TIME = {'builtin_interfaces/msg/Time': ('time', '2I'), 'builtin_interfaces/msg/Duration': ('duration', '2i')}
 _BASE, _NAME, _ARRAY, _SEQUENCE = 1, 2, 3, 4
+_Desc = tuple[int, Any]  # a field description of rosbags' type store: (node type, detail)
 
 
 class _Gen:
@@ -55,13 +57,13 @@ class _Gen:
         self.depth = 0
 
     # -- descriptions -----------------------------------------------------------------------------------
-    def fields(self, name: str) -> list[tuple[str, tuple]]:
+    def fields(self, name: str) -> list[tuple[str, _Desc]]:
         return [(f, (int(d[0]), d[1])) for f, d in self.types.store.fielddefs[name][1]]
 
-    def slot_type(self, desc: tuple) -> str:
+    def slot_type(self, desc: _Desc) -> str:
         kind, detail = desc
         if kind == _BASE:
-            return detail[0]
+            return str(detail[0])
         if kind == _NAME:
             return _TIME[detail][0] if detail in _TIME else ros1_name(detail)
         inner, count = detail
@@ -72,7 +74,7 @@ class _Gen:
         self.imports.add(pkg)
         return f'{pkg}.msg.{name.split("/")[-1]}'
 
-    def default(self, desc: tuple) -> str:
+    def default(self, desc: _Desc) -> str:
         kind, detail = desc
         if kind == _BASE:
             base = detail[0]
@@ -98,7 +100,7 @@ class _Gen:
         return f'_struct_{code}'
 
     # -- serialise ----------------------------------------------------------------------------------------
-    def ser(self, desc: tuple, expr: str, out: list[str], ind: str) -> None:
+    def ser(self, desc: _Desc, expr: str, out: list[str], ind: str) -> None:
         kind, detail = desc
         if kind == _BASE:
             base = detail[0]
@@ -142,7 +144,7 @@ class _Gen:
     def take(self, size: str, out: list[str], ind: str) -> None:
         out += [f'{ind}start = end', f'{ind}end += {size}']
 
-    def deser(self, desc: tuple, expr: str, out: list[str], ind: str) -> None:
+    def deser(self, desc: _Desc, expr: str, out: list[str], ind: str) -> None:
         kind, detail = desc
         if kind == _BASE:
             base = detail[0]
@@ -294,8 +296,8 @@ def _dependencies(types: MessageTypes, names: list[str], own: str) -> list[str]:
     """Other message packages the .msg files of ``own`` name directly (for package.xml and CMakeLists.txt)."""
     deps = set()
     for name in names:
-        for _, (kind, detail) in types.store.fielddefs[name][1]:
-            kind, detail = int(kind), detail
+        for _, (node, spec) in types.store.fielddefs[name][1]:
+            kind, detail = int(node), cast(Any, spec)
             if kind in (_ARRAY, _SEQUENCE):
                 kind, detail = int(detail[0][0]), detail[0][1]
             if kind == _NAME and detail not in _TIME:

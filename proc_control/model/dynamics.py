@@ -63,7 +63,8 @@ def C_A(model: VehicleModel, nu: np.ndarray) -> np.ndarray:
 
 def C(model: VehicleModel, nu: np.ndarray) -> np.ndarray:
     """C(ν) = C_RB(ν) + C_A(ν) (seed §4.9); νᵀ·C(ν)·ν = 0."""
-    return C_RB(model, nu) + C_A(model, nu)
+    out: np.ndarray = C_RB(model, nu) + C_A(model, nu)
+    return out
 
 
 def D(model: VehicleModel, nu: np.ndarray) -> np.ndarray:
@@ -104,7 +105,7 @@ def generalized_force(
     ua = np.asarray(u, dtype=float)
     if ua.shape != (model.n_thrusters,):
         raise ModelError(f'u: expected {model.n_thrusters} thrusts, got shape {ua.shape}')
-    tau = (model.T @ ua).tolist()
+    tau: list[float] = (model.T @ ua).tolist()
     if tau_ext is not None:
         e = _vector(tau_ext, 6, 'tau_ext')
         tau = [a + b for a, b in zip(tau, e, strict=True)]

@@ -145,7 +145,8 @@ def quat_log(q: ArrayLike) -> np.ndarray:
     n = float(np.linalg.norm(a[1:]))
     if n < 1e-15:
         return np.zeros(3)
-    return 2.0 * np.arctan2(n, a[0]) * a[1:] / n
+    phi: np.ndarray = 2.0 * np.arctan2(n, a[0]) * a[1:] / n
+    return phi
 
 
 def quat_error(q: ArrayLike, q_ref: ArrayLike) -> np.ndarray:
@@ -205,11 +206,13 @@ def rotvec_batch(q: np.ndarray) -> np.ndarray:
     angle = 2.0 * np.arctan2(s, q[:, 0])
     # angle/sin(angle/2) → 2 as the angle → 0
     k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
-    return k[:, None] * v
+    phi: np.ndarray = k[:, None] * v
+    return phi
 
 
 def canonical_batch(q: ArrayLike) -> np.ndarray:
     """Unit quaternions (rows, scalar first) with a non-negative scalar part: one representative of ±q."""
     a = np.asarray(q, dtype=float)
     out = a / np.linalg.norm(a, axis=-1, keepdims=True)
-    return np.where(out[..., :1] < 0.0, -out, out)
+    canonical: np.ndarray = np.where(out[..., :1] < 0.0, -out, out)
+    return canonical

@@ -33,6 +33,8 @@ def attitude_weights(w_q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
     """
     w2 = np.asarray(w_q, dtype=float) ** 2
     if np.all(w2 == w2[0]):
-        return np.broadcast_to(0.25 * w2[0] * np.eye(3), (q_ref.shape[0], 3, 3)).copy()
+        isotropic: np.ndarray = np.broadcast_to(0.25 * w2[0] * np.eye(3), (q_ref.shape[0], 3, 3)).copy()
+        return isotropic
     tq = T_q_batch(q_ref)
-    return np.einsum('nia,i,nib->nab', tq, w2, tq)
+    weights: np.ndarray = np.einsum('nia,i,nib->nab', tq, w2, tq)
+    return weights

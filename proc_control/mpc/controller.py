@@ -228,7 +228,8 @@ class MpcController:
     @property
     def disturbance(self) -> np.ndarray:
         """Current estimate of the constant body-frame disturbance (6,) in N and N·m (a copy)."""
-        return self._d.copy()
+        d: np.ndarray = self._d.copy()
+        return d
 
     @property
     def plan(self) -> np.ndarray | None:
@@ -312,7 +313,8 @@ class MpcController:
     def _steady_thrust(self, x_ref: np.ndarray) -> np.ndarray:
         """Minimum-norm thrust holding x_ref (its velocity included) against restoring forces and d̂."""
         acc = f(self.model, x_ref, np.zeros(self.n_u), tau_ext=self._d)[VELOCITY]
-        return np.clip(self._T_pinv @ (-(self.model.M @ acc)), self.tmin, self.tmax)
+        u_ss: np.ndarray = np.clip(self._T_pinv @ (-(self.model.M @ acc)), self.tmin, self.tmax)
+        return u_ss
 
     def _solve(self, x0: np.ndarray, ref: np.ndarray) -> tuple[MpcStatus, int, np.ndarray | None]:
         lay, w, p = self.layout, self._weights, self.p

@@ -49,7 +49,8 @@ class Pattern:
 
     def values(self, dense: np.ndarray) -> np.ndarray:
         """The pattern's entries of `dense` in CSC order (the `Px`/`Ax` vector OSQP expects)."""
-        return dense[self.rows, self.cols]
+        out: np.ndarray = dense[self.rows, self.cols]
+        return out
 
     def matrix(self, dense: np.ndarray) -> sp.csc_matrix:
         """CSC matrix with exactly this pattern (zeros stored explicitly) and the values of `dense`."""

@@ -120,11 +120,11 @@ class Ros1Node:
         with self._lock:
             if self._slave is not None:
                 raise Ros1Error(f'node {self.name} already started')
-            self._bind_servers()
+            tcpros, slave = self._bind_servers()
             for sub in self._subs.values():
-                sub.own_uri = self._slave.uri  # never connect to ourselves when we also publish the topic
-            self._tcpros.start()
-            self._slave.start()
+                sub.own_uri = slave.uri  # never connect to ourselves when we also publish the topic
+            tcpros.start()
+            slave.start()
         log.info('node %s at %s (TCPROS %s:%d), master %s', self.name, self.uri, *self.tcpros_address, self.master.uri)
         atexit.register(self.close)  # orderly unregistration when the interpreter exits without close()
         self._poll_master(first=True)
@@ -136,12 +136,13 @@ class Ros1Node:
             )
         return self.registered
 
-    def _bind_servers(self) -> None:
+    def _bind_servers(self) -> tuple[TcprosServer, SlaveServer]:
         """Listen for TCPROS and the slave API on our host before the master hears of us (nothing to undo there)."""
         host = self.identity.host
         try:
-            self._tcpros = TcprosServer(host, self.publication, self.name)
-            self._slave = SlaveServer(self, host)
+            self._tcpros = tcpros = TcprosServer(host, self.publication, self.name)
+            self._slave = slave = SlaveServer(self, host)
+            return tcpros, slave
         except OSError as exc:
             if self._tcpros is not None:
                 self._tcpros.close()

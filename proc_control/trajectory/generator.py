@@ -61,7 +61,7 @@ class Trajectory:
         return np.hstack((self.position, self.quaternion, self.linear_velocity, self.angular_velocity))
 
 
-def _trap_time(d: np.ndarray, v: float, a: float) -> np.ndarray:
+def _trap_time(d: np.ndarray, v: float | np.ndarray, a: float | np.ndarray) -> np.ndarray:
     """Rest-to-rest minimum time over distance d with speed v and acceleration a (bang-coast-bang)."""
     d = np.abs(d)
     return np.where(d <= v * v / a, 2.0 * np.sqrt(d / a), d / v + v / a)
@@ -146,8 +146,8 @@ def _peak_ratios(spline: Any, t: np.ndarray, vmax: np.ndarray, amax: np.ndarray)
 
 
 def generate(
-    start_position: Sequence[float],
-    start_quaternion: Sequence[float],
+    start_position: Sequence[float] | np.ndarray,
+    start_quaternion: Sequence[float] | np.ndarray,
     waypoints: Sequence[Any],
     interpolation: int,
     cfg: Any,

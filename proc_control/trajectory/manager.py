@@ -62,8 +62,8 @@ class TrajectoryManager:
     # ---- input -------------------------------------------------------------------------------------------------
     def add_poses(
         self,
-        start_position: Sequence[float],
-        start_quaternion: Sequence[float],
+        start_position: Sequence[float] | np.ndarray,
+        start_quaternion: Sequence[float] | np.ndarray,
         poses: Iterable[Any],
         interpolation: int = 0,
     ) -> tuple[int, str]:
@@ -195,7 +195,10 @@ class TrajectoryManager:
         return int(Status.VALID), f'{len(self._pending)} waypoint(s) pending'
 
     def compute(
-        self, start_position: Sequence[float], start_quaternion: Sequence[float], interpolation: int = 0
+        self,
+        start_position: Sequence[float] | np.ndarray,
+        start_quaternion: Sequence[float] | np.ndarray,
+        interpolation: int = 0,
     ) -> tuple[int, str]:
         """Seed's compute_trajectory: generate from the pending waypoints, which are then dropped (as the seed does)."""
         pending, self._pending = self._pending, []

@@ -27,10 +27,10 @@ class TargetReachedDetector:
     def update(
         self,
         t: float,
-        position: Sequence[float],
-        quaternion: Sequence[float],
-        target_position: Sequence[float],
-        target_quaternion: Sequence[float],
+        position: Sequence[float] | np.ndarray,
+        quaternion: Sequence[float] | np.ndarray,
+        target_position: Sequence[float] | np.ndarray,
+        target_quaternion: Sequence[float] | np.ndarray,
         at_end: bool,
     ) -> bool:
         inside = bool(at_end) and self.inside(position, quaternion, target_position, target_quaternion)
@@ -45,10 +45,10 @@ class TargetReachedDetector:
 
     def inside(
         self,
-        position: Sequence[float],
-        quaternion: Sequence[float],
-        target_position: Sequence[float],
-        target_quaternion: Sequence[float],
+        position: Sequence[float] | np.ndarray,
+        quaternion: Sequence[float] | np.ndarray,
+        target_position: Sequence[float] | np.ndarray,
+        target_quaternion: Sequence[float] | np.ndarray,
     ) -> bool:
         """Inside the sphere and the cone (no timing)."""
         p, pr = np.asarray(position, dtype=float), np.asarray(target_position, dtype=float)

@@ -82,7 +82,7 @@ class Waypoint:
             raise TrajectoryError(Status.INTERPOLATION, f'{where}: malformed field in {data!r}') from None
         if len(pos) != 3 or len(ori) != 3:
             raise TrajectoryError(Status.INTERPOLATION, f'{where}: position and orientation need 3 values each')
-        return cls(pos, ori, int(frame), int(speed), fine, rotation)  # type: ignore[arg-type]
+        return cls(pos, ori, int(frame), int(speed), fine, rotation)
 
 
 def as_waypoint(pose: Any) -> Waypoint:
@@ -116,7 +116,9 @@ def validate_waypoint(wp: Waypoint, index: int) -> None:
         raise TrajectoryError(Status.RADIUS, f'{name}: corner radius fine must be finite and >= 0, got {wp.fine!r}')
 
 
-def validate_start(position: Sequence[float], quaternion: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+def validate_start(
+    position: Sequence[float] | np.ndarray, quaternion: Sequence[float] | np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     p = np.asarray(position, dtype=float).reshape(-1)
     q = np.asarray(quaternion, dtype=float).reshape(-1)
     if p.size != 3 or q.size != 4 or not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
