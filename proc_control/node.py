@@ -187,7 +187,7 @@ class ControlNode:
             spec = self.topics[key]
             self._subs.append(self.bus.subscribe(spec.name, spec.typename, self._safe(handler, spec.name)))
 
-    def _announcing_sensor_on(self, handler: Callable[[Any], None]) -> Callable[[Any], None]:
+    def _announcing_sensor_on(self, handler: Callable[[Any], object]) -> Callable[[Any], None]:
         """sensor_on is published the moment it turns true (besides at INFO_RATE): a mission (or a replay) waiting
         for it to send set_mode learns it from the bus at once."""
 

@@ -88,8 +88,8 @@ class TrajectoryManager:
 
     def plan(
         self,
-        start_position: Sequence[float],
-        start_quaternion: Sequence[float],
+        start_position: Sequence[float] | np.ndarray,
+        start_quaternion: Sequence[float] | np.ndarray,
         poses: Iterable[Any],
         interpolation: int = 0,
     ) -> tuple[int, str, np.ndarray | None]:
