@@ -138,6 +138,9 @@ class ReplayPlan:
     markers: dict[int, str]  # connection id -> key of a recorded control output (timer order, see module doc)
     compare: dict[int, str]  # connection id -> key of a recorded command compared with the new one
     adapter: Callable[[Any], Any] | None  # legacy odometry adapter
+    # recorded: set_mode to send, (record time, mode), when the recording has no set_mode (mode from controller_info);
+    # the first is sent as soon as the node has its sensors
+    modes: tuple[tuple[float, int], ...] = ()
 
 
 @dataclass
@@ -208,8 +211,14 @@ class Replay:
                 raise ReplayError(f'--state-from odometry: {odom} not recorded')
             skip = set(sensors)
         reference = opts.reference
+        modes: tuple[tuple[float, int], ...] = ()
         if reference == 'auto':
             reference = 'recorded' if tm['set_mode'].name in present else 'hold'
+            commands = [tm[k].name for k in REFERENCE_KEYS if k != 'set_mode' and tm[k].name in present]
+            if reference == 'hold' and commands:  # a recording started mid-mission: the mode was set before it
+                modes = self._recorded_modes(reader, decoder, by_topic, commands)
+                if modes:
+                    reference = 'recorded'
         if reference != 'recorded':
             skip |= {tm[k].name for k in REFERENCE_KEYS}
         feed: dict[int, str] = {}
@@ -238,7 +247,46 @@ class Replay:
                         if key in ('thruster_pwm', 'thrust_command'):
                             compare[cid] = key
         adapter = self._choose_adapter(reader, decoder, state_from, odom, by_topic)
-        return ReplayPlan(state_from, reference, feed, markers, compare, adapter)
+        return ReplayPlan(state_from, reference, feed, markers, compare, adapter, modes)
+
+    def _recorded_modes(
+        self, reader: BagReader, decoder: Decoder, by_topic: dict[str, list[int]], commands: list[str]
+    ) -> tuple[tuple[float, int], ...]:
+        """The modes the recorded node was in (controller_info's mpc_mode, each change once), for a recording
+        with reference commands but no set_mode; () with a warning saying what to add when they cannot be known."""
+        tm = self.topics
+        info, set_mode = tm['controller_info'].name, tm['set_mode'].name
+        cids = {c for c in by_topic.get(info, []) if decoder.checks[c].status == 'current'}
+        changes: list[tuple[float, int]] = []
+        unknown: set[int] = set()
+        for t_ns, cid, data in reader.messages(topics={reader.connections[c].topic for c in cids}):
+            if cid not in cids:
+                continue
+            try:
+                mode = int(decoder.decode(cid, data).mpc_mode)
+            except (MessageError, AttributeError, TypeError, ValueError):
+                continue
+            if mode not in self.cfg.modes:
+                unknown.add(mode)
+            elif not changes or changes[-1][1] != mode:
+                changes.append((t_ns * 1e-9, mode))
+        reader.damage = None
+        what = ', '.join(commands)
+        if not changes:
+            why = f'no readable {info} to infer it from' if not unknown else f'{info} shows modes {sorted(unknown)}'
+            self.warnings.append(
+                f'the recording holds {what} but no {set_mode} and {why}: the node only HOLDS its pose and the '
+                f'recorded commands are ignored; record {set_mode} (start rosbag record before the mission) or '
+                f'{info}, or replay with --reference WAYPOINTS.yaml'
+            )
+            return ()
+        modes = ' -> '.join(f'{m} (t={t:.3f})' for t, m in changes)
+        self.warnings.append(
+            f'no {set_mode} recorded: the mode is inferred from the recorded {info} (mpc_mode): {modes}; the first is '
+            f'sent as soon as the node has its sensors, each change at its record time'
+            + (f'; modes {sorted(unknown)} are not in the mode table and were skipped' if unknown else '')
+        )
+        return ((-math.inf, changes[0][1]), *changes[1:])
 
     def _choose_adapter(
         self, reader: BagReader, decoder: Decoder, state_from: str, odom: str, by_topic: dict[str, list[int]]
@@ -440,7 +488,7 @@ class _Loop:
         self.comparisons = {k: Comparison('us' if k == 'thruster_pwm' else 'N') for k in set(plan.compare.values())}
         self.fed: dict[str, int] = {}
         self.dropped: dict[str, str] = {}
-        self.reference = _ReferenceInjector(replay, plan.reference, bus)
+        self.reference = _ReferenceInjector(replay, plan.reference, bus, plan.modes)
         self.last_marker = -math.inf
         self.t_last = self.t_report = session.clock.now()
 
@@ -530,13 +578,20 @@ class _ReferenceInjector:
     """What the replay adds when the recording has no set_mode: not killed, then a mode that holds the pose at
     the moment sensor_on turns true ('hold'), or that follows the waypoints of a YAML file."""
 
-    def __init__(self, replay: Replay, reference: str, bus: Bus) -> None:
+    def __init__(self, replay: Replay, reference: str, bus: Bus, modes: tuple[tuple[float, int], ...] = ()) -> None:
         self.reference = reference
         self.bus = bus
         self.replay = replay
         self.sent_at: float | None = None
         self.mode: int | None = None
+        self.sensor_on: float | None = None  # when the node said it has its sensors (inferred modes wait for it)
+        self.pending = list(modes)  # inferred set_mode still to send, (record time, mode)
+        self.sent: list[dict[str, Any]] = []
+        tm = replay.topics
         if reference == 'recorded':
+            if self.pending:
+                self._sensor_on = bus.subscribe(tm['sensor_on'].name, tm['sensor_on'].typename, queue_size=10)
+                self._mode = bus.advertise(tm['set_mode'].name, tm['set_mode'].typename)
             return
         tm, cfg, types = replay.topics, replay.cfg, replay.types
         self.mode = next(
@@ -563,7 +618,11 @@ class _ReferenceInjector:
         self._multi = bus.advertise(tm['multi_addpose'].name, tm['multi_addpose'].typename)
 
     def after_input(self, t: float) -> None:
-        if self.reference == 'recorded' or self.sent_at is not None:
+        if self.reference == 'recorded':
+            if self.pending:
+                self._send_recorded_modes(t)
+            return
+        if self.sent_at is not None:
             return
         self.bus.spin_once()
         if any(env.msg.data for env in self._sensor_on.take()):
@@ -576,9 +635,26 @@ class _ReferenceInjector:
                 self.bus.spin_once()
             self.sent_at = t
 
+    def _send_recorded_modes(self, t: float) -> None:
+        if self.sensor_on is None:
+            self.bus.spin_once()
+            if not any(env.msg.data for env in self._sensor_on.take()):
+                return
+            self._sensor_on.close()
+            self.sensor_on = t
+        while self.pending and self.pending[0][0] <= t + EPS:
+            recorded_at, mode = self.pending.pop(0)
+            self._mode.publish(self.replay.types.new('std_msgs/UInt8', data=mode))
+            self.bus.spin_once()
+            self.sent.append({'mode': mode, 'recorded_at': recorded_at if math.isfinite(recorded_at) else None,
+                              'sent_at': t})  # fmt: skip
+
     def describe(self) -> dict[str, Any]:
         if self.reference == 'recorded':
-            return {'kind': 'recorded'}
+            if not self.sent and not self.pending:
+                return {'kind': 'recorded'}
+            info = self.replay.topics['controller_info'].name
+            return {'kind': 'recorded', 'mode_from': f'{info} (mpc_mode)', 'modes_sent': self.sent}
         return {'kind': 'hold' if self.waypoints is None else 'file', 'source': self.reference, 'mode': self.mode,
                 'sent_at': self.sent_at}  # fmt: skip
 

@@ -284,3 +284,68 @@ def test_replay_of_a_truncated_recording_stops_at_the_damage(sim_bag: Path, tmp_
     assert 0 < pwm['samples'] < 60 and pwm['max_all'] <= 1.0  # what was read replays exactly
     with open_reader(out) as r:
         assert r.damage is None and sum(1 for _ in r.messages()) > 0  # the output itself is complete
+
+
+def _cut(src: Path, dst: Path, after_s: float, drop: set[str]) -> Path:
+    """``src`` as a `rosbag record` started ``after_s`` into the mission would hold it, without ``drop``."""
+    from bag_tools.writer import BagWriter
+
+    with open_reader(src) as r:
+        writer = BagWriter(dst)
+        ids: dict[int, int] = {}
+        for t, cid, data in r.messages():
+            conn = r.connections[cid]
+            if conn.topic in drop or t < after_s * 1e9:
+                continue
+            if cid not in ids:
+                ids[cid] = writer.add_connection(conn)
+            writer.write(ids[cid], t, data)
+        writer.close()
+    return dst
+
+
+@pytest.fixture(scope='module')
+def mission_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Seed simulation 1 (mode 10, MultiAddPose at 1 s) for 6 s, recorded by bag_tools.writer."""
+    from sim.runner import run_scenario
+    from sim.scenario import load_scenario
+
+    path = tmp_path_factory.mktemp('mission') / 'simulation1.bag'
+    run_scenario(load_vehicle('auv8'), load_scenario('simulation1').with_options(duration=6.0), path)
+    return path
+
+
+def test_mid_mission_recording_takes_the_mode_from_controller_info(mission_bag: Path, tmp_path: Path) -> None:
+    """A recording started after set_mode (0.5 s) but before the waypoints (1 s): mode 10 is inferred from the
+    recorded controller_info, said so, and the recorded trajectory is followed (the hold fallback is not)."""
+    bag = _cut(mission_bag, tmp_path / 'mid.bag', 0.7, set())
+    with open_reader(bag) as r:
+        topics = {c.topic for c in r.connections.values()}
+    assert TOPICS['set_mode'].name not in topics and TOPICS['multi_addpose'].name in topics
+    proc = _cli('replay', str(bag), '--out', str(tmp_path / 'inferred.bag'), '--json')
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    info = TOPICS['controller_info'].name
+    assert s['reference']['kind'] == 'recorded' and s['reference']['mode_from'] == f'{info} (mpc_mode)'
+    assert [m['mode'] for m in s['reference']['modes_sent']] == [10]
+    assert s['reference']['modes_sent'][0]['sent_at'] == pytest.approx(0.7, abs=0.05)  # with the first sensors
+    assert s['node']['mode'] == 10 and s['node']['refusals'] == 0
+    assert f'mode is inferred from the recorded {info} (mpc_mode): 10 (t=1.000)' in proc.stderr
+    assert any('inferred' in w for w in s['warnings'])
+    hold = json.loads(
+        _cli('replay', str(bag), '--out', str(tmp_path / 'hold.bag'), '--json', '--reference', 'hold').stdout
+    )
+    assert hold['node']['mode'] != 10
+    inferred_rms = s['comparison']['thruster_pwm']['rms_all']
+    assert inferred_rms < 0.5 * hold['comparison']['thruster_pwm']['rms_all']  # measured 56 vs 242 µs
+
+
+def test_mid_mission_recording_without_controller_info_warns_what_to_record(mission_bag: Path, tmp_path: Path) -> None:
+    bag = _cut(mission_bag, tmp_path / 'bare.bag', 0.7, {TOPICS['controller_info'].name})
+    proc = _cli('replay', str(bag), '--out', str(tmp_path / 'out.bag'), '--json')
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s['reference']['kind'] == 'hold'
+    line = next(x for x in proc.stderr.splitlines() if 'HOLDS' in x)
+    assert TOPICS['multi_addpose'].name in line and f'no {TOPICS["set_mode"].name}' in line
+    assert 'start rosbag record before the mission' in line and '--reference' in line
