@@ -202,5 +202,6 @@ def _print_hil(hil: dict[str, Any]) -> None:
     for name, e in hil['emulators'].items():
         w(f'  device {name:8s} {e["faults"]}\n')
     w(f'  {"controller":26s} {hil["controller"]["status_changes"]}\n')
+    w(f'  {"thruster_provider":26s} {hil["thruster_provider"]}\n')
     if 'kill' in hil:
         w(f'  {"kill":26s} {hil["kill"]}\n')

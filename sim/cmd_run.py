@@ -92,9 +92,10 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     from sim.disturbances import DisturbanceError
+    from sim.loop import SimulationError
     from sim.noise import NoiseError
     from sim.plant import PlantError
-    from sim.runner import SimulationError, run_scenario
+    from sim.runner import run_scenario
 
     try:
         result = run_scenario(cfg, scenario, out / f'{scenario.name}.bag')

@@ -6,10 +6,11 @@ Two sides, as on the bench:
   ``Executor.spin`` in its own thread, with the drivers of ``drivers``: a SerialReader per serial device (VN-100,
   ISD4000 and the RS-485 line of the thruster board, opened with pyserial), a UdpReader for the PathFinder's
   PD4/PD5 (or a SerialReader), the DVL's TCP command port, SensorDriver turning frames into bus messages and
-  ThrusterBridge turning ``thruster_pwm`` into RS-485 frames. It configures its devices as a driver does at start:
-  the VN-100's output ($VNWRG, each reply awaited and the register read back with $VNRRG, a $VNERR is an
-  error) and SONIA's PathFinder script.
-- the simulator (:class:`HilRig`): the plant (sim.live.make_plant: same plant, disturbances and seeds as
+  the real thruster provider (drivers.thrusters.ThrusterProvider, as ``python -m drivers thrusters`` runs it)
+  turning ``thruster_pwm`` into RS-485 frames, with its neutral frame when the control process closes. It
+  configures its devices as a driver does at start: the VN-100's output ($VNWRG, each reply awaited and the
+  register read back with $VNRRG, a $VNERR is an error) and SONIA's PathFinder script.
+- the simulator (:class:`HilRig`): the plant (sim.loop.PlantLoop: same plant, disturbances and seeds as
   ``sim run``) stepped every 1/rates.plant s of wall time in its own thread, driven by the thrust the emulated
   thruster board decodes from the RS-485 frames (T-200 tables); the device emulators of sim.emulators write the
   plant's sensor values (sim.sensors' physics and sim.noise's noise) to pseudo-terminals (os.openpty, reached by
@@ -46,13 +47,14 @@ import numpy as np
 
 from drivers import pathfinder as pf
 from drivers import vn100
-from drivers.adapters import SensorDriver, ThrusterBridge
+from drivers.adapters import SensorDriver
 from drivers.depth import DepthDecoder, encode_isdpt
 from drivers.devices import DEVICES
 from drivers.framing import DriverError
 from drivers.links import DVL_HOST, SerialReader, TcpCommander, UdpReader
 from drivers.pathfinder import PathfinderDecoder
-from drivers.rs485 import Rs485Decoder, Rs485Ids
+from drivers.rs485 import Rs485Ids
+from drivers.thrusters import ThrusterProvider
 from drivers.vn100 import Vn100Decoder, VnError, VnReply
 from proc_control.actuation import T200
 from proc_control.config import VehicleConfig
@@ -74,11 +76,12 @@ from sim.emulators import (
     Vn100Emulator,
     ypr_deg,
 )
-from sim.live import make_plant
+from sim.loop import PlantLoop
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
-from sim.runner import at, initial_state, schedule_events, topic_map, truth_classes, truth_message
+from sim.runner import at, schedule_events, topic_map
 from sim.scenario import Scenario
 from sim.sensors import depth_value, dvl_values, imu_values
+from sim.truth import initial_state
 
 LOG = logging.getLogger('sim.hil')
 FAULT_DEVICES = ('imu', 'dvl', 'depth', 'thrusters')
@@ -223,17 +226,9 @@ class ControlProcess:
                 if ports.dvl_tcp is not None:
                     self.dvl_commands = TcpCommander(ports.dvl_tcp)
             self.readers['depth'] = SerialReader(ports.depth, DepthDecoder(), self.drivers['depth'].handle)
-            self.readers['thrusters'] = SerialReader(ports.rs485, Rs485Decoder())
-            power = cfg.power
-            self.bridge = ThrusterBridge(
-                bus,
-                topics.name('thruster_pwm'),
-                topics.name('rs485_tx'),
-                Rs485Ids.from_types(self.types),
-                write=self.readers['thrusters'].write,
-                slave=power.rs485_slave,
-                pwm_range=(power.pwm_min, power.pwm_max),
-            )
+            # The real thruster provider (python -m drivers thrusters), neutral frame on close included.
+            self.thrusters = ThrusterProvider(bus, cfg, topics, ports.rs485)
+            self.readers['thrusters'] = self.thrusters.reader
         except DriverError as exc:
             self.close()
             raise HilError(f'control process: {exc}') from None
@@ -304,8 +299,17 @@ class ControlProcess:
             self._thread.join(5.0)
 
     def close(self) -> None:
+        """Stop the control loop, then the provider (its neutral frame), then the other links."""
         self.stop()
-        for reader in self.readers.values():
+        provider = getattr(self, 'thrusters', None)
+        if provider is not None and provider.neutral_sent is None:
+            if provider.reader.running:
+                provider.close()
+            else:  # never started: nothing was commanded, nothing to neutralise
+                provider.bridge.subscription.close()
+        for name, reader in self.readers.items():
+            if name == 'thrusters':
+                continue
             if reader.running:
                 reader.close()
             elif isinstance(reader, UdpReader):
@@ -322,7 +326,7 @@ class ControlProcess:
             if d is not None:
                 s.update(published=d.published, skipped=d.skipped, rejected=d.rejected)
             out[name] = s
-        b = self.bridge
+        b = self.thrusters.bridge
         out['thrusters'].update(sent=b.sent, failed=b.failed, clipped=b.clipped, refused=b.refused)
         return out
 
@@ -389,7 +393,7 @@ class HilRig:
         self.topics = topic_map(cfg)
         self.bag_path = bag_path
         self.model = VehicleModel.from_physics(cfg.physics)
-        self.plant, self.noise = make_plant(cfg, scenario, self.model)
+        self.loop: PlantLoop | None = None  # built with the control process's bus (the truth goes there)
         self.dt = 1.0 / scenario.rates.plant
         self.t200 = T200.from_power(cfg.power)
         self.board = ThrusterBoardEmulator(
@@ -405,9 +409,6 @@ class HilRig:
         self.dvl: PathfinderEmulator | None = None
         self._ptys: dict[str, PluggedDevice] = {}
         self._dev_dir: str | None = None
-        self._x = np.array(self.plant.state)
-        self._x_prev: np.ndarray | None = None
-        self._k = 0
         self.t0 = math.inf  # wall time of the plant's start (set by run)
         self._status_steps: dict[int, int] = {}
         self._late: list[float] = []
@@ -421,6 +422,7 @@ class HilRig:
         self._sim_stop = threading.Event()
         self._sim_thread = threading.Thread(target=self._spin_sim, name='hil-sim', daemon=True)
         self._sim_error: BaseException | None = None
+        self.close_pwm: list[int] | None = None  # the board's last PWM after the control process closed
         self.recorder = None
         try:
             self._build()
@@ -437,6 +439,19 @@ class HilRig:
         p = self._ptys[name] = PluggedDevice(Path(self._dev_dir) / DEVICE_NAMES[name])
         self._closers.append(p.close)
         return p
+
+    def _close_control(self) -> None:
+        """Close the control process (its thruster provider sends the neutral frame), then read what reached the
+        emulated board's line after the run: the report shows the PWM the board was left at."""
+        self.control.close()
+        port = self._ptys.get('thrusters')
+        if port is None or not port.plugged:
+            return
+        after = ThrusterBoardEmulator(
+            self.t200, Rs485Ids.from_types(self.types), self.cfg.n_thrusters, slave=self.cfg.power.rs485_slave
+        )
+        after.feed(0.0, port.read())
+        self.close_pwm = list(after.pwm) if after.counts.pwm_frames else None
 
     def _faults(self, name: str) -> Faults:
         return self.options.faults.get(name, Faults())
@@ -468,7 +483,7 @@ class HilRig:
             dvl_sender='127.0.0.1' if not opts.real_dvl else opts.dvl_sender or (opts.dvl_tcp or (DVL_HOST,))[0],
         )
         self.control = control = ControlProcess(cfg, self.topics, ports, self.types)
-        self._closers.append(control.close)
+        self._closers.append(self._close_control)
         bus = control.bus
         self.collector = LogCollector(self.topics)
         if self.bag_path is not None:
@@ -476,8 +491,8 @@ class HilRig:
 
             self.recorder = BagRecorder(self.bag_path, self.types, latched=[s.name for s in self.topics if s.latched])
         bus.add_tap(self._tap)
-        self._truth = bus.advertise(self.topics.name('sim_truth'), self.topics['sim_truth'].typename)
-        self._truth_cls = truth_classes(self.types)
+        self.loop = PlantLoop(cfg, self.scenario, bus, self.topics, model=self.model, emit_sensors=False)
+        self.plant, self.noise = self.loop.plant, self.loop.noise
         if opts.imu_port is None:
             self.vn = Vn100Emulator(baud=opts.imu_baud)
             self.devices['imu'] = _Device('imu', self._ptys['imu'], self._faults('imu'), self._rng['imu'])
@@ -556,16 +571,8 @@ class HilRig:
             return
         self._late.append(1e3 * (time.time() - t))
         self._ticks += 1
-        k = self._k
-        self._k += 1
-        if k > 0:
-            self.plant.step(self.board.thrust, self.dt)
-        x = self.plant.state
-        if not np.all(np.isfinite(x)):
-            raise HilError(f't={t - self.t0:.3f} s: the plant state is not finite')
-        self._x_prev, self._x = self._x, x
-        if k % self.scenario.rates.divider('truth') == 0:
-            self._truth.publish(truth_message(self._truth_cls, t, x))
+        assert self.loop is not None
+        self.loop.tick(t, self.board.thrust)
 
     def _retime_imu(self, outputs: list[tuple[str, float]]) -> None:
         """(Re)create one timer per active VN-100 output (the driver may change them at any time)."""
@@ -582,7 +589,8 @@ class HilRig:
 
     def _emit_imu(self, t: float, output: str) -> None:
         assert self.vn is not None
-        q, omega, accel = imu_values(self._x, self._x_prev, self.dt, self.cfg.physics.g)
+        assert self.loop is not None
+        q, omega, accel = imu_values(self.loop.x, self.loop.x_prev, self.dt, self.cfg.physics.g)
         if self.noise is not None:
             q, omega, accel = self.noise.imu(q, omega, accel)
         try:
@@ -595,14 +603,16 @@ class HilRig:
         assert self.dvl is not None
         if not self.dvl.pinging:
             return
-        v = dvl_values(self._x, self._r_dvl)
+        assert self.loop is not None
+        x = self.loop.x
+        v = dvl_values(x, self._r_dvl)
         if self.noise is not None:
             v = self.noise.dvl(v)
-        x = self._x
         self.devices['dvl'].send(max(self._rel(t), 0.0), self.dvl.frame(v, float(x[2]), ypr_deg(x[QUATERNION])))
 
     def _emit_depth(self, t: float) -> None:
-        d = depth_value(self._x, self._depth_pose)
+        assert self.loop is not None
+        d = depth_value(self.loop.x, self._depth_pose)
         if self.noise is not None:
             d = self.noise.depth(d)
         self.devices['depth'].send(max(self._rel(t), 0.0), encode_isdpt(d))
@@ -737,6 +747,10 @@ class HilRig:
                 'sensor_counters': health['sensor_counters'],
             },
             'board_last_pwm': list(self.board.pwm),
+            'thruster_provider': {
+                'neutral_sent': self.control.thrusters.neutral_sent,
+                'board_pwm_after_close': self.close_pwm,
+            },
         }
         if kill_t is not None:
             k_rel = kill_t - self.t0

@@ -8,52 +8,23 @@ pose and kill switch released, then the mode, then the waypoints), at their time
 runs in the bus's executor thread, so the plant, the sensors and the node never race. Same plant, seeds and sensor
 emulation as ``sim run``; what differs is the clock.
 
-``make_plant`` is shared with the hardware-in-the-loop harness (sim.hil); the events and the truth message are
-sim.runner's.
+The plant and its tick are sim.loop's (shared with sim run and sim hil); the events are sim.runner's.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
-
-import numpy as np
 
 from proc_control.config import VehicleConfig
 from proc_control.messages import Bus, TopicMap
-from proc_control.model import VehicleModel
-from sim.runner import initial_state, schedule_events, topic_map, truth_classes, truth_message
+from sim.loop import PlantLoop
+from sim.runner import schedule_events, topic_map
 from sim.scenario import Scenario, load_scenario
-from sim.sensors import EmulatedSensors
+from sim.truth import initial_state
 
 
 class LiveError(ValueError):
     """The scenario cannot run live on this vehicle (named)."""
-
-
-def make_plant(cfg: VehicleConfig, scenario: Scenario, model: VehicleModel) -> tuple[Any, Any]:
-    """(Plant, noise model or None) of the scenario, with the runner's seeding: the scenario seed's first child
-    for the disturbances, the second for the sensor noise (so a seed gives the same sea as ``sim run``)."""
-    from sim.disturbances import disturbances_from_settings
-    from sim.noise import noise_from_settings
-    from sim.plant import Plant
-
-    seeds = np.random.SeedSequence(scenario.seed).spawn(2)
-    disturbances = (
-        disturbances_from_settings(scenario.disturbances, cfg.physics, seeds[0])
-        if scenario.disturbances_enabled
-        else None
-    )
-    noise = noise_from_settings(scenario.noise, scenario.rates, seeds[1]) if scenario.noise_enabled else None
-    plant = Plant(
-        model,
-        cfg.physics,
-        initial_state(scenario, model),
-        disturbances=disturbances,
-        current_ned=np.array(scenario.current_ned, dtype=float),
-        bounded_buoyancy=True,
-    )
-    return plant, noise
 
 
 class LivePlant:
@@ -69,45 +40,25 @@ class LivePlant:
         self.bus = bus
         self.scenario = scenario
         self.topics = topics = topics or topic_map(cfg)
-        self.model = VehicleModel.from_physics(cfg.physics)
-        self.plant, noise = make_plant(cfg, scenario, self.model)
-        rates = scenario.rates
-        self.dt = 1.0 / rates.plant
-        dividers = (rates.divider('imu'), rates.divider('dvl'), rates.divider('depth'))
-        self.sensors = EmulatedSensors(cfg, bus, topics, dividers, self.dt, noise)
-        self._truth_div = rates.divider('truth')
-        self._truth = bus.advertise(topics.name('sim_truth'), topics['sim_truth'].typename)
-        self._truth_cls = truth_classes(bus.types)
-        self.u = np.zeros(cfg.n_thrusters)
-        self.thrust_commands = 0
-        self.rejected_commands = 0
-        self.ticks = 0
-        self._x_prev: np.ndarray | None = None
-        spec = topics['thrust_command']
-        self._sub = bus.subscribe(spec.name, spec.typename, self._on_thrust)
+        self.loop = PlantLoop(cfg, scenario, bus, topics, strict=False)
+        self.model, self.dt = self.loop.model, self.loop.dt
+        self._sub = self.loop.subscribe_thrust(queue_size=100)
         clock = bus.clock
         self.t0 = t0 = clock.now()
-        self._timers = [clock.add_timer(self.dt, self._tick, start=t0)]
+        self._timers = [clock.add_timer(self.dt, self.loop.tick, start=t0)]
         self._timers += schedule_events(bus, topics, cfg, scenario, initial_state(scenario, self.model), t0)
 
-    def _on_thrust(self, msg: Any) -> None:
-        u = np.array(msg.data, dtype=float)
-        if u.shape != self.u.shape or not np.all(np.isfinite(u)):
-            self.rejected_commands += 1  # the plant keeps the last valid command
-            return
-        self.u = u
-        self.thrust_commands += 1
+    @property
+    def ticks(self) -> int:
+        return self.loop.ticks
 
-    def _tick(self, t: float) -> None:
-        k = self.ticks
-        self.ticks += 1
-        if k > 0:
-            self.plant.step(self.u, self.dt)
-        x = self.plant.state
-        self.sensors.tick(k, t, x, self._x_prev)
-        if k % self._truth_div == 0:
-            self._truth.publish(truth_message(self._truth_cls, t, x))
-        self._x_prev = x
+    @property
+    def thrust_commands(self) -> int:
+        return self.loop.thrust_commands
+
+    @property
+    def rejected_commands(self) -> int:
+        return self.loop.rejected_commands
 
     def close(self) -> None:
         for timer in self._timers:

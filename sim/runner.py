@@ -7,7 +7,8 @@ What runs, in one thread, deterministic for a seed:
 - the scenario's events: kill switch released (latched, data true = not killed), the mode, then the waypoints
   (one MultiAddPose for a trajectory mode, AddPose messages for a single-waypoint mode).
 The plant is driven by the node's exact thrust (topic key ``thrust_command``, N, unrounded), never by the rounded
-telemetry. Every message on the bus goes to the run's bag and to the metrics' log.
+telemetry. The plant, its seeding and the tick are sim.loop's (shared with sim.live and sim.hil). Every message
+on the bus goes to the run's bag and to the metrics' log.
 
 ``realtime_factor`` = simulated seconds / wall-clock seconds of the closed loop itself (``Executor.run_until``,
 which includes the plant, the sensors, the node, the bag writer and the log), without setup, the bag's
@@ -28,26 +29,17 @@ from bag_tools.writer import BagRecorder
 from proc_control.config import VehicleConfig
 from proc_control.messages import Bus, Executor, SimClock, TopicMap, default_types
 from proc_control.messages.clock import Clock, Timer
-from proc_control.messages.convert import quat_to_ros, ros_quat_fields
-from proc_control.model import VehicleModel
-from proc_control.model.buoyancy import floating_depth
-from proc_control.model.quaternion import quat_from_euler
-from proc_control.model.state import N_STATES, POSITION, QUATERNION
+from proc_control.messages.convert import quat_to_ros
+from proc_control.model.state import QUATERNION
 from proc_control.node import ControlNode
-from sim.disturbances import disturbances_from_settings
+from sim.loop import PlantLoop
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
-from sim.noise import noise_from_settings
 from sim.plant import Plant
 from sim.scenario import Scenario, addpose_msg
 from sim.sensors import EmulatedSensors
+from sim.truth import initial_state
 
-TRUTH_FRAME = 'ned'
-TRUTH_CHILD_FRAME = 'base_link'
 _ONCE = 1e9  # s, period of a one-shot timer (cancelled when it fires)
-
-
-class SimulationError(RuntimeError):
-    """The closed loop could not be built or did not run to the end (named part and time)."""
 
 
 @dataclass(frozen=True)
@@ -59,18 +51,6 @@ class RunResult:
     log: RunLog
     bag: Path | None
     wall_s: float  # closed loop only (see module docstring)
-
-
-def initial_state(scenario: Scenario, model: VehicleModel) -> np.ndarray:
-    """The plant's x0: the scenario's start pose, at rest (at the floating depth of the bounded-buoyancy plant
-    when the scenario starts at the surface)."""
-    roll, pitch, yaw = np.radians(scenario.start.orientation_deg)
-    x0 = np.zeros(N_STATES)
-    x0[POSITION] = scenario.start.position
-    if scenario.start.at_surface:
-        x0[2] = floating_depth(model)
-    x0[QUATERNION] = quat_from_euler(float(roll), float(pitch), float(yaw))
-    return x0
 
 
 def topic_map(cfg: VehicleConfig) -> TopicMap:
@@ -128,35 +108,6 @@ def schedule_events(
     return timers
 
 
-def truth_classes(types: Any) -> dict[str, Any]:
-    """The message classes of the truth message, looked up once (it is built at the truth rate)."""
-    return {
-        n.split('/')[-1]: types.cls(n)
-        for n in ('nav_msgs/Odometry', 'std_msgs/Header', 'builtin_interfaces/Time', 'geometry_msgs/Pose',
-                  'geometry_msgs/Point', 'geometry_msgs/Quaternion', 'geometry_msgs/Twist', 'geometry_msgs/Vector3',
-                  'geometry_msgs/PoseWithCovariance', 'geometry_msgs/TwistWithCovariance')
-    }  # fmt: skip
-
-
-def truth_message(classes: dict[str, Any], t: float, x: np.ndarray) -> Any:
-    """nav_msgs/Odometry of the true state, as /proc_nav/auv_states: NED pose, body twist; ``classes`` from
-    :func:`truth_classes`."""
-    c = classes
-    ns = round(t * 1e9)
-    stamp = c['Time'](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-    v = [float(a) for a in x]
-    pose = c['Pose'](
-        position=c['Point'](x=v[0], y=v[1], z=v[2]), orientation=c['Quaternion'](**ros_quat_fields(v[QUATERNION]))
-    )
-    twist = c['Twist'](linear=c['Vector3'](x=v[7], y=v[8], z=v[9]), angular=c['Vector3'](x=v[10], y=v[11], z=v[12]))
-    return c['Odometry'](
-        header=c['Header'](seq=0, stamp=stamp, frame_id=TRUTH_FRAME),
-        child_frame_id=TRUTH_CHILD_FRAME,
-        pose=c['PoseWithCovariance'](pose=pose, covariance=np.zeros(36)),
-        twist=c['TwistWithCovariance'](twist=twist, covariance=np.zeros(36)),
-    )
-
-
 class ClosedLoop:
     """Builds the loop on a fresh bus; ``run()`` advances it to the scenario's end. Use once."""
 
@@ -169,39 +120,14 @@ class ClosedLoop:
         self.bus = bus = Bus(types, self.clock)
         self.collector = LogCollector(topics)
         bus.add_tap(self.collector.add)
-
-        rates = scenario.rates
-        self.dt = 1.0 / rates.plant
-        seeds = np.random.SeedSequence(scenario.seed).spawn(2)
-        self.model = VehicleModel.from_physics(cfg.physics)
-        self.plant = Plant(
-            self.model,
-            cfg.physics,
-            initial_state(scenario, self.model),
-            disturbances=self._disturbances(seeds[0]),
-            current_ned=np.array(scenario.current_ned, dtype=float),
-            bounded_buoyancy=True,
-        )
-        self.sensors = EmulatedSensors(
-            cfg,
-            bus,
-            topics,
-            (rates.divider('imu'), rates.divider('dvl'), rates.divider('depth')),
-            self.dt,
-            self._noise(seeds[1]),
-        )
-        self._truth_div = rates.divider('truth')
-        self._truth = bus.advertise(topics.name('sim_truth'), topics['sim_truth'].typename)
-        self._cls = truth_classes(types)
-        self.u = np.zeros(cfg.n_thrusters)
-        self.thrust_commands = 0
-        bus.subscribe(topics.name('thrust_command'), topics['thrust_command'].typename, self._on_thrust, None)
-        self._x_prev: np.ndarray | None = None
-        self._k = 0
+        self.loop = PlantLoop(cfg, scenario, bus, topics, strict=True)
+        self.dt = self.loop.dt
+        self.model = self.loop.model
+        self.loop.subscribe_thrust(queue_size=None)
         # The node after the plant's subscriptions; it registers its own control timer on the clock.
         self.node = ControlNode(cfg, bus, topics)
-        self.clock.add_timer(self.dt, self._tick, start=0.0)
-        self._schedule_events()
+        self.clock.add_timer(self.dt, self.loop.tick, start=0.0)
+        schedule_events(bus, topics, cfg, scenario, initial_state(scenario, self.model))
         # Last, so that a part refusing its settings above leaves no temporary bag behind.
         self.recorder: BagRecorder | None = None
         if bag_path is not None:
@@ -209,46 +135,23 @@ class ClosedLoop:
             self.recorder = BagRecorder(bag_path, types, latched=latched)
             bus.add_tap(self.recorder.record)
 
-    # -- parts that depend on the scenario ----------------------------------------------------------------
-    def _disturbances(self, seed: np.random.SeedSequence) -> Any:
-        if not self.scenario.disturbances_enabled:
-            return None
-        return disturbances_from_settings(self.scenario.disturbances, self.cfg.physics, seed)
+    @property
+    def plant(self) -> Plant:
+        return self.loop.plant
 
-    def _noise(self, seed: np.random.SeedSequence) -> Any:
-        if not self.scenario.noise_enabled:
-            return None
-        return noise_from_settings(self.scenario.noise, self.scenario.rates, seed)
+    @property
+    def sensors(self) -> EmulatedSensors:
+        assert self.loop.sensors is not None
+        return self.loop.sensors
 
-    def _schedule_events(self) -> None:
-        schedule_events(self.bus, self.topics, self.cfg, self.scenario, initial_state(self.scenario, self.model))
+    @property
+    def u(self) -> np.ndarray:
+        """The thrust command the plant holds (N)."""
+        return self.loop.u
 
-    # -- the loop -------------------------------------------------------------------------------------------
-    def _on_thrust(self, msg: Any) -> None:
-        u = np.array(msg.data, dtype=float)
-        if u.shape != self.u.shape or not np.all(np.isfinite(u)):
-            raise SimulationError(
-                f't={self.clock.now():.3f} s: thrust command {u.tolist()} is not {self.u.size} finite N'
-            )
-        self.u = u
-        self.thrust_commands += 1
-
-    def _tick(self, t: float) -> None:
-        k = self._k
-        self._k += 1
-        if k > 0:
-            self.plant.step(self.u, self.dt)
-        x = np.array(self.plant.state, dtype=float)
-        if not np.all(np.isfinite(x)):
-            raise SimulationError(f't={t:.3f} s: the plant state is not finite: {x.tolist()}')
-        self.sensors.tick(k, t, x, self._x_prev)
-        if k % self._truth_div == 0:
-            self._truth.publish(self.truth_message(t, x))
-        self._x_prev = x
-
-    def truth_message(self, t: float, x: np.ndarray) -> Any:
-        """nav_msgs/Odometry of the true state, as /proc_nav/auv_states: NED pose, body twist."""
-        return truth_message(self._cls, t, x)
+    @property
+    def thrust_commands(self) -> int:
+        return self.loop.thrust_commands
 
     def run(self) -> RunResult:
         executor = Executor(self.bus)

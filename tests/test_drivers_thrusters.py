@@ -19,7 +19,7 @@ from test_drivers_serial import WAIT, FakeDevice
 
 from drivers import rs485
 from drivers.bus_messages import pwm_message
-from drivers.cmd_thrusters import ThrusterProvider
+from drivers.thrusters import ThrusterProvider
 from proc_control.config import load_vehicle
 from proc_control.config.loader import resolve_vehicle
 from proc_control.messages import Bus, TopicMap, WallClock, default_types

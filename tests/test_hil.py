@@ -346,6 +346,14 @@ def test_hil_report_counts_what_the_drivers_rejected(faulty: HilResult):
     assert np.allclose(T200_AUV8.pwm_to_thrust(board_pwm), commanded, atol=0.5)  # 1 µs steps, dead band
 
 
+def test_hil_runs_the_real_thruster_provider_and_its_neutral_frame_on_close(faulty: HilResult):
+    hil = faulty.metrics['hil']
+    neutral = [CFG.power.pwm_neutral] * CFG.n_thrusters
+    assert hil['board_last_pwm'] != neutral  # the controller was driving the thrusters when the run ended
+    # drivers.thrusters.ThrusterProvider closed with the control process: the board was left at neutral.
+    assert hil['thruster_provider'] == {'neutral_sent': True, 'board_pwm_after_close': neutral}
+
+
 def test_hil_bag_has_the_sim_run_topics(faulty: HilResult):
     from rosbags.rosbag1 import Reader
 

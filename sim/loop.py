@@ -1,0 +1,127 @@
+"""The plant loop, one for the three worlds (``sim run``, ``proc_control run --sim``, ``sim hil``).
+
+Every plant tick: take the latest thrust (zero-order hold), step the plant over one tick, emit the sensors due at
+this tick and the true state (topic key ``sim_truth``). What differs between the worlds is only who calls
+:meth:`PlantLoop.tick` (a SimClock timer, a WallClock timer, the HIL simulator thread) and where the thrust comes
+from (the node's exact ``thrust_command`` through :meth:`PlantLoop.on_thrust`, or the thrust the emulated thruster
+board decodes from RS-485 bytes, given to ``tick``). :func:`build_plant` is the one place where the plant and its
+seeding are made: the scenario seed's first child for the disturbances, the second for the sensor noise, so a
+seed gives the same sea in every world.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from proc_control.config import VehicleConfig
+from proc_control.messages import Bus, TopicMap
+from proc_control.messages.bus import Subscription
+from proc_control.model import VehicleModel
+from sim.disturbances import disturbances_from_settings
+from sim.noise import noise_from_settings
+from sim.plant import Plant
+from sim.scenario import Scenario
+from sim.sensors import EmulatedSensors
+from sim.truth import initial_state, truth_classes, truth_message
+
+
+class SimulationError(RuntimeError):
+    """The closed loop could not be built or did not run to the end (named part and time)."""
+
+
+def build_plant(cfg: VehicleConfig, scenario: Scenario, model: VehicleModel) -> tuple[Plant, Any]:
+    """(Plant, noise model or None) of the scenario on the vehicle ``cfg``, seeded from ``scenario.seed``."""
+    seeds = np.random.SeedSequence(scenario.seed).spawn(2)
+    disturbances = (
+        disturbances_from_settings(scenario.disturbances, cfg.physics, seeds[0])
+        if scenario.disturbances_enabled
+        else None
+    )
+    noise = noise_from_settings(scenario.noise, scenario.rates, seeds[1]) if scenario.noise_enabled else None
+    plant = Plant(
+        model,
+        cfg.physics,
+        initial_state(scenario, model),
+        disturbances=disturbances,
+        current_ned=np.array(scenario.current_ned, dtype=float),
+        bounded_buoyancy=True,
+    )
+    return plant, noise
+
+
+class PlantLoop:
+    """The plant, its emulated sensors (``emit_sensors``; HIL emits bytes itself) and the truth publisher on ``bus``.
+
+    ``strict``: a thrust command that is not n finite values raises SimulationError (simulated time: a bug to
+    report); otherwise it is counted in ``rejected_commands`` and the plant keeps the last valid command (live).
+    """
+
+    def __init__(
+        self,
+        cfg: VehicleConfig,
+        scenario: Scenario,
+        bus: Bus,
+        topics: TopicMap,
+        *,
+        model: VehicleModel | None = None,
+        emit_sensors: bool = True,
+        strict: bool = True,
+    ) -> None:
+        self.cfg = cfg
+        self.scenario = scenario
+        self.bus = bus
+        self.topics = topics
+        self.strict = strict
+        self.model = model if model is not None else VehicleModel.from_physics(cfg.physics)
+        self.plant, self.noise = build_plant(cfg, scenario, self.model)
+        rates = scenario.rates
+        self.dt = 1.0 / rates.plant
+        self.sensors: EmulatedSensors | None = None
+        if emit_sensors:
+            dividers = (rates.divider('imu'), rates.divider('dvl'), rates.divider('depth'))
+            self.sensors = EmulatedSensors(cfg, bus, topics, dividers, self.dt, self.noise)
+        self._truth_div = rates.divider('truth')
+        self._truth = bus.advertise(topics.name('sim_truth'), topics['sim_truth'].typename)
+        self._truth_cls = truth_classes(bus.types)
+        self.u = np.zeros(cfg.n_thrusters)
+        self.thrust_commands = 0
+        self.rejected_commands = 0
+        self.ticks = 0
+        self.x = self.plant.state  # true state after the last tick
+        self.x_prev: np.ndarray | None = None  # ... and one tick before (None before the second tick)
+
+    def subscribe_thrust(self, queue_size: int | None = None) -> Subscription:
+        """Take the node's exact thrust (topic key ``thrust_command``, N, unrounded)."""
+        spec = self.topics['thrust_command']
+        return self.bus.subscribe(spec.name, spec.typename, self.on_thrust, queue_size)
+
+    def on_thrust(self, msg: Any) -> None:
+        u = np.array(msg.data, dtype=float)
+        if u.shape != self.u.shape or not np.all(np.isfinite(u)):
+            if self.strict:
+                raise SimulationError(
+                    f't={self.bus.clock.now():.3f} s: thrust command {u.tolist()} is not {self.u.size} finite N'
+                )
+            self.rejected_commands += 1
+            return
+        self.u = u
+        self.thrust_commands += 1
+
+    def tick(self, t: float, u: np.ndarray | None = None) -> np.ndarray:
+        """One plant tick at time ``t`` (s) with thrust ``u`` (default: the last command); returns the true state."""
+        k = self.ticks
+        self.ticks += 1
+        if k > 0:
+            self.plant.step(self.u if u is None else u, self.dt)
+        x = self.plant.state
+        if not np.all(np.isfinite(x)):
+            raise SimulationError(f't={t:.3f} s: the plant state is not finite: {x.tolist()}')
+        x_prev = self.x if k > 0 else None
+        if self.sensors is not None:
+            self.sensors.tick(k, t, x, x_prev)
+        if k % self._truth_div == 0:
+            self._truth.publish(truth_message(self._truth_cls, t, x))
+        self.x_prev, self.x = x_prev, x
+        return x
