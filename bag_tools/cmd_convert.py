@@ -2,7 +2,8 @@
 
 The container follows OUT's extension (.bag or .mcap); zstd exists only in MCAP and bz2 only in .bag. --start and
 --end are seconds from the first message of IN. Exit 0 when done, 1 when IN was damaged (the output holds
-everything before the damage), 2 for an unusable request.
+everything that could be read: a ROS 1 bag up to the damage, an indexed MCAP all but its damaged chunks; the
+message says what was lost), 2 for an unusable request or an input damaged before its first message (no output).
 """
 
 from __future__ import annotations
@@ -50,6 +51,6 @@ def run(args: argparse.Namespace) -> int:
         for topic, why in sorted(res.passed_through.items()):
             print(f'  passed through undecoded: {topic}: {why}')
     if res.damage:
-        print(f'bag_tools convert: input damaged, copied up to the damage: {res.damage}', file=sys.stderr)
+        print(f'bag_tools convert: input damaged, copied all that could be read: {res.damage}', file=sys.stderr)
         return 1
     return 0

@@ -1,7 +1,7 @@
 """``python -m bag_tools info BAG [--json]``: topics, types, counts, rates, gaps, validity, what is unusual.
 
-Exit 0 when the file was read to its end, 1 when it is damaged (everything before the damage is reported, and
-``damage`` says where), 2 when it cannot be read at all.
+Exit 0 when the file was read to its end, 1 when it is damaged (everything that could be read is reported, and
+``damage`` says where and what was lost), 2 when it cannot be read at all or is damaged before its first message.
 """
 
 from __future__ import annotations

@@ -3,7 +3,11 @@
 Both read the file front to back with bounded memory (one or two chunks at a time), yield raw ROS 1 bytes with a
 ``ConnectionInfo`` (type, md5sum, definition exactly as stored in the file), and survive damage: a truncated or
 corrupted file is read up to the damage, then iteration stops and ``reader.damage`` says where (byte offset,
-chunk number, last good record time). The input is opened read-only and never modified.
+chunk number, how many messages were read before it, last good record time). An MCAP with an intact summary is
+read chunk by chunk from its chunk index, each chunk verified (a chunk record where the index points, its length,
+times and size, its CRC, its message count against the message indexes, the total against the statistics): a
+damaged chunk is skipped and ``damage`` lists what it held (count, topics, time span). Damage before the first
+message makes the file unusable (BagReadError). The input is opened read-only and never modified.
 
 Order: messages come in record-time order. Inside a ROS 1 chunk records are in arrival order, so each chunk is
 sorted; chunks are merged with a one-chunk look-ahead (rosbag writes chunks in time order, so that is exact for
@@ -36,6 +40,7 @@ from bag_tools.writer import (
 )
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
+_MCAP_CHUNK, _MCAP_MESSAGE_INDEX = 0x06, 0x07  # MCAP record opcodes
 _U32 = struct.Struct('<I')
 _U64 = struct.Struct('<Q')
 _TIME = struct.Struct('<II')
@@ -69,6 +74,8 @@ class ReadStats:
     messages: int = 0
     chunks: int = 0
     last_t_ns: int | None = None
+    seen: int = 0  # message records met in the file, kept or filtered out (damage before the first one: unusable)
+    lost: int = 0  # messages the file's index lists in damaged chunks (MCAP)
 
 
 @dataclass
@@ -83,6 +90,7 @@ class BagReader:
     notes: list[str] = field(default_factory=list)
     unsorted: int = 0
     stats: ReadStats = field(default_factory=ReadStats)
+    _damage_at: tuple[str, str] | None = field(default=None, repr=False)
 
     def messages(
         self, topics: Iterable[str] | None = None, start_ns: int | None = None, end_ns: int | None = None
@@ -101,6 +109,17 @@ class BagReader:
         self.close()
 
     def _note_damage(self, where: str, reason: str) -> None:
+        """The read stops at damage (``where``, ``reason``); :meth:`_finish` writes ``damage`` once the messages
+        read before it have all been delivered (the look-ahead of the chunk merge holds some back)."""
+        if not self.stats.seen:
+            raise BagReadError(f'{self.path}: damaged before its first message: {where}: {reason}')
+        self._damage_at = (where, reason)
+
+    def _finish(self) -> None:
+        """After the last message: the damage message, counting what was read before it."""
+        if self._damage_at is None:
+            return
+        where, reason = self._damage_at
         last = self.stats.last_t_ns
         after = f'; {self.stats.messages} messages read before it' + (
             f', last at t={last / 1e9:.6f} s' if last is not None else ''
@@ -267,6 +286,7 @@ class Ros1Reader(BagReader):
                     self._f.seek(data_pos)
                     (cid,) = _U32.unpack(hdr['conn'])
                     t = _stamp(hdr)
+                    self.stats.seen += 1
                     if _keep(cid, t, wanted, start_ns, end_ns):
                         yield [(t, cid, self._f.read(dlen))]
                 elif op in (OP_INDEX, OP_CHUNK_INFO, OP_BAG_HEADER):
@@ -275,6 +295,8 @@ class Ros1Reader(BagReader):
                     raise _DamageError(pos, f'unknown record op {op}')
                 pos = data_pos + dlen
             except _DamageError as exc:
+                if connections_only:
+                    return  # the prescan stops quietly: messages() reports the damage
                 where = f'byte {exc.pos if exc.pos else pos}' + (f' (chunk {chunk_no})' if chunk_no else '')
                 self._note_damage(f'damaged at {where}', exc.reason)
                 return
@@ -292,6 +314,7 @@ class Ros1Reader(BagReader):
     ) -> list[RawMessage]:
         out: list[RawMessage] = []
         pos, n = 0, len(data)
+        seen = 0  # counted only when the whole chunk parses: a damaged chunk delivers nothing
         unpack = _U32.unpack_from
         fast = _FAST_MSG.unpack_from
         fast_size = _FAST_MSG.size
@@ -303,6 +326,7 @@ class Ros1Reader(BagReader):
                     dpos = pos + fast_size
                     if dpos + dlen > n:
                         raise _DamageError(base, f'message inside the chunk at offset {pos} overruns the chunk')
+                    seen += 1
                     if not connections_only:
                         t = sec * 1_000_000_000 + nsec
                         if _keep(cid, t, wanted, start_ns, end_ns):
@@ -322,6 +346,7 @@ class Ros1Reader(BagReader):
                 raise _DamageError(base, f'message inside the chunk at offset {pos} overruns the chunk')
             op = hdr.get('op', b'\0')[0]
             if op == OP_MSG:
+                seen += 1
                 if not connections_only:
                     try:
                         (cid,) = _U32.unpack(hdr['conn'])
@@ -336,6 +361,7 @@ class Ros1Reader(BagReader):
             else:
                 raise _DamageError(base, f'unexpected record op {op} inside a chunk at offset {pos}')
             pos = dpos + dlen
+        self.stats.seen += seen
         return out
 
     def messages(
@@ -343,6 +369,7 @@ class Ros1Reader(BagReader):
     ) -> Iterator[RawMessage]:
         """(t_ns, conn_id, bytes) in record-time order; ``end_ns`` exclusive."""
         self.damage = None
+        self._damage_at = None
         self.stats = ReadStats()
         wanted = None
         if topics is not None:
@@ -365,6 +392,7 @@ class Ros1Reader(BagReader):
             pending = sorted(pending[split:] + msgs, key=_time_key) if split < len(pending) else msgs
         for t, cid, data in pending:
             yield self._count(t, cid, data)
+        self._finish()
 
     def _count(self, t: int, cid: int, data: bytes) -> RawMessage:
         self.stats.messages += 1
@@ -451,9 +479,9 @@ class McapReader(BagReader):
             callerid=meta.get('callerid'),
         )
 
-    def _stream_records(self) -> Iterator[object]:
-        from mcap.records import Channel, Chunk, Schema
-        from mcap.stream_reader import StreamReader
+    def _stream_records(self, prescan: bool = False) -> Iterator[object]:
+        from mcap.records import Channel, Chunk, Message, Schema
+        from mcap.stream_reader import StreamReader, breakup_chunk
 
         self._f.seek(0)
         counting = _CountingIO(self._f)
@@ -465,8 +493,6 @@ class McapReader(BagReader):
                 if isinstance(record, Chunk):
                     chunk_no += 1
                     self.compression = record.compression or 'none'
-                    from mcap.stream_reader import breakup_chunk
-
                     sub = breakup_chunk(record, validate_crc=True)
                 else:
                     sub = [record]
@@ -475,13 +501,17 @@ class McapReader(BagReader):
                         schemas[rec.id] = rec
                     elif isinstance(rec, Channel):
                         self.connections.setdefault(rec.id, self._info(rec, schemas.get(rec.schema_id)))
+                    elif isinstance(rec, Message):
+                        self.stats.seen += 1
                     yield rec
         except Exception as exc:  # truncated or corrupt stream: stop at the damage
+            if prescan:
+                return  # messages() reports it
             where = f'damaged near byte {counting.pos}' + (f' (chunk {chunk_no})' if chunk_no else '')
             self._note_damage(where, f'{type(exc).__name__}: {exc}')
 
     def _prescan(self) -> None:
-        for _ in self._stream_records():
+        for _ in self._stream_records(prescan=True):
             pass
         self.damage = None
         self.stats = ReadStats()
@@ -492,46 +522,165 @@ class McapReader(BagReader):
         from mcap.records import Message
 
         self.damage = None
+        self._damage_at = None
+        self._lost: list[str] = []
         self.stats = ReadStats()
         names = None if topics is None else set(topics)
         wanted = None if names is None else {cid for cid, c in self.connections.items() if c.topic in names}
         if self._summary is not None and self._summary.chunk_indexes:
-            from mcap.reader import SeekingReader
-
-            self._f.seek(0)
-            reader = SeekingReader(self._f, validate_crcs=True)  # a flipped byte is damage, not data
-            it = reader.iter_messages(
-                topics=None if names is None else list(names),
-                start_time=start_ns,
-                end_time=None,
-                log_time_order=True,
-            )
-            try:
-                for _, channel, msg in it:
-                    if end_ns is not None and msg.log_time >= end_ns:
-                        break
-                    yield self._count(msg.log_time, channel.id, msg.data)
-            except Exception as exc:  # a corrupt chunk inside an indexed file
-                self._note_damage(self._damaged_chunk(), f'{type(exc).__name__}: {exc}')
+            yield from self._indexed(wanted, start_ns, end_ns)
+            self._finish_indexed(unfiltered=wanted is None and start_ns is None and end_ns is None)
             return
         for rec in self._stream_records():
             if isinstance(rec, Message) and _keep(rec.channel_id, rec.log_time, wanted, start_ns, end_ns):
                 yield self._count(rec.log_time, rec.channel_id, rec.data)
+        self._finish()
+
+    # -- indexed read: every chunk checked against the summary -------------------------------------------------
+    def _indexed(self, wanted: set[int] | None, start_ns: int | None, end_ns: int | None) -> Iterator[RawMessage]:
+        """Chunks in time order, each verified (record, length, times, CRC, message counts against the chunk
+        index and its message indexes); a damaged chunk is skipped and what it held is counted as lost."""
+        assert self._summary is not None
+        chunks = sorted(self._summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
+        pending: list[RawMessage] = []
+        last: int | None = None
+        for no, ci in enumerate(chunks, 1):
+            if start_ns is not None and ci.message_end_time < start_ns:
+                continue
+            if end_ns is not None and ci.message_start_time >= end_ns:
+                continue
+            expected = self._expected_counts(ci)
+            if wanted is not None and expected is not None and not wanted & set(expected):
+                continue
+            try:
+                msgs = self._read_chunk(ci, expected, wanted, start_ns, end_ns)
+            except _DamageError as exc:
+                self._chunk_lost(no, ci, exc.reason, expected, wanted)
+                continue
+            self.stats.chunks += 1
+            if not msgs:
+                continue
+            head = msgs[0][0]
+            if last is not None and head < last:
+                self.unsorted += sum(1 for m in msgs if m[0] < last)
+            split = _bisect_time(pending, head)
+            for t, cid, data in pending[:split]:
+                yield self._count(t, cid, data)
+            if split:
+                last = pending[split - 1][0]
+            pending = sorted(pending[split:] + msgs, key=_time_key) if split < len(pending) else msgs
+        for t, cid, data in pending:
+            yield self._count(t, cid, data)
+
+    def _record(self, offset: int, opcode: int, what: str) -> bytes:
+        """The body of the record at ``offset``, which must be ``opcode``."""
+        self._f.seek(offset)
+        head = self._f.read(9)
+        if len(head) < 9:
+            raise _DamageError(offset, f'the file ends before the {what} the index points to')
+        if head[0] != opcode:
+            raise _DamageError(offset, f'no {what} record where the index points (opcode 0x{head[0]:02x})')
+        (length,) = _U64.unpack_from(head, 1)
+        body = self._f.read(length) if length <= _MAX_RECORD else b''
+        if len(body) != length:
+            raise _DamageError(offset, f'{what} record of {length} bytes cut short')
+        return body
+
+    def _expected_counts(self, ci: object) -> dict[int, int] | None:
+        """Messages per channel the chunk's message indexes list (None when the file has none or they are bad)."""
+        from mcap.data_stream import ReadDataStream
+        from mcap.records import MessageIndex
+
+        offsets = getattr(ci, 'message_index_offsets', None) or {}
+        if not offsets:
+            return None
+        counts: dict[int, int] = {}
+        try:
+            for cid, off in offsets.items():
+                body = self._record(off, _MCAP_MESSAGE_INDEX, 'message index')
+                counts[cid] = len(MessageIndex.read(ReadDataStream(io.BytesIO(body))).records)
+        except Exception:  # a damaged message index: the counts are unknown, the chunk itself may be fine
+            return None
+        return counts
+
+    def _read_chunk(
+        self,
+        ci: object,
+        expected: dict[int, int] | None,
+        wanted: set[int] | None,
+        start_ns: int | None,
+        end_ns: int | None,
+    ) -> list[RawMessage]:
+        from mcap.data_stream import ReadDataStream
+        from mcap.records import Chunk, Message
+        from mcap.stream_reader import breakup_chunk
+
+        off, length = ci.chunk_start_offset, ci.chunk_length  # type: ignore[attr-defined]
+        body = self._record(off, _MCAP_CHUNK, 'chunk')
+        if 9 + len(body) != length:
+            raise _DamageError(off, f'chunk record of {9 + len(body)} bytes, the index says {length}')
+        try:
+            chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
+        except Exception as exc:
+            raise _DamageError(off, f'chunk record unreadable ({type(exc).__name__}: {exc})') from None
+        ends = (chunk.message_start_time, chunk.message_end_time, chunk.uncompressed_size)
+        if ends != (ci.message_start_time, ci.message_end_time, ci.uncompressed_size):  # type: ignore[attr-defined]
+            raise _DamageError(off, 'chunk times or size differ from the chunk index')
+        note = f'chunk at byte {off} carries no CRC: its content is not verified'
+        if chunk.uncompressed_crc == 0 and chunk.uncompressed_size and note not in self.notes:
+            self.notes.append(note)
+        try:
+            records = breakup_chunk(chunk, validate_crc=True)
+        except Exception as exc:  # CRC mismatch, bad compression, records cut short
+            raise _DamageError(off, f'{type(exc).__name__}: {exc}') from None
+        counts: dict[int, int] = {}
+        out: list[RawMessage] = []
+        for rec in records:
+            if isinstance(rec, Message):
+                counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
+                if _keep(rec.channel_id, rec.log_time, wanted, start_ns, end_ns):
+                    out.append((rec.log_time, rec.channel_id, rec.data))
+        if expected is not None and counts != expected:
+            raise _DamageError(
+                off, f'{sum(counts.values())} messages in the chunk, its message index lists {sum(expected.values())}'
+            )
+        self.stats.seen += sum(counts.values())
+        out.sort(key=_time_key)
+        return out
+
+    def _chunk_lost(
+        self, no: int, ci: object, reason: str, expected: dict[int, int] | None, wanted: set[int] | None
+    ) -> None:
+        t0, t1 = ci.message_start_time / 1e9, ci.message_end_time / 1e9  # type: ignore[attr-defined]
+        if expected is None:
+            what = 'its messages lost (the file has no message index to count them)'
+        else:
+            n = sum(v for cid, v in expected.items() if wanted is None or cid in wanted)
+            self.stats.lost += n
+            topics = sorted({self.connections[c].topic for c in expected if c in self.connections})
+            what = f'{n} messages lost ({", ".join(topics)})'
+        off = ci.chunk_start_offset  # type: ignore[attr-defined]
+        self._lost.append(f'damaged chunk {no} at byte {off} ({reason}): {what}, t={t0:.6f}..{t1:.6f} s')
+
+    def _finish_indexed(self, unfiltered: bool) -> None:
+        stats = self._summary.statistics if self._summary is not None else None
+        missing = ''
+        if unfiltered and stats is not None and stats.message_count:
+            short = stats.message_count - self.stats.messages
+            if short > 0:
+                missing = f'{self.stats.messages} of the {stats.message_count} messages the summary counts were read'
+            if short > self.stats.lost and not self._lost:
+                self._lost.append(f'{short} messages missing')
+        if not self._lost:
+            return
+        if not self.stats.seen:
+            raise BagReadError(f'{self.path}: damaged before its first message: {"; ".join(self._lost)}')
+        self.damage = f'{self.path.name}: ' + '; '.join(self._lost) + (f'; {missing}' if missing else '')
 
     def _count(self, t: int, cid: int, data: bytes) -> RawMessage:
         self.stats.messages += 1
         self.stats.last_t_ns = t
         return t, cid, data
-
-    def _damaged_chunk(self) -> str:
-        """Where an indexed read stopped: the first chunk holding messages after the last good one."""
-        assert self._summary is not None
-        last = self.stats.last_t_ns if self.stats.last_t_ns is not None else -1
-        chunks = sorted(self._summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
-        for no, ci in enumerate(chunks, 1):
-            if ci.message_end_time > last:
-                return f'damaged chunk {no} at byte {ci.chunk_start_offset}'
-        return 'damaged chunk'
 
     def close(self) -> None:
         self._f.close()

@@ -205,7 +205,7 @@ def test_truncated_bag_is_read_up_to_the_damage(ros_bags: dict, tmp_path: Path) 
     assert 0 < info['messages'] < 481
     out = tmp_path / 'salvaged.bag'
     proc = _cli('convert', str(cut), str(out))
-    assert proc.returncode == 1 and 'copied up to the damage' in proc.stderr
+    assert proc.returncode == 1 and 'copied all that could be read' in proc.stderr
     check = subprocess.run(['rosbag', 'info', str(out)], capture_output=True, text=True)
     assert check.returncode == 0, check.stderr
     assert re.search(rf'^messages:\s+{info["messages"]}$', check.stdout, re.M), check.stdout
@@ -311,7 +311,7 @@ def test_mcap_info_and_damage(tmp_path: Path) -> None:
     assert ins.damage is not None and 'damaged chunk' in ins.damage and 'at byte' in ins.damage
     assert 0 < ins.count < n
     proc = _cli('convert', str(tmp_path / 'bad.mcap'), str(tmp_path / 'salvaged.bag'))
-    assert proc.returncode == 1 and 'copied up to the damage' in proc.stderr
+    assert proc.returncode == 1 and 'copied all that could be read' in proc.stderr
     with open_reader(tmp_path / 'salvaged.bag') as r:
         assert sum(1 for _ in r.messages()) == ins.count and r.damage is None
 
