@@ -18,6 +18,7 @@ Dask is imported here only when a batch runs (the control process never depends 
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import csv
 import hashlib
@@ -254,6 +255,16 @@ def dask_client(workers: int = 1, scheduler: str | None = None) -> Iterator[Any]
 
 
 # -- the batch ----------------------------------------------------------------------------------------------
+def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``sim campaign`` and ``bag_tools sweep``: where the runs go, --resume, --json."""
+    parser.add_argument('--workers', type=int, default=2, help='local cluster: worker processes (default 2)')
+    parser.add_argument(
+        '--scheduler', metavar='ADDRESS', help='an existing Dask scheduler (tcp://HOST:PORT) instead of a local cluster'
+    )
+    parser.add_argument('--resume', action='store_true', help='continue the batch already in --out')
+    parser.add_argument('--json', action='store_true', help='print the summary as one JSON object')
+
+
 def plan_digest(jobs: Sequence[Job]) -> str:
     """What the jobs run (ids and payloads), not where the folder is: a moved campaign folder still resumes."""
     text = json.dumps([[j.run_id, j.payload] for j in jobs], sort_keys=True, default=str)

@@ -21,6 +21,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from bag_tools.batch import add_engine_arguments
 from proc_control.cli_support import CommandError, print_json
 
 if TYPE_CHECKING:
@@ -33,16 +34,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--out', required=True, type=Path, help='campaign folder (created if missing)')
     parser.add_argument('--check', action='store_true', help='exit 1 when an acceptance item fails')
     parser.add_argument('--no-report', action='store_true', help='skip report.html (summary.json is still written)')
-
-
-def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options ``sim campaign`` and ``bag_tools sweep`` share."""
-    parser.add_argument('--workers', type=int, default=2, help='local cluster: worker processes (default 2)')
-    parser.add_argument(
-        '--scheduler', metavar='ADDRESS', help='an existing Dask scheduler (tcp://HOST:PORT) instead of a local cluster'
-    )
-    parser.add_argument('--resume', action='store_true', help='continue the campaign already in --out')
-    parser.add_argument('--json', action='store_true', help='print the summary as one JSON object')
 
 
 def run(args: argparse.Namespace) -> int:

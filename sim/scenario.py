@@ -24,6 +24,7 @@ import numpy as np
 import yaml
 
 from proc_control.config.loader import check_number, merge, read_yaml_mapping
+from proc_control.config.loader import unflatten_dotted as _unflatten_dotted
 from proc_control.trajectory import TrajectoryError, Waypoint
 from proc_control.trajectory.waypoint import validate_waypoint
 
@@ -193,33 +194,8 @@ def load_scenario(scenario: str | Path, overlay: Mapping[str, Any] | None = None
 
 
 def unflatten_dotted(overlay: Mapping[str, Any], source: str = '<overlay>') -> dict[str, Any]:
-    """``{'a.b': 1, 'a': {'c': 2}}`` -> ``{'a': {'b': 1, 'c': 2}}``; a key set twice is an error naming it."""
-    out: dict[str, Any] = {}
-    for key, value in overlay.items():
-        parts = str(key).split('.')
-        if not all(parts):
-            raise ScenarioError(f'{source}: {key!r}: empty part in a dotted key')
-        node = out
-        for i, part in enumerate(parts[:-1]):
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                raise ScenarioError(f'{source}: {".".join(parts[: i + 1])}: set both to a value and as a mapping')
-            node = child
-        leaf = unflatten_dotted(value, source) if isinstance(value, Mapping) else value
-        if parts[-1] in node:
-            leaf = _join(node[parts[-1]], leaf, str(key), source)
-        node[parts[-1]] = leaf
-    return out
-
-
-def _join(a: Any, b: Any, where: str, source: str) -> Any:
-    """Two parts of one overlay that meet at ``where``: mappings join, a value given twice is an error."""
-    if not (isinstance(a, dict) and isinstance(b, dict)):
-        raise ScenarioError(f'{source}: {where}: given twice')
-    out = dict(a)
-    for k, v in b.items():
-        out[k] = _join(out[k], v, f'{where}.{k}', source) if k in out else v
-    return out
+    """``{'a.b': 1, 'a': {'c': 2}}`` -> ``{'a': {'b': 1, 'c': 2}}`` (proc_control.config.loader.unflatten_dotted)."""
+    return _unflatten_dotted(overlay, source, ScenarioError)
 
 
 def apply_overlay(data: Mapping[str, Any], overlay: Mapping[str, Any], source: str = '<overlay>') -> dict[str, Any]:

@@ -329,6 +329,41 @@ def _unflatten(data: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def unflatten_dotted(
+    overlay: Mapping[str, Any], source: str = '<overlay>', error: type[Exception] = ConfigError
+) -> dict[str, Any]:
+    """An overlay with dotted keys -> nested dicts: ``{'a.b': 1, 'a': {'c': 2}}`` -> ``{'a': {'b': 1, 'c': 2}}``.
+
+    Scenario overrides (``sim run --set``, campaign variants) and gain sets (``bag_tools sweep``) use it; a key set
+    twice is an ``error`` naming it."""
+    out: dict[str, Any] = {}
+    for key, value in overlay.items():
+        parts = str(key).split('.')
+        if not all(parts):
+            raise error(f'{source}: {key!r}: empty part in a dotted key')
+        node = out
+        for i, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise error(f'{source}: {".".join(parts[: i + 1])}: set both to a value and as a mapping')
+            node = child
+        leaf = unflatten_dotted(value, source, error) if isinstance(value, Mapping) else value
+        if parts[-1] in node:
+            leaf = _join(node[parts[-1]], leaf, str(key), source, error)
+        node[parts[-1]] = leaf
+    return out
+
+
+def _join(a: Any, b: Any, where: str, source: str, error: type[Exception]) -> Any:
+    """Two parts of one overlay that meet at ``where``: mappings join, a value given twice is an error."""
+    if not (isinstance(a, dict) and isinstance(b, dict)):
+        raise error(f'{source}: {where}: given twice')
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _join(out[k], v, f'{where}.{k}', source, error) if k in out else v
+    return out
+
+
 def merge(base: Mapping[str, Any], overlay: Mapping[str, Any]) -> dict[str, Any]:
     """Deep merge (new dict); overlay wins."""
     out = copy.deepcopy(dict(base))
