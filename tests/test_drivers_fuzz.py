@@ -445,7 +445,7 @@ def soak(name: str, inputs: int, seed: int) -> dict[str, Any]:
     out = {'inputs': 0, 'bytes': 0, 'frames': 0, 'crashes': 0, 'bad_accepted': 0, 'max_scanned_per_byte': 0.0,
            'max_candidates_per_byte': 0.0, 'examples': []}  # fmt: skip
     for k in range(inputs):
-        if k and k % 1_000_000 == 0:  # long runs (-s): progress, so a stopped run still has figures
+        if k and k % 100_000 == 0:  # long runs (-s): progress, so a stopped run still has figures
             print(f'soak {name}: {k} inputs, {out["crashes"]} crashes, {out["bad_accepted"]} bad accepted', flush=True)
         data = fuzz()
         dec = make()
