@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     running: list[VehicleConfig] = []  # the configuration the node runs with, once known (parameter changes)
     try:
         # local resources first: a start-up that fails here has told the ROS master nothing
-        server = _bind_health(args.health_port, lambda: node.health() if node else {'healthy': False})
+        server = _bind_health(args.health_port, lambda: node.health() if node else _starting())
         if server is not None:
             closers.append(server.close)
         if args.transport == 'ros1':
@@ -184,6 +184,11 @@ def run(args: argparse.Namespace) -> int:
             except Exception:
                 LOG.exception('error while shutting down')
     return 0
+
+
+def _starting() -> dict[str, object]:
+    """The health report before the node exists (docs/status.md: no report)."""
+    return {'healthy': False, 'error': 'the control process is starting'}
 
 
 def _parameter_changed(key: str, args: argparse.Namespace, running: list[VehicleConfig], bridge, topics) -> None:

@@ -62,6 +62,14 @@ class NodeStatus(enum.IntEnum):
     PERIOD_MISSED = 18
 
 
+def status_name(code: int) -> str:
+    """The name of a status code (MpcInfo.mpc_status): the node's own (NodeStatus) or the MPC's (MpcStatus)."""
+    for kind in (NodeStatus, MpcStatus):
+        if code in kind._value2member_map_:
+            return kind(code).name
+    return f'UNKNOWN_{code}'
+
+
 @dataclass(frozen=True)
 class NodeOptions:
     """How the node is wired: where the state comes from and which simulator bridges it publishes."""
@@ -526,8 +534,9 @@ class ControlNode:
         self._publish('status', tp.new('std_msgs/String', data=json.dumps(self.health(t), allow_nan=False)))
 
     def health(self, t: float | None = None) -> dict[str, Any]:
-        """What `python -m proc_control status` reports; healthy = no controller error, fresh sensors and the
-        control step on time (``control_period``: the watchdog's figures, see proc_control.watchdog)."""
+        """What `python -m proc_control status` and /proc_control/status report (schema: docs/status.md); healthy =
+        no controller error, fresh sensors and the control step on time (``control_period``: the watchdog's figures,
+        see proc_control.watchdog). ``status`` is always a name, ``status_code`` the number MpcInfo carries."""
         now = self.bus.clock.now() if t is None else t
         e = self.estimator
 
@@ -550,8 +559,9 @@ class ControlNode:
             'killed': self.killed,
             'dry_run': self.dry_run,
             'sensor_on': self.sensor_on,
-            'status': NodeStatus(self.status).name if self.status in NodeStatus._value2member_map_ else self.status,
-            'mpc_status': self.mpc_status,
+            'status': status_name(self.status),
+            'status_code': int(self.status),
+            'mpc_status': int(self.mpc_status),
             'imu_age_s': age(e.last_imu),
             'dvl_age_s': age(e.last_dvl),
             'errors': self.errors,
