@@ -141,7 +141,7 @@ class ControlNode:
         self.killed = False
         self.dry_run = False
         self.thrust = np.zeros(n)
-        self.status = int(NodeStatus.IDLE)
+        self.status = int(NodeStatus.WAITING_FOR_SENSORS)  # until the first step says otherwise
         self.mpc_status = 0
         self.target_reached = False
         self.hold: np.ndarray | None = None
