@@ -11,6 +11,8 @@ from typing import Any
 import numpy as np
 
 from bag_tools.replay import Decimated
+from proc_control.model.quaternion import euler_from_quat_batch
+from proc_control.model.state import QUATERNION
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
@@ -70,10 +72,7 @@ def write_report(directory: str | Path, summary: dict[str, Any], series: dict[st
             axes[0].plot(t - t[0], v[:, i], label=label)
         axes[0].legend(fontsize=8)
         axes[0].set_title('estimated position (/proc_nav/auv_states)')
-        w, x, y, z = v[:, 3], v[:, 4], v[:, 5], v[:, 6]
-        yaw = np.degrees(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
-        pitch = np.degrees(np.arcsin(np.clip(2 * (w * y - z * x), -1, 1)))
-        roll = np.degrees(np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))
+        roll, pitch, yaw = np.degrees(euler_from_quat_batch(v[:, QUATERNION])).T
         for series_deg, label in ((roll, 'roll'), (pitch, 'pitch'), (yaw, 'yaw')):
             axes[1].plot(t - t[0], series_deg, label=label)
         axes[1].set_ylabel('deg')

@@ -9,13 +9,15 @@ Every function returns new values and leaves its inputs untouched. Signs are onl
 so: the trajectory generator relies on the sign of a quaternion to tell a turn of θ from one of θ − 2π.
 
 The order of components on ROS messages and VectorNav frames (scalar last) is converted in
-`proc_control.messages.convert`, nowhere else. `scipy.spatial.transform.Rotation` (scalar last) is the reference in
-the tests; it is not used here because its per-call overhead is larger than the math for one pose.
+`proc_control.messages.convert`, nowhere else. `scipy.spatial.transform.Rotation` serves the batch conversions where
+bit-for-bit agreement with the control path does not matter (`euler_from_quat_batch`, for plots and reports); it is
+not used for one pose, where its per-call overhead is larger than the math.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from typing import TypeVar
 
@@ -208,6 +210,19 @@ def rotvec_batch(q: np.ndarray) -> np.ndarray:
     k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
     phi: np.ndarray = k[:, None] * v
     return phi
+
+
+def euler_from_quat_batch(q: ArrayLike) -> np.ndarray:
+    """ZYX Euler angles (n, 3) [φ, θ, ψ] in rad of quaternions (n, 4), normalised first (scipy's Rotation).
+
+    At θ = ±π/2 the split between φ and ψ is arbitrary (scipy's gimbal-lock warning is silenced)."""
+    from scipy.spatial.transform import Rotation  # here: the control process never pays for the import
+
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', UserWarning)
+        ypr = Rotation.from_quat(np.asarray(q, dtype=float), scalar_first=True).as_euler('ZYX')
+    rpy: np.ndarray = ypr[:, ::-1]
+    return rpy
 
 
 def canonical_batch(q: ArrayLike) -> np.ndarray:
