@@ -53,12 +53,16 @@ class SweepError(ValueError):
 
 @dataclass(frozen=True)
 class GainSet:
+    """One named set of gains to replay with: an overlay of the vehicle file."""
+
     name: str
     overlay: Mapping[str, Any]  # nested overlay of the vehicle file
 
 
 @dataclass(frozen=True)
 class Sweep:
+    """A gains-sweep file, validated: the vehicle, the replay settings and the gain sets to try on each recording."""
+
     source: str
     vehicle: str
     profile: str | None
