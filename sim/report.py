@@ -16,6 +16,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from proc_control.model.quaternion import continuous_batch
 from proc_control.model.state import POSITION, QUATERNION
 from sim.metrics import Limits, RunLog, gate_crossings, tracking_errors
 
@@ -68,14 +69,9 @@ def plot_axes(log: RunLog, out: Path, name: str, lead: float) -> Path:
 def _continuous(q: np.ndarray, like: np.ndarray | None = None) -> np.ndarray:
     """Quaternions with a continuous sign (q ≡ −q) for plotting; aligned with ``like`` row by row when given."""
     q = np.array(q, dtype=float)
-    if len(q) == 0:
-        return q
-    if like is not None:
-        return q * np.where(np.sum(q * like, axis=1) < 0, -1.0, 1.0)[:, None]
-    for k in range(1, len(q)):
-        if q[k] @ q[k - 1] < 0:
-            q[k] = -q[k]
-    return q
+    if len(q) == 0 or like is None:
+        return continuous_batch(q)
+    return q * np.where(np.sum(q * like, axis=1) < 0, -1.0, 1.0)[:, None]
 
 
 def plot_quaternion(log: RunLog, out: Path, name: str, lead: float) -> Path:

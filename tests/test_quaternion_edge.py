@@ -96,3 +96,14 @@ def test_the_state_slices_tile_the_13_states() -> None:
 def test_degenerate_quaternions_are_refused(bad: tuple[float, ...]) -> None:
     with pytest.raises(qm.KinematicsError, match='cannot normalise'):
         qm.quat_normalize(bad)
+
+
+def test_continuous_rows_never_jump_hemisphere() -> None:
+    rows = np.array([qm.quat_from_euler(0.0, 0.0, a) for a in np.linspace(0.0, 6.0, 40)])
+    signs = np.where(RNG.random(40) < 0.5, -1.0, 1.0)[:, None]
+    out = qm.continuous_batch(rows * signs)
+    assert np.all(np.sum(out[1:] * out[:-1], axis=1) > 0)
+    assert np.array_equal(np.abs(out), np.abs(rows))  # only signs change
+    assert np.array_equal(out[0], (rows * signs)[0])  # the first row is kept without prev
+    assert qm.continuous_batch(rows[:1], prev=-rows[0])[0].tolist() == (-rows[0]).tolist()
+    assert qm.continuous_batch(np.zeros((0, 4))).shape == (0, 4)

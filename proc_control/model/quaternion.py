@@ -225,6 +225,20 @@ def euler_from_quat_batch(q: ArrayLike) -> np.ndarray:
     return rpy
 
 
+def continuous_batch(q: ArrayLike, prev: ArrayLike | None = None) -> np.ndarray:
+    """Rows (n, 4) with each sign (q ≡ −q) chosen closest to the row before, the first to ``prev`` when given:
+    a sequence without hemisphere jumps (a new array)."""
+    out = np.array(q, dtype=float)
+    if len(out) == 0:
+        return out
+    last = out[0] if prev is None else np.asarray(prev, dtype=float)
+    for k in range(len(out)):
+        if out[k] @ last < 0:
+            out[k] = -out[k]
+        last = out[k]
+    return out
+
+
 def canonical_batch(q: ArrayLike) -> np.ndarray:
     """Unit quaternions (rows, scalar first) with a non-negative scalar part: one representative of ±q."""
     a = np.asarray(q, dtype=float)

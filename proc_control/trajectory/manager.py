@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from proc_control.messages.convert import wxyz_from_ros
+from proc_control.model.quaternion import continuous_batch
 from proc_control.model.state import POSITION, QUATERNION, VELOCITY
 from proc_control.trajectory.generator import generate
 from proc_control.trajectory.status import Status, TrajectoryError
@@ -171,11 +172,8 @@ class TrajectoryManager:
         if np.any(z < 0):
             return int(Status.MAY_SURFACE), f'sample {int(np.argmin(z))}: depth {z.min():.3f} m above the surface'
         # No hemisphere flips: each quaternion takes the sign closest to its predecessor's.
-        prev = self._buffer[-1, QUATERNION] if self.running else ref[0, QUATERNION]  # type: ignore[index]
-        for k in range(len(ref)):
-            if np.dot(ref[k, QUATERNION], prev) < 0:
-                ref[k, QUATERNION] *= -1
-            prev = ref[k, QUATERNION]
+        prev = self._buffer[-1, QUATERNION] if self.running else None  # type: ignore[index]
+        ref[:, QUATERNION] = continuous_batch(ref[:, QUATERNION], prev)
         return self.append(ref, f'{len(ref)} planner samples', skip_first=False)
 
     def add_pending(self, pose: Any) -> tuple[int, str]:
