@@ -20,9 +20,10 @@ from typing import Any
 import numpy as np
 import yaml
 
+from proc_control.model.state import N_STATES  # ov weighs the state, one weight per component
+
 SHIPPED_VEHICLES = ('auv8', 'auv7')
 SHIPPED_PROFILES = ('seed2021',)
-N_OUTPUTS = 13  # x y z qw qx qy qz u v w p q r
 BEHAVIOURS = ('idle', 'trajectory', 'single_waypoint', 'spacenav', 'open_loop')
 SPEED_PROFILE_NAMES = ('normal', 'fast', 'slow')  # index = AddPose.speed
 
@@ -699,7 +700,7 @@ def _physics(r: _Reader) -> Physics:
 
 
 def _gains(r: _Reader, key: str, n: int) -> Gains:
-    g = Gains(r.array(f'{key}/ov', N_OUTPUTS), r.array(f'{key}/mv', n), r.array(f'{key}/mvr', n))
+    g = Gains(r.array(f'{key}/ov', N_STATES), r.array(f'{key}/mv', n), r.array(f'{key}/mvr', n))
     for part, arr in (('ov', g.ov), ('mv', g.mv), ('mvr', g.mvr)):
         if np.any(arr < 0):
             raise r.fail(f'{key}/{part}', 'weights must be >= 0')
