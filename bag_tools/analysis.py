@@ -109,7 +109,8 @@ class TopicStats:
     stamp_far: FieldIssue = field(default_factory=FieldIssue)
     stamp_zero: int = 0
     max_stamp_offset: float = 0.0
-    _last_stamp: float | None = None
+    _last_stamp: dict[int | None, float] = field(default_factory=dict)  # per connection (publisher)
+    latched_replays: int = 0  # first messages of latched connections: stamped when published, not when recorded
     odometry: OdometryFrames | None = None
     frame_ids: set[str] = field(default_factory=set)
 
@@ -194,6 +195,7 @@ class TopicStats:
             'undecodable': self.undecodable,
             'validity': issues,
             'stamp_zero': self.stamp_zero,
+            'latched_replays': self.latched_replays,
             'max_stamp_offset': self.max_stamp_offset,
             'frame_ids': sorted(self.frame_ids),
             'valid': not any(v['count'] for v in issues.values()) and not self.undecodable,
@@ -289,7 +291,9 @@ class TopicAnalyser:
     def __init__(self, types: MessageTypes) -> None:
         self.walker = Walker(types)
 
-    def add(self, stats: TopicStats, t: float, msg: Any) -> None:
+    def add(self, stats: TopicStats, t: float, msg: Any, conn: int | None = None, latched: bool = False) -> None:
+        """``conn``: the connection (one per publisher) the message came on; ``latched``: its connection is latched,
+        so its first message is the publisher's last one, replayed at subscription time with its old stamp."""
         name = store_name(stats.typename)
         stats.decoded += 1
 
@@ -301,16 +305,20 @@ class TopicAnalyser:
         if header is not None and getattr(header, '__msgtype__', '') == _HEADER:
             stamp = header.stamp.sec + header.stamp.nanosec * 1e-9
             stats.frame_ids.add(header.frame_id)
+            last = stats._last_stamp.get(conn)
             if stamp == 0.0:
                 stats.stamp_zero += 1
+            elif latched and last is None:
+                stats.latched_replays += 1
+                stats._last_stamp[conn] = stamp
             else:
                 offset = abs(stamp - t)
                 stats.max_stamp_offset = max(stats.max_stamp_offset, offset)
                 if offset > STAMP_TOL:
                     stats.stamp_far.add(t, f'stamp {stamp:.6f} vs record time {t:.6f}')
-                if stats._last_stamp is not None and stamp < stats._last_stamp:
-                    stats.stamp_backwards.add(t, f'stamp {stamp:.6f} after {stats._last_stamp:.6f}')
-                stats._last_stamp = stamp
+                if last is not None and stamp < last:
+                    stats.stamp_backwards.add(t, f'stamp {stamp:.6f} after {last:.6f}')
+                stats._last_stamp[conn] = stamp
         if name == _ODOMETRY:
             self._odometry(stats, t, msg)
 

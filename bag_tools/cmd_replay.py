@@ -68,7 +68,9 @@ def run(args: argparse.Namespace) -> int:
     if args.report:
         from bag_tools.report import write_report
 
-        write_report(args.report, summary, result.series)
+        files = write_report(args.report, summary, result.series)
+        # the same list summary.json holds, so --json alone tells a script where the figures are
+        summary = {**summary, 'report': str(args.report), 'plots': [f.name for f in files if f.suffix == '.png']}
     if args.json:
         print_json(summary)
     else:

@@ -13,6 +13,7 @@ from bag_tools.reader import open_reader
 from proc_control.messages import MessageError, MessageTypes, TopicMap
 
 SENSOR_KEYS = ('imu', 'dvl', 'depth')
+ROS_TOPICS = ('/rosout', '/rosout_agg', '/clock')  # ROS's own: expected in any `rosbag record -a`, not unknown
 COMMAND_KEYS = ('thruster_pwm', 'thruster_newton', 'thrust_command')
 
 
@@ -92,7 +93,7 @@ def inspect(
                     st.undecodable += 1
                     st.decode_error = st.decode_error or str(exc)
                 else:
-                    analyser.add(st, t, msg)
+                    analyser.add(st, t, msg, cid, reader.connections[cid].latching)
             else:
                 st.undecodable += 1
             if progress is not None and n % 1000 == 0:
@@ -112,6 +113,11 @@ def inspect(
             out.notes.append(f'{reader.unsorted} messages came out of time order (overlapping chunks)')
     for st in topics.values():
         st.finish()
+        if st.latched_replays:
+            out.notes.append(
+                f'{st.topic}: {st.latched_replays} latched messages delivered at subscription (stamped when first'
+                ' published): not checked against their record time'
+            )
     out.anomalies, out.legacy = anomalies(out, topic_map)
     return out
 
@@ -128,7 +134,7 @@ def anomalies(ins: Inspection, topic_map: TopicMap) -> tuple[list[str], dict[str
         elif chk['status'] == 'file-definition':
             found.append(f'{topic}: {chk["type"]} is not a type this project knows; decoded with the stored definition')
     names = {s.name for s in topic_map}
-    unknown_topics = sorted(t for t in ins.topics if t not in names)
+    unknown_topics = sorted(t for t in ins.topics if t not in names and t not in ROS_TOPICS)
     if unknown_topics:
         found.append('topics not in the topic map (not fed to the node unless remapped): ' + ', '.join(unknown_topics))
     for topic, st in sorted(ins.topics.items()):

@@ -79,6 +79,7 @@ def test_replay_reproduces_the_simulated_commands(sim_bag: Path, tmp_path: Path)
     assert max(diffs) <= 1
     summary = json.loads((report / 'summary.json').read_text())
     assert summary['comparison'] == s['comparison']
+    assert s['plots'] == summary['plots'] and s['plots'] and all((report / p).is_file() for p in s['plots'])
     assert (report / 'thruster_pwm.png').stat().st_size > 10_000 and (report / 'state.png').exists()
 
 

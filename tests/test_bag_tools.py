@@ -6,8 +6,10 @@ from __future__ import annotations
 import hashlib
 import json
 import re
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -343,3 +345,47 @@ def test_reader_yields_time_order_like_rosbag(ros1: str, tmp_path: Path) -> None
     # strictly time ordered (the real rosbag's read_messages is not, across chunk boundaries), same messages
     assert got == sorted(expected, key=lambda m: m[1]) and expected != got
     assert unsorted == 0  # the chunks overlap in time, but by less than the one-chunk look-ahead
+
+
+ROSOUT_LOGGER = r"""
+import sys, time, rospy
+rospy.init_node(sys.argv[1])
+rospy.loginfo('early from %s', sys.argv[1])  # published before the recorder subscribes: latched, old stamp
+time.sleep(float(sys.argv[2]))
+for i in range(5):
+    rospy.logwarn('late %d', i)
+    time.sleep(0.05)
+time.sleep(1.0)
+"""
+
+
+def test_info_accepts_a_latched_rosout_recorded_by_real_rosbag(rosmaster, tmp_path: Path, python: str) -> None:
+    """rospy's /rosout is latched: `rosbag record` started late gets each node's last message with its old stamp
+    (more than 1 s before the record time, behind the recorder's own newer log): not a defect of the recording."""
+    loggers = [rosmaster.peer(ROSOUT_LOGGER, name, '3.5') for name in ('logger_a', 'logger_b')]
+    time.sleep(2.0)
+    bag = tmp_path / 'rosout.bag'
+    record = subprocess.Popen(
+        ['rosbag', 'record', '/rosout', '-O', str(bag)],
+        env=rosmaster.env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        for peer in loggers:
+            peer.communicate(timeout=30)
+    finally:
+        record.send_signal(signal.SIGINT)
+        record.wait(30)
+    with open_reader(bag) as r:
+        latched = {c.callerid for c in r.connections.values() if c.latching}
+    assert latched == {'/logger_a', '/logger_b'}
+    proc = subprocess.run([python, '-m', 'bag_tools', 'info', str(bag), '--json'], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(proc.stdout)
+    rosout = info['topics']['/rosout']
+    assert rosout['valid'] and rosout['latched_replays'] == 2 and rosout['count'] >= 12
+    assert info['anomalies'] == [] and info['valid']
+    assert any('/rosout: 2 latched messages' in n for n in info['notes'])
+    text = subprocess.run([python, '-m', 'bag_tools', 'info', str(bag)], capture_output=True, text=True).stdout
+    assert 'INVALID' not in text
