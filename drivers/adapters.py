@@ -7,11 +7,15 @@ are in :mod:`drivers.links`.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Sequence
 from typing import Any
 
 from drivers import bus_messages
 from drivers.framing import DriverError, Rejected
+from proc_control.limits import DEFAULT_LIMITS, Limits, RejectionLog, sensor_check
+
+LOG = logging.getLogger(__name__)
 
 
 class SensorDriver:
@@ -21,6 +25,11 @@ class SensorDriver:
     only counted (the decoder's stats say why). ``extras`` are further ``(topic, typename, build)`` outputs of the
     same items (the DVL's beam ranges and altitude), each built independently of the main message; ``published``
     and ``skipped`` count the main topic, ``extra_published`` counts per extra topic.
+
+    Before publishing, the main message is checked against the plausibility limits (proc_control.limits, the same
+    check the node applies to its inputs; ``limits`` defaults to the sensors' specifications): an implausible one
+    (a 100 rad/s rate in a CRC-valid frame, a 1e96 m/s PD6 line, a depth no float32 holds) is not published,
+    counted in ``implausible`` and logged, so a driver never publishes an implausible value.
     """
 
     def __init__(
@@ -30,9 +39,13 @@ class SensorDriver:
         typename: str,
         build: Callable[[Any, Any, float], Any],
         extras: Sequence[tuple[str, str, Callable[[Any, Any, float], Any]]] = (),
+        limits: Limits = DEFAULT_LIMITS,
     ) -> None:
         self.bus = bus
         self.build = build
+        self.check = sensor_check(typename, limits)
+        self.implausible = 0
+        self.rejections = RejectionLog(LOG, f'driver {topic}')
         self.publisher = bus.advertise(topic, typename)
         self.extras = tuple((bus.advertise(t, typename_), b) for t, typename_, b in extras)
         self.published = 0
@@ -46,6 +59,11 @@ class SensorDriver:
             return
         t = self.bus.clock.now()
         msg = self.build(self.bus.types, item, t)
+        reason = None if msg is None or self.check is None else self.check(msg)
+        if reason:
+            self.implausible += 1
+            self.rejections.reject(getattr(item, 'kind', type(item).__name__), reason, t)
+            return  # nothing of an implausible frame is published, its extras neither
         if msg is None:
             self.skipped += 1
         else:

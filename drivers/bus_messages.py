@@ -66,7 +66,7 @@ def imu_message(
         if 'qw' in f:
             q = quat_wxyz_from_vn((f['qx'], f['qy'], f['qz'], f['qw']))
         elif 'yaw' in f:
-            q = quat_wxyz_from_ypr(f['yaw'], f['pitch'], f['roll'])
+            q = _quat_from_ypr((f['yaw'], f['pitch'], f['roll']))
         if 'gyro_x' in f:
             gyro = (f['gyro_x'], f['gyro_y'], f['gyro_z'])
         if 'accel_x' in f:
@@ -76,7 +76,7 @@ def imu_message(
         if 'common.quaternion' in f or 'attitude.quaternion' in f:
             q = quat_wxyz_from_vn(f.get('common.quaternion') or f['attitude.quaternion'])
         elif 'common.ypr' in f or 'attitude.ypr' in f:
-            q = quat_wxyz_from_ypr(*(f.get('common.ypr') or f['attitude.ypr']))
+            q = _quat_from_ypr(f.get('common.ypr') or f['attitude.ypr'])
         gyro = f.get('common.angular_rate') or f.get('imu.angular_rate')
         accel = f.get('common.accel') or f.get('imu.accel')
     else:
@@ -97,6 +97,12 @@ def imu_message(
         linear_acceleration=_vec3(types, accel) if accel is not None else zero3,
         linear_acceleration_covariance=_diag(cov.linear_acceleration if accel is not None else None),
     )
+
+
+def _quat_from_ypr(ypr: Sequence[float]) -> tuple[float, ...]:
+    """YPR (deg) -> quaternion; a checksum-valid frame can carry inf, and math.cos(inf) raises: NaN instead, which
+    the finiteness filter of imu_message then drops."""
+    return quat_wxyz_from_ypr(*ypr) if all(map(math.isfinite, ypr)) else (math.nan,) * 4
 
 
 def _vec3(types: MessageTypes, v: Sequence[float]) -> Any:

@@ -12,6 +12,10 @@ Safety rules (each one checked at every control step, in this order):
    then neutral thrust (DVL_LOST) until data returns;
 5. the MPC's output is checked: a non-finite value or an exception gives neutral thrust (never NaN, never out of
    bounds); thrusts are clipped to [tmin, tmax] and scaled to the power boards' current budget.
+Inputs are checked against the vehicle's plausibility limits (cfg.limits, proc_control.limits, the same checks as
+the drivers'): an implausible sensor sample, initial condition, gain set or planner point is dropped, counted per
+input in health's ``rejected`` and logged; while a sensor's samples are being rejected (and ``limits.fault_hold`` s
+after) health is not healthy (``degraded`` names the sensors) and the MPC's disturbance estimate is frozen.
 Dry run: newtons are published, PWM is not. set_mode is refused while killed, before sensor_on (IMU and DVL both
 seen, or odometry) and for numbers not in the configuration's mode table; a refusal is logged and the mode stays.
 """
@@ -32,9 +36,10 @@ import numpy as np
 from proc_control.actuation import T200
 from proc_control.config import Gains, VehicleConfig
 from proc_control.estimation import StateEstimator
+from proc_control.limits import RejectionLog, check_gains, check_pose
 from proc_control.messages import Bus, SimClock, Subscription, TopicMap, header, quat_from_ros, ros_quat_fields
 from proc_control.model import VehicleModel, f
-from proc_control.model.state import N_STATES, POSITION, QUATERNION, VELOCITY
+from proc_control.model.state import N_STATES, POSE, POSITION, QUATERNION, VELOCITY
 from proc_control.mpc import MpcController, MpcStatus
 from proc_control.trajectory import TargetReachedDetector, TrajectoryManager
 from proc_control.trajectory.jobs import Outcome, TrajectoryJobs
@@ -150,6 +155,9 @@ class ControlNode:
         self.errors = 0
         self.refusals = 0
         self.last_solve_ms = math.nan
+        self.limits = cfg.limits
+        self.rejections = RejectionLog(LOG, self.options.node_name)
+        self._fault_until: dict[str, float] = {}  # sensor -> time its fault_hold ends
         self._subs: list[Subscription] = []
         self._pubs: dict[str, Any] = {}
         self._sensor_on_said = False
@@ -172,7 +180,7 @@ class ControlNode:
             'reset_pos': self._on_reset_pos,
             'dry_run': self._on_dry_run,
             'reset_trajectory': self._on_reset_trajectory,
-            'start_simulation': self._on_initial_condition,
+            'start_simulation': lambda m: self._on_initial_condition(m, 'start_simulation'),
             'initial_condition': self._on_initial_condition,
             'spacenav': self._on_twist,
             'send_trajectory_list': self._on_trajectory_point,
@@ -183,12 +191,13 @@ class ControlNode:
             'compute_trajectory': self._on_compute_trajectory,
             'clear_waypoints': self._on_clear_waypoints,
         }
+        e = self.estimator
         if self.options.state_from == 'odometry':
-            handlers['odometry_in'] = lambda m: self.estimator.on_odometry(m, self.bus.clock.now())
+            handlers['odometry_in'] = self._sensor('odometry_in', e.on_odometry)
         else:
-            handlers['imu'] = lambda m: self.estimator.on_imu(m, self.bus.clock.now())
-            handlers['dvl'] = lambda m: self.estimator.on_dvl(m, self.bus.clock.now())
-            handlers['depth'] = lambda m: self.estimator.on_depth(m, self.bus.clock.now())
+            handlers['imu'] = self._sensor('imu', e.on_imu)
+            handlers['dvl'] = self._sensor('dvl', e.on_dvl)
+            handlers['depth'] = self._sensor('depth', e.on_depth)
         for key, handler in handlers.items():
             if key in ('odometry_in', 'imu', 'dvl'):
                 handler = self._announcing_sensor_on(handler)
@@ -206,6 +215,25 @@ class ControlNode:
                 self._publish('sensor_on', self.types.new('std_msgs/Bool', data=True))
 
         return run
+
+    def _sensor(self, key: str, take: Callable[[Any, float], bool]) -> Callable[[Any], None]:
+        """A sensor input: the estimator takes the sample or rejects it (implausible: counted, never integrated)."""
+
+        def handle(msg: Any) -> None:
+            t = self.bus.clock.now()
+            if not take(msg, t):
+                self._reject_input(key, self.estimator.last_reason or 'rejected', t)
+                self._fault_until[key] = t + self.limits.fault_hold
+
+        return handle
+
+    def _reject_input(self, key: str, reason: str, t: float | None = None) -> None:
+        self.rejections.reject(key, reason, self.bus.clock.now() if t is None else t)
+
+    def faulty_sensors(self, t: float | None = None) -> list[str]:
+        """Sensors whose samples were rejected less than limits.fault_hold s ago."""
+        now = self.bus.clock.now() if t is None else t
+        return sorted(k for k, until in self._fault_until.items() if now < until)
 
     def _safe(self, fn: Callable[[Any], Any], what: str) -> Callable[[Any], None]:
         """A corrupted message or a bug in one handler is logged and counted; the control loop goes on."""
@@ -265,7 +293,8 @@ class ControlNode:
         self.target.reset()
         self.target_reached = False
         x = self.estimator.state()
-        self.hold = _pose_row(x[POSITION], x[QUATERNION])
+        # a non-finite estimate never becomes the held pose: the hold is taken from the next finite one
+        self.hold = _pose_row(x[POSITION], x[QUATERNION]) if np.all(np.isfinite(x[POSE])) else None
 
     def _on_kill(self, msg: Any) -> None:
         killed = not bool(msg.data)  # SONIA: data true means NOT killed
@@ -290,7 +319,10 @@ class ControlNode:
     def _on_dry_run(self, msg: Any) -> None:
         self.dry_run = bool(msg.data)
 
-    def _on_initial_condition(self, msg: Any) -> None:
+    def _on_initial_condition(self, msg: Any, key: str = 'initial_condition') -> None:
+        reason = check_pose(self.limits, msg)
+        if reason:
+            return self._reject_input(key, f'pose {reason}')
         p = msg.position
         self.estimator.set_pose(np.array([p.x, p.y, p.z]), quat_from_ros(msg.orientation))
         self._clear_trajectory()
@@ -305,8 +337,9 @@ class ControlNode:
         if ov.size != 13 or mv.size != n or mvr.size != n:
             sizes = f'{ov.size}, {mv.size}, {mvr.size}'
             return self._refuse(f'set_mpc_gains refused: need OV 13, MV {n}, MVR {n}; got {sizes}')
-        if not all(np.all(np.isfinite(a)) and np.all(a >= 0) for a in (ov, mv, mvr)):
-            return self._refuse('set_mpc_gains refused: weights must be finite and >= 0')
+        reason = check_gains(self.limits, {'OV': ov, 'MV': mv, 'MVR': mvr})
+        if reason:
+            return self._reject_input('set_mpc_gains', f'weight {reason}')
         self.runtime_gains = Gains(ov, mv, mvr)
 
     def _start_pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -332,7 +365,7 @@ class ControlNode:
     def _on_trajectory_point(self, msg: Any) -> None:
         status, message = self.trajectory.add_points([msg])
         if status != 0:
-            return self._refuse(f'planner points refused (status {status}): {message}')
+            return self._reject_input('send_trajectory_list', f'planner point refused (status {status}): {message}')
         self.target.reset()
         self.target_reached = False
 
@@ -374,7 +407,7 @@ class ControlNode:
         ref = self.trajectory.horizon(p)
         if ref is not None:
             return ref, True
-        if self.hold is None:
+        if self.hold is None or not np.all(np.isfinite(self.hold)):
             self.hold = _pose_row(x[POSITION], x[QUATERNION])
         return np.tile(self.hold, (p, 1)), False
 
@@ -411,7 +444,10 @@ class ControlNode:
             return self._output(self._alloc @ tau, int(NodeStatus.OPEN_LOOP))
         ref, from_buffer = self._reference(behaviour, x)
         try:
-            result = self.mpc.step(x, ref, self._gains())
+            gated = self.mpc.gated
+            result = self.mpc.step(x, ref, self._gains(), freeze_disturbance=bool(self.faulty_sensors(t)))
+            if self.mpc.gated > gated:  # a velocity jump no force explains: the state's sensors are suspect
+                self._fault_until['velocity_innovation'] = t + self.limits.fault_hold
             thrust = np.asarray(result.thrust, dtype=float)
             status = int(result.status)
             self.last_solve_ms = 1e3 * float(result.solve_time_s)
@@ -550,11 +586,14 @@ class ControlNode:
             MpcStatus.ZERO_THRUST,
         )
         period = self.watchdog.report()
+        degraded = self.faulty_sensors(now)
+        last = self.rejections.last
         return {
             'node': self.options.node_name,
             'vehicle': self.cfg.name,
             't': round(now, 3),
-            'healthy': not stale and period.ok,
+            'healthy': not stale and period.ok and not degraded,
+            'degraded': degraded,
             'mode': self.mode,
             'killed': self.killed,
             'dry_run': self.dry_run,
@@ -572,4 +611,9 @@ class ControlNode:
                 'generating': self.jobs.busy,
                 'remaining_s': round(self.trajectory.remaining * self.trajectory.ts, 3),
             },
+            'rejected': dict(self.rejections.counts),
+            'last_rejection': None
+            if last is None
+            else {'input': last[0], 'reason': last[1], 'age_s': round(now - last[2], 3)},
+            'disturbance_gated': self.mpc.gated,
         }

@@ -71,9 +71,14 @@ safety:
   imu_timeout: 0.2            # s without IMU -> neutral thrust
   dvl_timeout: 0.3            # s without DVL -> hold on the model-predicted velocity
   dvl_hold_time: 2.0          # s of model-predicted velocity before neutral thrust
-  dvl_max_speed: 10.0         # m/s, SONIA rejects |v| >= this
   control_period_factor: 2.0  # a control period > this × mpc.ts (one step missed) makes health unhealthy
   watchdog_window: 30.0       # s of control periods behind the watchdog's max / p99 (and a miss's unhealthy time)
+# Plausibility limits of sensor readings and commands: a value beyond them is dropped and counted (drivers and node),
+# never used. Each default and its source (VN-100 ±2000 °/s and ±16 g, PathFinder ±10 m/s, ...) is in
+# proc_control/limits.py; keys: angular_rate, acceleration, quaternion_tolerance, dvl_speed, depth_min, depth_max,
+# position, weight, fault_hold, innovation_gate.
+limits:
+  dvl_speed: 10.0             # m/s per component: PathFinder range; SONIA rejects |v| >= this (safety/dvl_max_speed)
 estimation:
   imu_rate: 100.0             # Hz expected
   depth_gain: 0.2             # complementary-filter weight of a depth sample against dead reckoning (0..1]

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from proc_control.limits import Limits, LimitsError
 from proc_control.model.state import N_STATES  # ov weighs the state, one weight per component
 
 SHIPPED_VEHICLES = ('auv8', 'auv7')
@@ -152,12 +153,12 @@ class Mode:
 
 @dataclass(frozen=True)
 class Safety:
-    """``safety``: sensor time-outs and the control-period watchdog (seed §9)."""
+    """``safety``: sensor time-outs and the control-period watchdog (seed §9). SONIA's ``dvl_max_speed`` is read
+    as ``limits/dvl_speed`` (see `proc_control.limits`)."""
 
     imu_timeout: float  # s without IMU -> neutral thrust
     dvl_timeout: float  # s without DVL -> hold on the model-predicted velocity
     dvl_hold_time: float  # s of model-predicted velocity before neutral thrust
-    dvl_max_speed: float  # m/s, a DVL sample with a component at least this large is rejected (SONIA's rule)
     # a control period longer than this many mpc.ts is a miss (one step skipped): health unhealthy, MpcInfo not alive
     control_period_factor: float = 2.0
     watchdog_window: float = 30.0  # s over which the watchdog reports max / p99 and a miss keeps health unhealthy
@@ -211,6 +212,7 @@ class VehicleConfig:
     # every value the loader read, by its key path (physics/mass, mpc/gains/default/ov, ...), as parsed: SI floats,
     # ints, read-only arrays, mode strings (sonia_parameters() writes them in SONIA's layout)
     parameters: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    limits: Limits = field(default_factory=Limits)  # plausibility limits of sensors and commands
 
     @property
     def n_thrusters(self) -> int:
@@ -564,7 +566,6 @@ def _build(r: _Reader, source: str) -> VehicleConfig:
         r.number('safety/imu_timeout', positive=True),
         r.number('safety/dvl_timeout', positive=True),
         r.number('safety/dvl_hold_time', minimum=0.0),
-        r.number('safety/dvl_max_speed', positive=True),
         r.number('safety/control_period_factor', Safety.control_period_factor, positive=True),
         r.number('safety/watchdog_window', Safety.watchdog_window, positive=True),
     )
@@ -613,6 +614,7 @@ def _build(r: _Reader, source: str) -> VehicleConfig:
         manual=manual,
         topics=MappingProxyType({str(k): v for k, v in topics.items()}),
         parameters=MappingProxyType(dict(r.values)),
+        limits=_limits(r),
     )
 
 
@@ -639,6 +641,25 @@ def changed_parameters(old: VehicleConfig, new: VehicleConfig) -> list[tuple[str
         if not same:
             out.append((key, _sonia_value(a), _sonia_value(b)))
     return out
+
+
+def _limits(r: _Reader) -> Limits:
+    """The ``limits:`` section over proc_control.limits.Limits' defaults; SONIA's ``safety/dvl_max_speed`` is the
+    DVL limit when ``limits/dvl_speed`` is not given."""
+    raw = r.raw('limits', {}) or {}
+    if not isinstance(raw, Mapping):
+        raise r.fail('limits', f'expected a mapping of {", ".join(Limits.names())}')
+    unknown = sorted(set(map(str, raw)) - set(Limits.names()))
+    if unknown:
+        raise r.fail(f'limits/{unknown[0]}', f'unknown limit (known: {", ".join(Limits.names())})')
+    values = {key: r.number(f'limits/{key}') for key in Limits.names() if key in raw}
+    legacy = r.raw('safety/dvl_max_speed', None)  # always asked for: a SONIA file holding it is not refused
+    if 'dvl_speed' not in values and legacy is not None:
+        values['dvl_speed'] = r.number('safety/dvl_max_speed', positive=True)
+    try:
+        return Limits(**values)
+    except LimitsError as exc:
+        raise ConfigError(f'{r.source}: {exc}') from None
 
 
 def _rs485_slave(r: _Reader) -> int:

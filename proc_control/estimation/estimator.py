@@ -2,14 +2,19 @@
 
 A complementary filter, chosen over the seed's EKF because every state is measured directly but for x and y:
 - attitude and body rates: the VN-100's own filtered quaternion (normalised) and gyro rates, taken as they come;
-- body velocity ν1 = R_dvl · v_dvl (physics.dvl_rotation, ZYX); a sample with any |component| ≥ safety.dvl_max_speed
-  (SONIA's rule), a non-finite value or the PD4 invalid code is rejected and counted. ``estimation.dvl_gain`` weighs a
-  sample against the current velocity (1 = take it as is);
+- body velocity ν1 = R_dvl · v_dvl (physics.dvl_rotation, ZYX); a sample with any |component| beyond
+  limits.dvl_speed (SONIA's rule), a non-finite value or the PD4 invalid code is rejected and counted.
+  ``estimation.dvl_gain`` weighs a sample against the current velocity (1 = take it as is);
 - position by dead reckoning (seed §6.5): η̇1 = R(q)·ν1 integrated at every sensor sample;
 - depth: z ← z + k·(z_meas − z) with k = ``estimation.depth_gain``, z_meas = depth − (R(q)·depth_pose)_z so the
   sensor's lever arm is removed.
 When the DVL is silent the node may feed a model-predicted velocity with ``predict_velocity`` (seed §9: hold on
 the model for a while, then neutral thrust).
+
+Every sample is checked against the vehicle's plausibility limits (proc_control.limits, the same checks as the
+drivers'): an implausible one is counted in ``counters``, its reason kept in ``last_reason``, and it is never
+integrated. Should the state still turn non-finite, the next good sample of each sensor re-initialises its part
+(``counters.recovered``) instead of the NaN latching.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from proc_control.config import VehicleConfig
+from proc_control.limits import check_depth, check_dvl, check_imu, check_odometry
 from proc_control.messages.convert import odometry_state, wxyz_from_ros
 from proc_control.model.kinematics import rotation_from_euler
 from proc_control.model.quaternion import quat_normalize, rotate
@@ -47,6 +53,8 @@ class SensorCounters:
     rejected_imu: int = 0
     rejected_dvl: int = 0
     rejected_depth: int = 0
+    rejected_odometry: int = 0
+    recovered: int = 0  # times a non-finite part of the state was re-initialised from a good sample
 
 
 class StateEstimator:
@@ -56,7 +64,7 @@ class StateEstimator:
         ph = cfg.physics
         self._r_dvl_rows = dvl_rotation(cfg).tolist()  # lists: a per-sample 3 × 3 product in floats
         self._depth_pose = tuple(float(c) for c in ph.depth_pose)
-        self._dvl_max = cfg.safety.dvl_max_speed
+        self._limits = cfg.limits
         self._k_depth = cfg.estimation.depth_gain
         self._k_dvl = cfg.estimation.dvl_gain
         self.x = rest_state()
@@ -66,6 +74,7 @@ class StateEstimator:
         self.last_depth: float | None = None
         self.last_odometry: float | None = None
         self.last_depth_value: float | None = None
+        self.last_reason: str | None = None  # why the last rejected sample was rejected
         self._counts = dict.fromkeys(SensorCounters.__dataclass_fields__, 0)
 
     # -- queries --------------------------------------------------------------------------------------------
@@ -85,6 +94,8 @@ class StateEstimator:
         if self.t is not None and t > self.t:
             dt = t - self.t
             x = self.x
+            if not all(math.isfinite(c) for c in x[0:10]):  # position, attitude, linear velocity
+                self._recover()
             vn = rotate(x[QUATERNION].tolist(), x[LINEAR_VELOCITY].tolist())
             x[0] += vn[0] * dt
             x[1] += vn[1] * dt
@@ -93,16 +104,37 @@ class StateEstimator:
             self.t = t
 
     # -- sensors ---------------------------------------------------------------------------------------------
+    def _reject(self, sensor: str, reason: str) -> bool:
+        self._counts[f'rejected_{sensor}'] += 1
+        self.last_reason = reason
+        return False
+
+    def _recover(self) -> None:
+        """Re-initialise the non-finite parts of the state: position (x, y) at 0 and z at the last depth,
+        attitude level, velocities at rest; the next samples fill them in."""
+        x = self.x
+        if not np.all(np.isfinite(x[POSITION])):
+            x[POSITION] = [0.0, 0.0, self.last_depth_value if self.last_depth_value is not None else 0.0]
+        if not np.all(np.isfinite(x[QUATERNION])) or not float(np.linalg.norm(x[QUATERNION])) > 0.5:
+            x[QUATERNION] = [1.0, 0.0, 0.0, 0.0]
+        if not np.all(np.isfinite(x[VELOCITY])):
+            x[VELOCITY] = 0.0
+        self._counts['recovered'] += 1
+
     def on_imu(self, msg: Any, t: float) -> bool:
+        reason = check_imu(self._limits, msg)
+        if reason:
+            return self._reject('imu', reason)
         av = msg.angular_velocity
         q = wxyz_from_ros(msg.orientation)
         w = (float(av.x), float(av.y), float(av.z))
         norm = math.sqrt(sum(c * c for c in q))
-        if not all(math.isfinite(c) for c in (*q, *w)) or not 0.5 < norm < 1.5:
-            self._counts['rejected_imu'] += 1
-            return False
+        if not (0.5 < norm < 1.5 and all(math.isfinite(c) for c in w)):  # declared absent (covariance[0] = -1)
+            return self._reject('imu', f'no usable orientation (norm {norm:.3g}) or angular velocity {w}')
         self.propagate(t)
         x = self.x
+        if not np.all(np.isfinite(x[QUATERNION])):
+            self._recover()
         # keep the hemisphere continuous: q and −q are the same attitude
         sign = -1.0 if q[0] * x[3] + q[1] * x[4] + q[2] * x[5] + q[3] * x[6] < 0 else 1.0
         x[QUATERNION] = [sign * c / norm for c in q]
@@ -112,12 +144,17 @@ class StateEstimator:
         return True
 
     def on_dvl(self, msg: Any, t: float) -> bool:
+        reason = check_dvl(self._limits, msg)
+        if reason:
+            return self._reject('dvl', reason)
         v = (float(msg.xVelBtm), float(msg.yVelBtm), float(msg.zVelBtm))
-        if not all(math.isfinite(c) and abs(c) < self._dvl_max and abs(c - INVALID_DVL_M_S) > 1e-6 for c in v):
-            self._counts['rejected_dvl'] += 1
-            return False
+        if any(abs(c - INVALID_DVL_M_S) < 1e-6 for c in v):
+            return self._reject('dvl', f'bottom velocity {v} holds the PathFinder invalid code (-32768 mm/s)')
         self.propagate(t)
         r, k, x = self._r_dvl_rows, self._k_dvl, self.x
+        if not np.all(np.isfinite(x[LINEAR_VELOCITY])):
+            self._recover()
+            k = 1.0  # nothing to weigh the sample against
         for i in range(3):
             body = r[i][0] * v[0] + r[i][1] * v[1] + r[i][2] * v[2]
             x[7 + i] += k * (body - x[7 + i])
@@ -126,13 +163,13 @@ class StateEstimator:
         return True
 
     def on_depth(self, msg: Any, t: float) -> bool:
+        reason = check_depth(self._limits, msg)
+        if reason:
+            return self._reject('depth', reason)
         d = float(msg.data)
-        if not math.isfinite(d) or d < -1.0 or d > 1000.0:
-            self._counts['rejected_depth'] += 1
-            return False
         self.propagate(t)
         z_meas = d - rotate(self.x[QUATERNION].tolist(), self._depth_pose)[2]
-        first = self.last_depth is None
+        first = self.last_depth is None or not math.isfinite(self.x[2])
         self.x[2] = z_meas if first else self.x[2] + self._k_depth * (z_meas - self.x[2])
         self.last_depth = t
         self.last_depth_value = z_meas
@@ -141,11 +178,10 @@ class StateEstimator:
 
     def on_odometry(self, msg: Any, t: float) -> bool:
         """nav_msgs/Odometry as the whole state: pose in NED, twist in the body frame (as /proc_nav/auv_states)."""
+        reason = check_odometry(self._limits, msg)
+        if reason:
+            return self._reject('odometry', reason)
         x = odometry_state(msg)
-        norm = float(np.linalg.norm(x[QUATERNION]))
-        if not np.all(np.isfinite(x)) or not 0.5 < norm < 1.5:
-            self._counts['rejected_imu'] += 1
-            return False
         x[QUATERNION] = quat_normalize(x[QUATERNION])
         self.x = x
         self.t = t
@@ -167,7 +203,11 @@ class StateEstimator:
         self.x[2] = self.last_depth_value if self.last_depth_value is not None else 0.0
 
     def set_pose(self, position: np.ndarray, quaternion: np.ndarray) -> None:
-        """Initial condition from a simulator (geometry_msgs/Pose): pose set, velocities zeroed."""
+        """Initial condition from a simulator (geometry_msgs/Pose): pose set, velocities zeroed. The caller checks
+        the pose first (proc_control.limits.check_pose); a non-finite one raises ValueError and changes nothing."""
+        position, quaternion = np.asarray(position, dtype=float), np.asarray(quaternion, dtype=float)
+        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(quaternion)) and np.linalg.norm(quaternion) > 0):
+            raise ValueError(f'set_pose: non-finite pose {position.tolist()}, {quaternion.tolist()}')
         self.x[POSITION] = position
         self.x[QUATERNION] = quat_normalize(quaternion)
         self.x[VELOCITY] = 0.0

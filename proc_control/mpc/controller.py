@@ -10,7 +10,13 @@ Each `step(x, reference)`:
    forces, it does not integrate position errors). At steady state the model with d̂ is exact, and the thrust target
    of the mv weights is the thrust that holds the reference against d̂ and the restoring forces, so a constant
    buoyancy error, current or drift leaves no offset. The estimate assumes each returned command was applied for
-   Ts: call `reset()` when the loop was interrupted (mode change, kill switch).
+   Ts: call `reset()` when the loop was interrupted (mode change, kill switch). The estimate is protected from bad
+   measurements (issue 19): a step whose innovation force M·Δν/Ts exceeds ``limits.innovation_gate`` times the
+   estimate's bound on any axis is not used (counted in ``gated``) and the estimate stays frozen for
+   ``limits.fault_hold`` s (a spoofed value held constant after its jump would otherwise look consistent); while the
+   caller says a sensor is faulty
+   (``step(..., freeze_disturbance=True)``) it is frozen; after the fault the prediction restarts from the next
+   state, and an estimate left at its bound is reset to zero.
 2. **Linearisation** about the current estimate x0 and the last command u_prev (the model's analytic Jacobians),
    reduced to 12 error states [δp, φ, ν] with the attitude as a rotation vector about q0 (see `attitude`), then
    discretised exactly with a zero-order hold (`discretize.zoh`).
@@ -186,6 +192,12 @@ class MpcController:
         self._T_pinv = np.linalg.pinv(model.T)
         # bound of the disturbance estimate: what the thrusters can produce, with margin
         self._d_max = 2.0 * np.abs(model.T) @ np.full(n_u, max(abs(self.tmin), abs(self.tmax)))
+        limits = getattr(cfg, 'limits', None)
+        self._gate = self._d_max * float(getattr(limits, 'innovation_gate', 1.0))
+        self.gated = 0  # steps whose innovation was too large to be a disturbance
+        self._gate_steps = max(1, math.ceil(float(getattr(limits, 'fault_hold', 1.0)) / self.ts))
+        self._gate_hold = 0
+        self._frozen = False
 
         lay = self.layout = QpLayout(self.p, self.m, n_u)
         self._a_pattern = lay.a_pattern()
@@ -246,16 +258,19 @@ class MpcController:
         """Forget the plan, the last command, the disturbance estimate and the failure count (e.g. on a mode
         change: the estimate assumes that every command returned by `step` was applied for Ts)."""
         self._d = np.zeros(6)
+        self._frozen = False
+        self._gate_hold = 0
         self._u_prev = self._zero_thrust.copy()
         self._x_prev: np.ndarray | None = None
         self._plan: np.ndarray | None = None
         self._failures = 0
         self._solver.warm_start(x=np.zeros(self.layout.n), y=np.zeros(self.layout.n_rows))
 
-    def step(self, x: Any, reference: Any, gains: Any = None) -> MpcResult:
+    def step(self, x: Any, reference: Any, gains: Any = None, freeze_disturbance: bool = False) -> MpcResult:
         """One control step: x (13,) state estimate [x y z qw qx qy qz u v w p q r]; reference (p, 13) rows of the
         same layout for stages 1..p (fewer rows are padded with the last one, more are cut; a single (13,) row is a
-        set point); gains a Gains to use from now on, or None to keep the current ones."""
+        set point); gains a Gains to use from now on, or None to keep the current ones; freeze_disturbance True
+        while a sensor is faulty (the disturbance estimate is then neither updated nor trusted to move)."""
         t0 = time.perf_counter()
         if gains is not None and gains is not self._gains:
             self.set_gains(gains)
@@ -273,7 +288,7 @@ class MpcController:
         ref = ref.copy()
         ref[:, QUATERNION] = ref[:, QUATERNION] / ref_qn[:, None]
         try:
-            self._update_disturbance(x0)
+            self._update_disturbance(x0, freeze_disturbance)
             status, iterations, z = self._solve(x0, ref)
         except (ModelError, FloatingPointError, ValueError, np.linalg.LinAlgError):
             status, iterations, z = MpcStatus.NON_FINITE, 0, None
@@ -301,12 +316,28 @@ class MpcController:
             ref = np.vstack([ref, np.repeat(ref[-1:], self.p - ref.shape[0], axis=0)])
         return ref[: self.p]
 
-    def _update_disturbance(self, x0: np.ndarray) -> None:
+    def _update_disturbance(self, x0: np.ndarray, freeze: bool = False) -> None:
+        if self._gate_hold > 0:
+            self._gate_hold -= 1
+            freeze = True
+        if freeze:
+            self._frozen = True
+            return
+        if self._frozen:  # the fault is over: restart the prediction here; a saturated estimate is not trusted
+            self._frozen = False
+            if not np.all(np.isfinite(self._d)) or np.any(np.abs(self._d) >= self._d_max):
+                self._d = np.zeros(6)
+            return
         if self._x_prev is None or self.disturbance_gain == 0.0:
             return
         predicted = rk4_step(self.model, self._x_prev, self._u_prev, self.ts, tau_ext=self._d)
-        innovation = x0[VELOCITY] - predicted[VELOCITY]
-        d = self._d + self.disturbance_gain * (self.model.M @ innovation) / self.ts
+        force = (self.model.M @ (x0[VELOCITY] - predicted[VELOCITY])) / self.ts
+        if not np.all(np.isfinite(force)) or np.any(np.abs(force) > self._gate):
+            self.gated += 1  # no disturbance is that large: a bad measurement is
+            self._gate_hold = self._gate_steps
+            self._frozen = True
+            return
+        d = self._d + self.disturbance_gain * force
         if np.all(np.isfinite(d)):
             self._d = np.clip(d, -self._d_max, self._d_max)
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from proc_control.limits import DEFAULT_LIMITS, check_reference_rows
 from proc_control.messages.convert import wxyz_from_ros
 from proc_control.model.quaternion import continuous_batch
 from proc_control.model.state import POSITION, QUATERNION, VELOCITY
@@ -161,6 +162,9 @@ class TrajectoryManager:
         bad = ~np.all(np.isfinite(ref), axis=1)
         if np.any(bad):
             return int(Status.INTERPOLATION), f'sample {int(np.argmax(bad))}: non-finite value'
+        implausible = check_reference_rows(getattr(self._cfg, 'limits', DEFAULT_LIMITS), ref)
+        if implausible:
+            return int(Status.INTERPOLATION), f'implausible planner sample: {implausible}'
         norm = np.linalg.norm(ref[:, QUATERNION], axis=1)
         if np.any(norm < 0.5):
             return int(Status.INTERPOLATION), f'sample {int(np.argmax(norm < 0.5))}: quaternion norm {norm.min():.3g}'
