@@ -7,12 +7,15 @@ in station keeping. The IMU-rate attack through a real rosmaster and rospy peer 
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 
+import jsonschema
 import numpy as np
 import pytest
 
+from conftest import ROOT
 from drivers import pathfinder as pf
 from drivers import vn100
 from drivers.adapters import SensorDriver
@@ -219,6 +222,8 @@ def test_imu_rate_of_100_rad_s_for_0_3_s_does_not_move_the_station(caplog) -> No
     assert st.excursion < 0.03  # before: 2.03 m (issue: 5 m)
     assert st.saturated_s <= 0.2  # before: 1.6 s
     assert during['healthy'] is False and during['degraded'] == ['imu']
+    schema = json.loads((ROOT / 'docs' / 'status.schema.json').read_text())
+    jsonschema.validate(json.loads(json.dumps(during, allow_nan=False)), schema, cls=jsonschema.Draft202012Validator)
     assert during['rejected'] == {'imu': 30}
     assert 'angular_velocity.x = 100 rad/s beyond ±34.9066 rad/s' in during['last_rejection']['reason']
     assert st.health[-1]['healthy'] is True and st.health[-1]['degraded'] == []
