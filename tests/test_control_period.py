@@ -83,6 +83,43 @@ def test_watchdog_counts_misses_and_sees_a_stall_in_progress() -> None:
     assert rep.ok and rep.missed == 1 and rep.missed_in_window == 0 and rep.max == pytest.approx(0.1)
 
 
+def test_executor_fires_due_timers_while_an_input_floods() -> None:
+    """Callbacks slower than the publisher (0.3 ms each, published as fast as a thread can): an unbounded
+    spin_once never returned to the timers; ``batch`` messages later they fire (drop policy: the queue's oldest)."""
+    bus = Bus(default_types(), WallClock())
+    ticks: list[float] = []
+    bus.clock.add_timer(0.1, lambda t: ticks.append(time.monotonic()))
+
+    def busy(msg: Any) -> None:  # holds the interpreter like a decoding callback (a sleep would release it)
+        end = time.perf_counter() + 0.0003
+        while time.perf_counter() < end:
+            pass
+
+    sub = bus.subscribe('/flood', 'std_msgs/Float32', busy)
+    stop = threading.Event()
+    msg = bus.new('std_msgs/Float32', data=1.0)
+
+    def flood() -> None:
+        while not stop.is_set():
+            bus.publish('/flood', msg)
+
+    spin = threading.Thread(target=Executor(bus).spin, args=(stop,), kwargs={'batch': 50}, daemon=True)
+    attacker = threading.Thread(target=flood, daemon=True)
+    attacker.start()
+    spin.start()
+    t0 = time.monotonic()
+    time.sleep(2.0)
+    t1 = time.monotonic()
+    stop.set()
+    spin.join(5.0)
+    attacker.join(5.0)
+    during = np.array([t for t in ticks if t < t1])
+    # Unbounded, spin_once never returned while the flood lasted: every tick came after it, at once. The gaps left
+    # are the interpreter's: a Python thread publishing flat out holds the GIL half of the time (see the ROS test).
+    assert len(during) >= 10 and during[0] - t0 < 0.5 and float(np.max(np.diff(during))) < 1.0
+    assert sub.dropped > 0
+
+
 def test_health_and_controller_info_report_a_missed_period() -> None:
     """A callback that blocks the executor 0.6 s (what generating 3 M trajectory rows in it did): health says so
     while it lasts, the miss is counted, and MpcInfo says not alive / PERIOD_MISSED."""

@@ -24,19 +24,29 @@ class TopicSpec:
     # 'in' = the control process subscribes, 'out' = it publishes, 'driver' = a driver publishes it and the control
     # process neither subscribes nor advertises it (its ROS bridge takes only 'in' and 'out')
     direction: str = 'in'
+    # Drop policy of an input arriving over ROS 1: of the frames one socket read brings, only the newest ``in_queue``
+    # are decoded (rospy's subscriber queue_size); None decodes them all. On the bus every input then has a queue of
+    # 100 messages, the oldest dropped when full (proc_control.messages.bus).
+    in_queue: int | None = None
 
 
-def _s(key: str, name: str, typename: str, direction: str = 'in', latched: bool = False) -> TopicSpec:
-    return TopicSpec(key, name, typename, latched, direction)
+SENSOR_QUEUE = 10  # a sensor's newest samples are what matter: a flood of them is cut at the socket, undecoded
+
+
+def _s(
+    key: str, name: str, typename: str, direction: str = 'in', latched: bool = False, in_queue: int | None = None
+) -> TopicSpec:
+    return TopicSpec(key, name, typename, latched, direction, in_queue)
 
 
 _DEFAULTS: tuple[TopicSpec, ...] = (
-    # sensors and commands the control process subscribes to (sonia-interface.md)
-    _s('imu', '/provider_imu/imu_info', 'sensor_msgs/Imu'),
-    _s('dvl', '/provider_dvl/dvl_velocity', 'sonia_common/BodyVelocityDVL'),
-    _s('depth', '/provider_depth/depth', 'std_msgs/Float32'),
-    _s('odometry_in', '/proc_navigation/odom', 'nav_msgs/Odometry'),
-    _s('ping', '/proc_hydro/ping', 'sonia_common/PingAngles'),
+    # sensors and commands the control process subscribes to (sonia-interface.md); commands are all decoded (a
+    # burst of waypoints must not lose any), sensors keep their newest SENSOR_QUEUE frames per socket read
+    _s('imu', '/provider_imu/imu_info', 'sensor_msgs/Imu', in_queue=SENSOR_QUEUE),
+    _s('dvl', '/provider_dvl/dvl_velocity', 'sonia_common/BodyVelocityDVL', in_queue=SENSOR_QUEUE),
+    _s('depth', '/provider_depth/depth', 'std_msgs/Float32', in_queue=SENSOR_QUEUE),
+    _s('odometry_in', '/proc_navigation/odom', 'nav_msgs/Odometry', in_queue=SENSOR_QUEUE),
+    _s('ping', '/proc_hydro/ping', 'sonia_common/PingAngles', in_queue=SENSOR_QUEUE),
     _s('set_mode', '/proc_control/set_mode', 'std_msgs/UInt8'),
     _s('kill_switch', '/provider_kill_mission/kill_switch_msg', 'std_msgs/Bool', latched=True),
     _s('mission_switch', '/provider_kill_mission/mission_switch_msg', 'std_msgs/Bool', latched=True),

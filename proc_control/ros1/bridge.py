@@ -41,7 +41,8 @@ class Ros1Bridge:
     ``argv`` may carry ROS arguments (``__name:=x``, ``/a:=/b`` remappings); ``master_uri`` overrides
     ROS_MASTER_URI; ``env`` replaces os.environ for ROS_* variables. The bus topic keeps the spec's name; the ROS
     topic is that name after ROS remapping. ``queue_size`` is per outgoing ROS connection (oldest dropped when
-    full); ``in_queue_size`` bounds incoming messages per socket read (None: keep all, the bus's queues then decide).
+    full); ``in_queue_size`` bounds incoming messages per socket read for every topic; None (default): each topic's
+    ``TopicSpec.in_queue`` (None there: keep all, the bus's queues then decide).
     """
 
     def __init__(
@@ -92,7 +93,8 @@ class Ros1Bridge:
             self._out[spec.name] = self.node.advertise(spec.name, spec.typename, spec.latched, self.queue_size)
         for spec in self.subscribe_specs:
             bus_pub = self.bus.advertise(spec.name, spec.typename, spec.latched)
-            self.node.subscribe(spec.name, spec.typename, self._make_inbound(bus_pub.publish), self.in_queue_size)
+            in_queue = spec.in_queue if self.in_queue_size is None else self.in_queue_size
+            self.node.subscribe(spec.name, spec.typename, self._make_inbound(bus_pub.publish), in_queue)
         self.bus.add_tap(self._tap)
         for spec in self.publish_specs:  # a latched output published before we started
             if spec.latched:

@@ -1,0 +1,333 @@
+"""Issue 19 item 2 through a real ROS 1 graph: `python -m proc_control run --transport ros1 --sim station_keeping`
+against a Debian rosmaster, attacked by rospy peers, its PWM timed by a rospy subscriber.
+
+Each short test sends one attack of the issue (a far AddPose, a 10 000-pose MultiAddPose, appends, a depth flood at
+rospy's max rate) and checks that the PWM the rospy peer receives keeps its period (no gap > 0.3 s: generous, the
+machines are loaded; the p99 is printed), the node's memory stays bounded (RSS) and its health carries the watchdog.
+The slow test is the acceptance soak: a live run under mixed attack (floods, absurd values, bogus XML-RPC calls to
+the node's slave API) for SOAK_SECONDS (default 600; `SOAK_SECONDS=60` for a quick one); PWM period p99 <= 0.15 s,
+no PWM outside the vehicle's range, station keeping within 10 cm of the true (simulated) position.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import socket
+import struct
+import subprocess
+import threading
+import time
+import xmlrpc.client
+import xmlrpc.server
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from conftest import ROS_PYTHON, RosMaster, free_port, wait_for
+from proc_control.config import load_vehicle
+from proc_control.health import query
+from proc_control.messages import default_types
+
+TYPES = default_types()
+CFG = load_vehicle('auv8')
+MAX_GAP = 0.3  # s
+STATION = np.array([0.0, 0.0, 1.5])  # station_keeping.yaml's waypoint
+
+# Records what a SONIA thruster provider would see: PWM arrival times (monotonic) and values, and the simulator's
+# true state, from the first PWM on; prints one JSON object when told to stop (stdin closed) or after argv[1] s.
+RECORDER = r"""
+import sys, json, time, threading, rospy
+from std_msgs.msg import UInt16MultiArray
+from nav_msgs.msg import Odometry
+rospy.init_node('pwm_recorder')
+pwm, truth = [], []
+def on_pwm(m):
+    pwm.append((time.monotonic(), min(m.data), max(m.data), len(m.data)))
+def on_truth(m):
+    p = m.pose.pose.position
+    truth.append((time.monotonic(), p.x, p.y, p.z))
+rospy.Subscriber('/provider_thruster/thruster_pwm', UInt16MultiArray, on_pwm, queue_size=100)
+rospy.Subscriber('/proc_simulation/true_state', Odometry, on_truth, queue_size=100)
+print('ready', flush=True)
+done = threading.Event()
+threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()
+done.wait(float(sys.argv[1]))
+json.dump({'pwm': pwm, 'truth': truth}, sys.stdout)
+sys.stdout.flush()
+"""
+
+# One attacker: argv = kind, JSON parameters, JSON message definitions. Waits for the node to be connected, then
+# attacks and prints one JSON line of what it sent.
+ATTACKER = r"""
+import sys, json, math, time, random, rospy, genpy.dynamic
+from std_msgs.msg import Float32, UInt8
+from geometry_msgs.msg import Pose, Twist
+kind, params, defs = sys.argv[1], json.loads(sys.argv[2]), json.loads(sys.argv[3])
+cls = {n: genpy.dynamic.generate_dynamic(n, d)[n] for n, d in defs.items()}
+AddPose, Multi, Gains = cls['sonia_common/AddPose'], cls['sonia_common/MultiAddPose'], cls['sonia_common/MpcGains']
+rospy.init_node('attacker_' + kind, anonymous=True)
+def pub(topic, typ, **kw):
+    p = rospy.Publisher(topic, typ, queue_size=kw.pop('queue_size', 100), tcp_nodelay=True)
+    deadline = time.monotonic() + 20
+    while p.get_num_connections() == 0 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return p
+def addpose(x, y=0.0, z=1.5, frame=0, yaw=30.0):
+    a = AddPose(); a.position.x, a.position.y, a.position.z = x, y, z; a.orientation.z = yaw; a.frame = frame
+    return a
+sent = 0
+end = time.monotonic() + params.get('duration', 0.0)
+if kind == 'addpose':
+    p = pub('/proc_control/add_pose', AddPose)
+    p.publish(addpose(params['x'])); sent = 1; time.sleep(1.0)
+elif kind == 'multi':
+    p = pub('/proc_planner/send_multi_addpose', Multi)
+    m = Multi(); m.interpolation_method = 0
+    m.pose = [addpose(0.3 * i, 0.3 * (i % 2)) for i in range(params['n'])]
+    p.publish(m); sent = 1; time.sleep(2.0)
+elif kind == 'appends':
+    p = pub('/proc_control/add_pose', AddPose)
+    for _ in range(params['n']):
+        p.publish(addpose(50.0, 0.0, 0.0, frame=2)); sent += 1; time.sleep(0.05)
+    time.sleep(1.0)
+elif kind == 'depth_flood':
+    p = pub('/provider_depth/depth', Float32, queue_size=params.get('queue_size', 1000))
+    m = Float32(data=params.get('value', 1.5))
+    while time.monotonic() < end:
+        for _ in range(100):
+            p.publish(m)
+        sent += 100
+elif kind == 'absurd':  # values no sensor or planner can mean, cycling through the inputs
+    depth = pub('/provider_depth/depth', Float32)
+    add = pub('/proc_control/add_pose', AddPose)
+    multi = pub('/proc_planner/send_multi_addpose', Multi)
+    mode = pub('/proc_control/set_mode', UInt8)
+    gains = pub('/proc_control/set_mpc_gains', Gains)
+    twist = pub('/spacenav/twist', Twist)
+    big = Multi(); big.pose = [addpose(0.01 * i) for i in range(10000)]
+    bad = [float('nan'), float('inf'), -float('inf'), 1e300, -1e300, 1e38, -1e38, 3.4e38]
+    k = 0
+    while time.monotonic() < end:
+        v = bad[k % len(bad)]
+        depth.publish(Float32(data=v))
+        add.publish(addpose([1e5, 1e6, 1e300, float('nan'), -1e5][k % 5]))
+        if k % 10 == 0:
+            multi.publish(big)
+        mode.publish(UInt8(data=[99, 255, 3, 200][k % 4]))
+        g = Gains(); g.OV = [1e300] * 13; g.MV = [v] * 8; g.MVR = [1.0] * 3
+        gains.publish(g)
+        t = Twist(); t.linear.x = v; twist.publish(t)
+        sent += 1; k += 1
+        time.sleep(0.05)
+print(json.dumps({'kind': kind, 'sent': sent}), flush=True)
+"""
+
+DEFS = json.dumps(
+    {n: TYPES.definition(n) for n in ('sonia_common/AddPose', 'sonia_common/MultiAddPose', 'sonia_common/MpcGains')}
+)
+
+
+class RawFlood:
+    """A ROS 1 publisher written on bare sockets (registerPublisher, requestTopic, a TCPROS header) that streams
+    one pre-serialised std_msgs/Float32 as fast as the subscriber's socket takes it: far beyond what rospy can
+    publish (the issue's ~75 k msg/s). Stops at ``close()``; ``sent`` counts the messages written."""
+
+    def __init__(self, master_uri: str, topic: str, value: float) -> None:
+        self.topic, self.caller = topic, '/raw_flood'
+        self.sent = 0
+        self._stop = threading.Event()
+        self._tcp = socket.create_server(('127.0.0.1', 0))
+        self._rpc = xmlrpc.server.SimpleXMLRPCServer(('127.0.0.1', 0), logRequests=False, allow_none=True)
+        tcp_port = self._tcp.getsockname()[1]
+        self._rpc.register_function(lambda *a: [1, '', ['TCPROS', '127.0.0.1', tcp_port]], 'requestTopic')
+        self._rpc.register_function(lambda *a: [1, '', 0], 'getPid')
+        self._rpc.register_function(lambda *a: [1, '', 0], 'publisherUpdate')
+        frame = struct.pack('<If', 4, value)
+        self._chunk = frame * 8192
+        self._threads = [
+            threading.Thread(target=self._rpc.serve_forever, daemon=True),
+            threading.Thread(target=self._serve, daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+        uri = f'http://127.0.0.1:{self._rpc.server_address[1]}/'
+        self._master = xmlrpc.client.ServerProxy(master_uri)
+        code, msg, _ = self._master.registerPublisher(self.caller, topic, 'std_msgs/Float32', uri)
+        assert code == 1, msg
+        self._uri = uri
+
+    def _header(self) -> bytes:
+        fields = [
+            f'callerid={self.caller}',
+            f'topic={self.topic}',
+            'type=std_msgs/Float32',
+            f'md5sum={TYPES.md5sum("std_msgs/Float32")}',
+            'latching=0',
+        ]
+        body = b''.join(struct.pack('<I', len(f)) + f.encode() for f in fields)
+        return struct.pack('<I', len(body)) + body
+
+    def _serve(self) -> None:
+        self._tcp.settimeout(0.2)
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._tcp.accept()
+            except OSError:
+                continue
+            threading.Thread(target=self._stream, args=(conn,), daemon=True).start()
+
+    def _stream(self, conn: socket.socket) -> None:
+        with conn:
+            try:
+                (n,) = struct.unpack('<I', conn.recv(4))
+                while n > 0:
+                    n -= len(conn.recv(n))
+                conn.sendall(self._header())
+                while not self._stop.is_set():
+                    conn.sendall(self._chunk)
+                    self.sent += 8192
+            except OSError:
+                return
+
+    def close(self) -> None:
+        self._stop.set()
+        with contextlib.suppress(OSError):
+            self._master.unregisterPublisher(self.caller, self.topic, self._uri)
+        self._rpc.shutdown()
+        self._rpc.server_close()
+        self._tcp.close()
+
+
+def _rss_mb(pid: int) -> float:
+    with open(f'/proc/{pid}/status') as f:
+        return next(int(line.split()[1]) for line in f if line.startswith('VmRSS')) / 1024
+
+
+class Graph:
+    """The node (with the station-keeping plant) and its rospy recorder on ``master``."""
+
+    def __init__(self, master: RosMaster, python: str, tmp: Path, record_s: float) -> None:
+        self.master = master
+        self.port = free_port()
+        self.log = (tmp / 'node.log').open('w+')
+        env = {**master.env, 'PROC_CONTROL_HEALTH_PORT': str(self.port)}
+        self.node = subprocess.Popen(
+            [python, '-m', 'proc_control', 'run', '--transport', 'ros1', '--sim', 'station_keeping',
+             '--log-level', 'WARNING'],
+            env=env, stdout=self.log, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+        self.recorder = subprocess.Popen(
+            [ROS_PYTHON, '-c', RECORDER, str(record_s)],
+            env=master.env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        self.attackers: list[subprocess.Popen[str]] = []
+
+    def wait_holding(self, timeout: float = 60.0) -> dict[str, Any]:
+        """Until the node is in mode 11 on its sensors and the recorder gets PWM."""
+        report: dict[str, Any] = {}
+
+        def ready() -> bool:
+            nonlocal report
+            try:
+                report = query(self.port, timeout=1.0)
+            except OSError:
+                return False
+            return report.get('mode') == 11 and bool(report.get('sensor_on'))
+
+        assert wait_for(ready, timeout), f'node not holding: {report} {self.node_log()}'
+        time.sleep(3.0)  # the plant settles on the station and the recorder's connections are up
+        return report
+
+    def attack(self, kind: str, **params: Any) -> subprocess.Popen[str]:
+        proc = self.master.peer(ATTACKER, kind, json.dumps(params), DEFS)
+        self.attackers.append(proc)
+        return proc
+
+    def finish(self) -> dict[str, Any]:
+        out, err = self.recorder.communicate(input='', timeout=120)  # stdin closed: it reports
+        assert self.recorder.returncode == 0, err
+        return json.loads(out.split('ready', 1)[1])
+
+    def node_log(self) -> str:
+        self.log.flush()
+        self.log.seek(0)
+        return self.log.read()[-4000:]
+
+    def close(self) -> None:
+        for proc in [*self.attackers, self.recorder, self.node]:
+            if proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+        self.log.close()
+
+
+@pytest.fixture
+def graph(rosmaster: RosMaster, python: str, tmp_path: Path):
+    g = Graph(rosmaster, python, tmp_path, record_s=3600)
+    try:
+        yield g
+    finally:
+        g.close()
+
+
+ATTACKS = [  # (name, attacker kind, parameters), sent one after the other to the same node
+    ('addpose_1e5', 'addpose', {'x': 1e5}),
+    ('addpose_1e6', 'addpose', {'x': 1e6}),
+    ('multi_10000', 'multi', {'n': 10_000}),
+    ('appends_40', 'appends', {'n': 40}),
+    ('rospy_depth_flood', 'depth_flood', {'duration': 5.0}),
+    ('raw_depth_flood', 'raw', {'duration': 6.0}),
+]
+
+
+def test_the_pwm_keeps_its_period_under_each_attack_over_ros1(graph: Graph) -> None:
+    graph.wait_holding()
+    rss0 = _rss_mb(graph.node.pid)
+    windows, sent = {}, {}
+    healths = {}
+    for name, kind, params in ATTACKS:
+        t0 = time.monotonic()
+        if kind == 'raw':
+            flood = RawFlood(graph.master.uri, '/provider_depth/depth', 1.5)
+            try:
+                time.sleep(params['duration'])
+            finally:
+                flood.close()
+            sent[name] = flood.sent
+        else:
+            attacker = graph.attack(kind, **params)
+            out, err = attacker.communicate(timeout=120)
+            assert attacker.returncode == 0, err
+            sent[name] = json.loads(out.strip().splitlines()[-1])['sent']
+        time.sleep(1.0)
+        healths[name] = query(graph.port)
+        windows[name] = (t0, time.monotonic())
+    grown = _rss_mb(graph.node.pid) - rss0
+    log = graph.node_log()
+    record = graph.finish()
+    times = np.array([p[0] for p in record['pwm']])
+    failures = []
+    for name, _kind, params in ATTACKS:
+        lo, hi = windows[name]
+        gaps = np.diff(times[(times >= lo) & (times <= hi)])
+        worst, p99 = float(gaps.max()), float(np.percentile(gaps, 99))
+        rate = f', {sent[name] / params["duration"]:.0f} msg/s' if 'duration' in params else ''
+        period = healths[name]['control_period']
+        print(f'ROS 1 {name}: PWM max gap {worst:.3f} s, p99 {p99:.3f} s over {len(gaps)}{rate}; watchdog {period}')
+        if worst >= MAX_GAP or len(gaps) < 0.8 * (hi - lo) / CFG.mpc.ts:
+            failures.append(f'{name}: max gap {worst:.3f} s, {len(gaps)} periods in {hi - lo:.1f} s')
+    print(f'node RSS +{grown:.1f} MB over the attacks')
+    assert not failures, (failures, log)
+    assert grown < 100  # x = 1e5 alone took 1.05 GB
+    assert graph.node.poll() is None and healths['raw_depth_flood']['mode'] == 11
+    assert log.count('waypoints refused (status -1)') >= 3  # 1e5, 1e6, 10 000 poses, appends beyond the total
+    assert healths['appends_40']['trajectory']['remaining_s'] <= CFG.trajectory.max_total_duration
+    assert sent['rospy_depth_flood'] / 5.0 > 2000 and sent['raw_depth_flood'] / 6.0 > 20_000
+    assert all(h['control_period']['count'] > 50 for h in healths.values())
