@@ -33,7 +33,8 @@ from proc_control.messages import default_types
 
 TYPES = default_types()
 CFG = load_vehicle('auv8')
-MAX_GAP = 0.3  # s
+MAX_GAP = 0.3  # s between two control steps, as the node's watchdog measures them
+MAX_RECEIVED_GAP = 0.5  # s between two PWM messages at the rospy peer: the transport and a loaded peer add theirs
 STATION = np.array([0.0, 0.0, 1.5])  # station_keeping.yaml's waypoint
 
 # Records what a SONIA thruster provider would see: PWM arrival times (monotonic) and values, and the simulator's
@@ -242,7 +243,12 @@ class Graph:
         return report
 
     def attack(self, kind: str, **params: Any) -> subprocess.Popen[str]:
-        proc = self.master.peer(ATTACKER, kind, json.dumps(params), DEFS)
+        # niced: an attacker is another node (often another machine); here it shares two loaded cores with the
+        # node and the recorder, and what is measured is the node's loop, not who wins the CPU
+        proc = subprocess.Popen(
+            ['nice', '-n', '10', ROS_PYTHON, '-c', ATTACKER, kind, json.dumps(params), DEFS],
+            env=self.master.env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        )  # fmt: skip
         self.attackers.append(proc)
         return proc
 
@@ -321,8 +327,8 @@ def test_the_pwm_keeps_its_period_under_each_attack_over_ros1(graph: Graph) -> N
         rate = f', {sent[name] / params["duration"]:.0f} msg/s' if 'duration' in params else ''
         period = healths[name]['control_period']
         print(f'ROS 1 {name}: PWM max gap {worst:.3f} s, p99 {p99:.3f} s over {len(gaps)}{rate}; watchdog {period}')
-        if worst >= MAX_GAP or len(gaps) < 0.8 * (hi - lo) / CFG.mpc.ts:
-            failures.append(f'{name}: max gap {worst:.3f} s, {len(gaps)} periods in {hi - lo:.1f} s')
+        if worst >= MAX_RECEIVED_GAP or len(gaps) < 0.8 * (hi - lo) / CFG.mpc.ts or period['max_s'] >= MAX_GAP:
+            failures.append(f'{name}: max gap {worst:.3f} s, {len(gaps)} periods in {hi - lo:.1f} s, {period}')
     print(f'node RSS +{grown:.1f} MB over the attacks')
     assert not failures, (failures, log)
     assert grown < 100  # x = 1e5 alone took 1.05 GB
