@@ -15,7 +15,7 @@ import yaml
 
 from conftest import RosMaster, wait_for
 from proc_control.messages import default_types
-from proc_control.messages.export import CATKIN_DIR, write_message_packages
+from proc_control.messages.export import CATKIN_DIR, python_package_files, write_message_packages
 from proc_control.messages.topics import TopicMap
 from proc_control.messages.types import shipped_definitions
 from proc_control.ros1 import Ros1Node
@@ -36,19 +36,26 @@ def _peer_env(env: dict[str, str], msgs: Path) -> dict[str, str]:
     return {**env, 'PYTHONPATH': str(msgs)}
 
 
-def _sample(typename: str, salt: int = 1) -> Any:
+def _sample(typename: str, salt: int = 1, types: Any = TYPES) -> Any:
     """A message of ``typename`` with every field set to a value other than its default (two-element sequences)."""
-    _, fields = TYPES.store.fielddefs[TYPES.cls(typename).__msgtype__]
+    _, fields = types.store.fielddefs[types.cls(typename).__msgtype__]
     values = {}
     for i, (name, (kind, detail)) in enumerate(fields, start=salt):
-        values[name] = _value(int(kind), detail, i)
-    return TYPES.new(typename, **values)
+        values[name] = _value(int(kind), detail, i, types)
+    return types.new(typename, **values)
 
 
-_NP = {'float64': np.float64, 'float32': np.float32, 'uint8': np.uint8, 'int8': np.int8, 'uint16': np.uint16}
+_NP = {
+    'float64': np.float64,
+    'float32': np.float32,
+    'uint8': np.uint8,
+    'int8': np.int8,
+    'uint16': np.uint16,
+    'int16': np.int16,
+}
 
 
-def _value(kind: int, detail: Any, i: int) -> Any:
+def _value(kind: int, detail: Any, i: int, types: Any = TYPES) -> Any:
     if kind == 1:
         base = detail[0]
         if base == 'string':
@@ -60,11 +67,11 @@ def _value(kind: int, detail: Any, i: int) -> Any:
         return -i if base.startswith('int') else i
     if kind == 2:
         if detail.startswith('builtin_interfaces/'):
-            return TYPES.new(detail, sec=1_700_000_000 + i, nanosec=1000 * i)
-        return _sample(detail, i)
+            return types.new(detail, sec=1_700_000_000 + i, nanosec=1000 * i)
+        return _sample(detail, i, types)
     inner, count = detail
     inner_kind, inner_detail = int(inner[0]), inner[1]
-    items = [_value(inner_kind, inner_detail, i + k) for k in range(count or 2)]
+    items = [_value(inner_kind, inner_detail, i + k, types) for k in range(count or 2)]
     if inner_kind == 1 and inner_detail[0] == 'bool':
         return np.array([True, False])
     if inner_kind == 1 and inner_detail[0] in _NP:
@@ -281,3 +288,47 @@ def test_rosbag_check_and_rostopic_read_a_recording_with_sonia_types(ros1: str, 
     assert echo.returncode == 0, echo.stderr
     docs = [yaml.safe_load(d) for d in echo.stdout.split('---') if d.strip()]
     assert [(d['xVelBtm'], d['velocity1']) for d in docs] == [(0.0, 0.0), (0.5, 5.0)]
+
+
+# every kind of field the generator knows, beyond what sonia_common uses
+WEIRD = """string[] names
+time[] stamps
+duration d
+float64[3] v
+uint8[4] raw
+int16[] shorts
+char c
+byte b
+geometry_msgs/Point[2] pts
+std_msgs/Header header
+int32 K=7
+string S=hello
+"""
+
+
+def test_every_field_kind_matches_genpy(ros1: str, tmp_path: Path) -> None:
+    types = TYPES.with_definitions({'sonia_test/Weird': WEIRD})
+    for rel, text in python_package_files(types, ['sonia_test/Weird']).items():
+        path = tmp_path / 'sonia_test' / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    req = {'sonia_test/Weird': {'full': types.definition('sonia_test/Weird'), 'hex': ''}}
+    req['sonia_test/Weird']['hex'] = types.serialize(_sample('sonia_test/Weird', types=types)).hex()
+    env = {**os.environ, 'PYTHONPATH': str(tmp_path)}
+    proc = subprocess.run(
+        [ros1, '-c', _LOAD], input=json.dumps(req), env=env, capture_output=True, text=True, timeout=60, check=False
+    )
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(proc.stdout)['sonia_test/Weird']
+    assert r['md5'] == types.md5sum('sonia_test/Weird') == r['ref_md5']
+    assert r['slot_types'] == r['ref_slot_types']
+    assert r['again'] == req['sonia_test/Weird']['hex'] == r['ref_again']
+    assert r['default'] == r['ref_default'] and r['text'] and r['header'] == r['ref_header']
+    consts = subprocess.run(
+        [ros1, '-c', 'from sonia_test.msg import Weird; print(Weird.K, Weird.S)'],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert consts.stdout.split() == ['7', 'hello'], consts.stderr

@@ -277,6 +277,16 @@ def _module_text(types: MessageTypes, typename: str) -> str:
     return _Gen(types, typename).module()
 
 
+def python_package_files(types: MessageTypes, names: Iterable[str]) -> dict[str, str]:
+    """The files of one Python message package (relative path -> text) for ``names`` (``pkg/Name``, one package)."""
+    full = [store_name(n) for n in names]
+    shorts = [n.split('/')[-1] for n in full]
+    files = {f'msg/_{s}.py': _module_text(types, n) for s, n in zip(shorts, full, strict=True)}
+    files['__init__.py'] = f'# written by {GENERATOR}\n'
+    files['msg/__init__.py'] = ''.join(f'from ._{s} import *\n' for s in shorts)
+    return files
+
+
 def _packages(types: MessageTypes, packages: Iterable[str] | None) -> dict[str, list[str]]:
     names = sorted(shipped_definitions())
     chosen = {n.split('/')[0] for n in names} if packages is None else set(packages)
@@ -352,9 +362,7 @@ def write_message_packages(types: MessageTypes, out: Path, packages: Iterable[st
     for pkg, names in by_pkg.items():
         shorts = [n.split('/')[-1] for n in names]
         deps = _dependencies(types, names, pkg)
-        py = {f'msg/_{s}.py': _module_text(types, n) for s, n in zip(shorts, names, strict=True)}
-        py['__init__.py'] = f'# written by {GENERATOR}\n'
-        py['msg/__init__.py'] = ''.join(f'from ._{s} import *\n' for s in shorts)
+        py = python_package_files(types, names)
         catkin = {f'msg/{s}.msg': shipped_definitions()[n] for s, n in zip(shorts, names, strict=True)}
         catkin['package.xml'] = _package_xml(pkg, deps)
         catkin['CMakeLists.txt'] = _cmakelists(pkg, shorts, deps)
