@@ -6,7 +6,8 @@ A campaign file (YAML)::
     vehicle: auv8                 # shipped name or path (a path must exist on every worker)
     profile: null                 # controller profile overlaid on the vehicle
     scenarios: [simulation1, station_keeping]   # shipped names or paths (relative to the campaign file)
-    seeds: [1, 2]                 # or {count: 3, start: 1}
+    seeds: [1, 2]                 # or {count: 3, start: 1}; {count: 1, start: 1, per_variant: true}: each
+                                  # variant its own seeds (variant i: start + i*count ...)
     set: {duration: 20.0}         # overlay on every run (dotted keys allowed)
     variants:                     # ONE of grid / random / list (none: the scenario as it is)
       grid: {plant.physics.cdl.scale: [0.8, 1.0, 1.2]}          # cartesian product of the value lists
@@ -106,7 +107,7 @@ class Campaign:
     vehicle: str
     profile: str | None
     scenarios: tuple[str, ...]  # shipped names or resolved paths
-    seeds: tuple[int, ...]
+    seeds: tuple[int, ...]  # of variant 0; see seeds_of
     common: Mapping[str, Any]  # flat overlay of every run
     variants: tuple[Variant, ...]
     variant_kind: str  # none, grid, random, list
@@ -116,6 +117,14 @@ class Campaign:
     worst_count: int
     stats_metrics: tuple[str, ...] = DEFAULT_STATS_METRICS
     raw: Mapping[str, Any] = field(default_factory=dict)
+    seeds_per_variant: bool = False
+
+    def seeds_of(self, variant: Variant) -> tuple[int, ...]:
+        """The seeds a variant runs with: the same for all, or (per_variant) a block of its own."""
+        if not self.seeds_per_variant:
+            return self.seeds
+        n = len(self.seeds)
+        return tuple(s + variant.index * n for s in self.seeds)
 
 
 # -- helpers ------------------------------------------------------------------------------------------------
@@ -245,7 +254,7 @@ def parse_campaign(data: Mapping[str, Any], source: str = '<campaign>', base: Pa
         raise _fail(source, 'profile', f'expected a profile name or path, got {profile!r}')
 
     scenarios = _scenarios(source, data.get('scenarios'), base)
-    seeds = _seeds(source, data.get('seeds', [0]))
+    seeds, per_variant = _seeds(source, data.get('seeds', [0]))
     common_raw = data.get('set') or {}
     if not isinstance(common_raw, Mapping):
         raise _fail(source, 'set', f'expected a mapping of scenario keys, got {common_raw!r}')
@@ -272,6 +281,7 @@ def parse_campaign(data: Mapping[str, Any], source: str = '<campaign>', base: Pa
         profile=profile,
         scenarios=scenarios,
         seeds=seeds,
+        seeds_per_variant=per_variant,
         common=common,
         variants=variants,
         variant_kind=kind,
@@ -308,20 +318,22 @@ def _scenarios(source: str, value: Any, base: Path | None) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _seeds(source: str, value: Any) -> tuple[int, ...]:
+def _seeds(source: str, value: Any) -> tuple[tuple[int, ...], bool]:
     def integer(v: Any) -> bool:
         return isinstance(v, int) and not isinstance(v, bool) and v >= 0
 
     if isinstance(value, Mapping):
-        count, start = value.get('count'), value.get('start', 0)
-        if set(value) - {'count', 'start'} or not integer(count) or count < 1 or not integer(start):
-            raise _fail(source, 'seeds', f'expected {{count: N >= 1, start: S >= 0}}, got {dict(value)!r}')
-        return tuple(range(start, start + count))
+        count, start, per = value.get('count'), value.get('start', 0), value.get('per_variant', False)
+        bad = set(value) - {'count', 'start', 'per_variant'} or not isinstance(per, bool)
+        if bad or not integer(count) or count < 1 or not integer(start):
+            raise _fail(source, 'seeds', f'expected {{count: N >= 1, start: S >= 0, per_variant: BOOL}}, got'
+                        f' {dict(value)!r}')  # fmt: skip
+        return tuple(range(start, start + count)), per
     if not isinstance(value, list) or not value or not all(integer(v) for v in value):
         raise _fail(source, 'seeds', f'expected a list of integers >= 0 or {{count, start}}, got {value!r}')
     if len(set(value)) != len(value):
         raise _fail(source, 'seeds', f'a seed is given twice: {value!r}')
-    return tuple(value)
+    return tuple(value), False
 
 
 def _variants(source: str, value: Any) -> tuple[str, tuple[Variant, ...], tuple[str, ...]]:
@@ -458,7 +470,7 @@ def plan(campaign: Campaign, out: Path) -> list[Job]:
     for scenario in campaign.scenarios:
         for variant in campaign.variants:
             mapping, label = run_mapping(campaign, scenario, variant)
-            for seed in campaign.seeds:
+            for seed in campaign.seeds_of(variant):
                 rid = run_id(scenario, variant, seed)
                 fields: dict[str, Any] = {
                     'scenario': scenario_label(scenario),

@@ -103,6 +103,7 @@ def campaign_meta(campaign: Campaign) -> dict[str, object]:
         'profile': campaign.profile,
         'scenarios': [scenario_label(s) for s in campaign.scenarios],
         'seeds': list(campaign.seeds),
+        'seeds_per_variant': campaign.seeds_per_variant,
         'variant_kind': campaign.variant_kind,
         'variants': [v.name for v in campaign.variants],
         'parameters': list(campaign.parameters),

@@ -81,10 +81,19 @@ def test_grid_is_the_cartesian_product_and_seeds_expand():
         'scenarios': ['station_keeping'], 'seeds': {'count': 3, 'start': 4},
         'variants': {'grid': {'current': [[0, 0, 0], [0.1, 0, 0]], 'noise.enabled': [True, False]}},
     })  # fmt: skip
-    assert c.seeds == (4, 5, 6)
+    assert c.seeds == (4, 5, 6) and c.seeds_of(c.variants[3]) == (4, 5, 6)
     assert [v.overlay for v in c.variants] == [
         {'current': [0, 0, 0], 'noise.enabled': True}, {'current': [0, 0, 0], 'noise.enabled': False},
         {'current': [0.1, 0, 0], 'noise.enabled': True}, {'current': [0.1, 0, 0], 'noise.enabled': False},
+    ]  # fmt: skip
+    spec = {'scenarios': ['station_keeping'], 'seeds': {'count': 2, 'start': 1, 'per_variant': True},
+            'variants': {'grid': {'noise.enabled': [True, False]}}}  # fmt: skip
+    c = parse_campaign(spec)
+    assert [c.seeds_of(v) for v in c.variants] == [(1, 2), (3, 4)]
+    from sim.campaign import plan
+
+    assert [j.run_id for j in plan(c, Path('/tmp/x'))] == [
+        'station_keeping-v000-s1', 'station_keeping-v000-s2', 'station_keeping-v001-s3', 'station_keeping-v001-s4'
     ]  # fmt: skip
 
 
@@ -337,3 +346,25 @@ def test_compare_two_campaigns_and_two_runs(tiny, tmp_path, capsys):
     assert page.count('<img alt="comparison figure" src="data:image/png;base64,') == 2
     assert sim('compare', str(outs[2]), str(a)) == 2
     assert 'compare two runs or two campaigns' in capsys.readouterr().err
+
+
+def test_shipped_campaigns_validate_and_robustness_covers_the_issue():
+    from importlib import resources
+
+    from sim.campaign import load_campaign, plan
+
+    root = resources.files('sim') / 'campaigns'
+    names = sorted(e.name for e in root.iterdir() if e.name.endswith('.yaml'))
+    assert 'robustness.yaml' in names
+    for name in names:
+        c = load_campaign(Path(str(root / name)))  # every run is a valid scenario
+        assert plan(c, Path('/tmp/x'))
+    c = load_campaign(Path(str(root / 'robustness.yaml')))
+    assert set(c.scenarios) == {'simulation1', 'prequalification', 'station_keeping'}
+    assert c.variant_kind == 'random' and len(c.variants) >= 50
+    jobs = plan(c, Path('/tmp/x'))
+    assert len({j.payload['seed'] for j in jobs}) == len(c.variants)  # each plant its own seed
+    assert c.acceptance == {
+        'final_position_error_m': {'p95': 0.05}, 'final_attitude_error_deg': {'p95': 2.0},
+        'rms_position_error_m': {'p95': 0.10}, 'max_thrust_violation_n': {'max': 0.0},
+    }  # fmt: skip
