@@ -28,7 +28,7 @@ from bag_tools.analysis import looks_like_euler_degrees
 from bag_tools.decoding import Decoder
 from bag_tools.reader import BagReader, open_reader
 from bag_tools.writer import BagRecorder
-from proc_control.config import VehicleConfig
+from proc_control.config import Behaviour, VehicleConfig
 from proc_control.messages import Bus, Envelope, Executor, MessageError, SimClock, TopicMap
 from proc_control.messages.convert import odometry_state
 from proc_control.messages.types import MessageTypes
@@ -595,7 +595,8 @@ class _ReferenceInjector:
             return
         tm, cfg, types = replay.topics, replay.cfg, replay.types
         self.mode = next(
-            (n for n, m in sorted(cfg.modes.items()) if m.behaviour == 'trajectory' and m.gains != 'runtime'), None
+            (n for n, m in sorted(cfg.modes.items()) if m.behaviour is Behaviour.TRAJECTORY and m.gains != 'runtime'),
+            None,
         )
         if self.mode is None:
             raise ReplayError(f'{cfg.source}: no trajectory mode in the mode table to hold or follow a reference')

@@ -34,10 +34,10 @@ from typing import Any
 import numpy as np
 
 from proc_control.actuation import T200
-from proc_control.config import Gains, VehicleConfig
+from proc_control.config import Behaviour, Gains, VehicleConfig
 from proc_control.estimation import StateEstimator
 from proc_control.limits import RejectionLog, check_gains, check_pose
-from proc_control.messages import Bus, SimClock, Subscription, TopicMap, header, quat_from_ros, ros_quat_fields
+from proc_control.messages import Bus, Subscription, TopicMap, header, quat_from_ros, ros_quat_fields
 from proc_control.model import VehicleModel, f
 from proc_control.model.state import N_STATES, POSE, POSITION, QUATERNION, VELOCITY
 from proc_control.mpc import MpcController, MpcStatus
@@ -83,6 +83,10 @@ class NodeOptions:
     unity_bridge: bool = False  # publish /pos_rot (seed §9.3)
     gazebo_bridge: bool = False  # publish /gazebo/set_model_state
     node_name: str = 'proc_control'
+    # True in simulation and replay: the solver is bounded by iterations only (a wall-time limit would make the
+    # result depend on the machine's load), the control period is measured on the bus clock and trajectories are
+    # generated inline, so that a run is the same bit for bit. None: as the bus clock declares (Clock.simulated).
+    simulated_time: bool | None = None
 
 
 def _pose_row(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
@@ -111,9 +115,9 @@ class ControlNode:
         if self.options.state_from not in ('sensors', 'odometry'):
             raise ValueError(f"state_from must be 'sensors' or 'odometry', got {self.options.state_from!r}")
         self.model = VehicleModel.from_physics(cfg.physics)
-        # On a simulated clock a wall-time limit would make the result depend on the machine's load: replay and
-        # simulation must give the same outputs bit for bit, so the solver is bounded by iterations only there.
-        simulated = isinstance(bus.clock, SimClock)
+        simulated = self.options.simulated_time
+        if simulated is None:
+            simulated = bus.clock.simulated
         self.mpc = MpcController(cfg, self.model, solver_settings={'time_limit': 1e10} if simulated else None)
         # The period is measured on the machine's monotonic clock live (wall time may jump), on the bus's clock
         # in simulation and replay (deterministic there).
@@ -147,6 +151,7 @@ class ControlNode:
         self.dry_run = False
         self.thrust = np.zeros(n)
         self.status = int(NodeStatus.WAITING_FOR_SENSORS)  # until the first step says otherwise
+        self.closed_loop = False  # the last output came from the MPC (MpcInfo.is_mpc_alive, with the watchdog)
         self.mpc_status = 0
         self.target_reached = False
         self.hold: np.ndarray | None = None
@@ -393,10 +398,10 @@ class ControlNode:
             return self.runtime_gains or self.cfg.mpc.gains['default']
         return self.cfg.mpc.gains.get(name or 'default')
 
-    def _reference(self, behaviour: str, x: np.ndarray) -> tuple[np.ndarray, bool]:
+    def _reference(self, behaviour: Behaviour, x: np.ndarray) -> tuple[np.ndarray, bool]:
         """(p, 13) reference and whether it comes from the trajectory buffer."""
         p = self.cfg.mpc.p
-        if behaviour == 'spacenav':
+        if behaviour is Behaviour.SPACENAV:
             mpc = self.cfg.mpc
             scale = np.array([mpc.max_linear_velocity] * 3 + [mpc.max_angular_velocity] * 3)
             # SONIA: velocity = (lin.x, lin.y, lin.z, −ang.x, −ang.y, −ang.z) over the horizon
@@ -422,7 +427,7 @@ class ControlNode:
         zero = np.zeros(n)
         if self.killed:
             return self._output(zero, int(NodeStatus.KILLED))
-        if behaviour == 'idle':
+        if behaviour is Behaviour.IDLE:
             return self._output(zero, int(NodeStatus.IDLE if self.sensor_on else NodeStatus.WAITING_FOR_SENSORS))
         if not self.sensor_on:
             return self._output(zero, int(NodeStatus.WAITING_FOR_SENSORS))
@@ -438,7 +443,7 @@ class ControlNode:
             est.predict_velocity(lambda xs: f(self.model, xs, thrust), t, self.cfg.mpc.ts)
             status_override = int(NodeStatus.DVL_HOLD)
         x = est.state()
-        if behaviour == 'open_loop':
+        if behaviour is Behaviour.OPEN_LOOP:
             man = self.cfg.manual
             tau = self.twist * np.array([man.max_force] * 3 + [man.max_torque] * 3)
             return self._output(self._alloc @ tau, int(NodeStatus.OPEN_LOOP))
@@ -459,7 +464,7 @@ class ControlNode:
         if from_buffer:
             self.trajectory.advance()
         last = self.trajectory.last_sample if from_buffer else ref[-1]
-        if behaviour in ('trajectory', 'single_waypoint') and last is not None:
+        if behaviour in (Behaviour.TRAJECTORY, Behaviour.SINGLE_WAYPOINT) and last is not None:
             self.target_reached = bool(
                 self.target.update(
                     t, x[POSITION], x[QUATERNION], last[POSITION], last[QUATERNION], self._trajectory_done
@@ -468,15 +473,22 @@ class ControlNode:
             self._publish('target_reached', self.types.new('std_msgs/Bool', data=self.target_reached))
             self._publish('seed_target_reached', self.types.new('std_msgs/Bool', data=self.target_reached))
         self._publish_reference(t, ref[0])
-        self._output(thrust, status if status_override is None else status_override)
+        self._output(
+            thrust,
+            status if status_override is None else status_override,
+            closed_loop=status != int(NodeStatus.CONTROLLER_ERROR),
+        )
 
-    def _output(self, thrust: np.ndarray, status: int) -> None:
-        """The one place thrust leaves the node: sanitised, bounded, budgeted, converted."""
+    def _output(self, thrust: np.ndarray, status: int, closed_loop: bool = False) -> None:
+        """The one place thrust leaves the node: sanitised, bounded, budgeted, converted. ``closed_loop``: the
+        thrust is the MPC's."""
         mpc = self.cfg.mpc
         thrust = np.asarray(thrust, dtype=float)
         if thrust.shape != (self.cfg.n_thrusters,) or not np.all(np.isfinite(thrust)):
             thrust = np.zeros(self.cfg.n_thrusters)
             status = int(NodeStatus.CONTROLLER_ERROR)
+            closed_loop = False
+        self.closed_loop = closed_loop
         thrust = np.clip(self.t200.limit_current(np.clip(thrust, mpc.tmin, mpc.tmax)), mpc.tmin, mpc.tmax)
         self.thrust = thrust
         self.status = status
@@ -549,12 +561,11 @@ class ControlNode:
             max_thrust=float(self.cfg.mpc.tmax),
             min_thrust=float(self.cfg.mpc.tmin),
         )
-        closed_loop = self.status < int(NodeStatus.IDLE) or self.status == int(NodeStatus.DVL_HOLD)
         on_time = self.watchdog.report().ok
         status = self.status if on_time else int(NodeStatus.PERIOD_MISSED)
         info = tp.new(
             'sonia_common/MpcInfo',
-            is_mpc_alive=bool(closed_loop and on_time),
+            is_mpc_alive=bool(self.closed_loop and on_time),
             target_reached=self.target_reached,
             is_trajectory_done=self._trajectory_done,
             thrusters_status=np.ones(self.cfg.n_thrusters, dtype=bool),

@@ -26,12 +26,12 @@ from typing import Any
 import numpy as np
 
 from bag_tools.writer import BagRecorder
-from proc_control.config import VehicleConfig
+from proc_control.config import Behaviour, VehicleConfig
 from proc_control.messages import Bus, Executor, SimClock, TopicMap, default_types
 from proc_control.messages.clock import Clock, Timer
 from proc_control.messages.convert import quat_to_ros
 from proc_control.model.state import QUATERNION
-from proc_control.node import ControlNode
+from proc_control.node import ControlNode, NodeOptions
 from sim.loop import PlantLoop
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
 from sim.plant import Plant
@@ -94,7 +94,7 @@ def schedule_events(
         at(clock, t0 + ev.set_mode, lambda _t: mode.publish(T.new('std_msgs/UInt8', data=s.mode))),
     ]
     behaviour = cfg.modes[s.mode].behaviour if s.mode in cfg.modes else None
-    if behaviour == 'single_waypoint':
+    if behaviour is Behaviour.SINGLE_WAYPOINT:
         add = bus.advertise(topics.name('add_pose'), topics['add_pose'].typename)
         timers.append(at(clock, t0 + ev.waypoints, lambda _t: [add.publish(addpose_msg(T, w)) for w in s.waypoints]))
     else:
@@ -125,7 +125,7 @@ class ClosedLoop:
         self.model = self.loop.model
         self.loop.subscribe_thrust(queue_size=None)
         # The node after the plant's subscriptions; it registers its own control timer on the clock.
-        self.node = ControlNode(cfg, bus, topics)
+        self.node = ControlNode(cfg, bus, topics, NodeOptions(simulated_time=True))
         self.clock.add_timer(self.dt, self.loop.tick, start=0.0)
         schedule_events(bus, topics, cfg, scenario, initial_state(scenario, self.model))
         # Last, so that a part refusing its settings above leaves no temporary bag behind.

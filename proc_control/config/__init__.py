@@ -1,6 +1,7 @@
 """Vehicle configuration files (auv8.yaml, auv7.yaml, profiles/) and their loader."""
 
 from proc_control.config.loader import (
+    Behaviour,
     ConfigError,
     Estimation,
     Gains,
@@ -22,6 +23,7 @@ from proc_control.config.loader import (
 )
 
 __all__ = [
+    'Behaviour',
     'ConfigError',
     'Estimation',
     'Gains',

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import enum
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -25,7 +26,23 @@ from proc_control.model.state import N_STATES  # ov weighs the state, one weight
 
 SHIPPED_VEHICLES = ('auv8', 'auv7')
 SHIPPED_PROFILES = ('seed2021',)
-BEHAVIOURS = ('idle', 'trajectory', 'single_waypoint', 'spacenav', 'open_loop')
+
+
+class Behaviour(str, enum.Enum):
+    """What the node does in a mode (the ``behaviour`` of a ``modes`` entry). A str, so the file's spelling
+    compares equal; the node compares members."""
+
+    IDLE = 'idle'  # neutral thrust
+    TRAJECTORY = 'trajectory'  # follow the trajectory buffer (MultiAddPose, AddPose appended), else hold
+    SINGLE_WAYPOINT = 'single_waypoint'  # each AddPose replaces the target
+    SPACENAV = 'spacenav'  # the MPC follows the joystick's velocity
+    OPEN_LOOP = 'open_loop'  # the joystick's wrench allocated to the thrusters, no MPC
+
+    def __str__(self) -> str:
+        return self.value
+
+
+BEHAVIOURS = tuple(b.value for b in Behaviour)
 SPEED_PROFILE_NAMES = ('normal', 'fast', 'slow')  # index = AddPose.speed
 
 
@@ -147,7 +164,7 @@ class Mode:
     """One entry of ``modes``: SONIA's mode number -> what the node does and with which weights."""
 
     number: int  # as received on set_mode
-    behaviour: str  # one of BEHAVIOURS
+    behaviour: Behaviour
     gains: str | None  # name in mpc.gains ('runtime': the ones uploaded at run time); None for no MPC
 
 
@@ -780,10 +797,10 @@ def _modes(r: _Reader, mpc: MpcConfig) -> Mapping[int, Mode]:
         gains = spec.get('gains')
         if gains is not None and gains != 'runtime' and gains not in mpc.gains:
             raise r.fail(f'modes/{key}/gains', f'unknown gain set {gains!r} (have: {", ".join(mpc.gains)})')
-        modes[number] = Mode(number, str(spec['behaviour']), None if gains is None else str(gains))
-        r.record(f'modes/{key}/behaviour', modes[number].behaviour)
+        modes[number] = Mode(number, Behaviour(spec['behaviour']), None if gains is None else str(gains))
+        r.record(f'modes/{key}/behaviour', modes[number].behaviour.value)
         if gains is not None:
             r.record(f'modes/{key}/gains', modes[number].gains)
-    if 0 not in modes or modes[0].behaviour != 'idle':
+    if 0 not in modes or modes[0].behaviour is not Behaviour.IDLE:
         raise r.fail('modes/0', 'mode 0 must exist and be idle')
     return MappingProxyType(modes)

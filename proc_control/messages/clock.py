@@ -12,6 +12,7 @@ import itertools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 
 class ClockError(Exception):
@@ -44,7 +45,13 @@ class Timer:
 
 
 class Clock:
-    """Base clock: time source plus a heap of periodic timers fired by ``fire_due``."""
+    """Base clock: time source plus a heap of periodic timers fired by ``fire_due``.
+
+    ``simulated``: time moves only when the executor sets it (simulation, replay), so nothing that depends on it
+    may also depend on wall time; the node's default for NodeOptions.simulated_time.
+    """
+
+    simulated: ClassVar[bool] = False
 
     def __init__(self) -> None:
         self._timers: list[_Timer] = []
@@ -89,6 +96,8 @@ class WallClock(Clock):
 
 class SimClock(Clock):
     """Simulated (or bag) time: starts at ``start`` and moves forward only by ``set``."""
+
+    simulated: ClassVar[bool] = True
 
     def __init__(self, start: float = 0.0) -> None:
         super().__init__()
