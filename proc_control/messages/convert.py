@@ -32,7 +32,7 @@ def xyzw_from_wxyz(q_wxyz: Sequence[float]) -> tuple[float, float, float, float]
 
 def wxyz_from_ros(msg: Any) -> tuple[float, float, float, float]:
     """geometry_msgs/Quaternion -> (w, x, y, z) as plain floats (not normalised), for per-sample paths."""
-    return wxyz_from_xyzw((float(msg.x), float(msg.y), float(msg.z), float(msg.w)))
+    return (float(msg.w), float(msg.x), float(msg.y), float(msg.z))  # by field name: nothing to reorder
 
 
 def quat_from_ros(msg: Any) -> np.ndarray:

@@ -101,10 +101,15 @@ def rotation_matrix(q: ArrayLike) -> np.ndarray:
 def rotate(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
     """R(q)·v (body -> NED) in plain floats, for per-sample paths where a 3 × 3 array costs more than the math.
 
-    Same formula as ``rotation_matrix``; assumes ‖q‖ = 1."""
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotation(*q)
+    The entries of ``_rotation`` written out in the products: the estimator calls this at every sensor sample, and
+    building the nine entries first costs ~0.4 µs more per call. Assumes ‖q‖ = 1."""
+    w, x, y, z = q
     a, b, c = v
-    return (r00 * a + r01 * b + r02 * c, r10 * a + r11 * b + r12 * c, r20 * a + r21 * b + r22 * c)
+    return (
+        (1 - 2 * (y * y + z * z)) * a + 2 * (x * y - w * z) * b + 2 * (x * z + w * y) * c,
+        2 * (x * y + w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z - w * x) * c,
+        2 * (x * z - w * y) * a + 2 * (y * z + w * x) * b + (1 - 2 * (x * x + y * y)) * c,
+    )
 
 
 def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
