@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
             if overrides:
                 LOG.info('vehicle parameters from the parameter server: %d values under /proc_control', len(overrides))
                 try:
-                    cfg = load_vehicle(args.vehicle, args.profile, overrides)
+                    cfg = load_vehicle(args.vehicle, args.profile, overrides, PARAMETER_SERVER)
                 except ConfigError as exc:  # an unknown key already names the parameter server; a bad value not
                     text = str(exc)
                     raise CommandError(
@@ -197,7 +197,7 @@ def _parameter_changed(key: str, args: argparse.Namespace, running: list[Vehicle
         return
     key = key.rstrip('/')
     try:
-        new = load_vehicle(args.vehicle, args.profile, bridge.parameters())
+        new = load_vehicle(args.vehicle, args.profile, bridge.parameters(), PARAMETER_SERVER)
     except ConfigError as exc:
         LOG.warning('parameter %s changed: the next start would refuse it: %s', key, exc)
         return

@@ -10,7 +10,7 @@ import yaml
 
 from conftest import RosMaster, free_port
 from proc_control.config import ConfigError, load_vehicle
-from proc_control.config.loader import SONIA_UNUSED_KEYS, resolve_vehicle, unknown_keys
+from proc_control.config.loader import PARAMETER_SERVER, SONIA_UNUSED_KEYS, resolve_vehicle, unknown_keys
 
 
 def _refused(vehicle: str | Path, profile: str | Path | None = None, overrides: dict | None = None) -> str:
@@ -73,8 +73,13 @@ def test_profile_unknown_key_names_the_profile(tmp_path: Path) -> None:
 
 
 def test_parameter_unknown_key_in_sonias_names() -> None:
-    message = _refused('auv8', overrides={'/proc_control/mpc/tmx': 5, '/proc_control/physics/mass': 36.0})
-    assert message == 'parameter server: /proc_control/mpc/tmx: unknown key (did you mean /proc_control/mpc/tmax?)'
+    with pytest.raises(ConfigError) as info:
+        load_vehicle('auv8', None, {'/proc_control/mpc/tmx': 5, '/proc_control/physics/mass': 36.0}, PARAMETER_SERVER)
+    assert str(info.value) == (
+        'parameter server: /proc_control/mpc/tmx: unknown key (did you mean /proc_control/mpc/tmax?)'
+    )
+    # nested overrides (bag_tools sweep's gain sets) are named as such, in their own form
+    assert _refused('auv8', overrides={'mpc': {'tmx': 5}}) == 'overrides: mpc/tmx: unknown key (did you mean mpc/tmax?)'
 
 
 def test_what_sonias_own_files_carry_still_loads(tmp_path: Path) -> None:

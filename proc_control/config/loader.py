@@ -454,12 +454,16 @@ def resolve_vehicle(vehicle: str | Path) -> tuple[dict[str, Any], str]:
 
 
 def load_vehicle(
-    vehicle: str | Path, profile: str | Path | None = None, overrides: Mapping[str, Any] | None = None
+    vehicle: str | Path,
+    profile: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    overrides_source: str = 'overrides',
 ) -> VehicleConfig:
     """Load, overlay a controller profile and overrides, validate, freeze.
 
-    A key no layer reads is refused, naming the layer (file, profile or ``parameter server`` for ``overrides``,
-    whose keys are SONIA's ``/proc_control/...`` names) and the closest known key.
+    A key no layer reads is refused, naming the layer (the file, the profile, or ``overrides_source`` for
+    ``overrides``: PARAMETER_SERVER for the parameter server's) and the closest known key, in SONIA's
+    ``/proc_control/...`` form when the overrides are written so.
     """
     data, source = resolve_vehicle(vehicle)
     layers: list[tuple[Mapping[str, Any], str, str]] = [(data, source, '')]
@@ -475,7 +479,8 @@ def load_vehicle(
     if overrides:
         odata = _unflatten(overrides)
         data = merge(data, odata)
-        layers.append((odata, PARAMETER_SERVER, PARAMETER_PREFIX))
+        flat = any(str(k).startswith(PARAMETER_PREFIX) for k in overrides)
+        layers.append((odata, overrides_source, PARAMETER_PREFIX if flat else ''))
     return build_config(data, source, layers)
 
 
