@@ -14,6 +14,7 @@ import os
 import signal
 import threading
 import time
+from types import ModuleType
 
 from proc_control.cli_support import CommandError
 from proc_control.config import ConfigError, load_vehicle, vehicle_from_environment
@@ -50,7 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         '--sim',
         metavar='SCENARIO',
         default=None,
-        help=f"the simulator's plant replaces the sensors: a shipped scenario ({_scenario_names()}) or a scenario YAML",
+        help=f"the simulator's plant replaces the sensors: a shipped scenario ({_scenario_names()}) or a scenario "
+        'YAML; with --transport ros1 its IMU, DVL, depth and true state are published on their SONIA topics',
     )
     parser.add_argument('--seed', type=int, default=None, help="simulator seed (with --sim; default: the scenario's)")
     parser.add_argument(
@@ -108,6 +110,10 @@ def run(args: argparse.Namespace) -> int:
             from proc_control.ros1 import LocalAddressError, Ros1Bridge, control_topics
 
             publish, subscribe = control_topics(topics)
+            if args.sim:  # the simulator's sensors and true state go out on ROS 1 (rosbag record -a holds them)
+                emitted = _sim_module().EMITTED_TOPICS
+                subscribe = [s for s in subscribe if s.key not in emitted]
+                publish += [topics[k] for k in emitted if all(s.key != k for s in publish)]
 
             def on_shutdown(reason: str) -> None:
                 LOG.warning('ROS shutdown request: %s', reason)
@@ -238,12 +244,16 @@ def _bind_health(option: int | None, report) -> HealthServer | None:
         raise CommandError(f'health port {port}: {exc.strerror or exc}; set another with {where}') from None
 
 
-def _attach_sim(cfg, bus: Bus, scenario: str, seed: int | None):
-    """The simulator's plant on the bus, in wall time (the sim package provides ``attach_live``)."""
+def _sim_module() -> ModuleType:
     try:
-        live = importlib.import_module('sim.live')
+        return importlib.import_module('sim.live')
     except ModuleNotFoundError:
         raise CommandError('--sim: the simulator has no live mode (sim.live) yet') from None
+
+
+def _attach_sim(cfg, bus: Bus, scenario: str, seed: int | None):
+    """The simulator's plant on the bus, in wall time (the sim package provides ``attach_live``)."""
+    live = _sim_module()
     try:
         return live.attach_live(cfg, bus, scenario, seed)
     except (ConfigError, ValueError, FileNotFoundError) as exc:

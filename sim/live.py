@@ -17,10 +17,12 @@ from collections.abc import Callable
 
 from proc_control.config import VehicleConfig
 from proc_control.messages import Bus, TopicMap
-from sim.loop import PlantLoop
+from sim.loop import EMITTED_TOPICS, PlantLoop
 from sim.runner import schedule_events, topic_map
 from sim.scenario import Scenario, load_scenario
 from sim.truth import initial_state
+
+__all__ = ['EMITTED_TOPICS', 'LiveError', 'LivePlant', 'attach_live']
 
 
 class LiveError(ValueError):

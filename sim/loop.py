@@ -26,6 +26,10 @@ from sim.scenario import Scenario
 from sim.sensors import EmulatedSensors
 from sim.truth import initial_state, truth_classes, truth_message
 
+#: Topic keys the plant loop publishes (with its sensors): with ``proc_control run --transport ros1 --sim`` they go out
+#: on ROS 1 under their SONIA names instead of coming in, so a ``rosbag record -a`` of a live run holds them.
+EMITTED_TOPICS = ('imu', 'dvl', 'depth', 'sim_truth')
+
 
 class SimulationError(RuntimeError):
     """The closed loop could not be built or did not run to the end (named part and time)."""

@@ -142,3 +142,65 @@ def test_run_inproc_serves_health_and_stops_cleanly(python: str, transport: str)
         proc.terminate()
         proc.wait(10)
     assert proc.returncode == 0
+
+
+def test_run_ros1_sim_publishes_the_emulated_sensors_and_the_truth_for_rosbag_record(
+    rosmaster: RosMaster, python: str, tmp_path: Path
+) -> None:
+    """`run --transport ros1 --sim`: the plant's IMU, DVL, depth and true state go out on their SONIA topics, so the
+    real `rosbag record -a` of the live run holds them, and that bag drives a replay through the control process."""
+    import signal
+
+    from bag_tools.reader import open_reader
+    from conftest import wait_for
+
+    bag = tmp_path / 'live.bag'
+    record = subprocess.Popen(
+        ['rosbag', 'record', '-a', '-O', str(bag)],
+        env=rosmaster.env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        cwd=tmp_path,
+    )
+    port = free_port()
+    node = _start_node(python, rosmaster, port, '--sim', 'station_keeping', '--duration', '60')
+    try:
+        _wait_status(python, port, lambda r: r.get('sensor_on') and r.get('mode') == 11, timeout=60)  # the scenario's
+        time.sleep(4.0)
+    finally:
+        record.send_signal(signal.SIGINT)
+        record.wait(30)
+        node.send_signal(signal.SIGINT)
+        node.wait(30)
+    assert node.returncode == 0, node.stdout.read() if node.stdout else ''
+    assert wait_for(bag.exists, 10)
+    with open_reader(bag) as reader:
+        conns = reader.connections
+        times: dict[str, list[int]] = {}
+        for t, cid, _ in reader.messages():
+            times.setdefault(conns[cid].topic, []).append(t)
+        types = {c.topic: c.typename for c in conns.values()}
+    expected = {
+        '/provider_imu/imu_info': ('sensor_msgs/Imu', 100.0),
+        '/provider_dvl/dvl_velocity': ('sonia_common/BodyVelocityDVL', 20.0),
+        '/provider_depth/depth': ('std_msgs/Float32', 20.0),
+        '/proc_simulation/true_state': ('nav_msgs/Odometry', 50.0),
+    }
+    for topic, (typename, hz) in expected.items():
+        assert types.get(topic) == typename, (topic, types)
+        stamps = times[topic]
+        span = (stamps[-1] - stamps[0]) / 1e9
+        assert span > 3.0 and len(stamps) / span == pytest.approx(hz, rel=0.25), (topic, len(stamps), span)
+    # The recording drives the control process in a replay (its sensors, not the recorded commands).
+    out = tmp_path / 'replayed.bag'
+    replay = subprocess.run(
+        [python, '-m', 'bag_tools', 'replay', str(bag), '--out', str(out), '--json'],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert replay.returncode == 0, replay.stderr
+    with open_reader(out) as reader:
+        topics = [reader.connections[cid].topic for _, cid, _ in reader.messages()]
+    assert topics.count('/proc_control/thrust_command') > 20
