@@ -8,6 +8,7 @@ CI runs 4 formats x 25 000 seeded mutation cases (10^5) plus a few hundred hypot
 from __future__ import annotations
 
 import functools
+import math
 import struct
 from typing import Any
 
@@ -372,6 +373,31 @@ def fast_crc16(data: bytes) -> int:
     return crc
 
 
+def absurd_pool(name: str) -> list[bytes]:
+    """Frames whose checksums are right and whose values are absurd (issue 19 item 1): the driver edge must refuse
+    them, whatever mutation makes of them (PD6 lines have no checksum at all)."""
+    ascii_vn = [
+        b'$VNYPR,inf,0,0*XX\r\n',
+        b'$VNQMR,0,0,0,0,1,0,0,0,0,-9.8,0,0,0*XX\r\n',
+        vn100.encode_ascii('VNYMR', (0, 0, 0, 1, 0, 0, 0, 0, -9.8, 100.0, 0, 0), checksum='crc'),
+    ]
+    return {
+        'vn100': [
+            vn100.encode_binary({'common.angular_rate': (100.0, 0, 0), 'common.quaternion': (0, 0, 0, 1)}),
+            vn100.encode_binary({'common.quaternion': (0.0, 0.0, 0.0, 0.0), 'common.accel': (1e30, 0, 0)}),
+            *ascii_vn,
+        ],
+        'pathfinder': [
+            pathfinder.encode_pd45(pathfinder.pd4_from_velocity((30.0, -30.0, 0.5), (2, 2, 2, 2))),
+            pathfinder.encode_pd6_line('BI', [9999, -6, -20, -4, 'A']),
+            pathfinder.encode_pd6_line('BS', [24, 12, -3, 'A']),
+            b':BE,+1' + b'0' * 96 + b',+0,+0,A\r\n',  # 1e96 mm/s, no checksum to stop it
+        ],
+        'depth': [depth.encode_isdpt(1e30, pressure=1.0), depth.encode_isdpt(-50.0, pressure=1.0)],
+        'rs485': [],
+    }[name]
+
+
 class Fuzzer:
     """Seeded inputs for one decoder: mutated valid frames, random bytes, adversarial worst cases and mixtures."""
 
@@ -379,7 +405,7 @@ class Fuzzer:
         import random
 
         self.rng = random.Random(seed)
-        self.pool = FORMATS[name][2]()
+        self.pool = FORMATS[name][2]() + absurd_pool(name)
         self.adversarial = list(adversarial.patterns()[name].values())
         self.syncs = adversarial.DECODERS[name]().syncs
 
@@ -437,11 +463,62 @@ def soak_checks(name: str) -> Any:
     return FORMATS[name][1]
 
 
-def soak(name: str, inputs: int, seed: int) -> dict[str, Any]:
-    """Decode ``inputs`` fuzzed inputs; count crashes, accepted bad frames and the work per byte."""
+def _plausible(limits: Any, typename: str, msg: Any) -> bool:
+    """Independent of the driver's own check: the published value within the sensor's limits (proc_control.limits)."""
+    if typename == 'sensor_msgs/Imu':
+        v3 = [msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z]
+        a3 = [msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z]
+        q = [msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w]
+        ok = all(math.isfinite(v) and abs(v) <= limits.angular_rate for v in v3)
+        ok &= all(math.isfinite(a) and abs(a) <= limits.acceleration for a in a3)
+        if msg.orientation_covariance[0] != -1.0:
+            ok &= all(math.isfinite(c) for c in q) and abs(math.hypot(*q) - 1.0) <= limits.quaternion_tolerance
+        return ok
+    if typename == 'sonia_common/BodyVelocityDVL':
+        v3 = [msg.xVelBtm, msg.yVelBtm, msg.zVelBtm]
+        return all(math.isfinite(v) and abs(v) <= limits.dvl_speed for v in v3)
+    if typename == 'std_msgs/Float32':
+        return math.isfinite(msg.data) and limits.depth_min <= msg.data <= limits.depth_max
+    raise AssertionError(typename)
+
+
+class Publishing:
+    """The decoded items of one input handed to the driver edge as a live link does (SensorDriver on a bus); every
+    message published on the sensor's topic checked for plausibility."""
+
+    def __init__(self, name: str) -> None:
+        from drivers.adapters import SensorDriver
+        from drivers.devices import DEVICES
+        from proc_control.limits import DEFAULT_LIMITS
+        from proc_control.messages import Bus, TopicMap, WallClock, default_types
+
+        (spec, build), *extras = DEVICES[name].outputs(TopicMap.default())
+        self.bus = Bus(default_types(), WallClock())
+        self.driver = SensorDriver(
+            self.bus, spec.name, spec.typename, build, [(s.name, s.typename, b) for s, b in extras]
+        )
+        self.topic, self.typename, self.limits = spec.name, spec.typename, DEFAULT_LIMITS
+        self.published = self.implausible = 0
+        self.examples: list[str] = []
+        self.bus.add_tap(self._tap)
+
+    def _tap(self, env: Any) -> None:
+        if env.topic != self.topic:
+            return
+        self.published += 1
+        if not _plausible(self.limits, self.typename, env.msg):
+            self.implausible += 1
+            if len(self.examples) < 5:
+                self.examples.append(repr(env.msg)[:300])
+
+
+def soak(name: str, inputs: int, seed: int, publish: bool = False) -> dict[str, Any]:
+    """Decode ``inputs`` fuzzed inputs; count crashes, accepted bad frames and the work per byte; with ``publish``,
+    hand the frames to the driver edge and count implausible published values (not for rs485: no sensor)."""
     fuzz = Fuzzer(name, seed)
     check = soak_checks(name)
     make = adversarial.DECODERS[name]
+    pub = Publishing(name) if publish else None
     out = {'inputs': 0, 'bytes': 0, 'frames': 0, 'crashes': 0, 'bad_accepted': 0, 'max_scanned_per_byte': 0.0,
            'max_candidates_per_byte': 0.0, 'examples': []}  # fmt: skip
     for k in range(inputs):
@@ -467,9 +544,22 @@ def soak(name: str, inputs: int, seed: int) -> dict[str, Any]:
                     out['examples'].append(('accepted', data[a:b].hex()))
         if sum(not isinstance(x, Rejected) for x in items) != len(dec.spans):
             out['bad_accepted'] += 1
+        if pub is not None:
+            try:
+                for item in items:
+                    pub.driver.handle(item)
+            except Exception as exc:
+                out['crashes'] += 1
+                if len(out['examples']) < 5:
+                    out['examples'].append(('publish crash', data.hex(), repr(exc)))
         n = max(len(data), 64)  # tiny inputs: the fixed cost of a few searches is not a rate
         out['max_scanned_per_byte'] = max(out['max_scanned_per_byte'], dec.stats.scanned / n)
         out['max_candidates_per_byte'] = max(out['max_candidates_per_byte'], (dec.stats.candidates - 16) / n)
+    if pub is not None:
+        out.update(
+            published=pub.published, implausible=pub.implausible, refused=getattr(pub.driver, 'implausible', None)
+        )
+        out['examples'] += pub.examples
     return out
 
 
@@ -478,8 +568,11 @@ def soak(name: str, inputs: int, seed: int) -> dict[str, Any]:
 def test_decoder_soak(name, request):
     # --fuzz-inputs N per decoder (default: conftest); the 10^7 run's figures are in the helper's report.
     inputs = request.config.getoption('--fuzz-inputs')
-    res = soak(name, inputs, seed=19_000 + sorted(FORMATS).index(name))
+    res = soak(name, inputs, seed=19_000 + sorted(FORMATS).index(name), publish=name != 'rs485')
     print(f'\nsoak {name}: {res}')
     assert res['crashes'] == 0 and res['bad_accepted'] == 0, res['examples']
     assert res['inputs'] == inputs
     assert res['max_scanned_per_byte'] <= 8 and res['max_candidates_per_byte'] <= 1, res
+    if name != 'rs485':  # the thruster frames go to the board, no sensor value is published from them
+        assert res['implausible'] == 0, res['examples']
+        assert res['published'] > 0
