@@ -523,7 +523,9 @@ def soak(name: str, inputs: int, seed: int, publish: bool = False) -> dict[str, 
            'max_candidates_per_byte': 0.0, 'examples': []}  # fmt: skip
     for k in range(inputs):
         if k and k % 100_000 == 0:  # long runs (-s): progress, so a stopped run still has figures
-            print(f'soak {name}: {k} inputs, {out["crashes"]} crashes, {out["bad_accepted"]} bad accepted', flush=True)
+            extra = '' if pub is None else f', {pub.published} published, {pub.implausible} implausible'
+            line = f'soak {name}: {k} inputs, {out["crashes"]} crashes, {out["bad_accepted"]} bad accepted{extra}'
+            print(line, flush=True)
         data = fuzz()
         dec = make()
         dec.spans = []
