@@ -10,22 +10,29 @@ Exit 0 when done, 1 when IN was damaged (replayed up to the damage), 2 when the 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from collections.abc import Mapping
 
 from bag_tools.adapters import ADAPTERS
 from bag_tools.progress import progress_bar
 from bag_tools.reader import BagReadError
-from bag_tools.replay import Replay, ReplayError, ReplayOptions
+from bag_tools.replay import Replay, ReplayError, ReplayOptions, recorded_vehicle
 from bag_tools.writer import RecordingError
 from proc_control.cli_support import CommandError, print_json
-from proc_control.config import ConfigError, load_vehicle
+from proc_control.config import ConfigError, load_vehicle, vehicle_from_environment
 from proc_control.messages import MessageError, TopicMap, default_types, parse_remap_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('input', metavar='IN', help='.bag or .mcap recording (never modified)')
     parser.add_argument('--out', required=True, metavar='OUT', help='.bag or .mcap for what the node publishes')
-    parser.add_argument('--vehicle', default='auv8', help='auv8, auv7 or a YAML path (e.g. with base: auv8)')
+    parser.add_argument(
+        '--vehicle',
+        default=None,
+        help='auv8, auv7 or a YAML path (e.g. with base: auv8); default: what the recording shows (AUV7 odometry '
+        'encoding -> auv7), else AUV/LOCAL_AUV as sonia-deploy, else auv8 (the summary says which and why)',
+    )
     parser.add_argument('--remap', nargs='+', default=[], metavar='FROM:=TO', help='topic remaps')
     parser.add_argument('--state-from', choices=('sensors', 'odometry'), help='default: what the recording holds')
     parser.add_argument('--reference', default='auto', help='hold, or a waypoints YAML (default: recorded, else hold)')
@@ -36,9 +43,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', action='store_true', help='print the summary as one JSON object')
 
 
+def choose_vehicle(arg: str | None, source: str, env: Mapping[str, str]) -> tuple[str, str]:
+    """(vehicle, why): --vehicle, else the recording's evidence, else the environment (set), else auv8."""
+    if arg:
+        return arg, 'given by --vehicle'
+    try:
+        found = recorded_vehicle(source, default_types(), TopicMap.default())
+    except BagReadError:
+        found = None  # the replay itself reports the damage
+    if found is not None:
+        return found
+    if env.get('AUV') or env.get('LOCAL_AUV'):
+        return vehicle_from_environment(env), 'from AUV/LOCAL_AUV (sonia-deploy); nothing in the recording tells'
+    return 'auv8', 'DEFAULTED: nothing in the recording tells which vehicle it is from (pass --vehicle)'
+
+
 def run(args: argparse.Namespace) -> int:
     try:
-        cfg = load_vehicle(args.vehicle)
+        vehicle, why = choose_vehicle(args.vehicle, args.input, os.environ)
+        cfg = load_vehicle(vehicle)
         remaps = parse_remap_args(args.remap)
     except (ConfigError, MessageError) as exc:
         raise CommandError(str(exc)) from None
@@ -64,7 +87,12 @@ def run(args: argparse.Namespace) -> int:
             result = replay.run(progress=update)
     except (ReplayError, BagReadError, RecordingError) as exc:
         raise CommandError(str(exc)) from None
-    summary = result.summary
+    from bag_tools.report import findings, tracking
+
+    summary = {**result.summary, 'vehicle_choice': {'vehicle': vehicle, 'why': why}}
+    track = tracking(result.series.get('state'), result.series.get('reference'))
+    lines = findings(summary, track)
+    summary = {**summary, 'headline': lines[0], 'tracking': track.get('axes', {})}
     if args.report:
         from bag_tools.report import write_report
 
@@ -74,7 +102,9 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(summary)
     else:
+        print(lines[0])
         _print(summary)
+        print(f'  vehicle {vehicle}: {why}')
     for note in summary['adapter_notes']:
         print(f'bag_tools replay: adapter {summary["adapter"]}: {note}', file=sys.stderr)
     for warning in summary['warnings']:

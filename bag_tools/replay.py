@@ -48,6 +48,36 @@ REFERENCE_KEYS = (
 PROBE = 300  # odometry messages looked at to detect a legacy encoding
 
 
+def recorded_vehicle(source: str | Path, types: MessageTypes, topics: TopicMap) -> tuple[str, str] | None:
+    """(shipped vehicle, why) when the recording itself tells which vehicle it comes from, else None.
+
+    AUV7's proc_navigation wrote Euler angles in degrees into the odometry quaternion (``looks_like_euler_degrees``);
+    AUV8's stack never did. Probes the first ``PROBE`` odometry messages.
+    """
+    odom = topics['odometry_in'].name
+    with open_reader(source) as reader:
+        cids = {c for c, conn in reader.connections.items() if conn.topic == odom}
+        if not cids:
+            return None
+        decoder = Decoder(types, reader.connections)
+        n = euler = 0
+        for _, cid, data in reader.messages(topics={odom}):
+            if cid not in cids or not decoder.can_decode(cid):
+                continue
+            try:
+                msg = decoder.decode(cid, data)
+            except MessageError:
+                continue
+            n += 1
+            euler += looks_like_euler_degrees(msg.pose.pose.orientation)
+            if n >= PROBE:
+                break
+    if n and euler >= 0.9 * n:
+        why = f'{odom} holds Euler angles in degrees in its quaternion ({euler}/{n} probed): AUV7 proc_navigation'
+        return 'auv7', why
+    return None
+
+
 class ReplayError(Exception):
     """The recording cannot be replayed meaningfully (the message says why and what to do)."""
 
@@ -438,11 +468,41 @@ class _Session:
     progress: Callable[[float], None] | None = None
 
 
-class _Outputs:
-    """The replay's bus tap: records everything published, counts the node's outputs, keeps its latest commands
-    and the plot series."""
+@dataclass
+class Saturation:
+    """How long each thruster's new command sat at a limit (every command counts one control period)."""
 
-    def __init__(self, topics: TopicMap, recorder: BagRecorder, plot_points: int) -> None:
+    low: float
+    high: float
+    period: float  # s, the control period a command is held for
+    tol: float = 0.0  # within this of a limit counts as at it
+    at_limit: np.ndarray | None = None  # samples at or beyond a limit, per thruster
+    any_limit: int = 0  # samples with at least one thruster at a limit
+    samples: int = 0
+
+    def add(self, v: np.ndarray) -> None:
+        hit = (v <= self.low + self.tol) | (v >= self.high - self.tol)
+        self.at_limit = hit.astype(int) if self.at_limit is None else self.at_limit + hit
+        self.any_limit += bool(hit.any())
+        self.samples += 1
+
+    def to_json(self, unit: str) -> dict[str, Any]:
+        at = self.at_limit if self.at_limit is not None else np.zeros(0, dtype=int)
+        return {
+            'unit': unit,
+            'limits': [self.low, self.high],
+            'samples': self.samples,
+            'at_limit_s': [float(n * self.period) for n in at],
+            'fraction': [float(n / self.samples) for n in at] if self.samples else [],
+            'any_at_limit_s': float(self.any_limit * self.period),
+        }
+
+
+class _Outputs:
+    """The replay's bus tap: records everything published, counts the node's outputs, keeps its latest commands,
+    the time spent at the thrust and PWM limits, and the plot series."""
+
+    def __init__(self, topics: TopicMap, recorder: BagRecorder, plot_points: int, cfg: VehicleConfig) -> None:
         self.recorder = recorder
         self.out_names = {s.name for s in topics if s.direction == 'out'}
         self.counts: dict[str, int] = {}
@@ -452,9 +512,18 @@ class _Outputs:
             'recorded_pwm': Decimated(plot_points),
             'new_thrust': Decimated(plot_points),
             'state': Decimated(plot_points),
+            'reference': Decimated(plot_points),
+            'recorded_thrust': Decimated(plot_points),
         }
         self._watch = {topics['thruster_pwm'].name: 'thruster_pwm', topics['thrust_command'].name: 'thrust_command'}
         self._state_topic = topics['auv_states'].name
+        self._reference_topic = topics['reference'].name
+        # a thrust within 1 mN of its bound is at it (the QP's solution lands on the bound up to its tolerance)
+        mpc, power = cfg.mpc, cfg.power
+        self.saturation = {
+            'thrust_command': Saturation(mpc.tmin, mpc.tmax, mpc.ts, tol=1e-3),
+            'thruster_pwm': Saturation(power.pwm_min, power.pwm_max, mpc.ts),
+        }
 
     def __call__(self, env: Envelope) -> None:
         self.recorder.record(env)
@@ -462,14 +531,15 @@ class _Outputs:
             self.counts[env.topic] = self.counts.get(env.topic, 0) + 1
         key = self._watch.get(env.topic)
         if key is not None:
-            self.new_cmd[key] = _array(env.msg)
-            self.series['new_pwm' if key == 'thruster_pwm' else 'new_thrust'].add(env.t, self.new_cmd[key])
-        elif env.topic == self._state_topic:
-            state = self.series['state']
-            if state.wants():
-                state.add(env.t, odometry_state(env.msg)[POSE])
+            cmd = self.new_cmd[key] = _array(env.msg)
+            self.series['new_pwm' if key == 'thruster_pwm' else 'new_thrust'].add(env.t, cmd)
+            self.saturation[key].add(cmd)
+        elif env.topic == self._state_topic or env.topic == self._reference_topic:
+            series = self.series['state' if env.topic == self._state_topic else 'reference']
+            if series.wants():
+                series.add(env.t, odometry_state(env.msg)[POSE])
             else:
-                state.skip()
+                series.skip()
 
 
 class _Loop:
@@ -482,7 +552,7 @@ class _Loop:
         self.replay, self.s = replay, session
         tm, bus, plan = replay.topics, session.bus, session.plan
         self.pubs = {k: bus.advertise(tm[k].name, tm[k].typename, tm[k].latched) for k in set(plan.feed.values())}
-        self.outputs = _Outputs(tm, session.recorder, replay.options.plot_points)
+        self.outputs = _Outputs(tm, session.recorder, replay.options.plot_points, replay.cfg)
         bus.add_tap(self.outputs)
         self.node = ControlNode(replay.cfg, bus, tm, NodeOptions(state_from=plan.state_from))
         self.comparisons = {k: Comparison('us' if k == 'thruster_pwm' else 'N') for k in set(plan.compare.values())}
@@ -531,8 +601,7 @@ class _Loop:
             self.replay.warnings.append(f't={t:.3f}: recorded {key} unreadable: {exc}')
             return
         self.comparisons[key].add(recorded, self.outputs.new_cmd[key])
-        if key == 'thruster_pwm':
-            self.outputs.series['recorded_pwm'].add(t, recorded)
+        self.outputs.series['recorded_pwm' if key == 'thruster_pwm' else 'recorded_thrust'].add(t, recorded)
 
     def _input(self, t: float, cid: int, data: bytes) -> None:
         s = self.s
@@ -568,6 +637,11 @@ class _Loop:
             'comparison': {k: c.to_json() for k, c in self.comparisons.items()},
             'node': {k: health[k] for k in ('mode', 'status', 'errors', 'refusals', 'sensor_on', 'sensor_counters')},
             'thrusters': [th.name for th in replay.cfg.physics.thrusters],
+            'saturation': {
+                'thrust_command': self.outputs.saturation['thrust_command'].to_json('N'),
+                'thruster_pwm': self.outputs.saturation['thruster_pwm'].to_json('us'),
+            },
+            'control_period_s': replay.cfg.mpc.ts,
         }
         if not self.comparisons:
             summary['comparison_note'] = 'no recorded thruster commands in the input: nothing to compare'

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -27,8 +28,10 @@ mpc:
 """
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, '-m', 'bag_tools', *args], capture_output=True, text=True, timeout=300)
+def _cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, '-m', 'bag_tools', *args], capture_output=True, text=True, timeout=300, env=env
+    )
 
 
 @pytest.fixture(scope='module')
@@ -80,7 +83,7 @@ def test_replay_reproduces_the_simulated_commands(sim_bag: Path, tmp_path: Path)
     summary = json.loads((report / 'summary.json').read_text())
     assert summary['comparison'] == s['comparison']
     assert s['plots'] == summary['plots'] and s['plots'] and all((report / p).is_file() for p in s['plots'])
-    assert (report / 'thruster_pwm.png').stat().st_size > 10_000 and (report / 'state.png').exists()
+    assert (report / 'thruster_pwm.png').stat().st_size > 10_000 and (report / 'pose.png').exists()
 
 
 def test_replay_is_deterministic_and_reads_mcap(sim_bag: Path, tmp_path: Path) -> None:
@@ -350,3 +353,74 @@ def test_mid_mission_recording_without_controller_info_warns_what_to_record(miss
     line = next(x for x in proc.stderr.splitlines() if 'HOLDS' in x)
     assert TOPICS['multi_addpose'].name in line and f'no {TOPICS["set_mode"].name}' in line
     assert 'start rosbag record before the mission' in line and '--reference' in line
+
+
+def _no_auv_env() -> dict[str, str]:
+    return {k: v for k, v in os.environ.items() if k not in ('AUV', 'LOCAL_AUV')}
+
+
+@pytest.mark.skipif(not LEGACY_BAG.exists(), reason=f'legacy recording not found at {LEGACY_BAG}')
+def test_legacy_report_for_a_control_engineer(tmp_path: Path) -> None:
+    """The 2017 AUV7 recording: vehicle detected and said why, first line says what could not be shown, each axis
+    with its error (angles in degrees), thrust and PWM with their limits and the time spent at them."""
+    out, report = tmp_path / 'legacy.bag', tmp_path / 'report'
+    proc = _cli('replay', str(LEGACY_BAG), '--out', str(out), '--report', str(report), '--json', env=_no_auv_env())
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s['vehicle_choice']['vehicle'] == 'auv7' and 'AUV7 proc_navigation' in s['vehicle_choice']['why']
+    assert s['vehicle'] == 'auv7.yaml'
+    lines = (report / 'report.txt').read_text().splitlines()
+    assert lines[0] == s['headline'] and lines[0].startswith('Could show: ')
+    assert 'no recorded thruster commands: nothing to compare' in lines[0]
+    assert 'no recorded set_mode or waypoints' in lines[0] and 'the state is the recorded one' in lines[0]
+    assert lines[1].startswith('vehicle: auv7 (/proc_navigation/odom holds Euler angles in degrees')
+    # tracking error per axis, recomputed here from what the node published (reference minus estimate)
+    axes = s['tracking']
+    assert list(axes) == ['x', 'y', 'z', 'roll', 'pitch', 'yaw']
+    assert [axes[a]['unit'] for a in axes] == ['m', 'm', 'm', 'deg', 'deg', 'deg']
+    states, refs = _series(out, TOPICS['auv_states'].name), _series(out, TOPICS['reference'].name)
+    ts = np.array([t for t, _ in states]) * 1e-9
+    tr = np.array([t for t, _ in refs]) * 1e-9
+    tr_in = (tr >= ts[0]) & (tr <= ts[-1])
+    z_err = np.array([m.pose.pose.position.z for _, m in refs])[tr_in] - np.interp(
+        tr[tr_in], ts, [m.pose.pose.position.z for _, m in states]
+    )
+    assert axes['z']['rms'] == pytest.approx(float(np.sqrt(np.mean(z_err**2))), rel=1e-6)
+    assert axes['z']['max_abs'] == pytest.approx(float(np.abs(z_err).max()), rel=1e-6)
+    assert 0.1 < axes['yaw']['max_abs'] < 30.0  # degrees: a radian figure would be ~60 times smaller
+    assert f'  z     rms {axes["z"]["rms"]:.3f} m, max {axes["z"]["max_abs"]:.3f} m' in lines
+    # time at the limits, recomputed from the recorded new thrust
+    cfg = load_vehicle('auv7')
+    sat = s['saturation']['thrust_command']
+    assert sat['limits'] == [cfg.mpc.tmin, cfg.mpc.tmax] and sat['unit'] == 'N'
+    thrust = np.array([m.data for _, m in _series(out, TOPICS['thrust_command'].name)])
+    at = ((thrust <= cfg.mpc.tmin + 1e-3) | (thrust >= cfg.mpc.tmax - 1e-3)).sum(axis=0) * cfg.mpc.ts
+    assert sat['samples'] == len(thrust) and sat['at_limit_s'] == pytest.approx(at.tolist())
+    assert max(sat['at_limit_s']) > 1.0  # open loop: the disturbance estimate winds the thrust up to the bounds
+    pwm = s['saturation']['thruster_pwm']
+    assert pwm['limits'] == [cfg.power.pwm_min, cfg.power.pwm_max] and pwm['unit'] == 'us'
+    line = next(x for x in lines if x.startswith('thrust at its limits [-25, 30] N'))
+    assert (
+        f'T1 {sat["at_limit_s"][0]:.1f} s' in line and f'any thruster at a limit {sat["any_at_limit_s"]:.1f} s' in line
+    )
+    assert any(x.startswith('PWM at its limits [1100, 1900] µs') for x in lines)
+    assert s['plots'] == ['pose.png', 'thrust.png', 'thruster_pwm.png']
+    for name in s['plots']:
+        data = (report / name).read_bytes()
+        assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 20_000
+    assert json.loads((report / 'summary.json').read_text())['headline'] == s['headline']
+
+
+def test_vehicle_defaulted_is_said_and_environment_is_used(sim_bag: Path, tmp_path: Path) -> None:
+    proc = _cli('replay', str(sim_bag), '--out', str(tmp_path / 'a.bag'), env=_no_auv_env())
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[0].startswith('Could show: how this controller (auv8)')
+    assert 'vehicle auv8: DEFAULTED: nothing in the recording tells which vehicle' in proc.stdout
+    env = {**_no_auv_env(), 'AUV': 'AUV7'}
+    s = json.loads(_cli('replay', str(sim_bag), '--out', str(tmp_path / 'b.bag'), '--json', env=env).stdout)
+    assert s['vehicle_choice'] == {
+        'vehicle': 'auv7',
+        'why': 'from AUV/LOCAL_AUV (sonia-deploy); nothing in the recording tells',
+    }
+    s = json.loads(_cli('replay', str(sim_bag), '--out', str(tmp_path / 'c.bag'), '--json', '--vehicle', 'auv8').stdout)
+    assert s['vehicle_choice'] == {'vehicle': 'auv8', 'why': 'given by --vehicle'}
