@@ -217,7 +217,7 @@ class ResultsTable:
 @contextlib.contextmanager
 def dask_client(workers: int = 1, scheduler: str | None = None) -> Iterator[Any]:
     """A Dask client: on an existing scheduler (``tcp://host:port``) or on a local cluster of ``workers``
-    single-threaded processes bound to 127.0.0.1 (no dashboard)."""
+    single-threaded processes bound to 127.0.0.1 (HTTP on a free loopback port)."""
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
@@ -241,7 +241,9 @@ def dask_client(workers: int = 1, scheduler: str | None = None) -> Iterator[Any]
         threads_per_worker=1,
         processes=True,
         host='127.0.0.1',
-        dashboard_address=None,
+        # the scheduler's HTTP server always starts (default port 8787, shared by every user of the machine):
+        # a free loopback port instead
+        dashboard_address='127.0.0.1:0',
         silence_logs=logging.ERROR,
     )
     try:

@@ -217,6 +217,10 @@ def test_resume_after_a_kill_runs_only_the_missing_runs(tiny, tmp_path, capsys):
     assert 'different plan' in capsys.readouterr().err
 
 
+# Dask servers always start an HTTP server (the scheduler's on port 8787 of every interface by default)
+LOOPBACK_HTTP = ('--no-dashboard', '--dashboard-address', '127.0.0.1:0')
+
+
 def _dask_cli(*args: str) -> list[str]:
     exe = Path(sys.executable).with_name('dask')
     return [str(exe), *args] if exe.exists() else [sys.executable, '-m', 'dask', *args]
@@ -229,12 +233,12 @@ def test_campaign_on_a_separately_started_dask_cluster(tiny, tmp_path):
     port = free_port()
     address = f'tcp://127.0.0.1:{port}'
     env = {**os.environ, 'PYTHONPATH': str(ROOT)}
-    procs = [subprocess.Popen(_dask_cli('scheduler', '--host', '127.0.0.1', '--port', str(port), '--no-dashboard'),
+    procs = [subprocess.Popen(_dask_cli('scheduler', '--host', '127.0.0.1', '--port', str(port), *LOOPBACK_HTTP),
                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]  # fmt: skip
     try:
         for _ in range(2):
             procs.append(subprocess.Popen(
-                _dask_cli('worker', address, '--nthreads', '1', '--host', '127.0.0.1', '--no-dashboard'),
+                _dask_cli('worker', address, '--nthreads', '1', '--host', '127.0.0.1', *LOOPBACK_HTTP),
                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
             ))  # fmt: skip
         deadline = time.monotonic() + 60
@@ -368,3 +372,30 @@ def test_shipped_campaigns_validate_and_robustness_covers_the_issue():
         'final_position_error_m': {'p95': 0.05}, 'final_attitude_error_deg': {'p95': 2.0},
         'rms_position_error_m': {'p95': 0.10}, 'max_thrust_violation_n': {'max': 0.0},
     }  # fmt: skip
+
+
+def test_a_campaign_killed_mid_run_loses_nothing_with_resume(tiny, tmp_path):
+    """SIGKILL to the whole campaign (client and workers) while it writes rows; --resume completes it."""
+    import signal
+
+    path, outs = tiny
+    out = tmp_path / 'killed'
+    env = {**os.environ, 'PYTHONPATH': str(ROOT)}
+    cmd = [sys.executable, '-m', 'sim', 'campaign', str(path), '--out', str(out), '--workers', '1', '--no-report']
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            results = out / 'results.csv'
+            if results.exists() and results.read_text().count('\n') >= 3:  # header + 2 runs
+                break
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    done = len(read_results(out / 'results.csv'))
+    assert 2 <= done < 8
+    proc = subprocess.run([*cmd, '--resume', '--json'], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads(proc.stdout)['finished'] == 8
+    assert metrics_by_run(out) == metrics_by_run(outs[2])
