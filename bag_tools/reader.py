@@ -6,8 +6,9 @@ corrupted file is read up to the damage, then iteration stops and ``reader.damag
 chunk number, how many messages were read before it, last good record time). An MCAP with an intact summary is
 read chunk by chunk from its chunk index, each chunk verified (a chunk record where the index points, its length,
 times and size, its CRC, its message count against the message indexes, the total against the statistics): a
-damaged chunk is skipped and ``damage`` lists what it held (count, topics, time span). Damage before the first
-message makes the file unusable (BagReadError). The input is opened read-only and never modified.
+damaged chunk is skipped and ``damage`` lists what it held (count, topics, time span). An indexed ROS 1 bag's
+chunks are counted against their chunk info records (a mismatch is damage, the read goes on). Damage before the
+first message makes the file unusable (BagReadError). The input is opened read-only and never modified.
 
 Order: messages come in record-time order. Inside a ROS 1 chunk records are in arrival order, so each chunk is
 sorted; chunks are merged with a one-chunk look-ahead (rosbag writes chunks in time order, so that is exact for
@@ -194,6 +195,8 @@ class Ros1Reader(BagReader):
             self._f.close()
             raise BagReadError(f'{path}: first record is not a bag header')
         self._first = data_pos + data_len
+        self._chunk_counts: dict[int, int] = {}  # chunk position -> messages its chunk info lists
+        self._miscounted: list[str] = []
         self.index_pos = _U64.unpack(hdr['index_pos'])[0] if len(hdr.get('index_pos', b'')) == 8 else 0
         self.chunk_count = _U32.unpack(hdr['chunk_count'])[0] if len(hdr.get('chunk_count', b'')) == 4 else 0
         self.indexed = self._first <= self.index_pos < self.size
@@ -203,6 +206,7 @@ class Ros1Reader(BagReader):
             except _DamageError as exc:
                 self.indexed = False
                 self.connections.clear()
+                self._chunk_counts.clear()
                 self.notes.append(f'index damaged at byte {exc.pos} ({exc.reason}); scanned the data instead')
         else:
             reason = 'no index (recording not closed?)' if self.index_pos == 0 else 'index beyond end of file'
@@ -242,7 +246,8 @@ class Ros1Reader(BagReader):
                 cid, info = _conn_info(_fields(self._f.read(dlen), 0, dlen), hdr)
                 self.connections.setdefault(cid, info)
             elif op == OP_CHUNK_INFO:
-                pass
+                self._f.seek(data_pos)
+                self._chunk_counts[_chunk_pos(hdr, pos)] = _chunk_info_total(self._f.read(dlen), pos)
             else:
                 raise _DamageError(pos, f'unexpected record op {op} in the index section')
             pos = data_pos + dlen
@@ -274,7 +279,15 @@ class Ros1Reader(BagReader):
                         data = _decompress(comp, self._f.read(dlen))
                     except Exception as exc:  # bz2/lz4 raise several kinds on corrupt data
                         raise _DamageError(data_pos, f'chunk does not decompress ({comp}: {exc})') from None
+                    seen = self.stats.seen
                     msgs = self._chunk_records(data, data_pos, wanted, start_ns, end_ns, connections_only)
+                    expected = self._chunk_counts.get(pos)
+                    if not connections_only and expected is not None and self.stats.seen - seen != expected:
+                        # the records parse but are not those the index counted: report, keep reading
+                        self._miscounted.append(
+                            f'chunk {chunk_no} at byte {pos} holds {self.stats.seen - seen} messages, '
+                            f'its index entry lists {expected}'
+                        )
                     msgs.sort(key=_time_key)
                     self.stats.chunks = chunk_no
                     yield msgs
@@ -370,6 +383,7 @@ class Ros1Reader(BagReader):
         """(t_ns, conn_id, bytes) in record-time order; ``end_ns`` exclusive."""
         self.damage = None
         self._damage_at = None
+        self._miscounted = []
         self.stats = ReadStats()
         wanted = None
         if topics is not None:
@@ -393,6 +407,9 @@ class Ros1Reader(BagReader):
         for t, cid, data in pending:
             yield self._count(t, cid, data)
         self._finish()
+        if self._miscounted:
+            counted = f'{self.path.name}: ' + '; '.join(self._miscounted)
+            self.damage = counted if self.damage is None else f'{self.damage}; {"; ".join(self._miscounted)}'
 
     def _count(self, t: int, cid: int, data: bytes) -> RawMessage:
         self.stats.messages += 1
@@ -417,6 +434,20 @@ def _bisect_time(msgs: list[RawMessage], t: int) -> int:
         else:
             hi = mid
     return lo
+
+
+def _chunk_pos(hdr: dict[str, bytes], pos: int) -> int:
+    try:
+        return _U64.unpack(hdr['chunk_pos'])[0]
+    except (KeyError, struct.error):
+        raise _DamageError(pos, 'chunk info record without a chunk position') from None
+
+
+def _chunk_info_total(data: bytes, pos: int) -> int:
+    """Messages a chunk info record lists (pairs of u32 connection, u32 count)."""
+    if len(data) % 8:
+        raise _DamageError(pos, f'chunk info data of {len(data)} bytes (pairs of 8 expected)')
+    return sum(struct.unpack_from('<I', data, i + 4)[0] for i in range(0, len(data), 8))
 
 
 def _stamp(hdr: dict[str, bytes]) -> int:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import re
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -128,3 +129,43 @@ def test_bag_damaged_before_its_first_message_is_exit_2_and_no_output(tmp_path: 
     proc = _cli('convert', str(cut), str(out))
     assert proc.returncode == 2 and 'damaged before its first message' in proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ['cut.bag']
+
+
+def _index_records(data: bytes) -> list[tuple[int, dict[bytes, bytes], int, int]]:
+    """(position, header fields, data position, data length) of the records of a bag's index section."""
+
+    def record(pos: int) -> tuple[dict[bytes, bytes], int, int]:
+        (hlen,) = struct.unpack_from('<I', data, pos)
+        fields, p = {}, pos + 4
+        while p < pos + 4 + hlen:
+            (n,) = struct.unpack_from('<I', data, p)
+            name, _, value = data[p + 4 : p + 4 + n].partition(b'=')
+            fields[name] = value
+            p += 4 + n
+        (dlen,) = struct.unpack_from('<I', data, p)
+        return fields, p + 4, dlen
+
+    header, _, _ = record(13)  # after '#ROSBAG V2.0\n'
+    pos = struct.unpack('<Q', header[b'index_pos'])[0]
+    out = []
+    while pos < len(data):
+        fields, dpos, dlen = record(pos)
+        out.append((pos, fields, dpos, dlen))
+        pos = dpos + dlen
+    return out
+
+
+def test_bag_chunk_count_against_its_index(tmp_path: Path) -> None:
+    data = bytearray(LEGACY_BAG.read_bytes())
+    infos = [r for r in _index_records(bytes(data)) if r[1][b'op'] == b'\x06']  # chunk info records
+    _, fields, dpos, _ = infos[1]
+    chunk_pos = struct.unpack('<Q', fields[b'chunk_pos'])[0]
+    listed = struct.unpack_from('<I', data, dpos + 4)[0] + 1
+    struct.pack_into('<I', data, dpos + 4, listed)  # the index now counts one message more than chunk 2 holds
+    bad = tmp_path / 'miscounted.bag'
+    bad.write_bytes(bytes(data))
+    proc = _cli('info', str(bad), '--json')
+    assert proc.returncode == 1, proc.stderr
+    info = json.loads(proc.stdout)
+    assert info['messages'] == TOTAL  # every record still read
+    assert f'chunk 2 at byte {chunk_pos} holds {listed - 1} messages, its index entry lists {listed}' in info['damage']
