@@ -169,7 +169,7 @@ class TopicStats:
             return None
         return math.degrees(math.atan2(self.roll_sin, self.roll_cos))
 
-    def to_json(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
         self.finish()
         issues = {
             'non_finite': _issue_json(self.non_finite),

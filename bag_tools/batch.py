@@ -35,6 +35,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from proc_control.output import write_atomic
+
 RESULTS = 'results.csv'
 PLAN = 'plan.json'
 RUNS = 'runs'
@@ -153,15 +155,6 @@ def _complete_text(path: Path) -> str:
     if text and not text.endswith('\n'):
         text = text[: text.rfind('\n') + 1]  # a line torn by a kill is not a result
     return text
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f'.{path.name}.tmp')
-    with open(tmp, 'wb') as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 class ResultsTable:

@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     except (BagReadError, ConvertError, RecordingError) as exc:
         raise CommandError(str(exc)) from None
     if args.json:
-        print_json(res.to_json())
+        print_json(res.to_dict())
     else:
         print(f'{res.output}: {res.messages} messages ({res.compression})')
         for topic, why in sorted(res.passed_through.items()):

@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
             ins = inspect(args.bag, default_types(), TopicMap.default(), progress=update)
     except BagReadError as exc:
         raise CommandError(str(exc)) from None
-    report = ins.to_json()
+    report = ins.to_dict()
     if args.json:
         print_json(report)
     else:

@@ -45,7 +45,7 @@ class Inspection:
         lasts = [s.last for s in self.topics.values() if s.last is not None]
         return max(lasts) if lasts else None
 
-    def to_json(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
         start, end = self.start, self.end
         return {
             'path': str(self.path),
@@ -55,7 +55,7 @@ class Inspection:
             'start': start,
             'end': end,
             'duration': (end - start) if start is not None and end is not None else 0.0,
-            'topics': {name: s.to_json() for name, s in sorted(self.topics.items())},
+            'topics': {name: s.to_dict() for name, s in sorted(self.topics.items())},
             'types': self.checks,
             'damage': self.damage,
             'notes': self.notes,

@@ -143,7 +143,7 @@ class Comparison:
         self.max_abs = np.maximum(self.max_abs, np.abs(d))
         self.n += 1
 
-    def to_json(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
         if self.n == 0 or self.sum_sq is None or self.max_abs is None:
             return {'unit': self.unit, 'samples': 0, 'missing': self.missing}
         rms = np.sqrt(self.sum_sq / self.n)
@@ -634,7 +634,7 @@ class _Loop:
             'duration_s': end - replay.clock_start,
             'inputs_fed': self.fed,
             'outputs': self.outputs.counts,
-            'comparison': {k: c.to_json() for k, c in self.comparisons.items()},
+            'comparison': {k: c.to_dict() for k, c in self.comparisons.items()},
             'node': {k: health[k] for k in ('mode', 'status', 'errors', 'refusals', 'sensor_on', 'sensor_counters')},
             'thrusters': [th.name for th in replay.cfg.physics.thrusters],
             'saturation': {

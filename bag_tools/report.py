@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -19,20 +18,15 @@ import numpy as np
 
 from bag_tools.replay import Decimated
 from proc_control.model.quaternion import euler_from_quat_batch
+from proc_control.output import jsonable, write_atomic
 
 AXES = (('x', 'm'), ('y', 'm'), ('z', 'm'), ('roll', 'deg'), ('pitch', 'deg'), ('yaw', 'deg'))
-
-
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f'.{path.name}.{os.getpid()}.part')
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
 
 
 def _save(fig: Any, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format='png', dpi=80)
-    _write_atomic(path, buf.getvalue())
+    write_atomic(path, buf.getvalue())
 
 
 # -- numbers -----------------------------------------------------------------------------------------------
@@ -241,16 +235,9 @@ def write_report(directory: str | Path, summary: dict[str, Any], series: dict[st
     plots = [p.name for p in files]
     lines.append('figures: ' + (', '.join(plots) or 'none'))
     report_txt = out / 'report.txt'
-    _write_atomic(report_txt, ('\n'.join(lines) + '\n').encode())
+    write_atomic(report_txt, ('\n'.join(lines) + '\n').encode())
     tracking_json = track.get('axes', {}) if track else {}
     summary = {**summary, 'headline': lines[0], 'tracking': tracking_json, 'plots': plots}
     path = out / 'summary.json'
-    _write_atomic(path, json.dumps(summary, indent=2, allow_nan=False, default=_jsonable).encode())
+    write_atomic(path, json.dumps(summary, indent=2, allow_nan=False, default=jsonable).encode())
     return [*files, report_txt, path]
-
-
-def _jsonable(obj: Any) -> Any:
-    tolist = getattr(obj, 'tolist', None)
-    if tolist is not None:
-        return tolist()
-    raise TypeError(f'not JSON serialisable: {type(obj).__name__}')

@@ -22,7 +22,6 @@ from __future__ import annotations
 import bz2
 import io
 import os
-import secrets
 import struct
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -34,6 +33,7 @@ import lz4.frame
 
 from proc_control.messages.bus import Envelope
 from proc_control.messages.types import MessageTypes, ros1_name
+from proc_control.output import temp_path
 
 BAG_COMPRESSIONS = ('none', 'bz2', 'lz4')
 MCAP_COMPRESSIONS = ('none', 'lz4', 'zstd')
@@ -272,10 +272,6 @@ class _Ros1Writer:
             self.bio.close()
 
 
-def _temp_path(path: Path) -> Path:
-    return path.with_name(f'.{path.name}.{os.getpid()}.{secrets.token_hex(4)}.part')
-
-
 class BagWriter:
     """Write raw ROS 1 serialised messages to ``path`` (.bag or .mcap); renamed into place on ``close()``."""
 
@@ -286,7 +282,7 @@ class BagWriter:
         self.compression = compression
         if not self.path.parent.is_dir():
             raise RecordingError(f'{self.path}: folder {self.path.parent} does not exist')
-        self.tmp = _temp_path(self.path)
+        self.tmp = temp_path(self.path)
         self.count = 0
         self._closed = False
         self._conns: list[Any] = []

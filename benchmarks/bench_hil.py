@@ -24,21 +24,10 @@ import numpy as np
 from proc_control.config import load_vehicle
 from sim.emulators import Faults
 from sim.hil import FAULT_DEVICES, HilOptions, run_hil
+from sim.metrics import RUN_METRICS
 from sim.runner import run_scenario
 from sim.scenario import load_scenario
 
-METRICS = (
-    'rms_position_error_m',
-    'max_position_error_m',
-    'final_position_error_m',
-    'rms_attitude_error_deg',
-    'final_attitude_error_deg',
-    'max_thrust_violation_n',
-    'max_velocity_violation',
-    'final_navigation_error_m',
-    'target_reached',
-    'target_reached_t',
-)
 COUNTERS = ('bytes', 'frames', 'bad_checksums', 'malformed', 'garbage_bytes', 'resyncs', 'timeouts', 'disconnects')
 
 
@@ -79,7 +68,7 @@ def main() -> int:
         'scenario': scenario.name,
         'duration_s': scenario.duration,
         'wall_s': {'hil': round(hil_wall, 2), 'sim_run': round(base_wall, 2)},
-        'metrics': {k: {'hil': m.get(k), 'sim_run': b.get(k)} for k in METRICS},
+        'metrics': {k: {'hil': m.get(k), 'sim_run': b.get(k)} for k in RUN_METRICS},
         'accepted': {'hil': m.get('accepted'), 'sim_run': b.get('accepted')},
         'acceptance_hil': {k: [v['value'], v['threshold'], v['passed']] for k, v in m.get('acceptance', {}).items()},
         'rates_hz': report['rates_hz'],

@@ -40,7 +40,7 @@ def _decode(decoder, stream: BinaryIO, args: argparse.Namespace) -> int:
             _emit(decoder.feed(chunk), args)
         _emit(decoder.flush(), args)
         if args.stats:
-            print_json({'stats': decoder.stats.as_dict()})
+            print_json({'stats': decoder.stats.to_dict()})
     except BrokenPipeError:  # e.g. piped into head
         sys.stderr.close()
         return 0

@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
-
-import numpy as np
 
 from drivers import bus_messages
 from drivers.depth import DepthDecoder
@@ -17,6 +14,7 @@ from drivers.pathfinder import PathfinderDecoder
 from drivers.rs485 import Rs485Decoder
 from drivers.vn100 import Vn100Decoder
 from proc_control.messages import TopicMap, TopicSpec
+from proc_control.output import jsonable as jsonable  # re-exported: the drivers' CLIs use it
 
 Builder = Callable[[Any, Any, float], Any]  # (types, frame, t) -> message or None
 
@@ -52,25 +50,3 @@ DEVICES: Mapping[str, Device] = MappingProxyType(
         'rs485': Device('rs485', Rs485Decoder, None, None),
     }
 )
-
-
-def jsonable(obj: Any) -> Any:
-    """Plain JSON values: NaN/inf -> None, bytes -> hex, numpy -> lists, messages -> dicts of their fields."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, (bool, int, str)) or obj is None:
-        return obj
-    if isinstance(obj, (bytes, bytearray)):
-        return bytes(obj).hex()
-    if isinstance(obj, np.ndarray):
-        return [jsonable(v) for v in obj.tolist()]
-    if isinstance(obj, np.generic):
-        return jsonable(obj.item())
-    if isinstance(obj, Mapping):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    fields = getattr(obj, '__dataclass_fields__', None)
-    if fields is not None:
-        return {name: jsonable(getattr(obj, name)) for name in fields if not name.startswith('__')}
-    return str(obj)

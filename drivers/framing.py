@@ -65,7 +65,7 @@ class DecoderStats:
     candidates: int = 0  # frame candidates tried
     by_type: dict[str, int] = field(default_factory=dict)
 
-    def as_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
         return {
             'bytes': self.bytes,
             'frames': self.frames,

@@ -49,7 +49,7 @@ class LinkStats:
     handler_errors: int = 0
     last_rx: float | None = None  # time.monotonic() of the last byte
 
-    def as_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
 
 
@@ -87,7 +87,7 @@ class _Reader:
         return self._thread.is_alive()
 
     def stats(self) -> dict[str, Any]:
-        return {**self.decoder.stats.as_dict(), **self.link.as_dict(), 'connected': self.connected.is_set()}
+        return {**self.decoder.stats.to_dict(), **self.link.to_dict(), 'connected': self.connected.is_set()}
 
     def _deliver(self, items: Sequence[Any]) -> None:
         for item in items:

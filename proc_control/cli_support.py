@@ -14,6 +14,8 @@ import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from proc_control.output import jsonable
+
 
 class CommandError(Exception):
     """A command failed in a way the user can fix; printed as one line, exit code 2."""
@@ -21,16 +23,9 @@ class CommandError(Exception):
 
 def print_json(obj: Any) -> None:
     """One JSON object on stdout (the ``--json`` contract)."""
-    json.dump(obj, sys.stdout, separators=(',', ':'), allow_nan=False, default=_jsonable)
+    json.dump(obj, sys.stdout, separators=(',', ':'), allow_nan=False, default=jsonable)
     sys.stdout.write('\n')
     sys.stdout.flush()
-
-
-def _jsonable(obj: Any) -> Any:
-    tolist = getattr(obj, 'tolist', None)
-    if tolist is not None:
-        return tolist()
-    raise TypeError(f'not JSON serialisable: {type(obj).__name__}')
 
 
 def run_cli(

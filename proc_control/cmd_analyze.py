@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     except (ConfigError, ModelError) as exc:
         raise CommandError(str(exc)) from None
     if args.json:
-        print_json(study.to_json())
+        print_json(study.to_dict())
         return 0
     thrusters = [t.name for t in cfg.physics.thrusters]
     out = [f'Vehicle {cfg.name} ({cfg.source}): m = {model.m} kg, W = {model.W:.2f} N, B = {model.B:.2f} N']

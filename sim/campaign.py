@@ -51,26 +51,12 @@ import numpy as np
 
 from bag_tools.batch import Job
 from proc_control.config.loader import read_yaml_mapping
+from proc_control.output import jsonable
+from sim.metrics import RUN_METRICS
 from sim.scenario import ScenarioError, apply_overlay, parse_scenario, scenario_mapping, shipped_scenarios
 
 # Deterministic per-run metrics (identical for the same run on any worker) and the wall-clock ones.
-METRIC_COLUMNS = (
-    'rms_position_error_m',
-    'max_position_error_m',
-    'final_position_error_m',
-    'rms_attitude_error_deg',
-    'final_attitude_error_deg',
-    'max_thrust_violation_n',
-    'max_velocity_violation',
-    'final_navigation_error_m',
-    'target_reached',
-    'target_reached_t',
-    'gate_passed_both_ways',
-    'accepted',
-    'samples',
-    'thrust_commands',
-    'non_finite',
-)
+METRIC_COLUMNS = (*RUN_METRICS, 'accepted', 'samples', 'thrust_commands', 'non_finite')
 TIMING_COLUMNS = ('wall_s', 'realtime_factor', 'mpc_solve_p99_ms')
 STATS = ('p50', 'p95', 'p99', 'max', 'mean')
 DEFAULT_STATS_METRICS = (
@@ -510,16 +496,9 @@ def execute_run(payload: Mapping[str, Any]) -> dict[str, Any]:
         'values': values,
         'artifacts': {
             'log.npz': log_bytes(result.log),
-            'metrics.json': (json.dumps(metrics, indent=2, default=_jsonable) + '\n').encode('utf-8'),
+            'metrics.json': (json.dumps(metrics, indent=2, default=jsonable) + '\n').encode('utf-8'),
         },
     }
-
-
-def _jsonable(obj: Any) -> Any:
-    tolist = getattr(obj, 'tolist', None)
-    if tolist is not None:
-        return tolist()
-    return str(obj)
 
 
 def all_finite(obj: Any) -> bool:

@@ -10,27 +10,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 from typing import Any
 
 from proc_control.cli_support import CommandError, print_json
 from proc_control.config import ConfigError, load_vehicle
+from proc_control.output import write_atomic
+from sim.metrics import ERROR_METRICS
 
-SUMMARY_KEYS = (
-    'duration_s',
-    'rms_position_error_m',
-    'max_position_error_m',
-    'final_position_error_m',
-    'rms_attitude_error_deg',
-    'final_attitude_error_deg',
-    'max_thrust_violation_n',
-    'max_velocity_violation',
-    'target_reached',
-    'target_reached_t',
-    'realtime_factor',
-)
+SUMMARY_KEYS = ('duration_s', *ERROR_METRICS, 'target_reached', 'target_reached_t', 'realtime_factor')
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,9 +51,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, duration_help: str) 
 
 
 def _write_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(f'.{path.name}.tmp')
-    tmp.write_text(json.dumps(obj, indent=2, allow_nan=False) + '\n', encoding='utf-8')
-    os.replace(tmp, path)
+    write_atomic(path, json.dumps(obj, indent=2, allow_nan=False) + '\n')
 
 
 def run(args: argparse.Namespace) -> int:

@@ -97,7 +97,7 @@ class FaultCounts:
     corrupted: int = 0  # frames with at least one flipped bit
     flipped_bits: int = 0
 
-    def as_dict(self) -> dict[str, int]:
+    def to_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
 
 
@@ -718,7 +718,7 @@ class BoardCounts:
     bad_values: int = 0  # PWM commands outside [pwm_min, pwm_max] (clipped by the T-200 conversion)
     decoder: dict[str, Any] = field(default_factory=dict)
 
-    def as_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
 
 
@@ -759,5 +759,5 @@ class ThrusterBoardEmulator:
         self.history.append((t, pwm))
 
     def stats(self) -> dict[str, Any]:
-        self.counts.decoder = self.decoder.stats.as_dict()
-        return self.counts.as_dict()
+        self.counts.decoder = self.decoder.stats.to_dict()
+        return self.counts.to_dict()

@@ -370,7 +370,7 @@ class _Device:
             'frames': self.frames,
             'written_bytes': self.link.written,
             'overflow_bytes': self.link.overflow_bytes,
-            'faults': self.injector.counts.as_dict(),
+            'faults': self.injector.counts.to_dict(),
         }
 
 
@@ -716,7 +716,7 @@ class HilRig:
         if self.dvl is not None:
             emulators['dvl'].update(commands=len(self.dvl.commands), pinging=self.dvl.pinging)
         board_stats = self.board.stats()
-        board_stats['faults'] = self._board_faults.counts.as_dict()
+        board_stats['faults'] = self._board_faults.counts.to_dict()
         # With a real board the plant's thrust comes from the node's thruster_pwm messages (same T-200 tables).
         board_stats['source'] = 'thruster_pwm messages' if self.options.thruster_port else 'rs485 bytes'
         emulators['thrusters'] = board_stats

@@ -46,6 +46,25 @@ from proc_control.messages.topics import TopicMap
 from proc_control.model.quaternion import attitude_error_angle
 from proc_control.model.state import ANGULAR_VELOCITY, LINEAR_VELOCITY, N_STATES, POSITION, QUATERNION
 
+#: The one list of metric names. Error metrics of a run (lower is better), each one a scenario may set a threshold on:
+ERROR_METRICS = (
+    'rms_position_error_m',
+    'max_position_error_m',
+    'final_position_error_m',
+    'rms_attitude_error_deg',
+    'final_attitude_error_deg',
+    'max_thrust_violation_n',
+    'max_velocity_violation',
+)
+#: Every deterministic per-run metric of compute_metrics (same for the same run on any machine), in report order.
+RUN_METRICS = (
+    *ERROR_METRICS,
+    'final_navigation_error_m',
+    'target_reached',
+    'target_reached_t',
+    'gate_passed_both_ways',
+)
+
 
 class MetricsError(ValueError):
     """A run's data cannot be measured (no truth, no reference, inconsistent arrays)."""
@@ -153,7 +172,7 @@ class GateCrossing:
     depth_m: float  # z at the crossing (m)
     inside: bool
 
-    def as_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
         return {
             't': round(self.t, 4),
             'direction': 'forward' if self.direction > 0 else 'back',
@@ -301,7 +320,7 @@ def compute_metrics(
         crossings = gate_crossings(log.t_truth, log.x_truth[:, POSITION], gate.position, gate.width, gate.height)
         forward = [c for c in crossings if c.direction > 0]
         back = [c for c in crossings if c.direction < 0]
-        out['gate_crossings'] = [c.as_dict() for c in crossings]
+        out['gate_crossings'] = [c.to_dict() for c in crossings]
         out['gate_passed_both_ways'] = bool(forward and back and all(c.inside for c in crossings))
     return out
 

@@ -7,7 +7,7 @@ half-written PNG. Matplotlib's non-interactive Agg canvas is used directly (no g
 
 from __future__ import annotations
 
-import os
+import io
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 
 from proc_control.model.quaternion import continuous_batch
 from proc_control.model.state import POSITION, QUATERNION
+from proc_control.output import write_atomic
 from sim.metrics import Limits, RunLog, gate_crossings, tracking_errors
 
 TRUE_STYLE = {'color': 'tab:blue', 'lw': 1.6, 'label': 'true state (plant)'}
@@ -29,14 +30,9 @@ DPI = 110
 
 def _save(fig: Figure, path: Path) -> Path:
     FigureCanvasAgg(fig)
-    tmp = path.with_name(f'.{path.name}.tmp')
-    try:
-        fig.savefig(tmp, dpi=DPI, format='png')
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=DPI, format='png')
+    return write_atomic(path, buf.getvalue())
 
 
 def _title(fig: Figure, title: str, subtitle: str) -> None:

@@ -27,17 +27,10 @@ from proc_control.config.loader import check_number, merge, read_yaml_mapping
 from proc_control.config.loader import unflatten_dotted as _unflatten_dotted
 from proc_control.trajectory import TrajectoryError, Waypoint
 from proc_control.trajectory.waypoint import validate_waypoint
+from sim.metrics import ERROR_METRICS
 
 INTERPOLATIONS = (0, 1, 2)  # MultiAddPose.interpolation_method: pchip, cubic spline, fifth order
-METRIC_THRESHOLDS = (
-    'rms_position_error_m',
-    'max_position_error_m',
-    'final_position_error_m',
-    'rms_attitude_error_deg',
-    'final_attitude_error_deg',
-    'max_thrust_violation_n',
-    'max_velocity_violation',
-)
+METRIC_THRESHOLDS = ERROR_METRICS  # what an acceptance section may bound
 
 
 class ScenarioError(ValueError):

@@ -115,6 +115,6 @@ def test_sinking_vehicle_has_no_floating_equilibrium():
     with pytest.raises(ModelError, match='does not float'):
         floating_equilibrium(heavy)
     s = linear_study(heavy)
-    assert s.floating_equilibrium is None and s.to_json()['floating_equilibrium'] is None
+    assert s.floating_equilibrium is None and s.to_dict()['floating_equilibrium'] is None
     assert (heavy.T @ s.trim_thrust)[2] < 0  # trim pushes up
     assert s.zero_poles == 4 and s.controllability_rank == 12

@@ -40,7 +40,7 @@ class LinearStudy:
     def zero_poles(self) -> int:
         return int(np.sum(np.abs(self.poles) < ZERO_POLE_TOLERANCE))
 
-    def to_json(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
         """The `analyze --json` object (keys fixed by the CLI contract)."""
         return {
             'thruster_matrix': self.thruster_matrix.tolist(),
