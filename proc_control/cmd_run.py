@@ -101,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     node: ControlNode | None = None
     running: list[VehicleConfig] = []  # the configuration the node runs with, once known (parameter changes)
+    where = ''  # where the effective parameters were shared, for the start line
     try:
         # local resources first: a start-up that fails here has told the ROS master nothing
         server = _bind_health(args.health_port, lambda: node.health() if node else _starting())
@@ -154,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
             try:
                 shared.share(bridge.node.uri)
                 closers.append(shared.withdraw)
+                where = f', parameters on {shared.namespace}'
             except Ros1Error as exc:  # the master is down: the node runs (and retries registering) regardless
                 LOG.warning('effective parameters not shared on the parameter server: %s', exc)
         node = ControlNode(
@@ -179,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
             timer = threading.Timer(args.duration, stop.set)
             timer.daemon = True  # a signal must not wait for it
             timer.start()
-        LOG.info('%s running: vehicle %s, transport %s', node_name, cfg.name, args.transport)
+        LOG.info('%s running: vehicle %s, transport %s%s', node_name, cfg.name, args.transport, where)
         started = time.monotonic()
         Executor(bus).spin(stop)
         LOG.info('%s stopped after %.1f s', node_name, time.monotonic() - started)

@@ -75,7 +75,7 @@ class SharedParameters:
         before = read_parameters(self.master, self.namespace)
         self._added = {k: v for k, v in self.values.items() if k not in before}
         self.master.set_param(self.namespace, nest({**before, **self._added}, self.namespace))
-        log.info('%d effective parameters shared under %s', len(self.values), self.namespace)
+        log.debug('%d effective parameters shared under %s', len(self.values), self.namespace)
         if caller_api is not None:
             self.master.subscribe_param(self.namespace + '/', caller_api)
             self._caller_api = caller_api
