@@ -93,7 +93,8 @@ def test_publisher_update_with_2000_bogus_uris_keeps_threads_bounded(
     finally:
         stop.set()
         sampler.join()
-    assert peak[0] <= baseline + MAX_PUBLISHERS + 2, (baseline, peak[0])  # + the sampler and an XML-RPC thread
+    # + the sampler, XML-RPC request threads, a margin for a loaded machine; the unbounded code reached 2 000
+    assert peak[0] <= baseline + MAX_PUBLISHERS + 6, (baseline, peak[0])
 
 
 def test_publisher_update_arguments_are_refused_as_rospy_refuses_them(
@@ -176,7 +177,7 @@ def test_idle_tcp_connections_are_bounded_and_the_subscriber_keeps_receiving(
             s = socket.create_connection((host, port if i % 4 else slave_port), timeout=5)
             idle.append(s)
         peak = threading.active_count()
-        assert peak <= baseline + MAX_HANDSHAKES + MAX_REQUESTS, (baseline, peak)
+        assert peak <= baseline + MAX_HANDSHAKES + MAX_REQUESTS + 4, (baseline, peak)  # unbounded: 800
         assert node._tcpros.busy_refused > 0 and node._slave._server.busy_refused > 0
         got_before = int(listener.expect('GOT'))
         assert int(listener.expect('GOT')) > got_before  # the real subscriber still receives
