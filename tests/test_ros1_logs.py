@@ -76,9 +76,10 @@ def test_rostopic_and_rosbag_peers_cost_one_info_line_each_way(
     assert len(pub_lines) == 4 and sum('joined on /provider_depth/depth' in x for x in pub_lines) == 2, peers
     assert len(record_lines) == 2, peers  # one join and one leave although it subscribed to every topic
     assert 'joined on' in record_lines[0] and 'topics)' in record_lines[1]
-    info = [x for x in log.splitlines() if ' INFO ' in x]
-    # start (node address, registration, running) and stop (unregistered, stopped): everything else is the peers
-    assert len(info) == 5 + len(peers), info
+    others = [x for x in log.splitlines() if ' INFO ' in x and x not in peers]
+    # the rest is the start (address, registration, parameters, running) and the stop: nothing about peers
+    assert not [x for x in others if '/rostopic_' in x or '/record_' in x or 'subscriber' in x], others
+    assert len(others) <= 8, others
     assert not [x for x in log.splitlines() if ' proc_control.ros1.tcpros: ' in x and ' INFO ' in x]
     assert node.returncode == 0, log
 

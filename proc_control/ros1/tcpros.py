@@ -277,6 +277,7 @@ class _InConnection:
     def _run(self) -> None:
         backoff = 0.1
         failures = 0
+        left = False  # it was connected and left: the peer log said so, the rest is detail
         while not self._stop.is_set():
             self.attempts += 1
             try:
@@ -291,11 +292,19 @@ class _InConnection:
                 if self.connected:
                     backoff = 0.1  # it had worked: reconnect promptly
                     failures = 1  # its leaving is the peer log's line; the retries are detail
+                    left = True
                 failures += 1
                 gone = isinstance(exc.__cause__, ConnectionRefusedError) and not self.connected
                 if gone or failures >= CONNECT_ATTEMPTS:
                     why = 'its node refuses connections' if gone else f'{failures} failed attempts'
-                    log.info('%s: giving up on publisher %s (%s: %s)', self._sub.topic, self.uri, why, exc)
+                    log.log(
+                        logging.DEBUG if left else logging.INFO,
+                        '%s: giving up on publisher %s (%s: %s)',
+                        self._sub.topic,
+                        self.uri,
+                        why,
+                        exc,
+                    )
                     self.gave_up = True
                     self._sub._forget(self)
                     return
