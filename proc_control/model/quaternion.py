@@ -197,7 +197,10 @@ def quat_exp_batch(phi: ArrayLike) -> np.ndarray:
 
 
 def quat_from_rotvec_batch(phi: np.ndarray) -> np.ndarray:
-    """Rows of rotation vectors φ (n, 3), rad -> exp(φ/2) (n, 4), the batch form of `quat_from_rotvec`."""
+    """Rows of rotation vectors φ (n, 3), rad -> exp(φ/2) (n, 4), the batch form of `quat_from_rotvec` (the MPC's).
+
+    Same exponential as `quat_exp_batch` (the trajectory generator's) with the products in another order; the two
+    differ in the last bit, and merging them would change the simulator's results, so both are kept."""
     angle = np.linalg.norm(phi, axis=1)
     half = 0.5 * angle
     # sin(|φ|/2)/|φ| → 1/2 as |φ| → 0
