@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import socket
 import struct
 import subprocess
@@ -109,7 +110,7 @@ elif kind == 'absurd':  # values no sensor or planner can mean, cycling through 
     gains = pub('/proc_control/set_mpc_gains', Gains)
     twist = pub('/spacenav/twist', Twist)
     big = Multi(); big.pose = [addpose(0.01 * i) for i in range(10000)]
-    bad = [float('nan'), float('inf'), -float('inf'), 1e300, -1e300, 1e38, -1e38, 3.4e38]
+    bad = [float('nan'), float('inf'), -float('inf'), 1e6, -1e6, 1e30, -3.4e38, 3.4e38]  # all float32
     k = 0
     while time.monotonic() < end:
         v = bad[k % len(bad)]
@@ -337,3 +338,106 @@ def test_the_pwm_keeps_its_period_under_each_attack_over_ros1(graph: Graph) -> N
     assert healths['appends_40']['trajectory']['remaining_s'] <= CFG.trajectory.max_total_duration
     assert sent['rospy_depth_flood'] / 5.0 > 2000 and sent['raw_depth_flood'] / 6.0 > 20_000
     assert all(h['control_period']['count'] > 50 for h in healths.values())
+
+
+def _bogus_slave_calls(master_uri: str, stop: threading.Event, counts: dict[str, int]) -> None:
+    """XML-RPC garbage at the node's slave API until ``stop``: issue 19 item 5's calls and a few more, twice a
+    second, plus 100 idle TCP connections to its XML-RPC and TCPROS ports opened and dropped together."""
+    code, _, uri = xmlrpc.client.ServerProxy(master_uri).lookupNode('/attacker', '/proc_control')
+    assert code == 1
+    slave = xmlrpc.client.ServerProxy(uri, allow_none=True)
+    host, port = uri.split('//')[1].rstrip('/').split(':')
+    tcpros = slave.requestTopic('/attacker', '/provider_thruster/thruster_pwm', [['TCPROS']])[2]
+    bogus = [f'http://10.255.{i // 250}.{i % 250}:1/' for i in range(2000)]
+    calls = [
+        lambda: slave.publisherUpdate('/attacker', '/provider_depth/depth', bogus),
+        lambda: slave.publisherUpdate('/attacker', '/provider_depth/depth', 'http://127.0.0.1:1/'),
+        lambda: slave.publisherUpdate('/attacker', '/provider_depth/depth', [1, 2, 3]),
+        lambda: slave.publisherUpdate('/attacker', '/proc_control/add_pose', []),
+        lambda: slave.publisherUpdate('/attacker', '/no/such/topic', ['http://127.0.0.1:1/']),
+        lambda: slave.requestTopic('/attacker', '/provider_thruster/thruster_pwm', 'TCPROS'),
+        lambda: slave.requestTopic('/attacker', '/nope', [['UDPROS', 1, 2]]),
+        lambda: slave.requestTopic(7, ['x'], {'a': 1}),
+        lambda: slave.getBusInfo('/attacker'),
+        lambda: slave.getBusStats('/attacker'),
+        lambda: slave.paramUpdate('/attacker', '/proc_control/mpc/tmax', 1e300),
+        lambda: slave.noSuchMethod('x' * 100_000),
+    ]  # fmt: skip
+    k = 0
+    while not stop.is_set():
+        try:
+            calls[k % len(calls)]()
+            counts['answered'] += 1
+        except (xmlrpc.client.Fault, OSError, xmlrpc.client.ProtocolError):
+            counts['refused'] += 1
+        k += 1
+        if k % 60 == 0:  # every ~30 s
+            idle = []
+            for p in (int(port), int(tcpros[2])) * 50:
+                with contextlib.suppress(OSError):
+                    idle.append(socket.create_connection((host, p), timeout=2.0))
+            stop.wait(2.0)
+            for s in idle:
+                s.close()
+            counts['idle_bursts'] += 1
+        stop.wait(0.5)
+
+
+@pytest.mark.slow
+def test_live_soak_under_mixed_attack(graph: Graph) -> None:
+    """Acceptance of issue 19: SOAK_SECONDS (default 600) of station keeping under floods, absurd values and bogus
+    XML-RPC; the PWM period p99 <= 0.15 s, every PWM within the vehicle's range, the true position within 10 cm."""
+    duration = float(os.environ.get('SOAK_SECONDS', '600'))
+    graph.wait_holding()
+    time.sleep(5.0)  # settled on the station
+    t0 = time.monotonic()
+    sensor_depth = STATION[2] + float(CFG.physics.depth_pose[2])  # what the depth sensor reads there, level
+    graph.attack('depth_flood', duration=duration, value=sensor_depth)
+    graph.attack('absurd', duration=duration)
+    stop = threading.Event()
+    counts = {'answered': 0, 'refused': 0, 'idle_bursts': 0}
+    rpc = threading.Thread(target=_bogus_slave_calls, args=(graph.master.uri, stop, counts), daemon=True)
+    rpc.start()
+    raw_sent = 0
+    healths = []
+    try:
+        end = t0 + duration
+        while time.monotonic() < end:  # raw TCPROS floods of 5 s every 20 s
+            flood = RawFlood(graph.master.uri, '/provider_depth/depth', sensor_depth)
+            time.sleep(min(5.0, max(0.0, end - time.monotonic())))
+            flood.close()
+            raw_sent += flood.sent
+            healths.append(query(graph.port))
+            time.sleep(min(15.0, max(0.0, end - time.monotonic())))
+    finally:
+        stop.set()
+        rpc.join(10.0)
+    for attacker in graph.attackers:
+        _, err = attacker.communicate(timeout=120)
+        assert attacker.returncode == 0, err
+    health = query(graph.port)
+    log = graph.node_log()
+    record = graph.finish()
+    pwm = np.array(record['pwm'])
+    pwm = pwm[(pwm[:, 0] >= t0) & (pwm[:, 0] <= t0 + duration)]
+    gaps = np.diff(pwm[:, 0])
+    truth = np.array(record['truth'])
+    truth = truth[(truth[:, 0] >= t0) & (truth[:, 0] <= t0 + duration)]
+    error = np.linalg.norm(truth[:, 1:4] - STATION, axis=1)
+    p99, worst = float(np.percentile(gaps, 99)), float(gaps.max())
+    power = CFG.power
+    print(
+        f'soak {duration:.0f} s: PWM {len(pwm)} messages, period p50 {np.median(gaps):.3f} s p99 {p99:.3f} s max '
+        f'{worst:.3f} s; PWM range [{pwm[:, 1].min():.0f}, {pwm[:, 2].max():.0f}] us (vehicle '
+        f'[{power.pwm_min}, {power.pwm_max}]); station error max {error.max() * 100:.1f} cm, p99 '
+        f'{np.percentile(error, 99) * 100:.1f} cm over {len(truth)} true states; raw flood {raw_sent} msgs, '
+        f'slave calls {counts}; watchdog {health["control_period"]}; refusals {health["refusals"]}, errors '
+        f'{health["errors"]}, sensor counters {health["sensor_counters"]}'
+    )
+    assert graph.node.poll() is None, log
+    assert len(pwm) > 0.9 * duration / CFG.mpc.ts
+    assert p99 <= 0.15
+    assert np.all(pwm[:, 3] == CFG.n_thrusters)
+    assert pwm[:, 1].min() >= power.pwm_min and pwm[:, 2].max() <= power.pwm_max
+    assert error.max() <= 0.10
+    assert health['mode'] == 11 and health['errors'] == 0
