@@ -48,6 +48,7 @@ from proc_control.watchdog import PeriodWatchdog
 LOG = logging.getLogger('proc_control.node')
 AUV_STATES_RATE = 50.0  # Hz, as SONIA's proc_control
 INFO_RATE = 1.0  # Hz: controller_info, current_target, sensor_on, status
+REFUSAL_LOGS_PER_S = 5
 
 
 class NodeStatus(enum.IntEnum):
@@ -121,11 +122,11 @@ class ControlNode:
         self.mpc = MpcController(cfg, self.model, solver_settings={'time_limit': 1e10} if simulated else None)
         # The period is measured on the machine's monotonic clock live (wall time may jump), on the bus's clock
         # in simulation and replay (deterministic there).
+        self._monotonic = bus.clock.now if simulated else time.monotonic
         self.watchdog = PeriodWatchdog(
-            cfg.safety.control_period_factor * cfg.mpc.ts,
-            cfg.safety.watchdog_window,
-            bus.clock.now if simulated else time.monotonic,
+            cfg.safety.control_period_factor * cfg.mpc.ts, cfg.safety.watchdog_window, self._monotonic
         )
+        self._refusal_second, self._refusals_logged, self._refusals_unlogged = -math.inf, 0, 0
         self.t200 = T200.from_power(cfg.power)
         self.estimator = StateEstimator(cfg)
         self.trajectory = TrajectoryManager(cfg, ts=cfg.mpc.ts)
@@ -273,8 +274,19 @@ class ControlNode:
         return e.last_imu is not None and e.last_dvl is not None
 
     def _refuse(self, why: str) -> None:
+        """Counted always; logged up to REFUSAL_LOGS_PER_S lines a second, then one line saying how many were not
+        (a flood of bad commands must not turn into a flood of log lines and /rosout messages)."""
         self.refusals += 1
-        LOG.warning('%s: %s', self.options.node_name, why)
+        now = self._monotonic()
+        if now - self._refusal_second >= 1.0:
+            if self._refusals_unlogged:
+                LOG.warning('%s: %d more refusals not logged', self.options.node_name, self._refusals_unlogged)
+            self._refusal_second, self._refusals_logged, self._refusals_unlogged = now, 0, 0
+        if self._refusals_logged < REFUSAL_LOGS_PER_S:
+            self._refusals_logged += 1
+            LOG.warning('%s: %s', self.options.node_name, why)
+        else:
+            self._refusals_unlogged += 1
 
     def _on_set_mode(self, msg: Any) -> None:
         number = int(msg.data)

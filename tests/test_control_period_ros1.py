@@ -334,7 +334,8 @@ def test_the_pwm_keeps_its_period_under_each_attack_over_ros1(graph: Graph) -> N
     assert not failures, (failures, log)
     assert grown < 100  # x = 1e5 alone took 1.05 GB
     assert graph.node.poll() is None and healths['raw_depth_flood']['mode'] == 11
-    assert log.count('waypoints refused (status -1)') >= 3  # 1e5, 1e6, 10 000 poses, appends beyond the total
+    assert log.count('waypoints refused (status -1)') >= 3  # 1e5, 1e6, appends beyond the total
+    assert 'send_multi_addpose: a 590005-byte message dropped undecoded' in log  # 10 000 poses, never decoded
     assert healths['appends_40']['trajectory']['remaining_s'] <= CFG.trajectory.max_total_duration
     assert sent['rospy_depth_flood'] / 5.0 > 2000 and sent['raw_depth_flood'] / 6.0 > 20_000
     assert all(h['control_period']['count'] > 50 for h in healths.values())
@@ -388,30 +389,37 @@ def test_live_soak_under_mixed_attack(graph: Graph) -> None:
     """Acceptance of issue 19: SOAK_SECONDS (default 600) of station keeping under floods, absurd values and bogus
     XML-RPC; the PWM period p99 <= 0.15 s, every PWM within the vehicle's range, the true position within 10 cm."""
     duration = float(os.environ.get('SOAK_SECONDS', '600'))
+    attacks = set(os.environ.get('SOAK_ATTACKS', 'flood,absurd,raw,rpc').split(','))  # a subset, to find a culprit
     graph.wait_holding()
     time.sleep(5.0)  # settled on the station
     t0 = time.monotonic()
     sensor_depth = STATION[2] + float(CFG.physics.depth_pose[2])  # what the depth sensor reads there, level
-    graph.attack('depth_flood', duration=duration, value=sensor_depth)
-    graph.attack('absurd', duration=duration)
+    if 'flood' in attacks:
+        graph.attack('depth_flood', duration=duration, value=sensor_depth)
+    if 'absurd' in attacks:
+        graph.attack('absurd', duration=duration)
     stop = threading.Event()
     counts = {'answered': 0, 'refused': 0, 'idle_bursts': 0}
     rpc = threading.Thread(target=_bogus_slave_calls, args=(graph.master.uri, stop, counts), daemon=True)
-    rpc.start()
+    if 'rpc' in attacks:
+        rpc.start()
     raw_sent = 0
     healths = []
     try:
         end = t0 + duration
         while time.monotonic() < end:  # raw TCPROS floods of 5 s every 20 s
-            flood = RawFlood(graph.master.uri, '/provider_depth/depth', sensor_depth)
+            if 'raw' in attacks:
+                flood = RawFlood(graph.master.uri, '/provider_depth/depth', sensor_depth)
             time.sleep(min(5.0, max(0.0, end - time.monotonic())))
-            flood.close()
-            raw_sent += flood.sent
+            if 'raw' in attacks:
+                flood.close()
+                raw_sent += flood.sent
             healths.append(query(graph.port))
             time.sleep(min(15.0, max(0.0, end - time.monotonic())))
     finally:
         stop.set()
-        rpc.join(10.0)
+        if rpc.is_alive():
+            rpc.join(10.0)
     for attacker in graph.attackers:
         _, err = attacker.communicate(timeout=120)
         assert attacker.returncode == 0, err

@@ -28,25 +28,39 @@ class TopicSpec:
     # are decoded (rospy's subscriber queue_size); None decodes them all. On the bus every input then has a queue of
     # 100 messages, the oldest dropped when full (proc_control.messages.bus).
     in_queue: int | None = None
+    # Over ROS 1, messages of this input closer than 1/max_rate s to the last one taken are dropped undecoded (None:
+    # no limit), so that a flood costs at most max_rate decodes and callbacks a second.
+    max_rate: float | None = None
+    # Over ROS 1, a message of this input longer than max_bytes is dropped undecoded (None: no limit): decoding is
+    # pure Python, ~14 µs per waypoint, and a 10 000-pose MultiAddPose took 0.14 s of the interpreter.
+    max_bytes: int | None = None
 
 
 SENSOR_QUEUE = 10  # a sensor's newest samples are what matter: a flood of them is cut at the socket, undecoded
+SENSOR_MAX_RATE = 500.0  # Hz: 2.5 times the VN-100's 200 Hz binary output, 25 times the DVL's and the depth's
 
 
-def _s(
-    key: str, name: str, typename: str, direction: str = 'in', latched: bool = False, in_queue: int | None = None
-) -> TopicSpec:
-    return TopicSpec(key, name, typename, latched, direction, in_queue)
+def _s(key: str, name: str, typename: str, direction: str = 'in', latched: bool = False) -> TopicSpec:
+    return TopicSpec(key, name, typename, latched, direction)
+
+
+def _bounded(key: str, name: str, typename: str, max_bytes: int) -> TopicSpec:
+    return TopicSpec(key, name, typename, max_bytes=max_bytes)
+
+
+def _sensor(key: str, name: str, typename: str) -> TopicSpec:
+    return TopicSpec(key, name, typename, in_queue=SENSOR_QUEUE, max_rate=SENSOR_MAX_RATE)
 
 
 _DEFAULTS: tuple[TopicSpec, ...] = (
     # sensors and commands the control process subscribes to (sonia-interface.md); commands are all decoded (a
-    # burst of waypoints must not lose any), sensors keep their newest SENSOR_QUEUE frames per socket read
-    _s('imu', '/provider_imu/imu_info', 'sensor_msgs/Imu', in_queue=SENSOR_QUEUE),
-    _s('dvl', '/provider_dvl/dvl_velocity', 'sonia_common/BodyVelocityDVL', in_queue=SENSOR_QUEUE),
-    _s('depth', '/provider_depth/depth', 'std_msgs/Float32', in_queue=SENSOR_QUEUE),
-    _s('odometry_in', '/proc_navigation/odom', 'nav_msgs/Odometry', in_queue=SENSOR_QUEUE),
-    _s('ping', '/proc_hydro/ping', 'sonia_common/PingAngles', in_queue=SENSOR_QUEUE),
+    # burst of waypoints must not lose any), sensors keep their newest SENSOR_QUEUE frames per socket read and at most
+    # SENSOR_MAX_RATE messages a second
+    _sensor('imu', '/provider_imu/imu_info', 'sensor_msgs/Imu'),
+    _sensor('dvl', '/provider_dvl/dvl_velocity', 'sonia_common/BodyVelocityDVL'),
+    _sensor('depth', '/provider_depth/depth', 'std_msgs/Float32'),
+    _sensor('odometry_in', '/proc_navigation/odom', 'nav_msgs/Odometry'),
+    _sensor('ping', '/proc_hydro/ping', 'sonia_common/PingAngles'),
     _s('set_mode', '/proc_control/set_mode', 'std_msgs/UInt8'),
     _s('kill_switch', '/provider_kill_mission/kill_switch_msg', 'std_msgs/Bool', latched=True),
     _s('mission_switch', '/provider_kill_mission/mission_switch_msg', 'std_msgs/Bool', latched=True),
@@ -56,9 +70,16 @@ _DEFAULTS: tuple[TopicSpec, ...] = (
     _s('start_simulation', '/proc_simulation/start_simulation', 'geometry_msgs/Pose'),
     _s('initial_condition', '/initial_condition', 'geometry_msgs/Pose'),
     _s('spacenav', '/spacenav/twist', 'geometry_msgs/Twist'),
-    _s('send_trajectory_list', '/proc_planner/send_trajectory_list', 'trajectory_msgs/MultiDOFJointTrajectoryPoint'),
+    # planner samples: 1 MiB is ~6 900 samples with velocities and accelerations (11.5 min at 10 Hz)
+    _bounded(
+        'send_trajectory_list',
+        '/proc_planner/send_trajectory_list',
+        'trajectory_msgs/MultiDOFJointTrajectoryPoint',
+        1 << 20,
+    ),
     _s('add_pose', '/proc_control/add_pose', 'sonia_common/AddPose'),
-    _s('multi_addpose', '/proc_planner/send_multi_addpose', 'sonia_common/MultiAddPose'),
+    # 64 KiB is ~1 100 waypoints of 59 bytes; the node refuses more than trajectory/max_waypoints anyway
+    _bounded('multi_addpose', '/proc_planner/send_multi_addpose', 'sonia_common/MultiAddPose', 1 << 16),
     _s('set_mpc_gains', '/proc_control/set_mpc_gains', 'sonia_common/MpcGains'),
     # the seed's (2021) MATLAB node topics
     _s('seed_add_pose', '/proc_control_matlab/add_pose', 'sonia_common/AddPose'),

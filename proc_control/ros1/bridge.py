@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
@@ -21,6 +22,7 @@ from proc_control.ros1.params import read_parameters
 from proc_control.ros1.rosout import RosoutHandler
 
 log = logging.getLogger(__name__)
+RATE_LOG_PERIOD = 10.0  # s between two warnings about one input above its max_rate
 
 
 def split_directions(specs: Iterable[TopicSpec]) -> tuple[list[TopicSpec], list[TopicSpec]]:
@@ -78,6 +80,8 @@ class Ros1Bridge:
         self.in_queue_size = in_queue_size
         self._out: dict[str, Publisher] = {}
         self._inbound = threading.local()  # set while the bridge publishes onto the bus
+        self.rate_dropped: dict[str, int] = {}  # per input: messages above its TopicSpec.max_rate, not decoded
+        self.size_dropped: dict[str, int] = {}  # per input: messages longer than its TopicSpec.max_bytes, not decoded
         self._started = False
 
     # -- lifecycle ----------------------------------------------------------------------------------------
@@ -94,7 +98,8 @@ class Ros1Bridge:
         for spec in self.subscribe_specs:
             bus_pub = self.bus.advertise(spec.name, spec.typename, spec.latched)
             in_queue = spec.in_queue if self.in_queue_size is None else self.in_queue_size
-            self.node.subscribe(spec.name, spec.typename, self._make_inbound(bus_pub.publish), in_queue)
+            inbound = self._make_inbound(bus_pub.publish, spec)
+            self.node.subscribe(spec.name, spec.typename, inbound, in_queue, raw=True)
         self.bus.add_tap(self._tap)
         for spec in self.publish_specs:  # a latched output published before we started
             if spec.latched:
@@ -143,10 +148,39 @@ class Ros1Bridge:
         except Exception as exc:  # a message we cannot serialise must not break the publisher's loop
             log.error('cannot send %s to ROS: %s', env.topic, exc)
 
-    def _make_inbound(self, publish: Callable[[Any], None]) -> Callable[[Any], None]:
+    def _make_inbound(self, publish: Callable[[Any], None], spec: TopicSpec) -> Callable[[bytes], None]:
+        """Decode and publish on the bus; above ``spec.max_rate`` or ``spec.max_bytes`` a message is dropped
+        undecoded (counted, logged once per RATE_LOG_PERIOD): one input costs at most max_rate decodes a second,
+        each of at most max_bytes."""
         local = self._inbound
+        types, typename, topic = self.bus.types, spec.typename, spec.name
+        min_gap = 1.0 / spec.max_rate if spec.max_rate else 0.0
+        last = [-float('inf'), -float('inf')]  # accepted, logged (monotonic s)
 
-        def inbound(msg: Any) -> None:
+        def inbound(payload: bytes) -> None:
+            if spec.max_bytes is not None and len(payload) > spec.max_bytes:
+                dropped = self.size_dropped[topic] = self.size_dropped.get(topic, 0) + 1
+                now = time.monotonic()
+                if now - last[1] >= RATE_LOG_PERIOD:
+                    last[1] = now
+                    log.warning(
+                        '%s: a %d-byte message dropped undecoded (limit %d), %d so far',
+                        topic,
+                        len(payload),
+                        spec.max_bytes,
+                        dropped,
+                    )
+                return
+            if min_gap:
+                now = time.monotonic()
+                if now - last[0] < min_gap:
+                    dropped = self.rate_dropped[topic] = self.rate_dropped.get(topic, 0) + 1
+                    if now - last[1] >= RATE_LOG_PERIOD:
+                        last[1] = now
+                        log.warning('%s: above %g msg/s, %d messages dropped so far', topic, spec.max_rate, dropped)
+                    return
+                last[0] = now
+            msg = types.deserialize(payload, typename)
             local.on = True
             try:
                 publish(msg)

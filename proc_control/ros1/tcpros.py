@@ -4,7 +4,9 @@ Queues and drop policy as rospy's: each outgoing connection has its own queue of
 own thread, and when it is full the OLDEST frame is dropped, so a slow subscriber never blocks the publisher or the
 other subscribers. On the receiving side, frames read from the socket in one go beyond ``queue_size`` are dropped
 oldest first before the callback runs, like rospy's receive loop; ``queue_size=None`` keeps them all (rospy's
-default for subscribers).
+default for subscribers). One incoming connection may keep the interpreter busy (framing, decoding, the callbacks)
+at most MAX_DUTY of the time: past that its reader pauses and TCP holds the sender back, so a flood or a stream
+of huge messages on one topic cannot starve the process's other threads (the control step) of the GIL.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ ANY = '*'  # rospy's TOPIC_ANYTYPE: rostopic echo and rosbag record subscribe wi
 _RECV = 1 << 18
 MAX_FRAME = 1 << 28  # bytes; a longer length prefix is garbage: drop the connection instead of buffering forever
 PEER_CHECK_PERIOD = 0.5  # s: an idle outgoing connection checks this often whether its subscriber hung up
+MAX_DUTY = 0.1  # share of wall time one incoming connection's reader may spend working (issue 19)
 ERROR_LOG_PERIOD = 10.0  # s between repeated reports of failing callbacks on one topic
 # Bounds against a hostile or broken graph (issue 19: 2 000 bogus publisher URIs started 2 000 threads retrying
 # forever; 800 idle TCP connections held 800 threads). Each limit costs nothing in a sane graph.
@@ -266,6 +269,7 @@ class _InConnection:
         self.gave_up = False
         self.attempts = 0
         self.received = 0
+        self.throttled = 0  # pauses taken to keep within MAX_DUTY
         self._sub = sub
         self._stop = threading.Event()
         self._sock: socket.socket | None = None
@@ -379,10 +383,12 @@ class _InConnection:
         sub._peer(self, True)
         sub._on_header(header)
         buf = bytearray()
+        done = time.perf_counter()
         while not self._stop.is_set():
             chunk = sock.recv(_RECV)
             if not chunk:
                 raise HeaderError(f'publisher {self.peer} closed the connection')
+            start = time.perf_counter()
             buf += chunk
             frames, used = split_frames(buf)
             if used:
@@ -391,6 +397,13 @@ class _InConnection:
                 sub._deliver(frames)
             if len(buf) >= 4 and int.from_bytes(buf[:4], 'little') > MAX_FRAME:
                 raise HeaderError(f'publisher {self.peer} sent a {int.from_bytes(buf[:4], "little")}-byte frame')
+            # work / (work + rest) <= MAX_DUTY, the time spent waiting in recv counting as rest
+            end = time.perf_counter()
+            pause = (end - start) * (1.0 / MAX_DUTY - 1.0) - (start - done)
+            if pause > 0.001:
+                self.throttled += 1
+                self._stop.wait(pause)
+            done = time.perf_counter()
 
     def stop(self) -> None:
         self._stop.set()
