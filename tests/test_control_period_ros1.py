@@ -34,8 +34,10 @@ from proc_control.messages import default_types
 
 TYPES = default_types()
 CFG = load_vehicle('auv8')
-MAX_GAP = 0.3  # s between two control steps, as the node's watchdog measures them
-MAX_RECEIVED_GAP = 0.5  # s between two PWM messages at the rospy peer: the transport and a loaded peer add theirs
+# Generous: at a load average of 15-20 on two cores, a quiet run already shows single gaps of 0.3 s; what the issue
+# saw was 4 s without PWM (far AddPose) and 1.1 Hz (depth flood). The p99 figures are printed for the report.
+MAX_GAP = 0.5  # s between two control steps, as the node's watchdog measures them
+MAX_RECEIVED_GAP = 0.6  # s between two PWM messages at the rospy peer: the transport and a loaded peer add theirs
 STATION = np.array([0.0, 0.0, 1.5])  # station_keeping.yaml's waypoint
 
 # Records what a SONIA thruster provider would see: PWM arrival times (monotonic) and values, and the simulator's

@@ -36,7 +36,7 @@ class TopicSpec:
     max_bytes: int | None = None
 
 
-SENSOR_QUEUE = 10  # a sensor's newest samples are what matter: a flood of them is cut at the socket, undecoded
+SENSOR_QUEUE = 200  # frames per socket read: 1 s of a 200 Hz IMU (a loaded sender bursts); beyond, a flood, undecoded
 SENSOR_MAX_RATE = 500.0  # Hz: 2.5 times the VN-100's 200 Hz binary output, 25 times the DVL's and the depth's
 
 

@@ -23,6 +23,7 @@ from proc_control.ros1.rosout import RosoutHandler
 
 log = logging.getLogger(__name__)
 RATE_LOG_PERIOD = 10.0  # s between two warnings about one input above its max_rate
+RATE_BURST = 0.2  # s of max_rate an input may send at once above it (a sender catching up after a hiccup)
 
 
 def split_directions(specs: Iterable[TopicSpec]) -> tuple[list[TopicSpec], list[TopicSpec]]:
@@ -154,15 +155,18 @@ class Ros1Bridge:
         each of at most max_bytes."""
         local = self._inbound
         types, typename, topic = self.bus.types, spec.typename, spec.name
-        min_gap = 1.0 / spec.max_rate if spec.max_rate else 0.0
-        last = [-float('inf'), -float('inf')]  # accepted, logged (monotonic s)
+        rate = spec.max_rate
+        burst = max(1.0, rate * RATE_BURST) if rate else 0.0
+        # token bucket: bursts of RATE_BURST s worth pass (a sender's hiccup), a sustained flood is cut to the rate
+        bucket = [burst, time.monotonic(), -float('inf')]  # tokens, their time, last warning (monotonic s)
+        size_logged = [-float('inf')]  # last warning about a message too long (monotonic s)
 
         def inbound(payload: bytes) -> None:
             if spec.max_bytes is not None and len(payload) > spec.max_bytes:
                 dropped = self.size_dropped[topic] = self.size_dropped.get(topic, 0) + 1
                 now = time.monotonic()
-                if now - last[1] >= RATE_LOG_PERIOD:
-                    last[1] = now
+                if now - size_logged[0] >= RATE_LOG_PERIOD:
+                    size_logged[0] = now
                     log.warning(
                         '%s: a %d-byte message dropped undecoded (limit %d), %d so far',
                         topic,
@@ -171,15 +175,18 @@ class Ros1Bridge:
                         dropped,
                     )
                 return
-            if min_gap:
+            if rate:
                 now = time.monotonic()
-                if now - last[0] < min_gap:
+                tokens = min(burst, bucket[0] + (now - bucket[1]) * rate)
+                bucket[1] = now
+                if tokens < 1.0:
+                    bucket[0] = tokens
                     dropped = self.rate_dropped[topic] = self.rate_dropped.get(topic, 0) + 1
-                    if now - last[1] >= RATE_LOG_PERIOD:
-                        last[1] = now
-                        log.warning('%s: above %g msg/s, %d messages dropped so far', topic, spec.max_rate, dropped)
+                    if now - bucket[2] >= RATE_LOG_PERIOD:
+                        bucket[2] = now
+                        log.warning('%s: above %g msg/s, %d messages dropped so far', topic, rate, dropped)
                     return
-                last[0] = now
+                bucket[0] = tokens - 1.0
             msg = types.deserialize(payload, typename)
             local.on = True
             try:
