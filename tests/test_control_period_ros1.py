@@ -1,5 +1,6 @@
-"""Issue 19 item 2 through a real ROS 1 graph: `python -m proc_control run --transport ros1 --sim station_keeping`
-against a Debian rosmaster, attacked by rospy peers, its PWM timed by a rospy subscriber.
+"""Issue 19 item 2 through a real ROS 1 graph: the control process (our ROS 1 bridge, the node and the simulator's
+station-keeping plant, see NODE_WITH_PLANT) against a Debian rosmaster, attacked by rospy peers and raw sockets,
+its PWM timed by a rospy subscriber.
 
 Each short test sends one attack of the issue (a far AddPose, a 10 000-pose MultiAddPose, appends, a depth flood at
 rospy's max rate) and checks that the PWM the rospy peer receives keeps its period (no gap > 0.3 s: generous, the
@@ -205,6 +206,37 @@ class RawFlood:
         self._tcp.close()
 
 
+# The node as deployed, its sensor inputs open on the ROS graph, with the simulator's plant on its bus: what
+# `proc_control run --transport ros1 --sim` composes, except that there the plant's sensors replace the ROS ones
+# (not subscribed, so an attacker's sensor messages could not reach the node). Same parts: Ros1Bridge with the
+# default topic map, ControlNode, sim.live's plant, the health endpoint, Executor.spin.
+NODE_WITH_PLANT = r"""
+import logging, signal, sys, threading
+from proc_control.config import load_vehicle
+from proc_control.health import HealthServer
+from proc_control.messages import Bus, Executor, TopicMap, WallClock, default_types
+from proc_control.node import ControlNode
+from proc_control.ros1 import Ros1Bridge, control_topics
+from sim.live import attach_live
+logging.basicConfig(level=logging.WARNING, format='%(asctime)s %(levelname)s %(name)s: %(message)s')
+cfg, topics = load_vehicle('auv8'), TopicMap.default()
+bus = Bus(default_types(), WallClock())
+stop = threading.Event()
+publish, subscribe = control_topics(topics)
+bridge = Ros1Bridge(bus, 'proc_control', publish, subscribe, on_shutdown=lambda reason: stop.set())
+bridge.start()
+node = ControlNode(cfg, bus, topics)
+close_plant = attach_live(cfg, bus, 'station_keeping', None)
+health = HealthServer(node.health, int(sys.argv[1])).start()
+for sig in (signal.SIGINT, signal.SIGTERM):
+    signal.signal(sig, lambda *_: stop.set())
+try:
+    Executor(bus).spin(stop)
+finally:
+    close_plant(); node.close(); health.close(); bridge.close()
+"""
+
+
 def _rss_mb(pid: int) -> float:
     with open(f'/proc/{pid}/status') as f:
         return next(int(line.split()[1]) for line in f if line.startswith('VmRSS')) / 1024
@@ -219,9 +251,8 @@ class Graph:
         self.log = (tmp / 'node.log').open('w+')
         env = {**master.env, 'PROC_CONTROL_HEALTH_PORT': str(self.port)}
         self.node = subprocess.Popen(
-            [python, '-m', 'proc_control', 'run', '--transport', 'ros1', '--sim', 'station_keeping',
-             '--log-level', 'WARNING'],
-            env=env, stdout=self.log, stderr=subprocess.STDOUT, text=True,
+            [python, '-c', NODE_WITH_PLANT, str(self.port)],
+            env=env, stdout=self.log, stderr=subprocess.STDOUT, text=True, cwd=Path(__file__).resolve().parents[1],
         )  # fmt: skip
         self.recorder = subprocess.Popen(
             [ROS_PYTHON, '-c', RECORDER, str(record_s)],
