@@ -185,6 +185,7 @@ class ControlNode:
             'kill_switch': self._on_kill,
             'reset_pos': self._on_reset_pos,
             'dry_run': self._on_dry_run,
+            'thrusters_failed': self._on_thrusters_failed,
             'reset_trajectory': self._on_reset_trajectory,
             'start_simulation': lambda m: self._on_initial_condition(m, 'start_simulation'),
             'initial_condition': self._on_initial_condition,
@@ -335,6 +336,18 @@ class ControlNode:
 
     def _on_dry_run(self, msg: Any) -> None:
         self.dry_run = bool(msg.data)
+
+    def _on_thrusters_failed(self, msg: Any) -> None:
+        """One value per thruster, 1 = failed: the MPC keeps those at 0 N (MpcInfo.thrusters_status false)."""
+        values = [int(v) for v in msg.data]
+        n = self.cfg.n_thrusters
+        if len(values) != n or any(v not in (0, 1) for v in values):
+            return self._refuse(f'thrusters_failed refused: expected {n} values 0/1 (T1..T{n}), got {values}')
+        if all(values):
+            return self._refuse('thrusters_failed refused: every thruster declared failed')
+        self.mpc.set_failed(np.array(values, dtype=bool))
+        failed = [f'T{i + 1}' for i, v in enumerate(values) if v]
+        LOG.warning('%s: thrusters declared failed: %s', self.options.node_name, ', '.join(failed) or 'none')
 
     def _on_initial_condition(self, msg: Any, key: str = 'initial_condition') -> None:
         reason = check_pose(self.limits, msg)
@@ -580,7 +593,7 @@ class ControlNode:
             is_mpc_alive=bool(self.closed_loop and on_time),
             target_reached=self.target_reached,
             is_trajectory_done=self._trajectory_done,
-            thrusters_status=np.ones(self.cfg.n_thrusters, dtype=bool),
+            thrusters_status=~self.mpc.failed,
             mpc_status=int(np.clip(status, -128, 127)),
             mpc_mode=self.mode,
             currentGains=mpc_gains,

@@ -82,11 +82,12 @@ def run(args: argparse.Namespace) -> int:
     from sim.loop import SimulationError
     from sim.noise import NoiseError
     from sim.plant import PlantError
+    from sim.plant_effects import PlantSettingsError
     from sim.runner import run_scenario
 
     try:
         result = run_scenario(cfg, scenario, out / f'{scenario.name}.bag')
-    except (SimulationError, MetricsError, DisturbanceError, NoiseError, PlantError) as exc:
+    except (SimulationError, MetricsError, DisturbanceError, NoiseError, PlantError, PlantSettingsError) as exc:
         raise CommandError(f'{scenario.name}: {exc}') from None
     return write_outputs(args, cfg, scenario, out, result)
 

@@ -491,7 +491,7 @@ class HilRig:
 
             self.recorder = BagRecorder(self.bag_path, self.types, latched=[s.name for s in self.topics if s.latched])
         bus.add_tap(self._tap)
-        self.loop = PlantLoop(cfg, self.scenario, bus, self.topics, model=self.model, emit_sensors=False)
+        self.loop = PlantLoop(cfg, self.scenario, bus, self.topics, emit_sensors=False)
         self.plant, self.noise = self.loop.plant, self.loop.noise
         if opts.imu_port is None:
             self.vn = Vn100Emulator(baud=opts.imu_baud)
@@ -651,7 +651,7 @@ class HilRig:
             # Every timer of the control clock is registered before its executor runs (the heap is not shared).
             cclock = control.bus.clock
             self.t0 = t0 = cclock.now() + SETTLE_S
-            events = schedule_events(control.bus, self.topics, self.cfg, s, initial_state(s, self.model), t0)
+            events = schedule_events(control.bus, self.topics, self.cfg, s, initial_state(s, self.loop.model), t0)
             events.append(cclock.add_timer(self.cfg.mpc.ts, self._record_status, start=t0))
             kill_t = None
             if opts.kill_at is not None:

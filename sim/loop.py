@@ -22,6 +22,7 @@ from proc_control.model import VehicleModel
 from sim.disturbances import disturbances_from_settings
 from sim.noise import noise_from_settings
 from sim.plant import Plant
+from sim.plant_effects import Actuators
 from sim.scenario import Scenario
 from sim.sensors import EmulatedSensors
 from sim.truth import initial_state, truth_classes, truth_message
@@ -35,18 +36,24 @@ class SimulationError(RuntimeError):
     """The closed loop could not be built or did not run to the end (named part and time)."""
 
 
+def plant_model(cfg: VehicleConfig, scenario: Scenario) -> VehicleModel:
+    """The plant's model: the vehicle's physics with the scenario's ``plant.physics`` overlay (the controller
+    keeps the vehicle file)."""
+    return VehicleModel.from_physics(scenario.plant.plant_physics(cfg.physics))
+
+
 def build_plant(cfg: VehicleConfig, scenario: Scenario, model: VehicleModel) -> tuple[Plant, Any]:
-    """(Plant, noise model or None) of the scenario on the vehicle ``cfg``, seeded from ``scenario.seed``."""
+    """(Plant, noise model or None) of the scenario on the vehicle ``cfg``, seeded from ``scenario.seed``;
+    ``model`` from :func:`plant_model`."""
+    physics = scenario.plant.plant_physics(cfg.physics)
     seeds = np.random.SeedSequence(scenario.seed).spawn(2)
     disturbances = (
-        disturbances_from_settings(scenario.disturbances, cfg.physics, seeds[0])
-        if scenario.disturbances_enabled
-        else None
+        disturbances_from_settings(scenario.disturbances, physics, seeds[0]) if scenario.disturbances_enabled else None
     )
     noise = noise_from_settings(scenario.noise, scenario.rates, seeds[1]) if scenario.noise_enabled else None
     plant = Plant(
         model,
-        cfg.physics,
+        physics,
         initial_state(scenario, model),
         disturbances=disturbances,
         current_ned=np.array(scenario.current_ned, dtype=float),
@@ -78,14 +85,19 @@ class PlantLoop:
         self.bus = bus
         self.topics = topics
         self.strict = strict
-        self.model = model if model is not None else VehicleModel.from_physics(cfg.physics)
+        self.model = model if model is not None else plant_model(cfg, scenario)
         self.plant, self.noise = build_plant(cfg, scenario, self.model)
         rates = scenario.rates
         self.dt = 1.0 / rates.plant
+        path = scenario.plant.thrusters
+        self.actuators = Actuators(cfg, path, scenario.duration, self.dt) if path.active else None
         self.sensors: EmulatedSensors | None = None
         if emit_sensors:
             dividers = (rates.divider('imu'), rates.divider('dvl'), rates.divider('depth'))
-            self.sensors = EmulatedSensors(cfg, bus, topics, dividers, self.dt, self.noise)
+            effects = scenario.plant.sensors
+            # the effects' own generator (third child of the seed): the noise and disturbances stay as they were
+            rng = np.random.default_rng(np.random.SeedSequence(scenario.seed).spawn(3)[2]) if effects.active else None
+            self.sensors = EmulatedSensors(cfg, bus, topics, dividers, self.dt, self.noise, effects, rng)
         self._truth_div = rates.divider('truth')
         self._truth = bus.advertise(topics.name('sim_truth'), topics['sim_truth'].typename)
         self._truth_cls = truth_classes(bus.types)
@@ -118,7 +130,10 @@ class PlantLoop:
         k = self.ticks
         self.ticks += 1
         if k > 0:
-            self.plant.step(self.u if u is None else u, self.dt)
+            command = self.u if u is None else u
+            if self.actuators is not None:  # the run's own time: (k - 1) ticks since the start
+                command = self.actuators.step(command, (k - 1) * self.dt)
+            self.plant.step(command, self.dt)
         x = self.plant.state
         if not np.all(np.isfinite(x)):
             raise SimulationError(f't={t:.3f} s: the plant state is not finite: {x.tolist()}')

@@ -93,6 +93,12 @@ def schedule_events(
         at(clock, t0 + ev.kill_switch, lambda _t: kill.publish(T.new('std_msgs/Bool', data=True))),
         at(clock, t0 + ev.set_mode, lambda _t: mode.publish(T.new('std_msgs/UInt8', data=s.mode))),
     ]
+    declared = s.plant.thrusters.declared_failed
+    if declared:  # the scenario's failed thrusters, told to the controller as an operator would (latched)
+        spec = topics['thrusters_failed']
+        failed = bus.advertise(spec.name, spec.typename, latched=True)
+        flags = [1 if i in declared else 0 for i in range(cfg.n_thrusters)]
+        timers.append(at(clock, t0, lambda _t: failed.publish(T.new(spec.typename, data=np.array(flags, np.uint8)))))
     behaviour = cfg.modes[s.mode].behaviour if s.mode in cfg.modes else None
     if behaviour is Behaviour.SINGLE_WAYPOINT:
         add = bus.advertise(topics.name('add_pose'), topics['add_pose'].typename)

@@ -28,6 +28,7 @@ from proc_control.config.loader import unflatten_dotted as _unflatten_dotted
 from proc_control.trajectory import TrajectoryError, Waypoint
 from proc_control.trajectory.waypoint import validate_waypoint
 from sim.metrics import ERROR_METRICS
+from sim.plant_effects import PlantSettings, PlantSettingsError, parse_plant
 
 INTERPOLATIONS = (0, 1, 2)  # MultiAddPose.interpolation_method: pchip, cubic spline, fifth order
 METRIC_THRESHOLDS = ERROR_METRICS  # what an acceptance section may bound
@@ -127,6 +128,7 @@ class Scenario:
     gate: Gate | None = None
     pole: Pole | None = None
     acceptance: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+    plant: PlantSettings = field(default_factory=PlantSettings)  # the plant apart from the controller
 
     @property
     def disturbances_enabled(self) -> bool:
@@ -285,7 +287,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
     r.unknown(
         {
             'name', 'description', 'duration', 'seed', 'start', 'mode', 'waypoints', 'interpolation_method',
-            'events', 'rates', 'disturbances', 'current', 'noise', 'gate', 'pole', 'acceptance',
+            'events', 'rates', 'disturbances', 'current', 'noise', 'gate', 'pole', 'acceptance', 'plant',
         }
     )  # fmt: skip
     name = data.get('name', Path(source).stem)
@@ -343,6 +345,10 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
     if acceptance.get('gate_passed_both_ways') and gate is None:
         raise a.fail('gate_passed_both_ways', 'needs a gate')
 
+    try:
+        plant = parse_plant(data.get('plant'))
+    except PlantSettingsError as exc:
+        raise ScenarioError(f'{source}: {exc}') from None
     return Scenario(
         name=name,
         source=source,
@@ -361,6 +367,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
         gate=gate,
         pole=pole,
         acceptance=MappingProxyType(acceptance),
+        plant=plant,
     )
 
 

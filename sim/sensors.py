@@ -16,6 +16,7 @@ messages carry the exact values. Emission times are plant ticks (``Rates.divider
 
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -27,6 +28,7 @@ from proc_control.messages.bus import Bus
 from proc_control.messages.convert import ros_quat_fields
 from proc_control.messages.topics import TopicMap
 from proc_control.model.state import LINEAR_VELOCITY, POSE
+from sim.plant_effects import SensorEffects
 
 IMU_FRAME = 'imu'
 DVL_FRAME = 'dvl'
@@ -88,7 +90,11 @@ class EmulatedSensors:
         dividers: tuple[int, int, int],
         plant_dt: float,
         noise: SensorNoise | None = None,
+        effects: SensorEffects | None = None,
+        rng: np.random.Generator | None = None,
     ) -> None:
+        """``effects`` (sim.plant_effects, a scenario's plant.sensors) with their own generator ``rng``: latency,
+        DVL dropouts and outliers, depth offset, gyro bias random walk; None: the sensors answer at once."""
         if any(d < 1 for d in dividers):
             raise ValueError(f'sensor dividers must be >= 1 plant tick, got {dividers}')
         self.types = bus.types
@@ -103,6 +109,19 @@ class EmulatedSensors:
         self._depth = bus.advertise(topics.name('depth'), topics['depth'].typename)
         self._counts = [0, 0, 0]
         self._seq = 0
+        self._fx = effects if effects is not None and effects.active else None
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+        fx = self._fx
+        self._delay = (
+            (0, 0, 0)
+            if fx is None
+            else tuple(round(lat / plant_dt) for lat in (fx.imu_latency, fx.dvl_latency, fx.depth_latency))
+        )
+        self._pending: list[tuple[int, int, Any, Any]] = []  # (due tick, order, publisher, message), a heap
+        self._order = 0
+        self._gyro_bias = np.zeros(3)
+        self.dropped = 0  # DVL messages dropped by plant.sensors.dvl.dropout
+        self.outliers = 0
         # Message classes looked up once: building messages at 140 Hz is a large share of a run's time.
         T = bus.types
         self._Imu, self._Dvl = T.cls(topics['imu'].typename), T.cls(topics['dvl'].typename)
@@ -116,15 +135,30 @@ class EmulatedSensors:
 
     def tick(self, k: int, t: float, x: np.ndarray, x_prev: np.ndarray | None) -> None:
         """Plant tick number ``k`` at time ``t`` (s) with true state ``x``: emit the sensors due at this tick."""
+        while self._pending and self._pending[0][0] <= k:  # measured earlier, arriving now (latency)
+            _, _, publisher, msg = heapq.heappop(self._pending)
+            publisher.publish(msg)
         if k % self._div_imu == 0:
-            self._imu.publish(self.imu_message(t, x, x_prev))
+            self._send(k, 0, self._imu, self.imu_message(t, x, x_prev))
             self._counts[0] += 1
         if k % self._div_dvl == 0:
-            self._dvl.publish(self.dvl_message(t, x))
+            msg = self.dvl_message(t, x)
             self._counts[1] += 1
+            if self._fx is not None and self._fx.dvl_dropout and self._rng.random() < self._fx.dvl_dropout:
+                self.dropped += 1
+            else:
+                self._send(k, 1, self._dvl, msg)
         if k % self._div_depth == 0:
-            self._depth.publish(self.depth_message(x))
+            self._send(k, 2, self._depth, self.depth_message(x))
             self._counts[2] += 1
+
+    def _send(self, k: int, sensor: int, publisher: Any, msg: Any) -> None:
+        delay = self._delay[sensor]
+        if delay == 0:
+            publisher.publish(msg)
+            return
+        self._order += 1
+        heapq.heappush(self._pending, (k + delay, self._order, publisher, msg))
 
     def _header(self, t: float, frame: str, seq: int = 0) -> Any:
         ns = round(t * 1e9)
@@ -136,6 +170,10 @@ class EmulatedSensors:
         q, omega, accel = imu_values(x, x_prev, self._dt, self._g)
         if self._noise is not None:
             q, omega, accel = self._noise.imu(q, omega, accel)
+        if self._fx is not None and self._fx.gyro_bias_walk:
+            step = self._fx.gyro_bias_walk * np.sqrt(self._dt * self._div_imu)
+            self._gyro_bias = self._gyro_bias + self._rng.normal(0.0, step, 3)
+            omega = omega + self._gyro_bias
         self._seq += 1
         V, z9 = self._Vector3, np.zeros(9)
         return self._Imu(
@@ -152,6 +190,10 @@ class EmulatedSensors:
         v = dvl_values(x, self._r_dvl)
         if self._noise is not None:
             v = self._noise.dvl(v)
+        fx = self._fx
+        if fx is not None and fx.dvl_outlier_rate and self._rng.random() < fx.dvl_outlier_rate:
+            v = v + self._rng.choice([-1.0, 1.0], 3) * fx.dvl_outlier
+            self.outliers += 1
         return self._Dvl(
             header=self._header(t, DVL_FRAME),
             xVelBtm=float(v[0]),
@@ -168,5 +210,7 @@ class EmulatedSensors:
         d = depth_value(x, self._depth_pose)
         if self._noise is not None:
             d = self._noise.depth(d)
+        if self._fx is not None:
+            d += self._fx.depth_offset
         # rounded to float32 as on the wire: the node sees in simulation exactly what it sees replaying the bag
         return self._Float32(data=float(np.float32(d)))

@@ -67,6 +67,9 @@ _DEFAULTS: tuple[TopicSpec, ...] = (
     _s('reset_pos', '/proc_nav/reset_pos', 'std_msgs/Bool'),
     _s('dry_run', '/telemetry/dry_run', 'std_msgs/Bool'),
     _s('reset_trajectory', '/proc_control/reset_trajectory', 'std_msgs/Bool'),
+    # thrusters declared failed (this project's input; SONIA's MpcInfo reports them in thrusters_status): one value
+    # per thruster T1..Tn, 1 = failed; latched. The MPC then keeps their thrust at 0 and the others carry the vehicle.
+    _s('thrusters_failed', '/proc_control/thrusters_failed', 'std_msgs/UInt8MultiArray', latched=True),
     _s('start_simulation', '/proc_simulation/start_simulation', 'geometry_msgs/Pose'),
     _s('initial_condition', '/initial_condition', 'geometry_msgs/Pose'),
     _s('spacenav', '/spacenav/twist', 'geometry_msgs/Twist'),

@@ -207,6 +207,9 @@ class MpcController:
         self._l = np.full(lay.n_rows, -np.inf)
         self._u = np.full(lay.n_rows, np.inf)
         self._l[lay.U], self._u[lay.U] = self.tmin, self.tmax
+        self._lo: float | np.ndarray = self.tmin  # per-thruster bounds once a thruster is declared failed
+        self._hi: float | np.ndarray = self.tmax
+        self.failed = np.zeros(n_u, dtype=bool)
         self._l[lay.r_slack : lay.r_vel] = 0.0
         self._G: np.ndarray | None = None
         self._xi: np.ndarray | None = None
@@ -227,6 +230,24 @@ class MpcController:
         self.reset()
 
     # --- public API ---------------------------------------------------------------------------------------------
+    def set_failed(self, failed: Any) -> None:
+        """Thrusters declared failed (one bool per thruster): their bounds become [0, 0] over the whole horizon
+        and the steady-state thrust u_ss is allocated to the others only."""
+        f = np.asarray(failed, dtype=bool)
+        if f.shape != (self.n_u,):
+            raise MpcError(f'failed thrusters: expected {self.n_u} flags, got shape {f.shape}')
+        if f.all():
+            raise MpcError('failed thrusters: at least one thruster must remain')
+        self.failed = f.copy()
+        self._lo = np.where(f, 0.0, self.tmin)
+        self._hi = np.where(f, 0.0, self.tmax)
+        lay = self.layout
+        self._l[lay.U] = np.tile(self._lo, self.m)
+        self._u[lay.U] = np.tile(self._hi, self.m)
+        self._T_pinv = np.linalg.pinv(self.model.T * ~f)
+        plan = getattr(self, '_plan', None)
+        if plan is not None:
+            setattr(self, '_plan', np.clip(plan, self._lo, self._hi))  # noqa: B010  # declared in reset()
 
     @property
     def solver(self) -> osqp.OSQP:
@@ -296,7 +317,7 @@ class MpcController:
         if z is None:
             return self._fallback(status, t0, iterations)
         lay = self.layout
-        moves = np.clip(z[lay.U].reshape(self.m, self.n_u), self.tmin, self.tmax)
+        moves = np.clip(z[lay.U].reshape(self.m, self.n_u), self._lo, self._hi)
         self._plan = moves[lay.block_of]
         self._failures = 0
         thrust = self._plan[0].copy()
@@ -446,7 +467,7 @@ class MpcController:
         elif self._plan is None:
             thrust = self._zero_thrust.copy()  # nothing to reuse yet
         else:
-            thrust = np.clip(self._plan[0], self.tmin, self.tmax)
+            thrust = np.clip(self._plan[0], self._lo, self._hi)
         # a failed solve may leave OSQP's iterates anywhere: restart the next solve from zero
         self._solver.warm_start(x=np.zeros(self.layout.n), y=np.zeros(self.layout.n_rows))
         self._u_prev = thrust
