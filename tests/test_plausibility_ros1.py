@@ -1,10 +1,11 @@
-"""Issue 19 item 1 through a real ROS 1 graph: the node (``proc_control run --transport ros1 --sim station_keeping``)
-holds its station while a rospy peer publishes 0.3 s of a 100 rad/s IMU rate on /provider_imu/imu_info.
+"""Issue 19 item 1 through a real ROS 1 graph: ``proc_control run --transport ros1`` holding a pose (mode 10) while
+the rospy peer that is its IMU publishes 0.3 s of a 100 rad/s rate on /provider_imu/imu_info.
 
-The peer is a Debian rospy node and the vehicle's IMU: it turns the simulator's true state (/proc_simulation/true_state,
-published by the node's process over ROS 1, 50 Hz) into sensor_msgs/Imu (the simulator's own IMU is slowed to 1 Hz).
-Once the node has held its station for 4 s it forges 0.3 s of 100 rad/s rates (the attitude stays true), then
-reports the true position's largest distance from where it was when the attack began, over the next 4 s.
+The peer is a Debian rospy node playing the vehicle's sensors at rest (IMU 100 Hz, DVL and depth 20 Hz, kill switch
+released); it asks for mode 10 once the node has seen them (sensor_on) and, once the test says the pose is held,
+replaces its IMU rates by 100 rad/s for 0.3 s, then reports what the node commanded on /proc_control/thrust_command
+over the next 3 s. No plant here (the sensors stay at rest): the station held under the same attack is in
+test_plausibility.py, in simulated time. Before the limits, the forged rates saturated the thrusters.
 """
 
 from __future__ import annotations
@@ -16,108 +17,119 @@ import threading
 import time
 from pathlib import Path
 
-from conftest import ROOT, RosMaster, free_port
+from conftest import RosMaster, free_port
+from proc_control.messages import default_types
 
-ATTACKER = r"""
-import json, math, os, sys, threading, time, rospy
-from nav_msgs.msg import Odometry
+TYPES = default_types()
+
+PEER = r"""
+import json, os, sys, threading, time, rospy, genpy.dynamic
 from sensor_msgs.msg import Imu
-rospy.init_node('imu_provider')
-pub = rospy.Publisher('/provider_imu/imu_info', Imu, queue_size=100)
-state = {'attack': False, 'sent': 0}
+from std_msgs.msg import Bool, Float32, Float64MultiArray, UInt8
+defs, trigger = json.loads(sys.argv[1]), sys.argv[2]
+Dvl = genpy.dynamic.generate_dynamic('sonia_common/BodyVelocityDVL', defs)['sonia_common/BodyVelocityDVL']
+rospy.init_node('fake_sensors')
+imu = rospy.Publisher('/provider_imu/imu_info', Imu, queue_size=10)
+dvl = rospy.Publisher('/provider_dvl/dvl_velocity', Dvl, queue_size=10)
+depth = rospy.Publisher('/provider_depth/depth', Float32, queue_size=10)
+kill = rospy.Publisher('/provider_kill_mission/kill_switch_msg', Bool, queue_size=1, latch=True)
+mode = rospy.Publisher('/proc_control/set_mode', UInt8, queue_size=1, latch=True)
+thrust = []
 lock = threading.Lock()
-def on_truth(m):  # the IMU of the true state (50 Hz), with an absurd rate while attacking
-    imu = Imu()
-    imu.header.stamp = m.header.stamp
-    imu.orientation = m.pose.pose.orientation
-    imu.angular_velocity = m.twist.twist.angular
+def on_thrust(m):
     with lock:
-        state['p'] = (m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z)
-        if state['attack']:
-            imu.angular_velocity.x = imu.angular_velocity.y = imu.angular_velocity.z = 100.0
-            state['sent'] += 1
-    pub.publish(imu)
-rospy.Subscriber('/proc_simulation/true_state', Odometry, on_truth)
-trigger = sys.argv[1]
-deadline = time.time() + 90
+        thrust.append((time.time(), list(m.data)))
+rospy.Subscriber('/proc_control/thrust_command', Float64MultiArray, on_thrust)
+kill.publish(Bool(data=True))  # data true: not killed
+state = {'forge': False, 'sent': 0, 'k': 0}
+def sensors(_event):
+    m = Imu(); m.header.stamp = rospy.Time.now(); m.orientation.w = 1.0
+    if state['forge']:
+        m.angular_velocity.x = m.angular_velocity.y = m.angular_velocity.z = 100.0
+        state['sent'] += 1
+    imu.publish(m)
+    if state['k'] % 5 == 0:
+        d = Dvl(); d.header.stamp = m.header.stamp; dvl.publish(d); depth.publish(Float32(data=1.0))
+    state['k'] += 1
+rospy.Timer(rospy.Duration(0.01), sensors)
+deadline = time.time() + 60
+while not os.path.exists(trigger + '.mode') and time.time() < deadline:  # the node has seen the sensors
+    time.sleep(0.01)
+mode.publish(UInt8(data=10))
 while not os.path.exists(trigger) and time.time() < deadline:
     time.sleep(0.01)
-with lock:
-    p0, state['attack'] = state['p'], True
+t0 = time.time()
+state['forge'] = True
 time.sleep(0.3)
+state['forge'] = False
+time.sleep(3.0)
 with lock:
-    state['attack'] = False
-worst = 0.0
-end = time.time() + 4.0
-while time.time() < end:
-    with lock:
-        worst = max(worst, math.dist(state['p'], p0))
-    time.sleep(0.02)
-print(json.dumps({'sent': state['sent'], 'excursion_m': worst}), flush=True)
-while not os.path.exists(trigger + '.done') and time.time() < deadline + 30:  # go on providing the IMU
+    before = [u for t, u in thrust if t < t0]
+    after = [(t, u) for t, u in thrust if t >= t0]
+run = longest = 0
+for _, u in after:
+    run = run + 1 if any(v >= 29.999 or v <= -24.999 for v in u) else 0
+    longest = max(longest, run)
+hold = before[-1]
+change = max(max(abs(a - b) for a, b in zip(u, hold)) for _, u in after)
+print(json.dumps({'sent': state['sent'], 'commands': len(after), 'saturated_steps': longest,
+                  'max_change_n': change, 'hold_max_n': max(abs(v) for v in hold)}), flush=True)
+while not os.path.exists(trigger + '.done') and time.time() < deadline + 30:
     time.sleep(0.01)
 """
 
 
 def _health(port: int) -> dict:
     with socket.create_connection(('127.0.0.1', port), timeout=5) as s:
-        data = b''
-        while not data.endswith(b'\n'):
-            chunk = s.recv(65536)
-            if not chunk:
-                break
-            data += chunk
-    return json.loads(data)
+        return json.loads(s.makefile().readline())
 
 
-def test_imu_rate_attack_from_a_rospy_peer_does_not_move_the_station(
+def test_imu_rate_attack_from_a_rospy_peer_is_dropped_and_never_saturates_the_thrust(
     rosmaster: RosMaster, python: str, tmp_path: Path
 ) -> None:
-    # the shipped station keeping with the simulator's own IMU at 1 Hz: the rospy peer is the IMU
-    shipped = (ROOT / 'sim' / 'scenarios' / 'station_keeping.yaml').read_text()
-    scenario = tmp_path / 'station_keeping_ros_imu.yaml'
-    scenario.write_text(shipped.replace('imu: 100.0', 'imu: 1.0').replace('name: station_keeping', 'name: sk_ros_imu'))
     trigger = tmp_path / 'attack'
     port = free_port()
     node = subprocess.Popen(
-        [python, '-m', 'proc_control', 'run', '--vehicle', 'auv8', '--transport', 'ros1', '--sim', str(scenario),
-         '--duration', '60', '--health-port', str(port)],
+        [python, '-m', 'proc_control', 'run', '--vehicle', 'auv8', '--transport', 'ros1', '--duration', '90',
+         '--health-port', str(port)],
         env={**rosmaster.env, 'PROC_CONTROL_HEALTH_PORT': str(port)},
         text=True,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
     )  # fmt: skip
-    imu = rosmaster.peer(ATTACKER, str(trigger))
+    peer = rosmaster.peer(PEER, json.dumps(TYPES.definition('sonia_common/BodyVelocityDVL')), str(trigger))
     try:
         reports: list[dict] = []
         deadline = time.monotonic() + 90
-        while time.monotonic() < deadline:  # the waypoint is sent at 1 s: hold it for 4 s before the attack
+        while time.monotonic() < deadline:  # sensor_on, then mode 10: hold the pose for 2 s before the attack
             try:
                 reports.append(_health(port))
-            except OSError:
+            except (OSError, ValueError):
                 time.sleep(0.2)  # not serving yet
                 continue
-            held = [r for r in reports if r.get('mode') == 11 and r['status'] in ('SOLVED', 'SOLVED_INACCURATE')]
-            if held and held[-1]['t'] - held[0]['t'] > 4.0:
+            if reports[-1].get('sensor_on'):
+                Path(f'{trigger}.mode').touch()
+            held = [r for r in reports if r.get('mode') == 10 and r['status'] in ('SOLVED', 'SOLVED_INACCURATE')]
+            if held and held[-1]['t'] - held[0]['t'] > 2.0:
                 break
             time.sleep(0.1)
         else:
-            raise AssertionError(f'the node never held its station: {reports[-1:]}')
-        trigger.touch()
-        reader = threading.Thread(target=lambda: lines.append(imu.stdout.readline()), daemon=True)
+            raise AssertionError(f'the node never held its pose: {reports[-1:]}')
         lines: list[str] = []
+        reader = threading.Thread(target=lambda: lines.append(peer.stdout.readline()), daemon=True)
         reader.start()
+        trigger.touch()
         deadline = time.monotonic() + 30
         while reader.is_alive() and time.monotonic() < deadline:
             reports.append(_health(port))
             time.sleep(0.05)
-        assert lines and lines[0].strip(), 'the IMU peer reported nothing'
+        assert lines and lines[0].strip(), peer.stderr.read() if peer.poll() is not None else 'no report'
         result = json.loads(lines[0])
-        print('attack result:', result)  # the figure of the report (pytest -s)
-        final = _health(port)  # while the peer still provides the IMU
+        print('attack result:', result)  # the figures of the note (pytest -s)
+        final = _health(port)  # while the peer still plays the sensors
         Path(f'{trigger}.done').touch()
     finally:
-        for proc in (imu, node):
+        for proc in (peer, node):
             if proc.poll() is None:
                 proc.terminate()
                 try:
@@ -126,13 +138,12 @@ def test_imu_rate_attack_from_a_rospy_peer_does_not_move_the_station(
                     proc.kill()
                     proc.wait()
     log = node.stdout.read() if node.stdout else ''
-    assert result['sent'] >= 10, result  # 0.3 s of the 50 Hz truth
-    # every forged sample was dropped and counted
+    assert result['sent'] >= 20 and result['commands'] >= 20, result
+    # every forged sample was dropped and counted; the node said so while it happened
     assert final['rejected'].get('imu', 0) == result['sent'], (final, result)
     assert 'angular_velocity.x = 100 rad/s beyond' in final['last_rejection']['reason']
     assert any(r.get('degraded') == ['imu'] and r['healthy'] is False for r in reports), reports[-5:]
-    # (healthy may still be false from a control period missed on a loaded machine: the watchdog's, not ours)
-    assert final['degraded'] == [] and final['mode'] == 11, final
-    assert final['status'] in ('SOLVED', 'SOLVED_INACCURATE'), final
-    assert result['excursion_m'] < 0.05, result  # before: 1.4 m (see the note)
+    assert final['degraded'] == [] and final['mode'] == 10, final
+    # the command did not follow the forged rates: at most the IMU time-out's neutral thrust (0.3 s > 0.2 s)
+    assert result['saturated_steps'] == 0 and result['max_change_n'] <= result['hold_max_n'] + 0.5, result
     assert 'imu dropped (implausible, 1 so far)' in log
