@@ -27,7 +27,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any
+from typing import IO, Any, TypeVar
 
 import lz4.frame
 
@@ -272,7 +272,31 @@ class _Ros1Writer:
             self.bio.close()
 
 
-class BagWriter:
+_O = TypeVar('_O', bound='_Output')
+
+
+class _Output:
+    """A file being written: ``with`` finishes it (``close``) on success and drops it (``abort``) on an error."""
+
+    def close(self) -> Path:
+        raise NotImplementedError
+
+    def abort(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self: _O) -> _O:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+class BagWriter(_Output):
     """Write raw ROS 1 serialised messages to ``path`` (.bag or .mcap); renamed into place on ``close()``."""
 
     def __init__(self, path: str | Path, compression: str = 'none', chunk_size: int | None = None) -> None:
@@ -376,19 +400,8 @@ class BagWriter:
         if self._closed:
             raise RecordingError(f'{self.path}: writer already closed')
 
-    def __enter__(self) -> BagWriter:
-        return self
 
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
-
-
-class BagRecorder:
+class BagRecorder(_Output):
     """Records bus Envelopes: ``bus.add_tap(recorder.record)``; ``env.t`` (clock seconds) is the record time.
 
     ``topics``: record only these topic names (default: every topic). ``latched``: topic names recorded with
@@ -440,17 +453,6 @@ class BagRecorder:
 
     def abort(self) -> None:
         self.writer.abort()
-
-    def __enter__(self) -> BagRecorder:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
 
 
 __all__ = [
