@@ -1,7 +1,8 @@
 """Campaign throughput on Dask (runs per minute, 2 workers against 1) and the engine's per-run overhead against a
 plain loop of the same runs, in one process run.
 
-The same small campaign (one scenario, ``--runs`` seeds, ``--duration`` simulated seconds each) runs:
+The same small campaign (one scenario, ``--runs`` seeds, ``--duration`` simulated seconds each) runs, after one
+untimed warm-up run in each process (imports, first solver set-up), ``--repeat`` times (median wall):
   plain      sim.campaign.execute_run over the plan in this process, one after the other (no Dask, no CSV)
   engine 1w  bag_tools.batch.run_batch on a LocalCluster of 1 worker (CSV rows, artifacts, progress off)
   engine 2w  the same on 2 workers
@@ -9,7 +10,7 @@ Cluster start-up is timed apart (and excluded from the throughput): campaigns st
 Per-run overhead = (engine 1w wall − plain wall) / runs: submission, pickling, the result's trip back, the CSV
 line with its fsync and the artifacts. The 2w/1w ratio is bounded by the cores: on a 2-core machine ≤ 2.
 
-    .venv/bin/python benchmarks/bench_campaign.py [--runs 12] [--duration 8] [--scenario station_keeping] [--json]
+    .venv/bin/python benchmarks/bench_campaign.py [--runs 12] [--duration 8] [--repeat 3] [--scenario NAME] [--json]
 """
 
 from __future__ import annotations
@@ -17,13 +18,21 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import tempfile
-import time
-from pathlib import Path
-from typing import Any
 
-from bag_tools.batch import dask_client, run_batch
-from sim.campaign import METRIC_COLUMNS, TIMING_COLUMNS, execute_run, parse_campaign, plan
+# Dask's nanny starts workers with one BLAS/OpenMP thread each (distributed.nanny.pre-spawn-environ); the plain loop
+# gets the same, before numpy loads, or the comparison measures thread contention instead of the engine.
+for _var in ('OMP_NUM_THREADS', 'MKL_NUM_THREADS', 'OPENBLAS_NUM_THREADS'):
+    os.environ[_var] = '1'
+
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from bag_tools.batch import dask_client, run_batch  # noqa: E402
+from sim.campaign import METRIC_COLUMNS, TIMING_COLUMNS, execute_run, parse_campaign, plan  # noqa: E402
 
 
 def _campaign(scenario: str, runs: int, duration: float) -> Any:
@@ -32,34 +41,44 @@ def _campaign(scenario: str, runs: int, duration: float) -> Any:
     )
 
 
-def _engine(jobs: list[Any], out: Path, workers: int) -> dict[str, float]:
+def _engine(jobs: list[Any], out: Path, workers: int, repeat: int) -> dict[str, float]:
     t0 = time.perf_counter()
     with dask_client(workers) as client:
         client.wait_for_workers(workers)
         started = time.perf_counter()
-        summary = run_batch(jobs, execute_run, out, (*METRIC_COLUMNS, *TIMING_COLUMNS), client=client, progress=False)
-        wall = time.perf_counter() - started
-    assert summary.ok == len(jobs), summary
-    return {'startup_s': started - t0, 'wall_s': wall}
+        client.run(execute_run, jobs[0].payload)  # warm-up on every worker (imports, first solver set-up)
+        walls = []
+        for i in range(repeat):
+            t = time.perf_counter()
+            summary = run_batch(jobs, execute_run, out / f'r{i}', (*METRIC_COLUMNS, *TIMING_COLUMNS), client=client,
+                                progress=False)  # fmt: skip
+            walls.append(time.perf_counter() - t)
+            assert summary.ok == len(jobs), summary
+    return {'startup_s': started - t0, 'wall_s': float(np.median(walls))}
 
 
-def bench(scenario: str, runs: int, duration: float) -> dict[str, Any]:
+def bench(scenario: str, runs: int, duration: float, repeat: int) -> dict[str, Any]:
     campaign = _campaign(scenario, runs, duration)
     load_before = round(os.getloadavg()[0], 2)
     with tempfile.TemporaryDirectory() as tmp:
         jobs = plan(campaign, Path(tmp))
-        t0 = time.perf_counter()
-        for job in jobs:
-            execute_run(job.payload)
-        plain = time.perf_counter() - t0
-        one = _engine(jobs, Path(tmp) / 'w1', 1)
-        two = _engine(jobs, Path(tmp) / 'w2', 2)
+        execute_run(jobs[0].payload)  # warm-up, as the workers get
+        plains = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            for job in jobs:
+                execute_run(job.payload)
+            plains.append(time.perf_counter() - t0)
+        plain = float(np.median(plains))
+        one = _engine(jobs, Path(tmp) / 'w1', 1, repeat)
+        two = _engine(jobs, Path(tmp) / 'w2', 2, repeat)
     walls = {'plain': plain, 'engine_1w': one['wall_s'], 'engine_2w': two['wall_s']}
     rpm = {k: 60.0 * runs / v for k, v in walls.items()}
     return {
         'scenario': scenario,
         'runs': runs,
         'duration_s': duration,
+        'repeat': repeat,
         'runs_per_minute': {k: round(v, 2) for k, v in rpm.items()},
         'speedup_2w_over_1w': round(rpm['engine_2w'] / rpm['engine_1w'], 3),
         'wall_s': {k: round(v, 3) for k, v in walls.items()},
@@ -78,9 +97,10 @@ def main() -> None:
     parser.add_argument('--scenario', default='station_keeping', help='scenario of every run (station_keeping)')
     parser.add_argument('--runs', type=int, default=12, help='runs (seeds) per configuration (12)')
     parser.add_argument('--duration', type=float, default=8.0, help='simulated seconds per run (8)')
+    parser.add_argument('--repeat', type=int, default=3, help='timed repeats per configuration, median (3)')
     parser.add_argument('--json', action='store_true', help='one JSON object')
     args = parser.parse_args()
-    result = bench(args.scenario, args.runs, args.duration)
+    result = bench(args.scenario, args.runs, args.duration, args.repeat)
     if args.json:
         print(json.dumps(result))
         return
