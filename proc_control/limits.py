@@ -21,6 +21,8 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
+from proc_control.model.state import ANGULAR_VELOCITY, LINEAR_VELOCITY, POSITION
+
 G0 = 9.80665  # m/s², standard gravity (the VN-100 datasheet's g)
 
 
@@ -197,9 +199,9 @@ def check_reference_rows(limits: Limits, rows: Any) -> str | None:
     for k, row in enumerate(rows):
         r = [float(c) for c in row]
         reason = (
-            check_position(limits, r[0:3])
-            or _vec('velocity.linear', r[7:10], limits.dvl_speed, 'm/s')
-            or _vec('velocity.angular', r[10:13], limits.angular_rate, 'rad/s')
+            check_position(limits, r[POSITION])
+            or _vec('velocity.linear', r[LINEAR_VELOCITY], limits.dvl_speed, 'm/s')
+            or _vec('velocity.angular', r[ANGULAR_VELOCITY], limits.angular_rate, 'rad/s')
         )
         if reason:
             return f'sample {k}: {reason}'
