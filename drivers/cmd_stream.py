@@ -4,7 +4,8 @@ The messages go onto the in-process bus under the topic map's names and are prin
 time, fields); the pathfinder publishes its beam ranges and altitude besides its velocity, and ``--count`` counts
 the messages of every topic. With ``--ros1`` they are also published on a ROS 1 graph (the project's pure-Python
 transport, ROS_MASTER_URI or ``--master``) by a node named as SONIA's provider (provider_imu, provider_dvl,
-provider_depth).
+provider_depth). Values beyond the plausibility limits (proc_control.limits: the sensors' specifications, or the
+``limits:`` of ``--vehicle``) are not published; ``implausible`` in the final counters says how many.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ from drivers.links import (
 )
 from drivers.pathfinder import config_script
 from proc_control.cli_support import CommandError, print_json
+from proc_control.config import ConfigError, load_vehicle
+from proc_control.limits import DEFAULT_LIMITS
 from proc_control.messages import Bus, TopicMap, WallClock, default_types
 
 STREAMABLE = ('vn100', 'pathfinder', 'depth')
@@ -69,6 +72,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--ros1', action='store_true', help='also publish on ROS 1 (ROS_MASTER_URI or --master)')
     parser.add_argument('--master', default=None, help='ROS master URI (default: ROS_MASTER_URI)')
     parser.add_argument('--node', default=None, help="ROS node name (default: SONIA's provider name)")
+    parser.add_argument(
+        '--vehicle',
+        default=None,
+        help="auv8, auv7 or a YAML path: its limits: bound the published values (default: the sensors' "
+        'specifications, proc_control/limits.py)',
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -83,7 +92,13 @@ def run(args: argparse.Namespace) -> int:
     bus = Bus(types, WallClock())
     outputs = device.outputs(TopicMap.default())  # the pathfinder: velocity, then beam ranges and altitude
     (spec, build), *extras = outputs
-    driver = SensorDriver(bus, spec.name, spec.typename, build, [(s.name, s.typename, b) for s, b in extras])
+    try:
+        limits = load_vehicle(args.vehicle).limits if args.vehicle else DEFAULT_LIMITS
+    except ConfigError as exc:
+        raise CommandError(f'--vehicle: {exc}') from None
+    driver = SensorDriver(
+        bus, spec.name, spec.typename, build, [(s.name, s.typename, b) for s, b in extras], limits=limits
+    )
     done = threading.Event()
     lock = threading.Lock()
     seen = [0]
@@ -134,6 +149,7 @@ def run(args: argparse.Namespace) -> int:
         if bridge is not None:
             bridge.close()
     stats = {**reader.stats(), 'published': driver.published, 'skipped': driver.skipped}
+    stats['implausible'] = driver.implausible
     if driver.extra_published:
         stats['extra_published'] = driver.extra_published
     print(json.dumps(jsonable({'stats': stats})), file=sys.stderr)

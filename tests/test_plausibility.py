@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import time
 
 import jsonschema
 import numpy as np
@@ -377,3 +378,55 @@ def test_a_non_finite_estimate_recovers_from_the_next_good_data() -> None:
     assert np.all(np.isfinite(x)) and st.node.estimator.counters.recovered >= 1
     assert st.node.mpc_status in (1, 2)
     assert abs(x[2] - st.loop.plant.state[2]) < 0.05  # depth from the depth sensor
+
+
+def test_drivers_stream_bounds_what_it_publishes_by_the_vehicle_limits(tmp_path) -> None:
+    """`drivers stream depth --port PTY --vehicle FILE`: a depth beyond the file's limits/depth_max is not printed
+    nor published, and the final counters say so."""
+    import os
+    import subprocess
+    import sys
+    import tty
+
+    from drivers.framing import xor8
+
+    vehicle = tmp_path / 'shallow.yaml'
+    vehicle.write_text('base: auv8\nlimits: {depth_max: 2.0}\n')
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'drivers', 'stream', 'depth', '--port', os.ttyname(slave), '--vehicle', str(vehicle),
+         '--count', '1', '--duration', '20'],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    try:
+        time.sleep(1.0)  # the port opened
+
+        def sentence(depth: str) -> bytes:
+            body = f'ISDPT,{depth},M,1.0,B,20.0'.encode()
+            return b'$' + body + b'*' + f'{xor8(body):02X}'.encode() + b'\r\n'
+
+        os.write(master, sentence('2.5') + sentence('1.5'))
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        os.close(master)
+        os.close(slave)
+    assert proc.returncode == 0, err
+    lines = [json.loads(line) for line in out.splitlines()]
+    assert [m['msg']['data'] for m in lines] == [1.5]
+    stats = json.loads(err.strip().splitlines()[-1])['stats']
+    assert stats['implausible'] == 1 and stats['published'] == 1
+    assert 'depth = 2.5 m outside [-1, 2] m' in err
+    bad = subprocess.run(
+        [sys.executable, '-m', 'drivers', 'stream', 'depth', '--port', '/nonexistent', '--vehicle', 'nosuch'],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert bad.returncode == 2 and '--vehicle: nosuch: unknown vehicle' in bad.stderr and 'Traceback' not in bad.stderr
