@@ -491,7 +491,7 @@ class HilRig:
 
             self.recorder = BagRecorder(self.bag_path, self.types, latched=[s.name for s in self.topics if s.latched])
         bus.add_tap(self._tap)
-        self.loop = PlantLoop(cfg, self.scenario, bus, self.topics, emit_sensors=False)
+        self.loop = PlantLoop(cfg, self.scenario, bus, self.topics, emit_sensors=False, thrust_from_pwm=True)
         self.plant, self.noise = self.loop.plant, self.loop.noise
         if opts.imu_port is None:
             self.vn = Vn100Emulator(baud=opts.imu_baud)

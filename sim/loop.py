@@ -11,6 +11,7 @@ seed gives the same sea in every world.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -67,6 +68,8 @@ class PlantLoop:
 
     ``strict``: a thrust command that is not n finite values raises SimulationError (simulated time: a bug to
     report); otherwise it is counted in ``rejected_commands`` and the plant keeps the last valid command (live).
+    ``thrust_from_pwm``: the thrust given to ``tick`` already went through PWM and the T-200 tables (HIL's board):
+    plant.thrusters.pwm (and its battery sag) is not applied twice; lag and faults still are.
     """
 
     def __init__(
@@ -79,6 +82,7 @@ class PlantLoop:
         model: VehicleModel | None = None,
         emit_sensors: bool = True,
         strict: bool = True,
+        thrust_from_pwm: bool = False,
     ) -> None:
         self.cfg = cfg
         self.scenario = scenario
@@ -90,6 +94,8 @@ class PlantLoop:
         rates = scenario.rates
         self.dt = 1.0 / rates.plant
         path = scenario.plant.thrusters
+        if thrust_from_pwm:  # HIL: the emulated board already turns the node's PWM into T-200 thrust
+            path = dataclasses.replace(path, pwm=False)
         self.actuators = Actuators(cfg, path, scenario.duration, self.dt) if path.active else None
         self.sensors: EmulatedSensors | None = None
         if emit_sensors:
