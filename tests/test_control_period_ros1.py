@@ -475,6 +475,12 @@ def test_live_soak_under_mixed_attack(graph: Graph) -> None:
         f'slave calls {counts}; watchdog {health["control_period"]}; refusals {health["refusals"]}, errors '
         f'{health["errors"]}, sensor counters {health["sensor_counters"]}'
     )
+    k = int(np.argmax(error))
+    far = truth[error > 0.10, 0] - t0
+    print(
+        f'largest station error at t = {truth[k, 0] - t0:.1f} s: {np.round(truth[k, 1:4] - STATION, 3)} m; '
+        f'> 10 cm during {len(far) / 50:.1f} s' + (f' from {far[0]:.1f} s to {far[-1]:.1f} s' if len(far) else '')
+    )
     assert graph.node.poll() is None, log
     assert len(pwm) > 0.9 * duration / CFG.mpc.ts
     assert p99 <= 0.15
