@@ -49,9 +49,16 @@ class Limits:
       and 1e300² is inf).
     - ``fault_hold`` 1 s: a sensor counts as faulty for this long after its last rejected sample (health degraded,
       the MPC's disturbance estimate frozen).
-    - ``innovation_gate`` 1.0: the MPC's disturbance estimate ignores a one-step velocity error whose force
-      M·Δν/Ts exceeds this times the estimate's bound (twice what the thrusters can produce): no disturbance is
-      that large, a bad measurement is.
+    - ``innovation_gate`` 0.25: a one-step velocity error whose force M·Δν/Ts exceeds this times the disturbance
+      estimate's bound (twice what the thrusters can produce) is no disturbance but a bad measurement: the MPC
+      plans from its predicted velocity instead (≤ fault_hold s) and the estimate ignores it. The shipped
+      scenarios' largest innovation is 0.07 of the bound (station_keeping 0.056, simulation1 0.067,
+      prequalification 0.070); a forged 5 rad/s rate is 0.5 to 1.
+    - ``velocity_screen`` 0.3 s: the longest the MPC plans from its predicted velocity instead of a measured one
+      that the innovation gate refused (a real change of velocity, a collision, is then taken): 3 control steps,
+      the length of the issue's attack. Measured (benchmarks/bench_imu_attack.py): forged rates of 1 to 30 rad/s
+      for 0.3 s move the station 1.2 cm instead of 0.3 to 3.8 m; one of 0.5 rad/s, under the gate, 0.32 m (0.20 m
+      without the screen, which then also refuses the vehicle's real reaction).
     """
 
     angular_rate: float = math.radians(2000.0)
@@ -63,7 +70,8 @@ class Limits:
     position: float = 1000.0
     weight: float = 1000.0
     fault_hold: float = 1.0
-    innovation_gate: float = 1.0
+    innovation_gate: float = 0.25
+    velocity_screen: float = 0.3
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -234,8 +234,8 @@ def test_imu_rate_of_100_rad_s_for_0_3_s_does_not_move_the_station(caplog) -> No
 
 
 def test_in_range_rate_spoof_is_gated_by_the_disturbance_estimate() -> None:
-    """5 rad/s is within the gyro's range: the innovation gate keeps the disturbance estimate out of it (before:
-    the estimate took the spoof, 3.1 m excursion); health reports the gated velocity jump."""
+    """5 rad/s is within the gyro's range: the innovation gate refuses the jump (the plan starts from the predicted
+    velocity, the disturbance estimate ignores it; before: 2.9 m excursion); health reports it."""
     st = Station()
     genuine = st.loop.sensors.imu_message
 
@@ -253,7 +253,7 @@ def test_in_range_rate_spoof_is_gated_by_the_disturbance_estimate() -> None:
     assert any(not h['healthy'] and 'velocity_innovation' in h['degraded'] for h in st.health)
     st.run_until(HOLD_T + 8.0)
     assert np.all(np.abs(st.node.mpc.disturbance) < 5.0)
-    assert st.excursion < 0.5
+    assert st.excursion < 0.03 and st.saturated_s == 0.0
 
 
 def _imu(q_xyzw, w=(0.0, 0.0, 0.0)):

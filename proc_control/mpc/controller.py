@@ -12,7 +12,8 @@ Each `step(x, reference)`:
    buoyancy error, current or drift leaves no offset. The estimate assumes each returned command was applied for
    Ts: call `reset()` when the loop was interrupted (mode change, kill switch). The estimate is protected from bad
    measurements (issue 19): a step whose innovation force M·Δν/Ts exceeds ``limits.innovation_gate`` times the
-   estimate's bound on any axis is not used (counted in ``gated``) and the estimate stays frozen for
+   estimate's bound on any axis is not used (counted in ``gated``; the plan then starts from the predicted
+   velocity, see `_screen_velocity`) and the estimate stays frozen for
    ``limits.fault_hold`` s (a spoofed value held constant after its jump would otherwise look consistent); while the
    caller says a sensor is faulty
    (``step(..., freeze_disturbance=True)``) it is frozen; after the fault the prediction restarts from the next
@@ -193,10 +194,12 @@ class MpcController:
         # bound of the disturbance estimate: what the thrusters can produce, with margin
         self._d_max = 2.0 * np.abs(model.T) @ np.full(n_u, max(abs(self.tmin), abs(self.tmax)))
         limits = getattr(cfg, 'limits', None)
-        self._gate = self._d_max * float(getattr(limits, 'innovation_gate', 1.0))
+        self._gate = self._d_max * float(getattr(limits, 'innovation_gate', 0.25))
         self.gated = 0  # steps whose innovation was too large to be a disturbance
         self._gate_steps = max(1, math.ceil(float(getattr(limits, 'fault_hold', 1.0)) / self.ts))
         self._gate_hold = 0
+        self._screened = 0
+        self._screen_steps = max(1, math.ceil(float(getattr(limits, 'velocity_screen', 0.3)) / self.ts - 1e-9))
         self._frozen = False
 
         lay = self.layout = QpLayout(self.p, self.m, n_u)
@@ -281,6 +284,7 @@ class MpcController:
         self._d = np.zeros(6)
         self._frozen = False
         self._gate_hold = 0
+        self._screened = 0  # consecutive steps whose measured velocity was replaced by the prediction
         self._u_prev = self._zero_thrust.copy()
         self._x_prev: np.ndarray | None = None
         self._plan: np.ndarray | None = None
@@ -309,7 +313,8 @@ class MpcController:
         ref = ref.copy()
         ref[:, QUATERNION] = ref[:, QUATERNION] / ref_qn[:, None]
         try:
-            self._update_disturbance(x0, freeze_disturbance)
+            predicted = self._screen_velocity(x0)
+            self._update_disturbance(x0, freeze_disturbance, predicted)
             status, iterations, z = self._solve(x0, ref)
         except (ModelError, FloatingPointError, ValueError, np.linalg.LinAlgError):
             status, iterations, z = MpcStatus.NON_FINITE, 0, None
@@ -337,7 +342,28 @@ class MpcController:
             ref = np.vstack([ref, np.repeat(ref[-1:], self.p - ref.shape[0], axis=0)])
         return ref[: self.p]
 
-    def _update_disturbance(self, x0: np.ndarray, freeze: bool = False) -> None:
+    def _screen_velocity(self, x0: np.ndarray) -> np.ndarray | None:
+        """The one-step prediction of the velocity (None without a previous step). A measured velocity that jumped
+        beyond what any force explains (the innovation gate) is replaced in ``x0`` by the prediction, for at most
+        ``limits.velocity_screen`` s in a row: a spoofed rate within the gyro's range does not steer the plan, and a
+        real change of velocity is taken after that time."""
+        if self._x_prev is None:
+            self._screened = 0
+            return None
+        predicted: np.ndarray = rk4_step(self.model, self._x_prev, self._u_prev, self.ts, tau_ext=self._d)
+        force = (self.model.M @ (x0[VELOCITY] - predicted[VELOCITY])) / self.ts
+        jumped = not np.all(np.isfinite(force)) or bool(np.any(np.abs(force) > self._gate))
+        if jumped and self._screened < self._screen_steps:
+            self.gated += 1
+            self._gate_hold = self._gate_steps
+            self._frozen = True
+            self._screened += 1
+            x0[VELOCITY] = predicted[VELOCITY]
+        else:
+            self._screened = 0
+        return predicted
+
+    def _update_disturbance(self, x0: np.ndarray, freeze: bool = False, predicted: np.ndarray | None = None) -> None:
         if self._gate_hold > 0:
             self._gate_hold -= 1
             freeze = True
@@ -351,7 +377,8 @@ class MpcController:
             return
         if self._x_prev is None or self.disturbance_gain == 0.0:
             return
-        predicted = rk4_step(self.model, self._x_prev, self._u_prev, self.ts, tau_ext=self._d)
+        if predicted is None:
+            predicted = rk4_step(self.model, self._x_prev, self._u_prev, self.ts, tau_ext=self._d)
         force = (self.model.M @ (x0[VELOCITY] - predicted[VELOCITY])) / self.ts
         if not np.all(np.isfinite(force)) or np.any(np.abs(force) > self._gate):
             self.gated += 1  # no disturbance is that large: a bad measurement is
