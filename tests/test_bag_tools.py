@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+import xmlrpc.client
 from pathlib import Path
 
 import pytest
@@ -18,7 +19,7 @@ from test_recording import rosbag_check_missing
 from bag_tools.convert import convert
 from bag_tools.inspect import inspect
 from bag_tools.reader import open_reader
-from conftest import LEGACY_BAG, _ros1_missing
+from conftest import LEGACY_BAG, _ros1_missing, wait_for
 from proc_control.messages import TopicMap, default_types
 
 TOPICS = TopicMap.default()
@@ -348,10 +349,14 @@ def test_reader_yields_time_order_like_rosbag(ros1: str, tmp_path: Path) -> None
 
 
 ROSOUT_LOGGER = r"""
-import sys, time, rospy
+import os, sys, time, rospy
 rospy.init_node(sys.argv[1])
 rospy.loginfo('early from %s', sys.argv[1])  # published before the recorder subscribes: latched, old stamp
-time.sleep(float(sys.argv[2]))
+go = sys.argv[2]  # the test creates this file once the recorder is subscribed (no race with its start-up)
+deadline = time.time() + 60
+while not os.path.exists(go) and time.time() < deadline:
+    time.sleep(0.05)
+time.sleep(1.0)  # the recorder connects to this node
 for i in range(5):
     rospy.logwarn('late %d', i)
     time.sleep(0.05)
@@ -362,8 +367,16 @@ time.sleep(1.0)
 def test_info_accepts_a_latched_rosout_recorded_by_real_rosbag(rosmaster, tmp_path: Path, python: str) -> None:
     """rospy's /rosout is latched: `rosbag record` started late gets each node's last message with its old stamp
     (more than 1 s before the record time, behind the recorder's own newer log): not a defect of the recording."""
-    loggers = [rosmaster.peer(ROSOUT_LOGGER, name, '3.5') for name in ('logger_a', 'logger_b')]
-    time.sleep(2.0)
+    go = tmp_path / 'go'
+    loggers = [rosmaster.peer(ROSOUT_LOGGER, name, str(go)) for name in ('logger_a', 'logger_b')]
+    master = xmlrpc.client.ServerProxy(rosmaster.uri)
+
+    def on_rosout(kind: int) -> set[str]:  # 0: publishers, 1: subscribers
+        _, _, state = master.getSystemState('/test')
+        return set(next((nodes for name, nodes in state[kind] if name == '/rosout'), []))
+
+    assert wait_for(lambda: {'/logger_a', '/logger_b'} <= on_rosout(0), 30)
+    time.sleep(0.5)  # their first log is published (latched) before the recorder exists
     bag = tmp_path / 'rosout.bag'
     record = subprocess.Popen(
         ['rosbag', 'record', '/rosout', '-O', str(bag)],
@@ -372,6 +385,8 @@ def test_info_accepts_a_latched_rosout_recorded_by_real_rosbag(rosmaster, tmp_pa
         stderr=subprocess.DEVNULL,
     )
     try:
+        assert wait_for(lambda: any(n.startswith('/record') for n in on_rosout(1)), 60)
+        go.touch()
         for peer in loggers:
             peer.communicate(timeout=30)
     finally:
