@@ -101,6 +101,32 @@ class BagReader:
     def close(self) -> None:
         raise NotImplementedError
 
+    def _count(self, t: int, cid: int, data: bytes) -> RawMessage:
+        self.stats.messages += 1
+        self.stats.last_t_ns = t
+        return t, cid, data
+
+    def _time_ordered(self, batches: Iterable[list[RawMessage]]) -> Iterator[RawMessage]:
+        """The messages of time-sorted chunks in record-time order. Chunks may overlap in time: what is pending
+        may interleave with the next chunk; what overlaps messages already yielded is counted in ``unsorted``."""
+        pending: list[RawMessage] = []  # sorted; what may still interleave with the next chunk
+        last: int | None = None
+        for msgs in batches:
+            if not msgs:
+                continue
+            head = msgs[0][0]
+            if last is not None and head < last:  # overlaps what was already yielded
+                self.unsorted += sum(1 for m in msgs if m[0] < last)
+            split = _bisect_time(pending, head)
+            for t, cid, data in pending[:split]:
+                yield self._count(t, cid, data)
+            if split:
+                last = pending[split - 1][0]
+            # two sorted runs: timsort merges them in linear time
+            pending = sorted(pending[split:] + msgs, key=_time_key) if split < len(pending) else msgs
+        for t, cid, data in pending:
+            yield self._count(t, cid, data)
+
     def __enter__(self) -> BagReader:
         return self
 
@@ -389,32 +415,11 @@ class Ros1Reader(BagReader):
         if topics is not None:
             names = set(topics)
             wanted = {cid for cid, c in self.connections.items() if c.topic in names}
-        pending: list[RawMessage] = []  # sorted; what may still interleave with the next chunk
-        last: int | None = None
-        for msgs in self._chunks(wanted, start_ns, end_ns):
-            if not msgs:
-                continue
-            head = msgs[0][0]
-            if last is not None and head < last:  # overlaps what was already yielded
-                self.unsorted += sum(1 for m in msgs if m[0] < last)
-            split = _bisect_time(pending, head)
-            for t, cid, data in pending[:split]:
-                yield self._count(t, cid, data)
-            if split:
-                last = pending[split - 1][0]
-            # two sorted runs: timsort merges them in linear time
-            pending = sorted(pending[split:] + msgs, key=_time_key) if split < len(pending) else msgs
-        for t, cid, data in pending:
-            yield self._count(t, cid, data)
+        yield from self._time_ordered(self._chunks(wanted, start_ns, end_ns))
         self._finish()
         if self._miscounted:
             counted = f'{self.path.name}: ' + '; '.join(self._miscounted)
             self.damage = counted if self.damage is None else f'{self.damage}; {"; ".join(self._miscounted)}'
-
-    def _count(self, t: int, cid: int, data: bytes) -> RawMessage:
-        self.stats.messages += 1
-        self.stats.last_t_ns = t
-        return t, cid, data
 
     def close(self) -> None:
         self._f.close()
@@ -571,10 +576,13 @@ class McapReader(BagReader):
     def _indexed(self, wanted: set[int] | None, start_ns: int | None, end_ns: int | None) -> Iterator[RawMessage]:
         """Chunks in time order, each verified (record, length, times, CRC, message counts against the chunk
         index and its message indexes); a damaged chunk is skipped and what it held is counted as lost."""
+        yield from self._time_ordered(self._verified_chunks(wanted, start_ns, end_ns))
+
+    def _verified_chunks(
+        self, wanted: set[int] | None, start_ns: int | None, end_ns: int | None
+    ) -> Iterator[list[RawMessage]]:
         assert self._summary is not None
         chunks = sorted(self._summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
-        pending: list[RawMessage] = []
-        last: int | None = None
         for no, ci in enumerate(chunks, 1):
             if start_ns is not None and ci.message_end_time < start_ns:
                 continue
@@ -589,19 +597,7 @@ class McapReader(BagReader):
                 self._chunk_lost(no, ci, exc.reason, expected, wanted)
                 continue
             self.stats.chunks += 1
-            if not msgs:
-                continue
-            head = msgs[0][0]
-            if last is not None and head < last:
-                self.unsorted += sum(1 for m in msgs if m[0] < last)
-            split = _bisect_time(pending, head)
-            for t, cid, data in pending[:split]:
-                yield self._count(t, cid, data)
-            if split:
-                last = pending[split - 1][0]
-            pending = sorted(pending[split:] + msgs, key=_time_key) if split < len(pending) else msgs
-        for t, cid, data in pending:
-            yield self._count(t, cid, data)
+            yield msgs
 
     def _record(self, offset: int, opcode: int, what: str) -> bytes:
         """The body of the record at ``offset``, which must be ``opcode``."""
@@ -707,11 +703,6 @@ class McapReader(BagReader):
         if not self.stats.seen:
             raise BagReadError(f'{self.path}: damaged before its first message: {"; ".join(self._lost)}')
         self.damage = f'{self.path.name}: ' + '; '.join(self._lost) + (f'; {missing}' if missing else '')
-
-    def _count(self, t: int, cid: int, data: bytes) -> RawMessage:
-        self.stats.messages += 1
-        self.stats.last_t_ns = t
-        return t, cid, data
 
     def close(self) -> None:
         self._f.close()
