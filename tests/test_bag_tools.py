@@ -392,6 +392,8 @@ def test_info_accepts_a_latched_rosout_recorded_by_real_rosbag(rosmaster, tmp_pa
     finally:
         record.send_signal(signal.SIGINT)
         record.wait(30)
+    # the wrapper forwards SIGINT and returns; its recorder renames rosout.bag.active when it has closed the bag
+    assert wait_for(bag.exists, 30)
     with open_reader(bag) as r:
         latched = {c.callerid for c in r.connections.values() if c.latching}
     assert latched == {'/logger_a', '/logger_b'}
