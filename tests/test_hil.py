@@ -335,8 +335,11 @@ def test_hil_report_counts_what_the_drivers_rejected(faulty: HilResult):
     assert hil['controller']['errors'] == 0 and hil['controller']['mode'] == 10
     # The thruster board applied the node's PWM frames: its thrust is the T-200 value of the last command.
     assert emulators['thrusters']['pwm_frames'] >= 0.8 * SHORT_S / CFG.mpc.ts
-    # the two counters are read one after the other while frames still flow: one frame may fall in between
-    assert drivers['thrusters']['sent'] >= emulators['thrusters']['pwm_frames'] - 1
+    # the two counters are read one after the other while frames still flow: one frame may fall in between.
+    # pyserial checks its write timeout (10 ms) after os.write has taken the whole frame, so a writer thread
+    # descheduled that long on a loaded machine counts a frame that went out as failed: count both.
+    t = drivers['thrusters']
+    assert t['sent'] + t['failed'] >= emulators['thrusters']['pwm_frames'] - 1
     # (the node's last frame may still be on the line when the simulator stops)
     board_pwm = np.array(hil['board_last_pwm'], dtype=float)
     matches = [i for i in (-1, -2, -3) if np.array_equal(faulty.log.pwm[i], board_pwm)]
