@@ -545,9 +545,15 @@ def test_stream_cli_says_once_that_the_port_is_missing_then_that_it_opened(tmp_p
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )
+    assert proc.stderr is not None and proc.stdout is not None
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(line.decode() for line in proc.stderr), daemon=True)
+    reader.start()
     dev = None
     try:
-        time.sleep(1.5)  # several retry periods without a device
+        # the device appears only after the driver has said it is missing (its start-up is slow on a loaded machine)
+        assert wait_for(lambda: any('unavailable' in line for line in lines), 30), lines
+        time.sleep(0.6)  # several retry periods without a device
         dev = FakeDevice(path)
         deadline = time.monotonic() + 30
         i = 0
@@ -555,15 +561,18 @@ def test_stream_cli_says_once_that_the_port_is_missing_then_that_it_opened(tmp_p
             dev.write(qmr(i))
             i += 1
             time.sleep(0.02)
-        out, err = proc.communicate(timeout=WAIT)
+        out = proc.stdout.read()
+        proc.wait(WAIT)
+        reader.join(WAIT)
     finally:
         if proc.poll() is None:
             proc.kill()
-            proc.communicate()
+            proc.wait()
         if dev is not None:
             dev.close()
+    err = ''.join(lines)
     assert proc.returncode == 0, err
-    log = [line for line in err.decode().splitlines() if 'serial port' in line]
+    log = [line for line in err.splitlines() if 'serial port' in line]
     assert len(log) == 2, err
     assert 'WARNING' in log[0] and f'serial port {path} unavailable (No such file or directory)' in log[0]
     assert 'retrying every 0.2 s' in log[0]
