@@ -23,7 +23,7 @@ from proc_control.ros1.rosout import RosoutHandler
 
 log = logging.getLogger(__name__)
 RATE_LOG_PERIOD = 10.0  # s between two warnings about one input above its max_rate
-RATE_BURST = 0.2  # s of max_rate an input may send at once above it (a sender catching up after a hiccup)
+RATE_BURST = 1.0  # s of max_rate an input may send at once above it (a sender catching up after a hiccup of ~2 s)
 
 
 def split_directions(specs: Iterable[TopicSpec]) -> tuple[list[TopicSpec], list[TopicSpec]]:
