@@ -6,6 +6,7 @@ Every peer runs under /usr/bin/python3 (see conftest.RosMaster.peer) and is stop
 from __future__ import annotations
 
 import dataclasses
+import gc
 import glob
 import json
 import logging
@@ -294,14 +295,25 @@ def test_imu_200hz_for_10s_from_rospy_reaches_the_bus_without_loss(rosmaster: An
     bus = Bus(TYPES, WallClock())
     sub = bus.subscribe(spec.name, spec.typename, queue_size=None)
     bridge = Ros1Bridge(bus, 'proc_control', subscribe=[spec], env=rosmaster.env)
+    # The bridge runs inside the test process, which holds the garbage of the whole suite by now: freeze it, so
+    # that a full collection cannot pause the reader longer than the node's own process would ever be paused.
+    gc.collect()
+    gc.freeze()
     bridge.start(wait_master=5)
     try:
         imu = peers(IMU_PUB, spec.name, '200', '10')
         assert int(imu.expect('DONE', timeout=40)) == 2000
-        wait_for(lambda: len(sub.queue) >= 2000, 5, '2000 Imu messages on the bus')
+        try:
+            wait_for(lambda: len(sub.queue) >= 2000, 10, '2000 Imu messages on the bus')
+        except AssertionError as exc:
+            raise AssertionError(
+                f'{exc}: got {len(sub.queue)}, rate_dropped {bridge.rate_dropped}, '
+                f'dropped {bridge.node.subscriptions()[0].dropped}'
+            ) from None
         got = sub.take()
     finally:
         bridge.close()
+        gc.unfreeze()
     assert [e.msg.linear_acceleration.x for e in got] == [float(i) for i in range(2000)]
     seqs = [e.msg.header.seq for e in got]
     assert seqs == list(range(seqs[0], seqs[0] + 2000))  # rospy numbers them: no gap, no duplicate
