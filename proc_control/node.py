@@ -49,6 +49,8 @@ LOG = logging.getLogger('proc_control.node')
 AUV_STATES_RATE = 50.0  # Hz, as SONIA's proc_control
 INFO_RATE = 1.0  # Hz: controller_info, current_target, sensor_on, status
 REFUSAL_LOGS_PER_S = 5
+# 'out' topics of the map that other parts publish (the thruster driver's RS-485, the simulator's truth and τ_E)
+SIMULATOR_OUTPUTS = ('rs485_tx', 'sim_truth', 'sim_disturbance')
 
 
 class NodeStatus(enum.IntEnum):
@@ -170,7 +172,7 @@ class ControlNode:
         self._timers = []
         self._subscribe_inputs()
         for spec in self.topics:
-            if spec.direction == 'out' and spec.key not in ('rs485_tx', 'sim_truth'):
+            if spec.direction == 'out' and spec.key not in SIMULATOR_OUTPUTS:
                 self._pubs[spec.key] = bus.advertise(spec.name, spec.typename, spec.latched)
         clock = bus.clock
         self._timers.append(clock.add_timer(cfg.mpc.ts, self._safe(self.control_step, 'control step')))

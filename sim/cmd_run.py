@@ -46,8 +46,28 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, duration_help: str) 
         '(a campaign row gives the --set options that rerun it)',
     )
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
+    parser.add_argument(
+        '--plots',
+        default=None,
+        metavar='NAMES',
+        help='draw only these figures, comma-separated (position, quaternion, thrust, path3d, errors, trajectory, '
+        'euler, velocity, solve_time, pwm, disturbance_response; default: all those that apply, the open-loop set '
+        'for a run without a reference)',
+    )
     parser.add_argument('--json', action='store_true', help='print the metrics as one JSON object')
     parser.add_argument('--check', action='store_true', help='exit 1 when an acceptance item of the scenario fails')
+
+
+def plot_names(args: argparse.Namespace) -> tuple[str, ...] | None:
+    """--plots as checked figure names (None: the default set); a CommandError names an unknown one."""
+    if getattr(args, 'plots', None) is None:
+        return None
+    from sim.report import ReportError, select_figures
+
+    try:
+        return select_figures(n.strip() for n in args.plots.split(',') if n.strip())
+    except ReportError as exc:
+        raise CommandError(f'--plots: {exc}') from None
 
 
 def _write_json(path: Path, obj: Any) -> None:
@@ -70,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     if args.seed is not None and args.seed < 0:
         raise CommandError(f'--seed must be >= 0, got {args.seed}')
+    plot_names(args)  # an unknown figure fails before the run, not after it
     if scenario.mode not in cfg.modes:
         modes = sorted(cfg.modes)
         raise CommandError(f'{scenario.source}: mode {scenario.mode} is not in {cfg.source} (modes {modes})')
@@ -102,11 +123,12 @@ def write_outputs(args: argparse.Namespace, cfg: Any, scenario: Any, out: Path, 
     metrics['profile'] = args.profile
     metrics['bag'] = str(result.bag) if result.bag else None
     if not args.no_plots:
-        from sim.report import write_plots
+        from sim.report import FigureLimits, write_plots
 
         plots = write_plots(
-            result.log, out, scenario.name, Limits.from_mpc(cfg.mpc), cfg.mpc.ts, scenario, result.metrics
-        )
+            result.log, out, scenario.name, Limits.from_mpc(cfg.mpc), cfg.mpc.ts, scenario, result.metrics,
+            figures=plot_names(args), figure_limits=FigureLimits.from_config(cfg, scenario),
+        )  # fmt: skip
         metrics['plots'] = [p.name for p in plots]
     _write_json(out / 'metrics.json', metrics)
     if args.json:
@@ -123,8 +145,14 @@ def write_outputs(args: argparse.Namespace, cfg: Any, scenario: Any, out: Path, 
 def _print_summary(metrics: dict[str, Any], out: Path) -> None:
     w = sys.stdout.write
     w(f'{metrics["scenario"]} ({metrics["vehicle"]}, seed {metrics["seed"]}, disturbances {metrics["disturbances"]})\n')
+    na = set(metrics.get('not_applicable', ()))
+    if na:
+        w('  open loop (no reference): tracking metrics not applicable\n')
     for key in SUMMARY_KEYS:
-        w(f'  {key:26s} {metrics.get(key)}\n')
+        w(f'  {key:26s} {"n/a" if key in na else metrics.get(key)}\n')
+    if na:
+        for key in ('drift_m', 'max_tilt_deg', 'heading_change_deg'):
+            w(f'  {key:26s} {metrics.get(key)}\n')
     w(f'  {"mpc_solve_ms":26s} {metrics["mpc_solve_ms"]}\n')
     for c in metrics.get('gate_crossings', []):
         w(f'  gate crossing {c["direction"]:8s} t={c["t"]:.1f} s offset {c["offset_m"]:+.3f} m inside={c["inside"]}\n')

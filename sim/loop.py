@@ -26,11 +26,11 @@ from sim.plant import Plant
 from sim.plant_effects import Actuators
 from sim.scenario import Scenario
 from sim.sensors import EmulatedSensors
-from sim.truth import initial_state, truth_classes, truth_message
+from sim.truth import initial_state, truth_classes, truth_message, wrench_message
 
 #: Topic keys the plant loop publishes (with its sensors): with ``proc_control run --transport ros1 --sim`` they go out
 #: on ROS 1 under their SONIA names instead of coming in, so a ``rosbag record -a`` of a live run holds them.
-EMITTED_TOPICS = ('imu', 'dvl', 'depth', 'sim_truth')
+EMITTED_TOPICS = ('imu', 'dvl', 'depth', 'sim_truth', 'sim_disturbance')
 
 
 class SimulationError(RuntimeError):
@@ -107,6 +107,10 @@ class PlantLoop:
         self._truth_div = rates.divider('truth')
         self._truth = bus.advertise(topics.name('sim_truth'), topics['sim_truth'].typename)
         self._truth_cls = truth_classes(bus.types)
+        self._disturbance = None
+        if self.plant.disturbances is not None:  # τ_E at the truth rate: the seed's figures 21–22 draw it
+            spec = topics['sim_disturbance']
+            self._disturbance = bus.advertise(spec.name, spec.typename)
         self.u = np.zeros(cfg.n_thrusters)
         self.thrust_commands = 0
         self.rejected_commands = 0
@@ -148,5 +152,7 @@ class PlantLoop:
             self.sensors.tick(k, t, x, x_prev)
         if k % self._truth_div == 0:
             self._truth.publish(truth_message(self._truth_cls, t, x))
+            if self._disturbance is not None:
+                self._disturbance.publish(wrench_message(self.bus.types, t, self.plant.last_disturbance))
         self.x_prev, self.x = x_prev, x
         return x

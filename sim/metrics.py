@@ -24,6 +24,11 @@ Definitions (all errors are between the TRUE plant state and the controller's re
   first time it became true (null if never).
 - ``mpc_solve_ms``: p50, p99 and max of the times the node reports on ``mpc_solve_time`` (ms): the whole MPC step
   (disturbance update, linearisation, QP update and OSQP solve), as proc_control.mpc measures it, wall clock.
+- Open loop (no reference: mode 0, the open-loop modes 20/21): the metrics that compare with a reference
+  (``REFERENCE_METRICS``) are null and listed in ``not_applicable``; never an error. In every run:
+  ``drift_m`` = ‖p_true(end) − p_true(start)‖ (m), ``max_tilt_deg`` = max over the truth of the angle between the
+  body z axis and the vertical (roll and pitch together, deg), ``heading_change_deg`` = yaw(end) − yaw(start)
+  wrapped to (−180, 180] (deg): seed figures 21–22, the response to the disturbances with no command.
 - Gate crossings (scenarios with a gate): every time the true position crosses the gate's plane x = x_gate,
   linearly interpolated between truth samples, with the lateral offset y − y_gate, the depth, the direction
   (+1 forward = increasing x, −1 back) and whether it was inside the opening (|y − y_gate| ≤ width/2, and
@@ -56,6 +61,8 @@ ERROR_METRICS = (
     'max_thrust_violation_n',
     'max_velocity_violation',
 )
+#: Metrics that compare the truth with the controller's reference: not applicable (null) in an open-loop run.
+REFERENCE_METRICS = (*ERROR_METRICS[:5], 'samples')
 #: Every deterministic per-run metric of compute_metrics (same for the same run on any machine), in report order.
 RUN_METRICS = (
     *ERROR_METRICS,
@@ -63,6 +70,9 @@ RUN_METRICS = (
     'target_reached',
     'target_reached_t',
     'gate_passed_both_ways',
+    'drift_m',
+    'max_tilt_deg',
+    'heading_change_deg',
 )
 
 
@@ -92,6 +102,8 @@ class RunLog:
     solve_ms: np.ndarray = field(default_factory=lambda: _empty())
     t_target: np.ndarray = field(default_factory=lambda: _empty())
     target: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    t_disturbance: np.ndarray = field(default_factory=lambda: _empty())
+    disturbance: np.ndarray = field(default_factory=lambda: _empty(6))  # τ_E, body frame (N, N·m)
 
 
 class LogCollector:
@@ -105,7 +117,7 @@ class LogCollector:
         self._keys = {
             topics.name(k): k
             for k in ('sim_truth', 'reference', 'auv_states', 'thrust_command', 'thruster_pwm', 'mpc_solve_time',
-                      'target_reached')
+                      'target_reached', 'sim_disturbance')
         }  # fmt: skip
         self._rows: dict[str, list[tuple[float, Any]]] = {k: [] for k in self._keys.values()}
 
@@ -118,6 +130,9 @@ class LogCollector:
             return
         if key in ('sim_truth', 'reference', 'auv_states'):
             self._rows[key].append((stamp_to_sec(msg.header.stamp), odometry_state(msg)))
+        elif key == 'sim_disturbance':
+            f, m = msg.wrench.force, msg.wrench.torque
+            self._rows[key].append((stamp_to_sec(msg.header.stamp), np.array([f.x, f.y, f.z, m.x, m.y, m.z])))
         elif key in ('thrust_command', 'thruster_pwm'):
             self._rows[key].append((t, np.array(msg.data, dtype=float)))
         else:
@@ -141,9 +156,10 @@ class LogCollector:
         t_pwm, pwm = series('thruster_pwm', n_thrust)
         t_solve, solve = series('mpc_solve_time', None)
         t_target, target = series('target_reached', None)
+        t_dist, dist = series('sim_disturbance', 6)
         return RunLog(
             t_truth, x_truth, t_ref, x_ref, t_est, x_est, t_thrust, thrust, t_pwm, pwm,
-            t_solve, solve.astype(float), t_target, target.astype(bool),
+            t_solve, solve.astype(float), t_target, target.astype(bool), t_dist, dist,
         )  # fmt: skip
 
 
@@ -284,6 +300,22 @@ def _r(v: float, digits: int = 5) -> float:
     return round(float(v), digits)
 
 
+def open_loop_metrics(log: RunLog) -> dict[str, float | None]:
+    """drift_m, max_tilt_deg, heading_change_deg of the true state (module docstring); null without truth."""
+    if len(log.t_truth) < 2:
+        return {'drift_m': None, 'max_tilt_deg': None, 'heading_change_deg': None}
+    x = log.x_truth
+    qw, qx, qy, qz = (x[:, i] for i in range(3, 7))
+    cos_tilt = np.clip(1.0 - 2.0 * (qx**2 + qy**2), -1.0, 1.0)  # R33 of R(q): body z against the vertical
+    yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy**2 + qz**2))
+    turn = math.degrees(math.remainder(float(yaw[-1] - yaw[0]), 2 * math.pi))
+    return {
+        'drift_m': _r(float(np.linalg.norm(x[-1, POSITION] - x[0, POSITION]))),
+        'max_tilt_deg': _r(math.degrees(float(np.max(np.arccos(cos_tilt))))),
+        'heading_change_deg': _r(turn),
+    }
+
+
 def compute_metrics(
     log: RunLog,
     limits: Limits,
@@ -295,16 +327,25 @@ def compute_metrics(
 ) -> dict[str, Any]:
     """The metrics dictionary (JSON-ready, no NaN) of one run; ``gate``: a sim.scenario.Gate or None;
     ``reference_lead_s``: how far ahead of its stamp a reference row is meant (cfg.mpc.ts for the node's)."""
-    _, e_pos, e_att = tracking_errors(log, reference_lead_s)
+    if len(log.t_truth) < 2:
+        raise MetricsError('no true state recorded (sim_truth): at least two samples are needed')
     first_true = np.flatnonzero(log.target)
-    out: dict[str, Any] = {
-        'scenario': scenario,
-        'duration_s': _r(duration_s, 3),
-        'rms_position_error_m': _r(math.sqrt(float(np.mean(e_pos**2)))),
-        'max_position_error_m': _r(float(np.max(e_pos))),
-        'final_position_error_m': _r(float(e_pos[-1])),
-        'rms_attitude_error_deg': _r(math.sqrt(float(np.mean(e_att**2)))),
-        'final_attitude_error_deg': _r(float(e_att[-1])),
+    out: dict[str, Any] = {'scenario': scenario, 'duration_s': _r(duration_s, 3)}
+    if len(log.t_ref):
+        _, e_pos, e_att = tracking_errors(log, reference_lead_s)
+        out.update({
+            'rms_position_error_m': _r(math.sqrt(float(np.mean(e_pos**2)))),
+            'max_position_error_m': _r(float(np.max(e_pos))),
+            'final_position_error_m': _r(float(e_pos[-1])),
+            'rms_attitude_error_deg': _r(math.sqrt(float(np.mean(e_att**2)))),
+            'final_attitude_error_deg': _r(float(e_att[-1])),
+        })  # fmt: skip
+        samples: int | None = len(e_pos)
+    else:  # open loop: nothing to track
+        out.update(dict.fromkeys(REFERENCE_METRICS[:-1]))
+        out['not_applicable'] = list(REFERENCE_METRICS)
+        samples = None
+    out.update({
         'max_thrust_violation_n': _r(thrust_violation(log.thrust, limits.tmin, limits.tmax)),
         'max_velocity_violation': _r(
             velocity_violation(log.x_truth, limits.max_linear_velocity, limits.max_angular_velocity)
@@ -314,8 +355,9 @@ def compute_metrics(
         'target_reached_t': _r(float(log.t_target[first_true[0]]), 3) if first_true.size else None,
         'mpc_solve_ms': _stats_ms(log.solve_ms),
         'realtime_factor': None if realtime_factor is None else _r(realtime_factor, 2),
-        'samples': len(e_pos),
-    }
+        'samples': samples,
+        **open_loop_metrics(log),
+    })  # fmt: skip
     if gate is not None:
         crossings = gate_crossings(log.t_truth, log.x_truth[:, POSITION], gate.position, gate.width, gate.height)
         forward = [c for c in crossings if c.direction > 0]

@@ -1,5 +1,11 @@
-"""Plots of a closed-loop run, like the seed's figures 52–66 (§10): each axis against its reference, the quaternion,
-the eight thrust commands with their bounds, a 3-D path, and the tracking errors.
+"""Plots of a run, like the seed's figures (§4, §10): each axis against its reference (52–54, 64), the quaternion
+(55–58, 65), the eight thrust commands with their bounds (59, 66), a 3-D path (60–61), the tracking errors; the
+generated trajectory alone against its speed profile's limits (50–51, 62–63), the Euler angles in degrees, the body
+velocities, the MPC solve time per step and the PWM with its limits; and, for an open-loop run (no reference), the
+response to the disturbances τ_E (21–22) instead of the tracking errors.
+
+Every figure is drawn from the run's RunLog (the messages of the bus, the same as the bag's). ``figures`` selects
+a subset by name (``sim run --plots``) to keep the cost of a run low where only some are wanted.
 
 Every figure is written to a temporary file in the output folder and renamed, so a failed run never leaves a
 half-written PNG. Matplotlib's non-interactive Agg canvas is used directly (no global pyplot state).
@@ -8,7 +14,8 @@ half-written PNG. Matplotlib's non-interactive Agg canvas is used directly (no g
 from __future__ import annotations
 
 import io
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -16,10 +23,11 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from proc_control.model.quaternion import continuous_batch
-from proc_control.model.state import POSITION, QUATERNION
+from proc_control.model.quaternion import continuous_batch, euler_from_quat_batch, rotation_matrix_batch
+from proc_control.model.state import ANGULAR_VELOCITY, LINEAR_VELOCITY, POSITION, QUATERNION
 from proc_control.output import write_atomic
 from sim.metrics import Limits, RunLog, gate_crossings, tracking_errors
+from sim.scenario import TWIST_AXES
 
 TRUE_STYLE = {'color': 'tab:blue', 'lw': 1.6, 'label': 'true state (plant)'}
 REF_STYLE = {'color': 'tab:orange', 'lw': 1.4, 'ls': '--', 'label': 'reference'}
@@ -232,7 +240,222 @@ def plot_errors(log: RunLog, out: Path, name: str, lead: float, metrics: dict[st
     return _save(fig, out / 'errors.png')
 
 
-PLOTS: tuple[str, ...] = ('position.png', 'quaternion.png', 'thrust.png', 'path3d.png', 'errors.png')
+def euler_deg(x: np.ndarray) -> np.ndarray:
+    """(n, 3) roll, pitch, yaw in degrees (ZYX) of the quaternions of states x (n, 13); yaw unwrapped."""
+    if len(x) == 0:
+        return np.zeros((0, 3))
+    rpy = euler_from_quat_batch(x[:, QUATERNION])
+    rpy[:, 2] = np.unwrap(rpy[:, 2])
+    return np.degrees(rpy)
+
+
+def world_velocity(x: np.ndarray) -> np.ndarray:
+    """(n, 3) NED velocity ṗ = R(q) ν of states x (n, 13) (the derivative the speed profiles bound)."""
+    if len(x) == 0:
+        return np.zeros((0, 3))
+    return np.einsum('nij,nj->ni', rotation_matrix_batch(x[:, QUATERNION]), x[:, LINEAR_VELOCITY])
+
+
+@dataclass(frozen=True)
+class FigureLimits:
+    """The bounds the extra figures draw, from the vehicle file: the control period (s), PWM (µs) and the fastest
+    speed profile the scenario's waypoints use (per axis: m/s, m/s², rad/s; seed §7, SONIA's planner limits)."""
+
+    ts: float
+    pwm_min: float
+    pwm_max: float
+    pwm_neutral: float
+    linear_speed: float
+    acceleration: float
+    angular_speed: float
+
+    @classmethod
+    def from_config(cls, cfg: Any, scenario: Any | None = None) -> FigureLimits:
+        profiles = cfg.trajectory.speed_profiles  # index = AddPose.speed
+        used = {w.speed for w in getattr(scenario, 'waypoints', ())} or {0}
+        chosen = [profiles[k] for k in sorted(used) if 0 <= k < len(profiles)] or [profiles[0]]
+        pw = cfg.power
+        return cls(
+            float(cfg.mpc.ts), float(pw.pwm_min), float(pw.pwm_max), float(pw.pwm_neutral),
+            max(p.linear_speed for p in chosen), max(p.acceleration for p in chosen),
+            max(p.angular_speed for p in chosen),
+        )  # fmt: skip
+
+
+_XYZ = ('x (north)', 'y (east)', 'z (down)')
+
+
+def _bounds(ax: Any, value: float, label: str) -> None:
+    ax.axhline(value, **BOUND_STYLE, label=label)
+    ax.axhline(-value, **BOUND_STYLE)
+
+
+def plot_trajectory(log: RunLog, out: Path, name: str, lead: float, fl: FigureLimits) -> Path:
+    """Figures 50–51 / 62–63: the reference alone (what the generator produced and the node sent to the MPC):
+    position, NED velocity and acceleration (finite differences of the velocity) per axis against the speed
+    profile's limits, and the body angular rates against the angular speed limit."""
+    t = _ref_t(log, lead)
+    x = log.x_ref
+    v = world_velocity(x)
+    a = np.gradient(v, t, axis=0) if len(t) > 2 else np.zeros_like(v)
+    fig = Figure(figsize=(10, 10), layout='constrained')
+    axes = fig.subplots(4, 1, sharex=True)
+    for i, label in enumerate(_XYZ):
+        axes[0].plot(t, x[:, i], lw=1.3, label=label)
+        axes[1].plot(t, v[:, i], lw=1.3, label=label)
+        axes[2].plot(t, a[:, i], lw=1.0, label=label)
+    for i, label in enumerate(('p', 'q', 'r')):
+        axes[3].plot(t, x[:, ANGULAR_VELOCITY][:, i] if len(x) else [], lw=1.3, label=label)
+    _bounds(axes[1], fl.linear_speed, f'±{fl.linear_speed:g} m/s (profile)')
+    _bounds(axes[2], fl.acceleration, f'±{fl.acceleration:g} m/s² (profile)')
+    _bounds(axes[3], fl.angular_speed, f'±{fl.angular_speed:g} rad/s (profile)')
+    for ax, unit in zip(axes, ('position [m]', 'velocity NED [m/s]', 'acceleration NED [m/s²]', 'body rates [rad/s]'),
+                        strict=True):  # fmt: skip
+        ax.set_ylabel(unit)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc='upper right', fontsize=8, ncol=4)
+    axes[-1].set_xlabel('time [s]')
+    _title(fig, f'{name}: generated trajectory (the reference alone)', 'cf. seed figures 50–51, 62–63')
+    return _save(fig, out / 'trajectory.png')
+
+
+def plot_euler(log: RunLog, out: Path, name: str, lead: float) -> Path:
+    """Roll, pitch and yaw (deg, ZYX) of the plant against the reference."""
+    fig = Figure(figsize=(10, 7.5), layout='constrained')
+    axes = fig.subplots(3, 1, sharex=True)
+    e_true, e_ref = euler_deg(log.x_truth), euler_deg(log.x_ref)
+    if len(e_ref) and len(e_true):  # the same turn as the truth (unwrap may start a turn apart)
+        e_ref[:, 2] += 360.0 * np.round((e_true[0, 2] - e_ref[0, 2]) / 360.0)
+    for i, (ax, label) in enumerate(zip(axes, ('roll φ', 'pitch θ', 'yaw ψ'), strict=True)):
+        ax.plot(log.t_truth, e_true[:, i], **TRUE_STYLE)
+        if len(e_ref):
+            ax.plot(_ref_t(log, lead), e_ref[:, i], **REF_STYLE)
+        ax.set_ylabel(f'{label} [deg]')
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc='best', fontsize=8)
+    axes[-1].set_xlabel('time [s]')
+    _title(fig, f'{name}: Euler angles (ZYX, degrees)', 'from the quaternions of the run')
+    return _save(fig, out / 'euler.png')
+
+
+def plot_body_velocity(log: RunLog, out: Path, name: str, lead: float) -> Path:
+    """u, v, w (m/s) and p, q, r (rad/s) of the plant against the reference and the estimate."""
+    fig = Figure(figsize=(11, 8), layout='constrained')
+    axes = fig.subplots(3, 2, sharex=True)
+    labels = ('u [m/s]', 'v [m/s]', 'w [m/s]', 'p [rad/s]', 'q [rad/s]', 'r [rad/s]')
+    for j, label in enumerate(labels):
+        ax = axes[j % 3, j // 3]
+        ax.plot(log.t_truth, log.x_truth[:, 7 + j], **TRUE_STYLE)
+        if len(log.t_ref):
+            ax.plot(_ref_t(log, lead), log.x_ref[:, 7 + j], **REF_STYLE)
+        if len(log.t_est):
+            ax.plot(log.t_est, log.x_est[:, 7 + j], **EST_STYLE)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(loc='best', fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel('time [s]')
+    _title(fig, f'{name}: body velocities', 'true (plant), reference and estimate')
+    return _save(fig, out / 'velocity.png')
+
+
+def plot_solve_time(log: RunLog, out: Path, name: str, fl: FigureLimits) -> Path:
+    """The MPC step's time (ms, wall clock, topic mpc_solve_time) at every control step, against the period."""
+    fig = Figure(figsize=(10, 4.5), layout='constrained')
+    ax = fig.subplots(1, 1)
+    ax.plot(log.t_solve, log.solve_ms, '.', ms=2.5, color='tab:blue', label='MPC step')
+    ax.axhline(1e3 * fl.ts, **BOUND_STYLE, label=f'control period {1e3 * fl.ts:g} ms')
+    if len(log.solve_ms):
+        ax.axhline(float(np.median(log.solve_ms)), color='tab:green', lw=1.0, label='median')
+    ax.set_ylabel('solve time [ms]')
+    ax.set_xlabel('time [s]')
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='upper right', fontsize=8)
+    _title(fig, f'{name}: MPC solve time per step', 'linearisation, QP update and OSQP solve (wall clock)')
+    return _save(fig, out / 'solve_time.png')
+
+
+def plot_pwm(log: RunLog, out: Path, name: str, fl: FigureLimits) -> Path:
+    """The PWM (µs) sent to each thruster with [pwm_min, pwm_max] and the neutral."""
+    n = log.pwm.shape[1] if log.pwm.ndim == 2 and log.pwm.shape[1] else 8
+    rows = (n + 1) // 2
+    fig = Figure(figsize=(11, 1.9 * rows + 1.2), layout='constrained')
+    axes = np.atleast_2d(fig.subplots(rows, 2, sharex=True, sharey=True))
+    for j in range(rows * 2):
+        ax = axes[j // 2, j % 2]
+        if j >= n:
+            ax.set_visible(False)
+            continue
+        if len(log.t_pwm):
+            ax.step(log.t_pwm, log.pwm[:, j], where='post', color='tab:blue', lw=1.0, label='PWM')
+        ax.axhline(fl.pwm_max, **BOUND_STYLE, label=f'[{fl.pwm_min:g}, {fl.pwm_max:g}] µs')
+        ax.axhline(fl.pwm_min, **BOUND_STYLE)
+        ax.axhline(fl.pwm_neutral, color='grey', lw=0.8, label=f'neutral {fl.pwm_neutral:g} µs')
+        ax.set_ylabel(f'T{j + 1} [µs]')
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(loc='upper right', fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel('time [s]')
+    _title(fig, f'{name}: thruster PWM', '/provider_thruster/thruster_pwm (after the T-200 table)')
+    return _save(fig, out / 'pwm.png')
+
+
+def plot_disturbance_response(log: RunLog, out: Path, name: str, scenario: Any | None = None) -> Path:
+    """Figures 21–22: the open-loop response (no reference) — the true position relative to the start, the Euler
+    angles (deg), and the disturbance τ_E (topic sim_disturbance) that drove it; the scenario's scripted twist
+    segments shaded."""
+    fig = Figure(figsize=(10, 10), layout='constrained')
+    axes = fig.subplots(4, 1, sharex=True)
+    p = log.x_truth[:, POSITION] - log.x_truth[0, POSITION]
+    e = euler_deg(log.x_truth)
+    for i, label in enumerate(_XYZ):
+        axes[0].plot(log.t_truth, p[:, i], lw=1.3, label=label)
+    for i, label in enumerate(('roll φ', 'pitch θ', 'yaw ψ')):
+        axes[1].plot(log.t_truth, e[:, i] - e[0, i], lw=1.3, label=label)
+    for i, label in enumerate(('X', 'Y', 'Z')):
+        axes[2].plot(log.t_disturbance, log.disturbance[:, i] if len(log.disturbance) else [], lw=1.0, label=label)
+    for i, label in enumerate(('K', 'M', 'N')):
+        axes[3].plot(log.t_disturbance, log.disturbance[:, 3 + i] if len(log.disturbance) else [], lw=1.0, label=label)
+    units = ('position − start [m]', 'attitude − start [deg]', 'τ_E force [N]', 'τ_E moment [N·m]')
+    for k, seg in enumerate(getattr(scenario, 'twist', ())):
+        for ax in axes[:2]:
+            label = f'twist {TWIST_AXES[seg.axis]} {seg.shape} {seg.amplitude:g}' if ax is axes[0] else None
+            ax.axvspan(seg.start, seg.end, color=f'C{3 + k % 6}', alpha=0.12, label=label)
+    for ax, unit in zip(axes, units, strict=True):
+        ax.set_ylabel(unit)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc='upper left', fontsize=8, ncol=3)
+    axes[-1].set_xlabel('time [s]')
+    _title(fig, f'{name}: open-loop response to the disturbances', 'cf. seed figures 21–22 (no controller)')
+    return _save(fig, out / 'disturbance_response.png')
+
+
+#: The closed-loop figures with the reference (in order), without a reference (open loop), and every name.
+PLOTS: tuple[str, ...] = (
+    'position.png', 'quaternion.png', 'thrust.png', 'path3d.png', 'errors.png',
+    'trajectory.png', 'euler.png', 'velocity.png', 'solve_time.png', 'pwm.png',
+)  # fmt: skip
+OPEN_LOOP_PLOTS: tuple[str, ...] = (
+    'position.png', 'quaternion.png', 'thrust.png', 'path3d.png', 'euler.png', 'velocity.png', 'pwm.png',
+    'disturbance_response.png',
+)  # fmt: skip
+ALL_PLOTS: tuple[str, ...] = (*PLOTS, 'disturbance_response.png')
+#: The figures that need the vehicle file (FigureLimits): without it they are not drawn.
+_NEEDS_LIMITS = ('trajectory.png', 'solve_time.png', 'pwm.png')
+
+
+class ReportError(ValueError):
+    """An unknown figure name was asked for."""
+
+
+def select_figures(names: Iterable[str]) -> tuple[str, ...]:
+    """Figure names (with or without .png) checked against ALL_PLOTS; the order of ALL_PLOTS."""
+    wanted = {n if n.endswith('.png') else f'{n}.png' for n in names}
+    unknown = sorted(wanted - set(ALL_PLOTS))
+    if unknown:
+        known = ', '.join(p[:-4] for p in ALL_PLOTS)
+        raise ReportError(f'unknown figure {unknown[0][:-4]!r} (known: {known})')
+    return tuple(p for p in ALL_PLOTS if p in wanted)
 
 
 def write_plots(
@@ -243,13 +466,34 @@ def write_plots(
     reference_lead_s: float,
     scenario: Any | None = None,
     metrics: dict[str, Any] | None = None,
+    figures: Iterable[str] | None = None,
+    figure_limits: FigureLimits | None = None,
 ) -> list[Path]:
-    """All the run's figures into ``out`` (which must exist); returns their paths."""
-    jobs: list[Callable[[], Path]] = [
-        lambda: plot_axes(log, out, name, reference_lead_s),
-        lambda: plot_quaternion(log, out, name, reference_lead_s),
-        lambda: plot_thrust(log, out, name, limits),
-        lambda: plot_path(log, out, name, scenario),
-        lambda: plot_errors(log, out, name, reference_lead_s, metrics),
-    ]
-    return [job() for job in jobs]
+    """The run's figures into ``out`` (which must exist); returns their paths. ``figures``: names to draw (default:
+    PLOTS, or OPEN_LOOP_PLOTS for a run without a reference); a figure that needs ``figure_limits`` is skipped
+    without them, a tracking figure is skipped without a reference."""
+    lead = reference_lead_s
+    fl = figure_limits
+    jobs: dict[str, Callable[[], Path]] = {
+        'position.png': lambda: plot_axes(log, out, name, lead),
+        'quaternion.png': lambda: plot_quaternion(log, out, name, lead),
+        'thrust.png': lambda: plot_thrust(log, out, name, limits),
+        'path3d.png': lambda: plot_path(log, out, name, scenario),
+        'errors.png': lambda: plot_errors(log, out, name, lead, metrics),
+        'trajectory.png': lambda: plot_trajectory(log, out, name, lead, fl),  # type: ignore[arg-type]
+        'euler.png': lambda: plot_euler(log, out, name, lead),
+        'velocity.png': lambda: plot_body_velocity(log, out, name, lead),
+        'solve_time.png': lambda: plot_solve_time(log, out, name, fl),  # type: ignore[arg-type]
+        'pwm.png': lambda: plot_pwm(log, out, name, fl),  # type: ignore[arg-type]
+        'disturbance_response.png': lambda: plot_disturbance_response(log, out, name, scenario),
+    }
+    has_ref = len(log.t_ref) > 0
+    names = select_figures(figures) if figures is not None else (PLOTS if has_ref else OPEN_LOOP_PLOTS)
+    drawn = []
+    for fig in names:
+        if fig in _NEEDS_LIMITS and fl is None:
+            continue
+        if fig in ('errors.png', 'trajectory.png') and not has_ref:
+            continue
+        drawn.append(jobs[fig]())
+    return drawn

@@ -5,7 +5,8 @@ What runs, in one thread, deterministic for a seed:
   tick, then publish the sensors due at this tick (sim.sensors) and the true state (topic key ``sim_truth``);
 - the control node (proc_control.node.ControlNode) with its own control timer at cfg.mpc.ts, seeing only the bus;
 - the scenario's events: kill switch released (latched, data true = not killed), the mode, then the waypoints
-  (one MultiAddPose for a trajectory mode, AddPose messages for a single-waypoint mode).
+  (one MultiAddPose for a trajectory mode, AddPose messages for a single-waypoint mode; none when the scenario has
+  none), and the scripted twist (``twist:``, on /spacenav/twist at rates.twist while a segment is active, then zero).
 The plant is driven by the node's exact thrust (topic key ``thrust_command``, N, unrounded), never by the rounded
 telemetry. The plant, its seeding and the tick are sim.loop's (shared with sim.live and sim.hil). Every message
 on the bus goes to the run's bag and to the metrics' log.
@@ -17,6 +18,7 @@ finalisation and the plots.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -35,7 +37,7 @@ from proc_control.node import ControlNode, NodeOptions
 from sim.loop import PlantLoop
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
 from sim.plant import Plant
-from sim.scenario import Scenario, addpose_msg
+from sim.scenario import Scenario, addpose_msg, twist_at
 from sim.sensors import EmulatedSensors
 from sim.truth import initial_state
 
@@ -99,7 +101,11 @@ def schedule_events(
         failed = bus.advertise(spec.name, spec.typename, latched=True)
         flags = [1 if i in declared else 0 for i in range(cfg.n_thrusters)]
         timers.append(at(clock, t0, lambda _t: failed.publish(T.new(spec.typename, data=np.array(flags, np.uint8)))))
+    if s.twist:
+        timers += schedule_twist(bus, topics, scenario, t0)
     behaviour = cfg.modes[s.mode].behaviour if s.mode in cfg.modes else None
+    if not s.waypoints:
+        return timers
     if behaviour is Behaviour.SINGLE_WAYPOINT:
         add = bus.advertise(topics.name('add_pose'), topics['add_pose'].typename)
         timers.append(at(clock, t0 + ev.waypoints, lambda _t: [add.publish(addpose_msg(T, w)) for w in s.waypoints]))
@@ -112,6 +118,33 @@ def schedule_events(
         )
         timers.append(at(clock, t0 + ev.waypoints, lambda _t: multi.publish(msg)))
     return timers
+
+
+def schedule_twist(bus: Bus, topics: TopicMap, scenario: Scenario, t0: float = 0.0) -> list[Timer]:
+    """The scenario's scripted twist on the ``spacenav`` topic: every 1/rates.twist s from the first segment's start
+    to the last one's end, then one zero twist (the stick released)."""
+    T, clock, segments = bus.types, bus.clock, scenario.twist
+    spec = topics['spacenav']
+    pub = bus.advertise(spec.name, spec.typename)
+    first, last = min(g.start for g in segments), max(g.end for g in segments)
+
+    def twist(v: np.ndarray) -> Any:
+        vec = [T.new('geometry_msgs/Vector3', x=float(v[i]), y=float(v[i + 1]), z=float(v[i + 2])) for i in (0, 3)]
+        return T.new('geometry_msgs/Twist', linear=vec[0], angular=vec[1])
+
+    holder: list[Timer] = []
+    n_last = math.floor((last - first) * scenario.rates.twist + 1e-9)  # index of the last tick inside the segments
+
+    def tick(t: float) -> None:
+        k = round((t - t0 - first) * scenario.rates.twist)
+        if k > n_last:
+            holder[0].cancel()
+            pub.publish(twist(np.zeros(6)))
+            return
+        pub.publish(twist(twist_at(segments, t - t0)))
+
+    holder.append(clock.add_timer(1.0 / scenario.rates.twist, tick, start=t0 + first))
+    return holder
 
 
 class ClosedLoop:

@@ -6,6 +6,15 @@ that follows them (the vehicle's mode table: 10 trajectory, 11 single waypoint),
 the waypoints are published, the disturbances, the water current, the sensor noise and rates, the run's length
 and seed, and optionally a gate and a pole (RoboSub pre-qualification, seed §10.2) and acceptance thresholds.
 
+Open-loop scenarios (mode 0, or the open-loop modes 20/21, seed figures 21–22) need no waypoints; a ``twist:`` list
+scripts the SpaceNav input (/spacenav/twist, each axis in [−1, 1]) that modes 20/21 turn into a wrench (and
+modes 1/19 into a velocity reference): steps, doublets and linear chirps per axis, summed where they overlap::
+
+    twist:
+      - {axis: surge, start: 2.0, duration: 3.0, step: 0.5}
+      - {axis: yaw, start: 8.0, duration: 20.0, chirp: {amplitude: 0.4, f0: 0.05, f1: 0.5}}
+      - {axis: heave, start: 30.0, duration: 4.0, doublet: 0.3}  # +0.3 for the first half, -0.3 for the second
+
 Shipped scenarios live in ``sim/scenarios/<name>.yaml``; ``load_scenario`` takes a shipped name or a path.
 Every problem is one line naming the file, the key and what is wrong (``ScenarioError``).
 """
@@ -30,7 +39,10 @@ from proc_control.trajectory.waypoint import validate_waypoint
 from sim.metrics import ERROR_METRICS
 from sim.plant_effects import PlantSettings, PlantSettingsError, parse_plant
 
-INTERPOLATIONS = (0, 1, 2)  # MultiAddPose.interpolation_method: pchip, cubic spline, fifth order
+INTERPOLATIONS = (0, 1, 2)
+#: twist axes in geometry_msgs/Twist order (linear x, y, z, angular x, y, z): SNAME's surge ... yaw
+TWIST_AXES = ('surge', 'sway', 'heave', 'roll', 'pitch', 'yaw')
+TWIST_SHAPES = ('step', 'doublet', 'chirp')  # MultiAddPose.interpolation_method: pchip, cubic spline, fifth order
 METRIC_THRESHOLDS = ERROR_METRICS  # what an acceptance section may bound
 
 
@@ -86,9 +98,50 @@ class Rates:
     dvl: float = 20.0
     depth: float = 20.0
     truth: float = 50.0
+    twist: float = 20.0  # a scripted twist is published at this rate
 
     def divider(self, name: str) -> int:
         return round(self.plant / getattr(self, name))
+
+
+@dataclass(frozen=True)
+class TwistSegment:
+    """One scripted input on one twist axis, active over [start, start + duration) s of scenario time.
+
+    step: ``amplitude`` throughout; doublet: +amplitude for the first half, −amplitude for the second; chirp:
+    amplitude·sin(2π(f0·τ + (f1 − f0)·τ²/(2·duration))), τ = t − start (a linear sweep f0 -> f1, Hz)."""
+
+    axis: int  # index in TWIST_AXES
+    start: float  # s
+    duration: float  # s
+    shape: str  # one of TWIST_SHAPES
+    amplitude: float  # in [-1, 1] (the SpaceNav's range)
+    f0: float = 0.0  # Hz (chirp)
+    f1: float = 0.0  # Hz (chirp)
+
+    @property
+    def end(self) -> float:
+        return self.start + self.duration
+
+    def value(self, t: float) -> float:
+        tau = t - self.start
+        if not 0.0 <= tau < self.duration:
+            return 0.0
+        if self.shape == 'step':
+            return self.amplitude
+        if self.shape == 'doublet':
+            return self.amplitude if tau < 0.5 * self.duration else -self.amplitude
+        phase = 2.0 * math.pi * (self.f0 * tau + (self.f1 - self.f0) * tau * tau / (2.0 * self.duration))
+        return self.amplitude * math.sin(phase)
+
+
+def twist_at(segments: tuple[TwistSegment, ...], t: float) -> np.ndarray:
+    """The scripted twist at time t (s): 6 values (linear x y z, angular x y z), summed over the segments, clipped to
+    the SpaceNav's [−1, 1]."""
+    out = np.zeros(6)
+    for seg in segments:
+        out[seg.axis] += seg.value(t)
+    return np.clip(out, -1.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -118,7 +171,7 @@ class Scenario:
     seed: int
     start: StartPose
     mode: int
-    waypoints: tuple[Waypoint, ...]
+    waypoints: tuple[Waypoint, ...]  # empty: none sent (open-loop and station-holding scenarios)
     interpolation_method: int = 0
     events: Events = field(default_factory=Events)
     rates: Rates = field(default_factory=Rates)
@@ -129,6 +182,7 @@ class Scenario:
     pole: Pole | None = None
     acceptance: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
     plant: PlantSettings = field(default_factory=PlantSettings)  # the plant apart from the controller
+    twist: tuple[TwistSegment, ...] = ()  # scripted /spacenav/twist (open-loop and SpaceNav modes)
 
     @property
     def disturbances_enabled(self) -> bool:
@@ -287,7 +341,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
     r.unknown(
         {
             'name', 'description', 'duration', 'seed', 'start', 'mode', 'waypoints', 'interpolation_method',
-            'events', 'rates', 'disturbances', 'current', 'noise', 'gate', 'pole', 'acceptance', 'plant',
+            'events', 'rates', 'disturbances', 'current', 'noise', 'gate', 'pole', 'acceptance', 'plant', 'twist',
         }
     )  # fmt: skip
     name = data.get('name', Path(source).stem)
@@ -305,7 +359,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
         s.boolean('at_surface', False),
     )
 
-    waypoints = _waypoints(r, data.get('waypoints'))
+    waypoints = _waypoints(r, data.get('waypoints')) if 'waypoints' in data else ()
     mode = r.integer('mode')
     if mode < 0 or mode > 255:
         raise r.fail('mode', f'a mode is a uint8, got {mode}')
@@ -345,6 +399,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
     if acceptance.get('gate_passed_both_ways') and gate is None:
         raise a.fail('gate_passed_both_ways', 'needs a gate')
 
+    twist = _twist(r, data.get('twist'), duration, rates.twist)
     try:
         plant = parse_plant(data.get('plant'))
     except PlantSettingsError as exc:
@@ -368,7 +423,46 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
         pole=pole,
         acceptance=MappingProxyType(acceptance),
         plant=plant,
+        twist=twist,
     )
+
+
+def _twist(r: _Reader, value: Any, duration: float, rate: float) -> tuple[TwistSegment, ...]:
+    """The ``twist:`` list (module docstring): each segment one axis, one shape, inside the run."""
+    if value is None:
+        return ()
+    if not isinstance(value, list):
+        raise r.fail('twist', 'expected a list of segments like {axis: surge, start: 2, duration: 3, step: 0.5}')
+    out = []
+    for i, item in enumerate(value):
+        key = f'twist[{i}]'
+        if not isinstance(item, Mapping):
+            raise r.fail(key, f'expected a mapping, got {item!r}')
+        s = _Reader(item, r.source, f'{r.prefix}{key}.')
+        s.unknown({'axis', 'start', 'duration', *TWIST_SHAPES})
+        axis = item.get('axis')
+        if axis not in TWIST_AXES:
+            raise s.fail('axis', f'must be one of {", ".join(TWIST_AXES)}, got {axis!r}')
+        shapes = [k for k in TWIST_SHAPES if k in item]
+        if len(shapes) != 1:
+            raise s.fail('step', f'give exactly one of {", ".join(TWIST_SHAPES)}, got {shapes or "none"}')
+        shape = shapes[0]
+        start, length = s.number('start', minimum=0.0), s.number('duration', positive=True)
+        if start + length > duration + 1e-9:
+            raise s.fail('duration', f'the segment ends at {start + length:g} s, after the run ({duration:g} s)')
+        f0 = f1 = 0.0
+        if shape == 'chirp':
+            c = s.sub('chirp')
+            c.unknown({'amplitude', 'f0', 'f1'})
+            amplitude, f0, f1 = c.number('amplitude'), c.number('f0', positive=True), c.number('f1', positive=True)
+            if max(f0, f1) > rate / 4:
+                raise c.fail('f1', f'{max(f0, f1):g} Hz: at most a quarter of rates.twist ({rate:g} Hz) is sampled')
+        else:
+            amplitude = s.number(shape)
+        if abs(amplitude) > 1.0:
+            raise s.fail(shape, f'a twist axis is in [-1, 1] (full stick), got {amplitude:g}')
+        out.append(TwistSegment(TWIST_AXES.index(axis), start, length, shape, amplitude, f0, f1))
+    return tuple(out)
 
 
 def _waypoints(r: _Reader, value: Any) -> tuple[Waypoint, ...]:
@@ -387,7 +481,7 @@ def _waypoints(r: _Reader, value: Any) -> tuple[Waypoint, ...]:
 
 
 def _rates(r: _Reader) -> Rates:
-    r.unknown({'plant', 'imu', 'dvl', 'depth', 'truth'})
+    r.unknown({'plant', 'imu', 'dvl', 'depth', 'truth', 'twist'})
     d = Rates()
     rates = Rates(
         plant=r.number('plant', d.plant, positive=True),
@@ -395,8 +489,9 @@ def _rates(r: _Reader) -> Rates:
         dvl=r.number('dvl', d.dvl, positive=True),
         depth=r.number('depth', d.depth, positive=True),
         truth=r.number('truth', d.truth, positive=True),
+        twist=r.number('twist', d.twist, positive=True),
     )
-    for name in ('imu', 'dvl', 'depth', 'truth'):
+    for name in ('imu', 'dvl', 'depth', 'truth', 'twist'):
         ratio = rates.plant / getattr(rates, name)
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise r.fail(name, f'{getattr(rates, name):g} Hz must divide the plant rate {rates.plant:g} Hz')

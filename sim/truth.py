@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from proc_control.messages import header
 from proc_control.messages.convert import ros_quat_fields
 from proc_control.model import VehicleModel
 from proc_control.model.buoyancy import floating_depth
@@ -56,4 +57,18 @@ def truth_message(classes: dict[str, Any], t: float, x: np.ndarray) -> Any:
         child_frame_id=TRUTH_CHILD_FRAME,
         pose=c['PoseWithCovariance'](pose=pose, covariance=np.zeros(36)),
         twist=c['TwistWithCovariance'](twist=twist, covariance=np.zeros(36)),
+    )
+
+
+def wrench_message(types: Any, t: float, tau: np.ndarray) -> Any:
+    """geometry_msgs/WrenchStamped of a body-frame generalized force τ (X, Y, Z in N, K, M, N in N·m) at time t."""
+    v = [float(a) for a in tau]
+    return types.new(
+        'geometry_msgs/WrenchStamped',
+        header=header(types, t, TRUTH_CHILD_FRAME),
+        wrench=types.new(
+            'geometry_msgs/Wrench',
+            force=types.new('geometry_msgs/Vector3', x=v[0], y=v[1], z=v[2]),
+            torque=types.new('geometry_msgs/Vector3', x=v[3], y=v[4], z=v[5]),
+        ),
     )

@@ -10,7 +10,7 @@ import numpy as np
 from proc_control.config import load_vehicle
 from proc_control.model.quaternion import quat_from_euler
 from sim.metrics import Limits, RunLog
-from sim.report import PLOTS, write_plots
+from sim.report import PLOTS, FigureLimits, write_plots
 from sim.scenario import load_scenario
 
 CFG = load_vehicle('auv8')
@@ -24,12 +24,15 @@ def _log() -> RunLog:
     x[:, 3:7] = [quat_from_euler(0.0, 0.0, math.radians(5 * s)) for s in t]
     tr = t[::5]
     thrust = np.column_stack([np.sin(tr + k) * 10 for k in range(8)])
-    return RunLog(t_truth=t, x_truth=x, t_ref=tr, x_ref=x[::5], t_est=tr, x_est=x[::5], t_thrust=tr, thrust=thrust)
+    pwm = 1500 + 20 * thrust
+    return RunLog(t_truth=t, x_truth=x, t_ref=tr, x_ref=x[::5], t_est=tr, x_est=x[::5], t_thrust=tr, thrust=thrust,
+                  t_pwm=tr, pwm=pwm, t_solve=tr, solve_ms=5 + np.cos(tr))  # fmt: skip
 
 
 def test_all_figures_are_written(tmp_path):
     scenario = load_scenario('prequalification')
-    paths = write_plots(_log(), tmp_path, 'synthetic', Limits.from_mpc(CFG.mpc), 0.1, scenario, None)
+    paths = write_plots(_log(), tmp_path, 'synthetic', Limits.from_mpc(CFG.mpc), 0.1, scenario, None,
+                        figure_limits=FigureLimits.from_config(CFG, scenario))  # fmt: skip
     assert [p.name for p in paths] == list(PLOTS)
     for p in paths:
         img = mpimg.imread(p)

@@ -111,6 +111,8 @@ _DEFAULTS: tuple[TopicSpec, ...] = (
     # drivers and simulator
     _s('rs485_tx', '/interface_rs485/dataRx', 'sonia_common/SendRS485Msg', 'out'),
     _s('sim_truth', '/proc_simulation/true_state', 'nav_msgs/Odometry', 'out'),
+    # the simulator's disturbance τ_E (body frame, N and N·m) at the truth rate, when the scenario has disturbances
+    _s('sim_disturbance', '/proc_simulation/disturbance', 'geometry_msgs/WrenchStamped', 'out'),
 )
 
 
