@@ -1,4 +1,9 @@
-"""python -m proc_control analyze: thruster matrix, trim, linearisation, poles and ranks of seed §6."""
+"""python -m proc_control analyze: thruster matrix, equilibria, linearisation, poles and ranks of seed §6.
+
+Two operating points (``--at``, default both): ``trim`` (at rest at ``--depth``, level, with the trim thrust) and
+``floating`` (the seed's own point, §6.1: the plant's floating equilibrium with zero thrust). ``--json`` keeps the
+trim point's keys at the top level (when it is asked for) and gives the floating point as ``floating`` (null if the
+vehicle sinks)."""
 
 from __future__ import annotations
 
@@ -8,17 +13,27 @@ import numpy as np
 
 from proc_control.cli_support import CommandError, print_json
 from proc_control.config import ConfigError, load_vehicle
-from proc_control.model.analysis import ZERO_POLE_TOLERANCE, linear_study
+from proc_control.model.analysis import ZERO_POLE_TOLERANCE, LinearPoint, floating_study, linear_study
 from proc_control.model.vehicle import ModelError, VehicleModel
 
 STATE_NAMES = ('x', 'y', 'z', 'φ', 'θ', 'ψ', 'u', 'v', 'w', 'p', 'q', 'r')
 WRENCH_NAMES = ('Fx', 'Fy', 'Fz', 'Mx', 'My', 'Mz')
+POINTS = ('trim', 'floating', 'both')
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument('--vehicle', default='auv8', help='auv8, auv7 or a YAML path (default auv8)')
+    parser.add_argument(
+        '--vehicle', default='auv8', help="auv8, auv7, auv8_2021 (the seed's 2021 model) or a YAML path (default auv8)"
+    )
     parser.add_argument('--profile', default=None, help='controller profile overlay (e.g. seed2021)')
     parser.add_argument('--depth', type=float, default=1.0, help='depth of the trim equilibrium in m (default 1)')
+    parser.add_argument(
+        '--at',
+        choices=POINTS,
+        default='both',
+        help="operating point: trim (rest at --depth, trim thrust), floating (the seed's §6.1 point: floating "
+        'equilibrium, zero thrust) or both (default)',
+    )
     parser.add_argument('--json', action='store_true', help='print one JSON object')
 
 
@@ -29,40 +44,72 @@ def _matrix(rows: np.ndarray, row_names: tuple[str, ...], col_names: list[str], 
     return lines
 
 
+def _point_lines(point: LinearPoint, thrusters: list[str]) -> list[str]:
+    """A, B, poles and ranks of one operating point, as the readable report prints them."""
+    out = ['', 'A = ∂f/∂x of the Euler model:', *_matrix(point.A, STATE_NAMES, list(STATE_NAMES))]
+    out += ['', 'B = ∂f/∂u:', *_matrix(point.B, STATE_NAMES, thrusters)]
+    out += ['', f'Poles ({point.zero_poles} at zero, |λ| < {ZERO_POLE_TOLERANCE:g}):']
+    out += [f'  {p.real:10.4f} {p.imag:+10.4f}j' for p in point.poles]
+    stable = all(p.real < 0 for p in point.poles if abs(p) >= ZERO_POLE_TOLERANCE)
+    out += [f'  others {"all" if stable else "NOT all"} in the left half-plane']
+    out += [
+        '',
+        f'Controllability rank {point.controllability_rank} / 12, observability rank (C = I) '
+        f'{point.observability_rank} / 12',
+    ]
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
+    at = getattr(args, 'at', 'both')
     try:
         cfg = load_vehicle(args.vehicle, profile=args.profile)
         model = VehicleModel.from_physics(cfg.physics)
         study = linear_study(model, depth=args.depth)
+        floating = floating_study(model) if at in ('floating', 'both') else None
     except (ConfigError, ModelError) as exc:
         raise CommandError(str(exc)) from None
     if args.json:
-        print_json(study.to_dict())
+        obj = study.to_dict()
+        if at == 'floating':
+            obj = {k: obj[k] for k in ('thruster_matrix', 'floating_equilibrium')}
+        if at in ('floating', 'both'):
+            obj['floating'] = None if floating is None else floating.to_dict()
+        print_json(obj)
         return 0
     thrusters = [t.name for t in cfg.physics.thrusters]
     out = [f'Vehicle {cfg.name} ({cfg.source}): m = {model.m} kg, W = {model.W:.2f} N, B = {model.B:.2f} N']
     out += ['', 'Thruster matrix T (N, N·m per N of thrust):', *_matrix(study.thruster_matrix, WRENCH_NAMES, thrusters)]
-    out += ['', f'Trim at rest, level, {args.depth} m deep (constant volume): u (N) =']
-    out += ['  ' + '  '.join(f'{n}={v:.3f}' for n, v in zip(thrusters, study.trim_thrust, strict=True))]
-    out += ['', 'A = ∂f/∂x of the Euler model at the trim:', *_matrix(study.A, STATE_NAMES, list(STATE_NAMES))]
-    out += ['', 'B = ∂f/∂u:', *_matrix(study.B, STATE_NAMES, thrusters)]
-    out += ['', f'Poles ({study.zero_poles} at zero, |λ| < {ZERO_POLE_TOLERANCE:g}):']
-    out += [f'  {p.real:10.4f} {p.imag:+10.4f}j' for p in study.poles]
-    stable = all(p.real < 0 for p in study.poles if abs(p) >= ZERO_POLE_TOLERANCE)
-    out += [f'  others {"all" if stable else "NOT all"} in the left half-plane']
-    out += [
-        '',
-        f'Controllability rank {study.controllability_rank} / 12, observability rank (C = I) '
-        f'{study.observability_rank} / 12',
-    ]
-    if study.floating_equilibrium is None:
-        out += ['', 'Floating equilibrium (plant, zero thrust): none, the vehicle sinks']
-    else:
-        fe = study.floating_equilibrium
-        out += [
-            '',
-            f'Floating equilibrium (plant, bounded buoyancy, zero thrust): z = {fe[2]:.4f} m, '
-            f'φ = {fe[3]:.4f} rad, θ = {fe[4]:.4f} rad',
-        ]
+    out += ['  (reaction on the hull of a positive thrust, body frame x forward, y starboard, z down: seed §4.14)']
+    if at in ('trim', 'both'):
+        out += ['', f'== Trim point: at rest, level, {args.depth} m deep (constant volume); u (N) =']
+        out += ['  ' + '  '.join(f'{n}={v:.3f}' for n, v in zip(thrusters, study.trim_thrust, strict=True))]
+        out += _point_lines(
+            LinearPoint(
+                'trim',
+                study.equilibrium,
+                study.trim_thrust,
+                np.zeros(12),
+                study.A,
+                study.B,
+                study.poles,
+                study.controllability_rank,
+                study.observability_rank,
+            ),
+            thrusters,
+        )
+    if at in ('floating', 'both'):
+        if floating is None:
+            out += ['', "== Floating point (seed §6.1, zero thrust): none, the vehicle sinks (W ≥ B)"]
+        else:
+            fe = floating.equilibrium
+            out += [
+                '',
+                '== Floating point (seed §6.1): plant at rest with bounded buoyancy and zero thrust: '
+                f'z = {fe[2]:.4f} m, φ = {fe[3]:.5f} rad, θ = {fe[4]:.5f} rad (x = y = ψ = 0, ν = 0, u = 0)',
+                '  linearised with the constant-volume model, as the seed; its ẋ there (net B − W): '
+                + ' '.join(f'{n}={v:.4f}' for n, v in zip(STATE_NAMES[6:], floating.residual[6:], strict=True)),
+            ]
+            out += _point_lines(floating, thrusters)
     print('\n'.join(out))
     return 0

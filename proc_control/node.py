@@ -92,6 +92,17 @@ class NodeOptions:
     simulated_time: bool | None = None
 
 
+def spacenav_velocity(cfg: VehicleConfig, twist: np.ndarray) -> np.ndarray:
+    """The SpaceNav twist (6, each axis clipped to −1..1) -> body velocity reference (u v w p q r; m/s, rad/s) by the
+    vehicle's ``manual/spacenav`` rule: 'seed2021' (Tableau 13) takes each axis as the velocity; 'sonia' (SONIA's
+    later rule) scales by the MPC's soft limits and negates the angular axes."""
+    if cfg.manual.spacenav == 'seed2021':
+        return np.array(twist, dtype=float)
+    mpc = cfg.mpc
+    scale = np.array([mpc.max_linear_velocity] * 3 + [mpc.max_angular_velocity] * 3)
+    return np.asarray(twist, dtype=float) * np.array([1, 1, 1, -1, -1, -1]) * scale
+
+
 def _pose_row(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
     row = np.zeros(N_STATES)
     row[POSITION] = position
@@ -414,8 +425,10 @@ class ControlNode:
             self._add_poses(pending, 0, 'compute_trajectory')
 
     def _on_clear_waypoints(self, msg: Any) -> None:
+        # Tableau 11: empties the list of waypoints waiting for compute_trajectory; the trajectory being followed
+        # goes on (SONIA's /proc_control/reset_trajectory is the one that drops it)
         if msg.data:
-            self._clear_trajectory()  # drops the pending waypoints too
+            self.trajectory.clear_waypoints()
 
     # ------------------------------------------------------------------------------------------------------------
     # control
@@ -429,12 +442,8 @@ class ControlNode:
         """(p, 13) reference and whether it comes from the trajectory buffer."""
         p = self.cfg.mpc.p
         if behaviour is Behaviour.SPACENAV:
-            mpc = self.cfg.mpc
-            scale = np.array([mpc.max_linear_velocity] * 3 + [mpc.max_angular_velocity] * 3)
-            # SONIA: velocity = (lin.x, lin.y, lin.z, −ang.x, −ang.y, −ang.z) over the horizon
-            vel = self.twist * np.array([1, 1, 1, -1, -1, -1]) * scale
             row = _pose_row(x[POSITION], x[QUATERNION])
-            row[VELOCITY] = vel
+            row[VELOCITY] = spacenav_velocity(self.cfg, self.twist)
             return np.tile(row, (p, 1)), False
         ref = self.trajectory.horizon(p)
         if ref is not None:

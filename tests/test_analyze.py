@@ -87,7 +87,10 @@ def test_cli_json_contract():
     assert res.returncode == 0, res.stderr
     assert res.stdout.count('\n') == 1
     out = json.loads(res.stdout)
-    assert set(out) == KEYS
+    assert set(out) == KEYS | {'floating'}  # --at both (default): the trim point's keys and the floating point
+    assert set(out['floating']) == {'equilibrium', 'thrust', 'residual', 'A', 'B', 'poles', 'controllability_rank',
+                                    'observability_rank'}  # fmt: skip
+    assert out['floating']['equilibrium'] == out['floating_equilibrium']
     assert np.array(out['thruster_matrix']).shape == (6, 8)
     assert np.array(out['A']).shape == (12, 12) and np.array(out['B']).shape == (12, 8)
     assert len(out['trim_thrust']) == 8 and len(out['equilibrium']) == 12 and len(out['floating_equilibrium']) == 12

@@ -54,11 +54,11 @@ class Rig:
         return self.outputs[key][-1] if self.outputs.get(key) else None
 
 
-def make_rig(state_from: str = 'sensors', x0: np.ndarray | None = None) -> Rig:
+def make_rig(state_from: str = 'sensors', x0: np.ndarray | None = None, cfg=CFG) -> Rig:
     clock = SimClock(0.0)
     bus = Bus(TYPES, clock)
-    node = ControlNode(CFG, bus, TOPICS, NodeOptions(state_from=state_from))
-    model = VehicleModel.from_physics(CFG.physics)
+    node = ControlNode(cfg, bus, TOPICS, NodeOptions(state_from=state_from))
+    model = VehicleModel.from_physics(cfg.physics)
     x = np.zeros(13)
     x[2], x[3] = START_DEPTH, 1.0  # below the surface: a trajectory that starts above it is refused (status 1)
     if x0 is not None:
@@ -80,7 +80,7 @@ def make_rig(state_from: str = 'sensors', x0: np.ndarray | None = None) -> Rig:
     bus.subscribe(
         TOPICS.name('thrust_command'), 'std_msgs/Float64MultiArray', lambda m: thrust.update(u=np.array(m.data))
     )
-    sensors = EmulatedSensors(CFG, bus, TOPICS, (1, 5, 5), PLANT_DT)
+    sensors = EmulatedSensors(cfg, bus, TOPICS, (1, 5, 5), PLANT_DT)
     odom = bus.advertise(TOPICS.name('odometry_in'), 'nav_msgs/Odometry')
 
     def step(t: float) -> None:
@@ -299,6 +299,28 @@ def test_spacenav_velocity_mode_tracks_the_scaled_twist() -> None:
     assert list(info.currentGains.OV) == list(CFG.mpc.gains['c19'].ov)
 
 
+def test_spacenav_seed2021_rule_takes_each_axis_as_the_velocity() -> None:
+    """Tableau 13 (profile seed2021) against SONIA's later rule (auv8.yaml), on the same twist."""
+    from proc_control.node import spacenav_velocity
+
+    seed = load_vehicle('auv8', profile='seed2021')
+    assert CFG.manual.spacenav == 'sonia' and seed.manual.spacenav == 'seed2021'
+    tw = np.array([0.3, -0.2, 0.1, 0.5, -0.4, 0.25])
+    np.testing.assert_allclose(spacenav_velocity(seed, tw), tw)
+    np.testing.assert_allclose(spacenav_velocity(CFG, tw), [0.3, -0.2, 0.1, -0.1, 0.08, -0.05])
+    with pytest.raises(ValueError, match='manual/spacenav: expected one of sonia, seed2021'):
+        load_vehicle('auv8', overrides={'manual': {'spacenav': 'seed'}})
+    # and through the bus: yaw rate 0.15 of the stick is +0.15 rad/s with the seed's rule, −0.03 rad/s with SONIA's
+    for cfg, expected in ((seed, 0.15), (CFG, -0.03)):
+        rig = make_rig(cfg=cfg)
+        rig.run_for(0.3)
+        rig.mode(19)
+        twist = TYPES.new('geometry_msgs/Twist', angular=TYPES.new('geometry_msgs/Vector3', z=0.15))
+        rig.send('spacenav', twist)
+        rig.run_for(12.0)
+        assert abs(rig.x[12] - expected) < 0.02, (cfg.source, rig.x[12])
+
+
 def test_planner_trajectory_points_are_followed() -> None:
     rig = make_rig()
     rig.run_for(0.3)
@@ -333,10 +355,40 @@ def test_seed_topics_queue_compute_and_clear_waypoints() -> None:
     rig.send('seed_add_pose', _submerge_waypoint(2.0))
     rig.send('clear_waypoints', TYPES.new('std_msgs/Bool', data=True))
     rig.send('compute_trajectory', TYPES.new('std_msgs/Bool', data=True))
-    assert rig.node.trajectory.horizon(1) is None, 'cleared waypoints are not computed'
+    assert rig.node.trajectory.pending == ()
+    rig.run_for(3.0)
+    assert abs(rig.x[2] - 1.2) < 0.05, 'cleared waypoints are not computed: the vehicle stays at 1.2 m'
     rig.send('seed_add_pose', _submerge_waypoint(9.0))  # deeper than max_depth 5 m: SONIA's −6, on compute
     rig.send('compute_trajectory', TYPES.new('std_msgs/Bool', data=True))
-    assert rig.node.trajectory.horizon(1) is None and rig.node.refusals == 1
+    assert rig.node.refusals == 1 and rig.node.trajectory.pending == ()
+
+
+def test_seed_clear_waypoints_keeps_the_running_trajectory_reset_trajectory_drops_it() -> None:
+    """Tableau 11: /proc_control_matlab/clear_waypoints empties the waypoints list only; SONIA's
+    /proc_control/reset_trajectory drops the trajectory being followed."""
+    rig = make_rig()
+    rig.run_for(0.3)
+    rig.mode(2)
+    rig.send('seed_add_pose', _submerge_waypoint(1.5))
+    rig.send('compute_trajectory', TYPES.new('std_msgs/Bool', data=True))
+    rig.run_for(2.0)
+    running = rig.node.trajectory.remaining
+    assert running > 0
+    rig.send('seed_add_pose', _submerge_waypoint(3.0))
+    rig.send('clear_waypoints', TYPES.new('std_msgs/Bool', data=True))
+    assert rig.node.trajectory.pending == () and rig.node.trajectory.remaining == running
+    rig.send('clear_waypoints', TYPES.new('std_msgs/Bool', data=False))  # false: not used (Tableau 11)
+    rig.run_for(25.0)
+    assert abs(rig.x[2] - 1.5) < 0.05 and rig.node.target_reached, 'the running trajectory went on to 1.5 m'
+    rig.send('seed_add_pose', _submerge_waypoint(2.5))
+    rig.send('compute_trajectory', TYPES.new('std_msgs/Bool', data=True))
+    rig.run_for(2.0)
+    depth = rig.x[2]
+    assert rig.node.trajectory.remaining > 0 and depth > 1.5
+    rig.send('reset_trajectory', TYPES.new('std_msgs/Bool', data=True))
+    assert rig.node.trajectory.horizon(1) is None
+    rig.run_for(6.0)
+    assert rig.x[2] < 2.3, 'reset_trajectory stopped the descent to 2.5 m: the vehicle holds where it was'
 
 
 def test_sensor_on_is_published_the_moment_it_turns_true() -> None:

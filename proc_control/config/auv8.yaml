@@ -18,7 +18,10 @@ physics:
   depth_pose: '0.0, -0.136, 0.178'    # m, depth sensor position in body frame
   hydro_pose: '0.160, 0.0, 0.155'
   sonar_pose: '0.200, 0, -0.155'
-  # x, y, z (m); then SONIA's three angles (deg): rotation about z, then y, then x (ThrusterVector.m)
+  # x, y, z (m); then SONIA's three angles (deg): rotation about z, then y, then x (ThrusterVector.m).
+  # Sign: a positive thrust's reaction on the hull is F = -R(angles)·[0 0 1]ᵀ in the body frame (z down, seed §4.14):
+  # T5/T7 (0°) lift the hull (Fz = -1), T6/T8 (180°) push it down, as SONIA flies AUV8. The seed's B (§6.2) has the
+  # opposite sign on T5–T8: it came from its January-2021 symbolic thruster matrix; vehicle auv8_2021 reproduces it.
   thrusters:
     T1: ' 0.292,  0.173, 0.082, -45, -90, 0'
     T2: '-0.292,  0.173, 0.082,  45, -90, 0'
@@ -86,6 +89,10 @@ estimation:
 manual:                       # SpaceNav open-loop modes 20/21: full stick = this force / torque
   max_force: 20.0             # N
   max_torque: 5.0             # N·m
+  # SpaceNav MPC modes (1, 19): /spacenav/twist -> velocity reference. sonia: SONIA's rule, u v w = linear × 1 m/s
+  # (mpc/max_linear_velocity), p q r = −angular × 0.2 rad/s (mpc/max_angular_velocity); seed2021: the seed's
+  # Tableau 13, each axis (−1..1) is the velocity in m/s or rad/s, no sign change.
+  spacenav: sonia
 power:
   voltage: 16.0               # V, battery voltage for the T-200 tables
   current_limit: 120.0        # A, what the power boards deliver to the eight thrusters together (seed §3.3)

@@ -24,7 +24,7 @@ import yaml
 from proc_control.limits import Limits, LimitsError
 from proc_control.model.state import N_STATES  # ov weighs the state, one weight per component
 
-SHIPPED_VEHICLES = ('auv8', 'auv7')
+SHIPPED_VEHICLES = ('auv8', 'auv7', 'auv8_2021')  # auv8_2021: the seed's 2021 model, for analysis
 SHIPPED_PROFILES = ('seed2021',)
 
 
@@ -190,12 +190,19 @@ class Estimation:
     dvl_gain: float  # (0, 1], weight of a DVL sample against the current velocity
 
 
+SPACENAV_RULES = ('sonia', 'seed2021')  # manual/spacenav: how /spacenav/twist becomes the velocity reference
+
+
 @dataclass(frozen=True)
 class Manual:
-    """SpaceNav open-loop modes (20/21): a twist component of 1 asks for this force (N) or torque (N·m)."""
+    """``manual``: the SpaceNav. Open-loop modes (20/21): a twist component of 1 asks for ``max_force`` (N) or
+    ``max_torque`` (N·m). SpaceNav modes (MPC, velocity reference), ``spacenav``: 'sonia' (SONIA's later rule: the
+    linear axes times mpc.max_linear_velocity, the angular axes negated and times mpc.max_angular_velocity) or
+    'seed2021' (seed Tableau 13: each axis, −1..1, is the velocity itself in m/s and rad/s)."""
 
     max_force: float
     max_torque: float
+    spacenav: str = 'sonia'
 
 
 @dataclass(frozen=True)
@@ -441,11 +448,13 @@ def resolve_vehicle(vehicle: str | Path) -> tuple[dict[str, Any], str]:
     """A shipped vehicle name or a path -> (raw nested data, source label)."""
     text = str(vehicle)
     if text.lower() in SHIPPED_VEHICLES:
-        return _read_yaml(_shipped(text.lower()), f'{text.lower()}.yaml'), f'{text.lower()}.yaml'
-    path = Path(text)
-    if not path.suffix and not path.exists():
-        raise ConfigError(f'{text}: unknown vehicle (shipped: {", ".join(SHIPPED_VEHICLES)}; or give a YAML path)')
-    data = _read_yaml(path, text)
+        text = f'{text.lower()}.yaml'
+        data = _read_yaml(_shipped(text[:-5]), text)
+    else:
+        path = Path(text)
+        if not path.suffix and not path.exists():
+            raise ConfigError(f'{text}: unknown vehicle (shipped: {", ".join(SHIPPED_VEHICLES)}; or give a YAML path)')
+        data = _read_yaml(path, text)
     base_name = data.get('base')
     if base_name:  # a SONIA parameter file that only overrides: base: auv8
         base, _ = resolve_vehicle(str(base_name))
@@ -615,8 +624,11 @@ def _build(r: _Reader, source: str) -> VehicleConfig:
         raise r.fail('power/pwm_neutral', f'must lie strictly between pwm_min and pwm_max, got {power.pwm_neutral}')
     if not 10.0 <= power.voltage <= 20.0:
         raise r.fail('power/voltage', f'T-200 tables cover 10-20 V, got {power.voltage:g}')
+    spacenav = r.record('manual/spacenav', str(r.raw('manual/spacenav', 'sonia')))
+    if spacenav not in SPACENAV_RULES:
+        raise r.fail('manual/spacenav', f'expected one of {", ".join(SPACENAV_RULES)}, got {spacenav!r}')
     manual = Manual(
-        r.number('manual/max_force', 20.0, positive=True), r.number('manual/max_torque', 5.0, positive=True)
+        r.number('manual/max_force', 20.0, positive=True), r.number('manual/max_torque', 5.0, positive=True), spacenav
     )
     topics = r.raw('topics', {}) or {}
     if not isinstance(topics, Mapping) or not all(isinstance(v, str) for v in topics.values()):

@@ -1,8 +1,11 @@
-"""Open-loop linear study of seed §6: trim equilibrium, linearisation, poles, controllability, observability.
+"""Open-loop linear study of seed §6: equilibria, linearisation, poles, controllability, observability.
 
-The controller's model (constant volume) is linearised at rest at a given depth (1 m by default), level, with the
-trim thrust that cancels the net buoyancy and its moments: the least-squares (minimum-norm) solution of
-T·u = g(η) (seed §6.1). The plant's natural equilibrium with bounded buoyancy and zero thrust is found too.
+Two operating points of the controller's Euler model (constant volume):
+- the trim point: at rest at a given depth (1 m by default), level, with the trim thrust that cancels the net
+  buoyancy and its moments, the least-squares (minimum-norm) solution of T·u = g(η);
+- the seed's own point (§6.1, ``floating_study``): the plant's floating equilibrium with bounded buoyancy ∇(z) and
+  zero thrust. The seed linearised the constant-volume model there (its A has a zero z column), although that model
+  is not at rest there (it feels B − W); the same is done here and the residual ẋ = f(x_ss, 0) is reported.
 """
 
 from __future__ import annotations
@@ -64,6 +67,59 @@ def trim(model: VehicleModel, depth: float = 1.0) -> tuple[np.ndarray, np.ndarra
     return x_eq, u_trim
 
 
+@dataclass(frozen=True, eq=False)
+class LinearPoint:
+    """The Euler model linearised at one operating point: x̃̇ = A·x̃ + B·ũ (seed §6.2); SI units, poles in 1/s."""
+
+    name: str  # 'trim' or 'floating'
+    equilibrium: np.ndarray  # 12-state Euler x_ss
+    thrust: np.ndarray  # n, N: u_ss
+    residual: np.ndarray  # 12, f(x_ss, u_ss) of the controller's model (0 at a true equilibrium of that model)
+    A: np.ndarray  # 12 × 12
+    B: np.ndarray  # 12 × n
+    poles: np.ndarray  # complex, sorted by real part
+    controllability_rank: int
+    observability_rank: int  # with C = I (seed §6.5)
+
+    @property
+    def zero_poles(self) -> int:
+        return int(np.sum(np.abs(self.poles) < ZERO_POLE_TOLERANCE))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            'equilibrium': self.equilibrium.tolist(),
+            'thrust': self.thrust.tolist(),
+            'residual': self.residual.tolist(),
+            'A': self.A.tolist(),
+            'B': self.B.tolist(),
+            'poles': [[float(p.real), float(p.imag)] for p in self.poles],
+            'controllability_rank': self.controllability_rank,
+            'observability_rank': self.observability_rank,
+        }
+
+
+def linearise(model: VehicleModel, name: str, x_eq: np.ndarray, u_eq: np.ndarray) -> LinearPoint:
+    """A, B = ∂f/∂x, ∂f/∂u of the Euler model at (x_eq, u_eq), its poles and its ranks (seed §6.2–6.5)."""
+    A, B = jacobians_euler(model, x_eq, u_eq)
+    poles = np.linalg.eigvals(A)
+    poles = poles[np.lexsort((poles.imag, poles.real))]
+    n = A.shape[0]
+    ctrb = int(np.linalg.matrix_rank(controllability_matrix(A, B)))
+    obsv = int(np.linalg.matrix_rank(observability_matrix(A, np.eye(n))))
+    residual = np.asarray(f_euler(model, x_eq, u_eq), dtype=float)
+    x, u = np.array(x_eq, dtype=float), np.array(u_eq, dtype=float)
+    return LinearPoint(name, x, u, residual, A, B, poles, ctrb, obsv)
+
+
+def floating_study(model: VehicleModel) -> LinearPoint | None:
+    """The seed's point (§6.1): the floating equilibrium with zero thrust, linearised; None if the vehicle sinks."""
+    try:
+        x_ss = floating_equilibrium(model)
+    except ModelError:
+        return None
+    return linearise(model, 'floating', x_ss, np.zeros(model.n_thrusters))
+
+
 def controllability_matrix(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """[B, A·B, …, Aⁿ⁻¹·B] (seed §6.4)."""
     blocks = [B]
@@ -106,14 +162,19 @@ def linear_study(model: VehicleModel, depth: float = 1.0) -> LinearStudy:
     residual = f_euler(model, x_eq, u_trim)
     if np.max(np.abs(residual)) > 1e-9:
         raise ModelError(f'trim does not cancel the restoring forces (residual {np.max(np.abs(residual)):.3g})')
-    A, B = jacobians_euler(model, x_eq, u_trim)
-    poles = np.linalg.eigvals(A)
-    poles = poles[np.lexsort((poles.imag, poles.real))]
-    n = A.shape[0]
-    ctrb = int(np.linalg.matrix_rank(controllability_matrix(A, B)))
-    obsv = int(np.linalg.matrix_rank(observability_matrix(A, np.eye(n))))
+    point = linearise(model, 'trim', x_eq, u_trim)
     try:
         floating = floating_equilibrium(model)
     except ModelError:
         floating = None
-    return LinearStudy(model.T.copy(), u_trim, x_eq, A, B, poles, ctrb, obsv, floating)
+    return LinearStudy(
+        model.T.copy(),
+        u_trim,
+        x_eq,
+        point.A,
+        point.B,
+        point.poles,
+        point.controllability_rank,
+        point.observability_rank,
+        floating,
+    )

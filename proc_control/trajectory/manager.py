@@ -228,7 +228,7 @@ class TrajectoryManager:
             self._index = min(self._index + 1, len(self._buffer) - 1)
 
     def clear(self) -> None:
-        """Drop the trajectory and the pending waypoints (clear_waypoints / reset_trajectory / new mode)."""
+        """Drop the trajectory and the pending waypoints (reset_trajectory, a new mode, a kill)."""
         self._buffer = None
         self._index = 0
         self._pending = []
