@@ -36,4 +36,5 @@ def test_unknown_vehicle_is_one_line(python: str) -> None:
         check=False,
     )
     assert proc.returncode == 2
-    assert proc.stderr.strip() == 'proc_control run: auv9: unknown vehicle (shipped: auv8, auv7; or give a YAML path)'
+    shipped = 'auv8, auv7, auv8_2021'
+    assert proc.stderr.strip() == f'proc_control run: auv9: unknown vehicle (shipped: {shipped}; or give a YAML path)'
