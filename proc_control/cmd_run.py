@@ -65,7 +65,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--duration', type=float, default=None, help='stop after this many seconds')
     parser.add_argument('--health-port', type=int, default=None, help='local health endpoint port (0: off)')
     parser.add_argument('--unity-bridge', action='store_true', help='publish /pos_rot for Unity')
-    parser.add_argument('--gazebo-bridge', action='store_true', help='publish /gazebo/set_model_state')
+    parser.add_argument(
+        '--gazebo-bridge',
+        action='store_true',
+        help='publish /gazebo/set_model_state (pose in ENU with a z-up body, twist in the world frame)',
+    )
     parser.add_argument(
         '--log-level',
         type=str.upper,

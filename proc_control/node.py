@@ -37,8 +37,9 @@ from proc_control.actuation import T200
 from proc_control.config import Behaviour, Gains, VehicleConfig
 from proc_control.estimation import StateEstimator
 from proc_control.limits import RejectionLog, check_gains, check_pose
-from proc_control.messages import Bus, Subscription, TopicMap, header, quat_from_ros, ros_quat_fields
+from proc_control.messages import Bus, Subscription, TopicMap, header, quat_from_ros, quat_to_ros, ros_quat_fields
 from proc_control.model import VehicleModel, f
+from proc_control.model.quaternion import pose_enu_flu, twist_enu
 from proc_control.model.state import N_STATES, POSE, POSITION, QUATERNION, VELOCITY
 from proc_control.mpc import MpcController, MpcStatus
 from proc_control.trajectory import TargetReachedDetector, TrajectoryManager
@@ -84,7 +85,7 @@ class NodeOptions:
 
     state_from: str = 'sensors'  # or 'odometry': take the whole state from the odometry_in topic
     unity_bridge: bool = False  # publish /pos_rot (seed §9.3)
-    gazebo_bridge: bool = False  # publish /gazebo/set_model_state
+    gazebo_bridge: bool = False  # publish /gazebo/set_model_state (ENU/FLU, see _gazebo_state)
     node_name: str = 'proc_control'
     # True in simulation and replay: the solver is bounded by iterations only (a wall-time limit would make the
     # result depend on the machine's load), the control period is measured on the bus clock and trajectories are
@@ -566,16 +567,31 @@ class ControlNode:
         if self.options.unity_bridge:
             self._publish('pos_rot', odom.pose.pose)
         if self.options.gazebo_bridge:
-            self._publish(
-                'gazebo_model_state',
-                self.types.new(
-                    'gazebo_msgs/ModelState',
-                    model_name=self.cfg.name,
-                    pose=odom.pose.pose,
-                    twist=odom.twist.twist,
-                    reference_frame='world',
-                ),
-            )
+            self._publish('gazebo_model_state', self._gazebo_state(x))
+
+    def _gazebo_state(self, x: np.ndarray) -> Any:
+        """gazebo_msgs/ModelState of the estimate (seed Tableau 16): Gazebo's world is ENU with a z-up body (FLU), and
+        its twist is in the reference frame ('world'), not the body."""
+        tp = self.types
+        position, q = pose_enu_flu(x[POSITION], x[QUATERNION])
+        linear, angular = twist_enu(x[QUATERNION], x[VELOCITY][:3], x[VELOCITY][3:])
+
+        def vec(kind: str, v: np.ndarray) -> Any:
+            return tp.new(kind, x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+        return tp.new(
+            'gazebo_msgs/ModelState',
+            model_name=self.cfg.name,
+            pose=tp.new(
+                'geometry_msgs/Pose', position=vec('geometry_msgs/Point', position), orientation=quat_to_ros(tp, q)
+            ),
+            twist=tp.new(
+                'geometry_msgs/Twist',
+                linear=vec('geometry_msgs/Vector3', linear),
+                angular=vec('geometry_msgs/Vector3', angular),
+            ),
+            reference_frame='world',
+        )
 
     @property
     def _trajectory_done(self) -> bool:

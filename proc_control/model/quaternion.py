@@ -8,8 +8,9 @@ q rotates body vectors into NED, R(q) = I + 2η·S(ε) + 2·S(ε)² (seed §4.5.
 Every function returns new values and leaves its inputs untouched. Signs are only normalised where a docstring says
 so: the trajectory generator relies on the sign of a quaternion to tell a turn of θ from one of θ − 2π.
 
-The order of components on ROS messages and VectorNav frames (scalar last) is converted in
-`proc_control.messages.convert`, nowhere else. `scipy.spatial.transform.Rotation` serves the batch conversions where
+Gazebo's world ENU / body FLU frames convert here too (`pose_enu_flu`, `pose_ned_frd`, `twist_enu`). The order of
+components on ROS messages and VectorNav frames (scalar last) is converted in `proc_control.messages.convert`,
+nowhere else. `scipy.spatial.transform.Rotation` serves the batch conversions where
 bit-for-bit agreement with the control path does not matter (`euler_from_quat_batch`, for plots and reports); it is
 not used for one pose, where its per-call overhead is larger than the math.
 """
@@ -110,6 +111,42 @@ def rotate(q: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]
         2 * (x * y + w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z - w * x) * c,
         2 * (x * z - w * y) * a + 2 * (y * z + w * x) * b + (1 - 2 * (x * x + y * y)) * c,
     )
+
+
+# Gazebo's frames (REP 103): world ENU (x east, y north, z up), body FLU (x forward, y left, z up). Both changes of
+# axes are proper rotations by π, so poses convert with two quaternion products and vectors with one rotation.
+_Q_ENU_NED = (0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0)  # π about (1, 1, 0)/√2: NED coordinates -> ENU (y, x, −z)
+_Q_FRD_FLU = (0.0, 1.0, 0.0, 0.0)  # π about x: FLU coordinates -> FRD (x, −y, −z)
+
+
+def enu_from_ned(v: ArrayLike) -> np.ndarray:
+    """A world vector in NED -> ENU: (n, e, d) -> (e, n, −d). Its own inverse (ned_from_enu is the same map)."""
+    n, e, d = _vec(v, 3, 'v').tolist()
+    return np.array([e, n, -d])
+
+
+ned_from_enu = enu_from_ned
+
+
+def pose_enu_flu(position_ned: ArrayLike, q_ned_frd: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """The model's pose (NED position, q body FRD -> NED) -> Gazebo's (ENU position, q body FLU -> ENU):
+    q_enu = q_ENU←NED ⊗ q ⊗ q_FRD←FLU, sign normalised to η ≥ 0. A yaw of 90° NED (facing east) is a yaw of 0° ENU;
+    a depth of 1 m is z = −1 m."""
+    q = quat_mul(quat_mul(_Q_ENU_NED, _vec(q_ned_frd, 4, 'q')), _Q_FRD_FLU)
+    return enu_from_ned(position_ned), q if q[0] >= 0 else -q
+
+
+def pose_ned_frd(position_enu: ArrayLike, q_enu_flu: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of `pose_enu_flu`: Gazebo's (ENU position, q FLU -> ENU) -> the model's (NED position, q FRD -> NED)."""
+    q = quat_mul(quat_mul(quat_conj(_Q_ENU_NED), _vec(q_enu_flu, 4, 'q')), quat_conj(_Q_FRD_FLU))
+    return ned_from_enu(position_enu), q if q[0] >= 0 else -q
+
+
+def twist_enu(q_ned_frd: ArrayLike, linear_body: ArrayLike, angular_body: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Body velocities (u v w in m/s, p q r in rad/s, FRD) -> the same motion in world ENU coordinates, as
+    gazebo_msgs/ModelState's twist with reference_frame 'world' expects: ENU←NED · R(q) · ν."""
+    R = rotation_matrix(q_ned_frd)
+    return enu_from_ned(R @ _vec(linear_body, 3, 'linear')), enu_from_ned(R @ _vec(angular_body, 3, 'angular'))
 
 
 def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
