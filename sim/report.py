@@ -290,22 +290,29 @@ def _bounds(ax: Any, value: float, label: str) -> None:
     ax.axhline(-value, **BOUND_STYLE)
 
 
-def plot_trajectory(log: RunLog, out: Path, name: str, lead: float, fl: FigureLimits) -> Path:
-    """Figures 50–51 / 62–63: the reference alone (what the generator produced and the node sent to the MPC):
-    position, NED velocity and acceleration (finite differences of the velocity) per axis against the speed
-    profile's limits, and the body angular rates against the angular speed limit."""
+def trajectory_series(log: RunLog, lead: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What figure trajectory.png draws: (t, position, NED velocity R(q)ν, NED acceleration by central differences
+    of that velocity, body rates) of the reference rows, t = stamp + lead."""
     t = _ref_t(log, lead)
     x = log.x_ref
     v = world_velocity(x)
     a = np.gradient(v, t, axis=0) if len(t) > 2 else np.zeros_like(v)
+    return t, x[:, POSITION], v, a, x[:, ANGULAR_VELOCITY]
+
+
+def plot_trajectory(log: RunLog, out: Path, name: str, lead: float, fl: FigureLimits) -> Path:
+    """Figures 50–51 / 62–63: the reference alone (what the generator produced and the node sent to the MPC):
+    position, NED velocity and acceleration (finite differences of the velocity) per axis against the speed
+    profile's limits, and the body angular rates against the angular speed limit."""
+    t, p, v, a, w = trajectory_series(log, lead)
     fig = Figure(figsize=(10, 10), layout='constrained')
     axes = fig.subplots(4, 1, sharex=True)
     for i, label in enumerate(_XYZ):
-        axes[0].plot(t, x[:, i], lw=1.3, label=label)
+        axes[0].plot(t, p[:, i], lw=1.3, label=label)
         axes[1].plot(t, v[:, i], lw=1.3, label=label)
         axes[2].plot(t, a[:, i], lw=1.0, label=label)
     for i, label in enumerate(('p', 'q', 'r')):
-        axes[3].plot(t, x[:, ANGULAR_VELOCITY][:, i] if len(x) else [], lw=1.3, label=label)
+        axes[3].plot(t, w[:, i], lw=1.3, label=label)
     _bounds(axes[1], fl.linear_speed, f'±{fl.linear_speed:g} m/s (profile)')
     _bounds(axes[2], fl.acceleration, f'±{fl.acceleration:g} m/s² (profile)')
     _bounds(axes[3], fl.angular_speed, f'±{fl.angular_speed:g} rad/s (profile)')

@@ -493,7 +493,7 @@ def test_cli_writes_the_same_outputs_as_sim_run(tmp_path: Path):
     out = tmp_path / 'hil'
     proc = _cli('simulation1', '--out', str(out), '--duration', '2.5', '--json', '--corrupt', '1e-3',
                 '--drop', 'depth=0.1', '--latency', 'imu=0.01', '--drift', 'dvl=0.05',
-                '--unplug', 'depth=1:0.5')  # fmt: skip
+                '--unplug', 'depth=1:0.5', '--plots', 'position,quaternion,thrust,errors')  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads(proc.stdout)
     assert metrics == json.loads((out / 'metrics.json').read_text())

@@ -15,6 +15,8 @@ import pytest
 
 from proc_control.config import load_vehicle
 from proc_control.messages import TopicMap
+from sim.metrics import RunLog
+from sim.report import PLOTS
 from sim.runner import ClosedLoop, RunResult, run_scenario
 from sim.scenario import load_scenario
 
@@ -207,7 +209,8 @@ def test_cli_json_bag_plots_and_metrics_file(tmp_path: Path):
     assert set(m['mpc_solve_ms']) >= {'p50', 'p99', 'max'} and m['mpc_solve_ms']['p50'] > 0
     assert json.loads((out / 'metrics.json').read_text()) == m
     assert (out / 'simulation1.bag').stat().st_size > 10_000
-    for name in ('position.png', 'quaternion.png', 'thrust.png', 'path3d.png', 'errors.png'):
+    assert m['plots'] == list(PLOTS)  # every closed-loop figure, listed in metrics.json
+    for name in PLOTS:
         assert (out / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n', name
     assert not list(out.glob('.*.tmp'))
 
@@ -241,21 +244,61 @@ def test_acceptance_holds_for_other_seeds(seed: int):
 
 
 def test_metrics_recomputed_from_the_bag_equal_the_live_ones(sim1: RunResult):
-    from rosbags.rosbag1 import Reader
+    from sim.metrics import Limits, compute_metrics
 
-    from proc_control.messages import default_types
-    from sim.metrics import Limits, compute_metrics, series_from_messages
-
-    types = default_types()
-    with Reader(sim1.bag) as reader:
-        messages = [
-            (conn.topic, types.deserialize(raw, conn.msgtype), t_ns * 1e-9) for conn, t_ns, raw in reader.messages()
-        ]
-    log = series_from_messages(messages, TOPICS)
+    log = _bag_log(sim1.bag)
     again = compute_metrics(log, Limits.from_mpc(CFG.mpc), 'simulation1', 45.0, gate=None, reference_lead_s=CFG.mpc.ts)
     live = {k: v for k, v in sim1.metrics.items() if k in again and k != 'realtime_factor'}
     assert {k: v for k, v in again.items() if k in live} == live
     assert np.array_equal(log.x_truth, sim1.log.x_truth)
+
+
+def _bag_log(path: Path | None) -> RunLog:
+    """The RunLog of a run's bag, read back with rosbags (not the project's reader)."""
+    from rosbags.rosbag1 import Reader
+
+    from proc_control.messages import default_types
+    from sim.metrics import series_from_messages
+
+    assert path is not None
+    types = default_types()
+    with Reader(path) as reader:
+        messages = [
+            (conn.topic, types.deserialize(raw, conn.msgtype), t_ns * 1e-9) for conn, t_ns, raw in reader.messages()
+        ]
+    return series_from_messages(messages, TOPICS)
+
+
+def test_the_seed_figures_are_drawn_from_the_bag(sim1: RunResult, tmp_path: Path):
+    """Figures 50–51 (the generated trajectory against the profile), Euler, body velocities, solve time, PWM:
+    drawn from the bag read back, whose numbers are the live run's and within the vehicle's limits."""
+    from proc_control.actuation import T200
+    from sim.metrics import Limits
+    from sim.report import FigureLimits, euler_deg, trajectory_series, write_plots
+
+    log, ts = _bag_log(sim1.bag), CFG.mpc.ts
+    fl = FigureLimits.from_config(CFG, sim1.scenario)
+    names = ('trajectory', 'euler', 'velocity', 'solve_time', 'pwm')
+    paths = write_plots(log, tmp_path, 's1', Limits.from_mpc(CFG.mpc), ts, sim1.scenario, figures=names,
+                        figure_limits=fl)  # fmt: skip
+    assert [p.name for p in paths] == [f'{n}.png' for n in names]
+    assert all(p.read_bytes()[:4] == b'\x89PNG' and p.stat().st_size > 20_000 for p in paths)
+    # the generated trajectory: the bag's is the live one; it ends at the last waypoint within the normal profile
+    t, pos, vel, acc, rates = trajectory_series(log, ts)
+    for a, b in zip((t, pos, vel, acc, rates), trajectory_series(sim1.log, ts), strict=True):
+        assert np.array_equal(a, b)
+    assert fl.linear_speed == 0.5 and fl.acceleration == 0.1 and fl.angular_speed == 0.5
+    assert np.allclose(pos[-1], [0.0, 2.0, 1.0], atol=1e-6)
+    assert 0.1 < np.max(np.abs(vel)) <= fl.linear_speed + 1e-6 and np.max(np.abs(rates)) <= fl.angular_speed + 1e-6
+    assert 0.02 < np.max(np.abs(acc)) <= 1.1 * fl.acceleration  # central differences of the sampled spline
+    assert abs(euler_deg(log.x_truth)[-1, 2] - 90.0) < 2.0  # the turn of simulation1, in degrees
+    # PWM: what the T-200 table gives for each exact thrust command, inside [pwm_min, pwm_max]
+    t200 = T200.from_power(CFG.power)
+    assert log.pwm.shape == log.thrust.shape and len(log.pwm) > 400
+    assert np.array_equal(log.pwm, np.array([t200.thrust_to_pwm(u) for u in log.thrust], dtype=float))
+    assert fl.pwm_min <= log.pwm.min() < fl.pwm_neutral < log.pwm.max() <= fl.pwm_max
+    # solve time: one per MPC step, as many as the metrics count
+    assert len(log.solve_ms) == sim1.metrics['mpc_solve_ms']['count'] > 400 and np.all(log.solve_ms > 0)
 
 
 def test_cli_check_exit_code_follows_the_acceptance(tmp_path: Path):
