@@ -10,7 +10,8 @@ same cost in SONIA's form (squared ov weights on the quaternion components, hemi
 move blocking, thrust bounds and soft velocity limits, solved to convergence by IPOPT with a shifted warm start.
 
 Prints the LTV MPC step time (the whole `step`: estimate update + linearise + update + solve) p50/p99/max, wall
-clock and CPU time,
+clock and CPU time; the baseline of the same run: OSQP alone (update + solve) on the same sequence of QPs, and the
+ratio of the two medians (issue 17 target ≤ 3×, p99 ≤ 1 ms at bench_model's f ≈ 18 µs);
 the NMPC solve time, their ratio (target ≥ 20×), and the position tracking RMS of both and their ratio
 (target ≤ 1.15). Needs the optional 'bench' extra (casadi) unless --no-nmpc.
 """
@@ -95,6 +96,40 @@ def closed_loop(
     }
 
 
+def bare_osqp(cfg, model: VehicleModel, x0: np.ndarray, reference: np.ndarray, duration: float) -> dict:
+    """The baseline of the same run: OSQP alone on the same sequence of QPs (update of q, l, u and the values of
+    P and A, then solve, warm-started as in the controller), timed per step. The QPs are recorded from a second,
+    identical closed loop (the recording is not inside the controller's timed loop), then replayed on a solver
+    set up exactly as the controller's."""
+    mpc = MpcController(cfg, model)
+    solver = mpc.solver
+    update = solver.update
+    recorded: list[dict[str, np.ndarray]] = []
+
+    def record(**data: np.ndarray) -> None:
+        recorded.append({k: np.array(v, dtype=float) for k, v in data.items()})
+        update(**data)
+
+    solver.update = record  # type: ignore[method-assign]
+    closed_loop(lambda x, ref: mpc.step(x, ref).thrust, model, cfg, x0, reference, duration)
+    fresh = MpcController(cfg, model).solver  # set up as the controller's, nothing solved yet
+    times, cpu, iterations = [], [], []
+    for data in recorded:
+        t0, c0 = time.perf_counter(), time.process_time()
+        fresh.update(**data)
+        res = fresh.solve(raise_error=False)
+        times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+        iterations.append(res.info.iter)
+    t, c = np.array(times), np.array(cpu)
+    return {
+        'step_ms': {'p50': float(np.percentile(t, 50) * 1e3), 'p99': float(np.percentile(t, 99) * 1e3)},
+        'step_cpu_ms': {'p50': float(np.percentile(c, 50) * 1e3), 'p99': float(np.percentile(c, 99) * 1e3)},
+        'iterations_p50': float(np.median(iterations)),
+        'steps': len(t),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--vehicle', default='auv8')
@@ -119,7 +154,11 @@ def main(argv: list[str] | None = None) -> int:
         'm': cfg.mpc.m,
         'ts': cfg.mpc.ts,
         'ltv': closed_loop(ltv_step, model, cfg, x0, reference, args.duration),
+        'osqp': bare_osqp(cfg, model, x0, reference, args.duration),
     }
+    ltv, bare = out['ltv'], out['osqp']
+    out['ltv_over_osqp_p50'] = ltv['step_ms']['p50'] / bare['step_ms']['p50']
+    out['ltv_over_osqp_cpu_p50'] = ltv['step_cpu_ms']['p50'] / bare['step_cpu_ms']['p50']
     if not args.no_nmpc:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         from bench_nmpc_casadi import NonlinearMpc
@@ -149,13 +188,22 @@ def main(argv: list[str] | None = None) -> int:
         )
         c = r['step_cpu_ms']
         print(f'        cpu  p50 {c["p50"]:8.3f} ms  p99 {c["p99"]:8.3f} ms  max {c["max"]:8.3f} ms')
+    b = out['osqp']
+    print(
+        f'  osqp  update + solve of the same QPs: p50 {b["step_ms"]["p50"]:8.3f} ms  p99 {b["step_ms"]["p99"]:8.3f} ms'
+        f'  (cpu p50 {b["step_cpu_ms"]["p50"]:.3f} ms, {b["iterations_p50"]:.0f} iterations)'
+    )
+    print(
+        f'  LTV step / bare OSQP: p50 wall {out["ltv_over_osqp_p50"]:.2f}×, cpu {out["ltv_over_osqp_cpu_p50"]:.2f}×'
+        '   (target ≤ 3×)'
+    )
     if 'nmpc' in out:
         print(
             f'  speed-up (NMPC p50 / LTV p50): wall {out["speedup_p50"]:.1f}×, cpu {out["speedup_cpu_p50"]:.1f}×'
             '   (target ≥ 20×)'
         )
         print(f'  tracking rms ratio (LTV / NMPC): {out["tracking_rms_ratio"]:.3f}   (target ≤ 1.15)')
-    print('  targets: LTV p50 ≤ 5 ms, p99 ≤ 15 ms')
+    print('  targets: LTV p50 ≤ 3× bare OSQP, p99 ≤ 1 ms (issue 17, at bench_model f ≈ 18 µs)')
     return 0
 
 

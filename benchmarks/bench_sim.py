@@ -33,10 +33,16 @@ class TimedLoop(ClosedLoop):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         self.tick_ns: list[int] = []
         super().__init__(*args, **kwargs)
+        # the plant's timer keeps its place in the clock's order; only its callback is wrapped
+        tick = self.loop.tick
+        entries = [e for e in self.clock._timers if e.callback == tick]
+        if len(entries) != 1:
+            raise RuntimeError('bench_sim: the plant tick timer was not found on the clock')
+        entries[0].callback = self._timed_tick
 
-    def _tick(self, t: float) -> None:
+    def _timed_tick(self, t: float) -> None:
         t0 = time.perf_counter_ns()
-        super()._tick(t)
+        self.loop.tick(t)
         self.tick_ns.append(time.perf_counter_ns() - t0)
 
 

@@ -40,7 +40,23 @@ def _vec(v: ArrayLike, n: int, name: str) -> np.ndarray:
 
 
 def _columns(q: ArrayLike) -> list[np.ndarray]:
-    return list(np.moveaxis(np.asarray(q, dtype=float), -1, 0))
+    a = np.asarray(q, dtype=float)
+    return [a[..., i] for i in range(a.shape[-1])]
+
+
+def _norm(a: np.ndarray, axis: int, keepdims: bool = False) -> np.ndarray:
+    """np.linalg.norm(a, axis=axis, keepdims=keepdims) of a real array, the same sum, without its dispatch."""
+    squares = np.add.reduce(a * a, axis=axis, keepdims=True) if keepdims else np.add.reduce(a * a, axis=axis)
+    out: np.ndarray = np.sqrt(squares)
+    return out
+
+
+def _stack_last(parts: tuple[np.ndarray, ...]) -> np.ndarray:
+    """np.stack(parts, axis=-1) for arrays of one shape (cheaper than np.stack at the MPC's sizes)."""
+    out = np.empty((*np.shape(parts[0]), len(parts)))
+    for i, part in enumerate(parts):
+        out[..., i] = part
+    return out
 
 
 # --- the formulas, over components (floats or numpy columns) ---------------------------------------------------
@@ -216,7 +232,7 @@ def attitude_error_angle(q: ArrayLike, q_ref: ArrayLike) -> float:
 
 def quat_mul_batch(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     """Hamilton product a ⊗ b (Fossen 2011 eq. 2.58) over (..., 4) arrays, broadcasting."""
-    return np.stack(_hamilton(*_columns(a), *_columns(b)), axis=-1)
+    return _stack_last(_hamilton(*_columns(a), *_columns(b)))
 
 
 def rotation_matrix_batch(q: ArrayLike) -> np.ndarray:
@@ -238,18 +254,18 @@ def quat_from_rotvec_batch(phi: np.ndarray) -> np.ndarray:
 
     Same exponential as `quat_exp_batch` (the trajectory generator's) with the products in another order; the two
     differ in the last bit, and merging them would change the simulator's results, so both are kept."""
-    angle = np.linalg.norm(phi, axis=1)
+    angle = _norm(phi, axis=1)
     half = 0.5 * angle
     # sin(|φ|/2)/|φ| → 1/2 as |φ| → 0
     s = np.where(angle > 1e-9, np.sin(half) / np.where(angle > 1e-9, angle, 1.0), 0.5)
-    return np.stack([np.cos(half), s * phi[:, 0], s * phi[:, 1], s * phi[:, 2]], axis=1)
+    return _stack_last((np.cos(half), s * phi[:, 0], s * phi[:, 1], s * phi[:, 2]))
 
 
 def rotvec_batch(q: np.ndarray) -> np.ndarray:
     """Rotation vectors (n, 3), rad, of unit quaternions (n, 4), taking the short way (angle ≤ π)."""
     q = np.where(q[:, :1] < 0.0, -q, q)
     v = q[:, 1:]
-    s = np.linalg.norm(v, axis=1)
+    s = _norm(v, axis=1)
     angle = 2.0 * np.arctan2(s, q[:, 0])
     # angle/sin(angle/2) → 2 as the angle → 0
     k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
@@ -287,6 +303,6 @@ def continuous_batch(q: ArrayLike, prev: ArrayLike | None = None) -> np.ndarray:
 def canonical_batch(q: ArrayLike) -> np.ndarray:
     """Unit quaternions (rows, scalar first) with a non-negative scalar part: one representative of ±q."""
     a = np.asarray(q, dtype=float)
-    out = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    out = a / _norm(a, axis=-1, keepdims=True)
     canonical: np.ndarray = np.where(out[..., :1] < 0.0, -out, out)
     return canonical

@@ -51,14 +51,15 @@ import enum
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 import osqp
 
 from proc_control.model import ModelError, VehicleModel, f, jacobians, rk4_step
-from proc_control.model.kinematics import T_q_batch
+from proc_control.model.kinematics import T_q
 from proc_control.model.quaternion import (
     canonical_batch,
     quat_conj,
@@ -120,7 +121,8 @@ class MpcResult:
     """One control step. thrust (n,) N, always finite and within [tmin, tmax]; status an `MpcStatus`; ok True when
     this step's QP was solved; failures the count of consecutive failed steps; solve_time_s the wall time of the
     whole step (estimate update, linearisation, update and solve); iterations OSQP's count (0 when not solved);
-    predicted (p, 13) the predicted states of the solved plan (unit quaternions), None when the plan was not solved."""
+    `predicted` (p, 13) the predicted states of the solved plan (unit quaternions), None when the plan was not
+    solved (computed on first access from `plan_errors`: the control loop does not pay for it)."""
 
     thrust: np.ndarray
     status: int
@@ -128,7 +130,20 @@ class MpcResult:
     failures: int
     solve_time_s: float
     iterations: int
-    predicted: np.ndarray | None
+    plan_errors: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
+    """(x0 (13,), δx (p, 12)): the linearisation state and the plan's predicted error states, or None."""
+
+    @cached_property
+    def predicted(self) -> np.ndarray | None:
+        if self.plan_errors is None:
+            return None
+        x0, dx = self.plan_errors
+        p = dx.shape[0]
+        out = np.empty((p, N_STATES))
+        out[:, POSITION] = x0[POSITION] + dx[:, E_POSITION]
+        out[:, QUATERNION] = canonical_batch(quat_mul_batch(x0[QUATERNION], quat_from_rotvec_batch(dx[:, E_ATTITUDE])))
+        out[:, VELOCITY] = x0[VELOCITY] + dx[:, E_VELOCITY]
+        return out
 
 
 @dataclass(frozen=True)
@@ -214,11 +229,18 @@ class MpcController:
         self._hi: float | np.ndarray = self.tmax
         self.failed = np.zeros(n_u, dtype=bool)
         self._l[lay.r_slack : lay.r_vel] = 0.0
-        self._G: np.ndarray | None = None
+        # per-step workspace and index maps (the QP's values are written in place, in OSQP's CSC order)
+        self._p_flat = self._p_pattern.rows * lay.n + self._p_pattern.cols
+        self._a_flat = self._a_pattern.rows * lay.n + self._a_pattern.cols
+        self._v_max_tiled = np.tile(self.v_max, self.p)
+        self._neg_v_max_tiled = -self._v_max_tiled
+        self._P[lay.s, lay.s] = 2.0 * self.slack_quadratic * np.eye(NS)
+        self._Ar = np.empty((NX, NX))
+        self._Br = np.empty((NX, n_u))
+        self._G: np.ndarray | None = None  # the last step's predictions (δx_k = G·U + ξ)
         self._xi: np.ndarray | None = None
 
-        self._weights = _weights(mpc.gains['default'] if gains is None else gains, n_u)
-        self._gains = mpc.gains['default'] if gains is None else gains
+        self.set_gains(mpc.gains['default'] if gains is None else gains)
         settings = {**DEFAULT_SOLVER_SETTINGS, 'time_limit': 0.5 * self.ts, **(solver_settings or {})}
         self._solver = osqp.OSQP()
         # set up once on the full pattern (zeros stored explicitly); every step overwrites all the values
@@ -275,8 +297,29 @@ class MpcController:
     def set_gains(self, gains: Any) -> None:
         """Replace the weights (a Gains with ov (13), mv (n), mvr (n) in SONIA's format). Never rebuilds OSQP:
         the next step writes the new values into the fixed pattern. Raises MpcError for invalid weights."""
-        self._weights = _weights(gains, self.n_u)
+        self._weights = w = _weights(gains, self.n_u)
         self._gains = gains
+        # the cost's terms that depend on the weights only (see _solve)
+        lay, p = self.layout, self.p
+        Q = np.zeros((p, NX, NX))
+        Q[:, [0, 1, 2], [0, 1, 2]] = w.pos
+        Q[:, [6, 7, 8, 9, 10, 11], [6, 7, 8, 9, 10, 11]] = w.vel
+        self._isotropic = bool(np.all(w.quat == w.quat[0]))
+        if self._isotropic:  # attitude_weights does not depend on the reference then
+            Q[:, E_ATTITUDE, E_ATTITUDE] = attitude_weights(w.quat, np.tile([1.0, 0.0, 0.0, 0.0], (p, 1)))
+        self._Q = Q
+        # mv: Σ_i mv²·(u_b(i) − u_ss)²; mvr: mvr²·((u_0 − u_prev)² + Σ_j (u_j − u_{j−1})²)
+        C = np.zeros((lay.n_U, lay.n_U))
+        for j in range(self.m):
+            uj = lay.u(j)
+            C[uj, uj] = np.diag(2.0 * lay.counts[j] * w.mv + 2.0 * w.mvr * (2.0 if j < self.m - 1 else 1.0))
+            if j > 0:
+                prev = lay.u(j - 1)
+                C[prev, uj] = -np.diag(2.0 * w.mvr)
+                C[uj, prev] = -np.diag(2.0 * w.mvr)
+        self._P_moves = C
+        self._q_mv = np.concatenate([2.0 * lay.counts[j] * w.mv for j in range(self.m)])
+        self._q_mvr = 2.0 * w.mvr
 
     def reset(self) -> None:
         """Forget the plan, the last command, the disturbance estimate and the failure count (e.g. on a mode
@@ -327,8 +370,8 @@ class MpcController:
         self._failures = 0
         thrust = self._plan[0].copy()
         self._u_prev = thrust
-        predicted = self._predicted(x0, z)
-        return MpcResult(thrust, int(status), True, 0, time.perf_counter() - t0, iterations, predicted)
+        plan = self._plan_errors(x0, z)
+        return MpcResult(thrust, int(status), True, 0, time.perf_counter() - t0, iterations, plan)
 
     # --- internals ----------------------------------------------------------------------------------------------
 
@@ -402,16 +445,25 @@ class MpcController:
         # linearisation, reduced to the error state [δp, φ, ν]: x = x0 ⊕ δ, ∂q/∂φ = T_q(q0), φ = 4·T_q(q0)ᵀ·δq
         A13, B13 = jacobians(self.model, x0, u_prev, tau_ext=self._d)
         f0 = f(self.model, x0, u_prev, tau_ext=self._d)
-        tq = T_q_batch(q0[None, :])[0]
-        Ar = np.empty((NX, NX))
-        Ar[:, E_POSITION] = self._reduce_rows(A13[:, POSITION], tq)
-        Ar[:, E_ATTITUDE] = self._reduce_rows(A13[:, QUATERNION] @ tq, tq)
-        Ar[:, E_VELOCITY] = self._reduce_rows(A13[:, VELOCITY], tq)
-        Br = self._reduce_rows(B13, tq)
-        cr = self._reduce_rows(f0[:, None], tq)[:, 0] - Br @ u_prev
+        tq = T_q(q0)
+        tq4 = 4.0 * tq.T
+        AQ = A13[:, QUATERNION] @ tq
+        Ar, Br = self._Ar, self._Br
+        for cols, M13 in ((E_POSITION, A13[:, POSITION]), (E_ATTITUDE, AQ), (E_VELOCITY, A13[:, VELOCITY])):
+            Ar[E_POSITION, cols] = M13[POSITION]
+            Ar[E_ATTITUDE, cols] = tq4 @ M13[QUATERNION]
+            Ar[E_VELOCITY, cols] = M13[VELOCITY]
+        Br[E_POSITION] = B13[POSITION]
+        Br[E_ATTITUDE] = tq4 @ B13[QUATERNION]
+        Br[E_VELOCITY] = B13[VELOCITY]
+        cr = np.empty(NX)
+        cr[E_POSITION] = f0[POSITION]
+        cr[E_ATTITUDE] = (tq4 @ f0[:, None][QUATERNION])[:, 0]
+        cr[E_VELOCITY] = f0[VELOCITY]
+        cr -= Br @ u_prev
         Ad, Bd, cd = zoh(Ar, Br, cr, self.ts)
         G, xi = lay.predictions(Ad, Bd, cd)
-        if not (np.all(np.isfinite(G)) and np.all(np.isfinite(xi))):
+        if not (np.isfinite(G).all() and np.isfinite(xi).all()):
             return MpcStatus.NON_FINITE, 0, None
         self._G, self._xi = G, xi
 
@@ -421,26 +473,20 @@ class MpcController:
         # shortest rotation q0 -> q_ref
         target[:, E_ATTITUDE] = rotvec_batch(canonical_batch(quat_mul_batch(quat_conj(q0), ref[:, QUATERNION])))
         target[:, E_VELOCITY] = ref[:, VELOCITY] - x0[VELOCITY]
-        Q = np.zeros((p, NX, NX))
-        Q[:, [0, 1, 2], [0, 1, 2]] = w.pos
-        Q[:, E_ATTITUDE, E_ATTITUDE] = attitude_weights(w.quat, ref[:, QUATERNION])
-        Q[:, [6, 7, 8, 9, 10, 11], [6, 7, 8, 9, 10, 11]] = w.vel
+        if self._isotropic:
+            Q = self._Q
+        else:
+            Q = self._Q.copy()
+            Q[:, E_ATTITUDE, E_ATTITUDE] = attitude_weights(w.quat, ref[:, QUATERNION])
         GtQ = np.transpose(G, (0, 2, 1)) @ Q  # (p, n_U, 12)
-        P, qv = self._P, np.zeros(lay.n)
-        P[lay.U, lay.U] = 2.0 * np.einsum('kij,kjl->il', GtQ, G)
-        qv[lay.U] = 2.0 * np.einsum('kij,kj->i', GtQ, xi - target)
-        # mv: Σ_i mv²·(u_b(i) − u_ss)²; mvr: mvr²·((u_0 − u_prev)² + Σ_j (u_j − u_{j−1})²)
+        P, qv = self._P, np.empty(lay.n)
+        # the moves' block: tracking (from the predictions) + mv and mvr (constant, set_gains)
+        P[lay.U, lay.U] = 2.0 * np.einsum('kij,kjl->il', GtQ, G) + self._P_moves
+        qU = qv[lay.U]
+        qU[:] = 2.0 * np.einsum('kij,kj->i', GtQ, xi - target)
         u_ss = self._steady_thrust(ref[-1])
-        for j in range(self.m):
-            uj = lay.u(j)
-            P[uj, uj] += np.diag(2.0 * lay.counts[j] * w.mv + 2.0 * w.mvr * (2.0 if j < self.m - 1 else 1.0))
-            qv[uj] -= 2.0 * lay.counts[j] * w.mv * u_ss
-            if j > 0:
-                prev = lay.u(j - 1)
-                P[prev, uj] -= np.diag(2.0 * w.mvr)
-                P[uj, prev] -= np.diag(2.0 * w.mvr)
-        qv[lay.u(0)] -= 2.0 * w.mvr * u_prev
-        P[lay.s, lay.s] = 2.0 * self.slack_quadratic * np.eye(NS)
+        qU -= self._q_mv * (u_ss if self.m == 1 else np.tile(u_ss, self.m))
+        qU[: self.n_u] -= self._q_mvr * u_prev
         qv[lay.s] = self.slack_linear
 
         # soft velocity limits: ν0 + G_ν·U + ξ_ν ∓ s within ±v_max
@@ -449,12 +495,11 @@ class MpcController:
         A[lay.vel_upper, lay.U] = G_nu
         A[lay.vel_lower, lay.U] = G_nu
         free = (x0[VELOCITY] + xi[:, E_VELOCITY]).ravel()
-        v_max = np.tile(self.v_max, p)
-        self._u[lay.vel_upper] = v_max - free
-        self._l[lay.vel_lower] = -v_max - free
+        self._u[lay.vel_upper] = self._v_max_tiled - free
+        self._l[lay.vel_lower] = self._neg_v_max_tiled - free
 
-        Px, Ax = self._p_pattern.values(P), self._a_pattern.values(A)
-        if not (np.all(np.isfinite(Px)) and np.all(np.isfinite(Ax)) and np.all(np.isfinite(qv))):
+        Px, Ax = P.take(self._p_flat), A.take(self._a_flat)
+        if not (np.isfinite(Px).all() and np.isfinite(Ax).all() and np.isfinite(qv).all()):
             return MpcStatus.NON_FINITE, 0, None
         self._solver.update(q=qv, l=self._l, u=self._u, Px=Px, Ax=Ax)
         res = self._solver.solve(raise_error=False)
@@ -463,7 +508,7 @@ class MpcController:
         if status not in (MpcStatus.SOLVED, MpcStatus.SOLVED_INACCURATE):
             return status, iterations, None
         z = np.asarray(res.x, dtype=float)
-        if z.shape != (lay.n,) or not np.all(np.isfinite(z)):
+        if z.shape != (lay.n,) or not np.isfinite(z).all():
             return MpcStatus.NON_FINITE, iterations, None
         return status, iterations, z
 
@@ -476,13 +521,9 @@ class MpcController:
         out[E_VELOCITY] = M13[VELOCITY]
         return out
 
-    def _predicted(self, x0: np.ndarray, z: np.ndarray) -> np.ndarray:
-        dx = self._G @ z[self.layout.U] + self._xi
-        out = np.empty((self.p, N_STATES))
-        out[:, POSITION] = x0[POSITION] + dx[:, E_POSITION]
-        out[:, QUATERNION] = canonical_batch(quat_mul_batch(x0[QUATERNION], quat_from_rotvec_batch(dx[:, E_ATTITUDE])))
-        out[:, VELOCITY] = x0[VELOCITY] + dx[:, E_VELOCITY]
-        return out
+    def _plan_errors(self, x0: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        assert self._G is not None and self._xi is not None
+        return x0, self._G @ z[self.layout.U] + self._xi
 
     def _fallback(self, status: MpcStatus, t0: float, iterations: int = 0) -> MpcResult:
         """Failed step: the previous plan shifted by one stage, or zero thrust after max_failures failures."""
@@ -498,4 +539,4 @@ class MpcController:
         # a failed solve may leave OSQP's iterates anywhere: restart the next solve from zero
         self._solver.warm_start(x=np.zeros(self.layout.n), y=np.zeros(self.layout.n_rows))
         self._u_prev = thrust
-        return MpcResult(thrust, int(status), False, self._failures, time.perf_counter() - t0, iterations, None)
+        return MpcResult(thrust, int(status), False, self._failures, time.perf_counter() - t0, iterations)

@@ -14,7 +14,8 @@ def expm_taylor(M: np.ndarray) -> np.ndarray:
     """exp(M) by scaling and squaring of a Taylor polynomial (Moler & Van Loan 2003, method 3).
 
     Only matrix products: scipy's Padé expm solves a linear system through LAPACK, whose thread pool made a 21 × 21
-    exponential cost milliseconds on a loaded 2-core machine; products of this size stay on one thread.
+    exponential cost milliseconds on a loaded 2-core machine; products of this size stay on one thread. The
+    products are written into two buffers (the per-step cost at this size is the number of numpy calls).
     """
     norm = float(np.max(np.sum(np.abs(M), axis=0)))  # 1-norm
     if not math.isfinite(norm):
@@ -22,11 +23,16 @@ def expm_taylor(M: np.ndarray) -> np.ndarray:
     squarings = max(0, math.ceil(math.log2(norm / _SCALED_NORM))) if norm > _SCALED_NORM else 0
     X = M / (2.0**squarings)
     n = M.shape[0]
+    eye = np.eye(n)
     E = np.eye(n)
+    T = np.empty_like(E)
     for k in range(_TAYLOR_ORDER, 0, -1):  # Horner: I + X/1·(I + X/2·(I + …))
-        E = np.eye(n) + (X @ E) / k
+        np.matmul(X, E, out=T)
+        np.divide(T, k, out=T)
+        np.add(eye, T, out=E)
     for _ in range(squarings):
-        E = E @ E
+        np.matmul(E, E, out=T)
+        E, T = T, E
     return E
 
 

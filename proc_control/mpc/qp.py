@@ -111,14 +111,19 @@ class QpLayout:
             A[r + NS : r + 2 * NS, self.s] = np.eye(NS)
         return A
 
-    def predictions(self, Ad: np.ndarray, Bd: np.ndarray, cd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(G (p, 12, n_U), ξ (p, 12)) with δx_k = G[k−1]·U + ξ[k−1] for stages k = 1..p."""
-        G = np.zeros((self.p, NX, self.n_U))
-        xi = np.zeros((self.p, NX))
+    def predictions(
+        self, Ad: np.ndarray, Bd: np.ndarray, cd: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(G (p, 12, n_U), ξ (p, 12)) with δx_k = G[k−1]·U + ξ[k−1] for stages k = 1..p; written into `out`
+        (arrays of those shapes) when given, else new arrays."""
+        G, xi = (np.empty((self.p, NX, self.n_U)), np.empty((self.p, NX))) if out is None else out
         g, x = np.zeros((NX, self.n_U)), np.zeros(NX)
         for k in range(self.p):
-            g = Ad @ g
-            g[:, self.u(int(self.block_of[k]))] += Bd
-            x = Ad @ x + cd
-            G[k], xi[k] = g, x
+            gk, xk = G[k], xi[k]
+            np.matmul(Ad, g, out=gk)
+            j = int(self.block_of[k])
+            gk[:, self.n_u * j : self.n_u * (j + 1)] += Bd
+            np.matmul(Ad, x, out=xk)
+            xk += cd
+            g, x = gk, xk
         return G, xi
