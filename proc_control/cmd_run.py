@@ -174,6 +174,8 @@ def run(args: argparse.Namespace) -> int:
             ),
         )
         closers.append(node.close)
+        if args.transport == 'ros1':
+            bridge.on_refused = node.input_refused  # a second publisher on a sensor topic: health says so
         if args.sim:
             closers.append(_attach_sim(cfg, bus, args.sim, args.seed))
         if server is not None:

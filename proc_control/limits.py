@@ -49,6 +49,9 @@ class Limits:
       and 1e300² is inf).
     - ``fault_hold`` 1 s: a sensor counts as faulty for this long after its last rejected sample (health degraded,
       the MPC's disturbance estimate frozen).
+    - ``command_hold`` 5 s: health stays unhealthy this long after a refused command (implausible pose, gains or
+      planner point, waypoints refused) or a second publisher's message on a sensor topic: five reports of the
+      1 Hz /proc_control/status, so a mission or an operator polling it sees the refusal.
     - ``innovation_gate`` 0.25: a one-step velocity error whose force M·Δν/Ts exceeds this times the disturbance
       estimate's bound (twice what the thrusters can produce) is no disturbance but a bad measurement: the MPC
       plans from its predicted velocity instead (≤ fault_hold s) and the estimate ignores it. The shipped
@@ -70,6 +73,7 @@ class Limits:
     position: float = 1000.0
     weight: float = 1000.0
     fault_hold: float = 1.0
+    command_hold: float = 5.0
     innovation_gate: float = 0.25
     velocity_screen: float = 0.3
 
@@ -243,14 +247,19 @@ class RejectionLog:
         self._logged: dict[str, tuple[float, int]] = {}
         self.last: tuple[str, str, float] | None = None
 
-    def reject(self, what: str, reason: str, t: float) -> None:
-        n = self.counts.get(what, 0) + 1
+    def reject(
+        self, what: str, reason: str, t: float, count: int = 1, kind: str = 'implausible', quiet: bool = False
+    ) -> None:
+        """``count`` inputs ``what`` dropped for ``reason`` at ``t``; ``quiet``: already logged by the caller."""
+        n = self.counts.get(what, 0) + count
         self.counts[what] = n
         self.last = (what, reason, t)
         now = time.monotonic()
         logged_at, logged_n = self._logged.get(what, (-math.inf, 0))
-        if now - logged_at >= self._every:
-            since = n - logged_n - 1
+        if quiet:
+            self._logged[what] = (logged_at, logged_n + count)
+        elif now - logged_at >= self._every:
+            since = n - logged_n - count
             more = f' ({since} more since the last report)' if since > 0 else ''
-            self._log.warning('%s: %s dropped (implausible, %d so far): %s%s', self._who, what, n, reason, more)
+            self._log.warning('%s: %s dropped (%s, %d so far): %s%s', self._who, what, kind, n, reason, more)
             self._logged[what] = (now, n)

@@ -52,6 +52,7 @@ INFO_RATE = 1.0  # Hz: controller_info, current_target, sensor_on, status
 REFUSAL_LOGS_PER_S = 5
 # 'out' topics of the map that other parts publish (the thruster driver's RS-485, the simulator's truth and τ_E)
 SIMULATOR_OUTPUTS = ('rs485_tx', 'sim_truth', 'sim_disturbance')
+SENSOR_INPUTS = frozenset({'imu', 'dvl', 'depth', 'odometry_in'})  # their rejections set fault_hold, not command_hold
 
 
 class NodeStatus(enum.IntEnum):
@@ -177,7 +178,8 @@ class ControlNode:
         self.last_solve_ms = math.nan
         self.limits = cfg.limits
         self.rejections = RejectionLog(LOG, self.options.node_name)
-        self._fault_until: dict[str, float] = {}  # sensor -> time its fault_hold ends
+        self._fault_until: dict[str, float] = {}  # sensor -> time its fault_hold ends (the disturbance is frozen)
+        self._alert_until: dict[str, float] = {}  # refused command or second publisher -> time its command_hold ends
         self._subs: list[Subscription] = []
         self._pubs: dict[str, Any] = {}
         self._sensor_on_said = False
@@ -249,12 +251,40 @@ class ControlNode:
         return handle
 
     def _reject_input(self, key: str, reason: str, t: float | None = None) -> None:
-        self.rejections.reject(key, reason, self.bus.clock.now() if t is None else t)
+        """An implausible input dropped: counted and logged; a command (not a sensor: those set their fault_hold)
+        also makes health unhealthy for limits.command_hold s."""
+        t = self.bus.clock.now() if t is None else t
+        self.rejections.reject(key, reason, t)
+        if key not in SENSOR_INPUTS:
+            self._alert_until[key] = t + self.limits.command_hold
+
+    def _command_refused(self, key: str, why: str) -> None:
+        """A command refused for a reason other than plausibility (too many waypoints, a bad size): logged by
+        _refuse, counted in ``rejected`` and unhealthy for limits.command_hold s, like an implausible one."""
+        self._refuse(why)
+        t = self.bus.clock.now()
+        self.rejections.reject(key, why, t, kind='refused', quiet=True)
+        self._alert_until[key] = t + self.limits.command_hold
+
+    def input_refused(self, key: str, reason: str, count: int = 1) -> None:
+        """``count`` messages of input ``key`` refused before decoding by the transport (the ROS 1 bridge's
+        ``on_refused``: a second publisher on a sensor topic). Thread-safe (called from a connection thread):
+        counted as ``<key>_second_publisher``, logged once per second, unhealthy for limits.command_hold s."""
+        what = f'{key}_second_publisher'
+        t = self.bus.clock.now()
+        self.rejections.reject(what, reason, t, count, kind='second publisher')
+        self._alert_until[what] = t + self.limits.command_hold
 
     def faulty_sensors(self, t: float | None = None) -> list[str]:
         """Sensors whose samples were rejected less than limits.fault_hold s ago."""
         now = self.bus.clock.now() if t is None else t
-        return sorted(k for k, until in self._fault_until.items() if now < until)
+        return sorted(k for k, until in list(self._fault_until.items()) if now < until)
+
+    def degraded(self, t: float | None = None) -> list[str]:
+        """Health's ``degraded``: faulty sensors, and inputs refused less than limits.command_hold s ago."""
+        now = self.bus.clock.now() if t is None else t
+        alerts = [k for k, until in list(self._alert_until.items()) if now < until]
+        return sorted({*self.faulty_sensors(now), *alerts})
 
     def _safe(self, fn: Callable[[Any], Any], what: str) -> Callable[[Any], None]:
         """A corrupted message or a bug in one handler is logged and counted; the control loop goes on."""
@@ -308,7 +338,9 @@ class ControlNode:
         if self.killed:
             return self._refuse(f'set_mode {number} refused: killed')
         if number not in self.cfg.modes:
-            return self._refuse(f'set_mode {number} refused: not in the mode table ({sorted(self.cfg.modes)})')
+            return self._command_refused(
+                'set_mode', f'set_mode {number} refused: not in the mode table ({sorted(self.cfg.modes)})'
+            )
         if number != 0 and not self.sensor_on:
             return self._refuse(f'set_mode {number} refused: IMU and DVL not both seen yet (sensor_on false)')
         self._enter_mode(number)
@@ -356,9 +388,11 @@ class ControlNode:
         values = [int(v) for v in msg.data]
         n = self.cfg.n_thrusters
         if len(values) != n or any(v not in (0, 1) for v in values):
-            return self._refuse(f'thrusters_failed refused: expected {n} values 0/1 (T1..T{n}), got {values}')
+            return self._command_refused(
+                'thrusters_failed', f'thrusters_failed refused: expected {n} values 0/1 (T1..T{n}), got {values}'
+            )
         if all(values):
-            return self._refuse('thrusters_failed refused: every thruster declared failed')
+            return self._command_refused('thrusters_failed', 'thrusters_failed refused: every thruster declared failed')
         self.mpc.set_failed(np.array(values, dtype=bool))
         failed = [f'T{i + 1}' for i, v in enumerate(values) if v]
         LOG.warning('%s: thrusters declared failed: %s', self.options.node_name, ', '.join(failed) or 'none')
@@ -380,7 +414,8 @@ class ControlNode:
         ov, mv, mvr = (np.asarray(a, dtype=float) for a in (msg.OV, msg.MV, msg.MVR))
         if ov.size != 13 or mv.size != n or mvr.size != n:
             sizes = f'{ov.size}, {mv.size}, {mvr.size}'
-            return self._refuse(f'set_mpc_gains refused: need OV 13, MV {n}, MVR {n}; got {sizes}')
+            why = f'set_mpc_gains refused: need OV 13, MV {n}, MVR {n}; got {sizes}'
+            return self._command_refused('set_mpc_gains', why)
         reason = check_gains(self.limits, {'OV': ov, 'MV': mv, 'MVR': mvr})
         if reason:
             return self._reject_input('set_mpc_gains', f'weight {reason}')
@@ -401,7 +436,8 @@ class ControlNode:
 
     def _trajectory_outcome(self, outcome: Outcome) -> None:
         if outcome.status != 0:  # nothing applied unless the status is 0 (valid)
-            self._refuse(f'{outcome.what}: waypoints refused (status {outcome.status}): {outcome.message}')
+            why = f'{outcome.what}: waypoints refused (status {outcome.status}): {outcome.message}'
+            self._command_refused(outcome.what, why)
         else:
             self.target.reset()
             self.target_reached = False
@@ -417,7 +453,7 @@ class ControlNode:
     def _on_seed_add_pose(self, msg: Any) -> None:
         status, message = self.trajectory.add_pending(msg)
         if status != 0:
-            self._refuse(f'waypoint refused (status {status}): {message}')
+            self._command_refused('seed_add_pose', f'waypoint refused (status {status}): {message}')
 
     def _on_compute_trajectory(self, msg: Any) -> None:
         if msg.data and self.trajectory.pending:
@@ -649,7 +685,7 @@ class ControlNode:
             MpcStatus.ZERO_THRUST,
         )
         period = self.watchdog.report()
-        degraded = self.faulty_sensors(now)
+        degraded = self.degraded(now)
         last = self.rejections.last
         return {
             'node': self.options.node_name,

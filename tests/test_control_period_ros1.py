@@ -40,6 +40,7 @@ CFG = load_vehicle('auv8')
 MAX_GAP = 0.5  # s between two control steps, as the node's watchdog measures them
 MAX_RECEIVED_GAP = 0.6  # s between two PWM messages at the rospy peer: the transport and a loaded peer add theirs
 STATION = np.array([0.0, 0.0, 1.5])  # station_keeping.yaml's waypoint
+SENSOR_DEPTH = STATION[2] + float(CFG.physics.depth_pose[2])  # what the depth sensor reads there, level
 
 # Records what a SONIA thruster provider would see: PWM arrival times (monotonic) and values, and the simulator's
 # true state, from the first PWM on; prints one JSON object when told to stop (stdin closed) or after argv[1] s.
@@ -206,34 +207,48 @@ class RawFlood:
         self._tcp.close()
 
 
-# The node as deployed, its sensor inputs open on the ROS graph, with the simulator's plant on its bus: what
-# `proc_control run --transport ros1 --sim` composes, except that there the plant's sensors replace the ROS ones
-# (not subscribed, so an attacker's sensor messages could not reach the node). Same parts: Ros1Bridge with the
-# default topic map, ControlNode, sim.live's plant, the health endpoint, Executor.spin.
+# The node as deployed on a vehicle: its inputs open on the ROS graph, its sensors from another ROS node. Same parts
+# as `proc_control run --transport ros1` (Ros1Bridge with the default topic map, ControlNode, the health endpoint,
+# Executor.spin), and beside it the vehicle: sim.live's station-keeping plant on a bus of its own, behind a ROS node
+# of its own (/sim_vehicle, as the drivers are) that publishes the sensors, the true state and the scenario's
+# commands and takes the node's thrust. (`run --transport ros1 --sim` puts the plant on the node's bus instead, so
+# its sensors do not come over ROS and a second publisher's could not be told from them.)
 NODE_WITH_PLANT = r"""
-import logging, signal, sys, threading
+import logging, signal, sys, threading, time
 from proc_control.config import load_vehicle
 from proc_control.health import HealthServer
 from proc_control.messages import Bus, Executor, TopicMap, WallClock, default_types
 from proc_control.node import ControlNode
 from proc_control.ros1 import Ros1Bridge, control_topics
-from sim.live import attach_live
+from sim.live import EMITTED_TOPICS, attach_live
 logging.basicConfig(level=logging.WARNING, format='%(asctime)s %(levelname)s %(name)s: %(message)s')
 cfg, topics = load_vehicle('auv8'), TopicMap.default()
-bus = Bus(default_types(), WallClock())
 stop = threading.Event()
+bus = Bus(default_types(), WallClock())
 publish, subscribe = control_topics(topics)
+publish = [s for s in publish if s.key not in EMITTED_TOPICS]
 bridge = Ros1Bridge(bus, 'proc_control', publish, subscribe, on_shutdown=lambda reason: stop.set())
 bridge.start()
 node = ControlNode(cfg, bus, topics)
-close_plant = attach_live(cfg, bus, 'station_keeping', None)
+bridge.on_refused = node.input_refused
+vehicle = Bus(default_types(), WallClock())
+events = ('kill_switch', 'set_mode', 'start_simulation')
+out = [topics[k] for k in (*EMITTED_TOPICS, *events)]
+sim = Ros1Bridge(vehicle, 'sim_vehicle', out, [topics['thrust_command']], on_shutdown=lambda reason: stop.set())
+sim.start()
+deadline, heard = time.monotonic() + 30, [sim._out[s.name] for s in out if s.key != 'sim_truth']
+while time.monotonic() < deadline and not all(p.subscriber_count for p in heard):
+    time.sleep(0.05)  # the scenario's commands are not latched: the node must be connected to hear them
+close_plant = attach_live(cfg, vehicle, 'station_keeping', None)
 health = HealthServer(node.health, int(sys.argv[1])).start()
 for sig in (signal.SIGINT, signal.SIGTERM):
     signal.signal(sig, lambda *_: stop.set())
+plant = threading.Thread(target=Executor(vehicle).spin, args=(stop,), daemon=True)
+plant.start()
 try:
     Executor(bus).spin(stop)
 finally:
-    close_plant(); node.close(); health.close(); bridge.close()
+    plant.join(2.0); close_plant(); node.close(); health.close(); sim.close(); bridge.close()
 """
 
 
@@ -291,10 +306,11 @@ class Graph:
         assert self.recorder.returncode == 0, err
         return json.loads(out.split('ready', 1)[1])
 
-    def node_log(self) -> str:
+    def node_log(self, tail: int | None = 4000) -> str:
         self.log.flush()
         self.log.seek(0)
-        return self.log.read()[-4000:]
+        text = self.log.read()
+        return text if tail is None else text[-tail:]
 
     def close(self) -> None:
         for proc in [*self.attackers, self.recorder, self.node]:
@@ -350,7 +366,7 @@ def test_the_pwm_keeps_its_period_under_each_attack_over_ros1(graph: Graph) -> N
         healths[name] = query(graph.port)
         windows[name] = (t0, time.monotonic())
     grown = _rss_mb(graph.node.pid) - rss0
-    log = graph.node_log()
+    log = graph.node_log(tail=None)
     record = graph.finish()
     times = np.array([p[0] for p in record['pwm']])
     failures = []
@@ -364,7 +380,7 @@ def test_the_pwm_keeps_its_period_under_each_attack_over_ros1(graph: Graph) -> N
         if worst >= MAX_RECEIVED_GAP or len(gaps) < 0.8 * (hi - lo) / CFG.mpc.ts or period['max_s'] >= MAX_GAP:
             failures.append(f'{name}: max gap {worst:.3f} s, {len(gaps)} periods in {hi - lo:.1f} s, {period}')
     print(f'node RSS +{grown:.1f} MB over the attacks')
-    assert not failures, (failures, log)
+    assert not failures, (failures, log[-4000:])
     assert grown < 100  # x = 1e5 alone took 1.05 GB
     assert graph.node.poll() is None and healths['raw_depth_flood']['mode'] == 11
     assert log.count('waypoints refused (status -1)') >= 3  # 1e5, 1e6, appends beyond the total
@@ -372,6 +388,48 @@ def test_the_pwm_keeps_its_period_under_each_attack_over_ros1(graph: Graph) -> N
     assert healths['appends_40']['trajectory']['remaining_s'] <= CFG.trajectory.max_total_duration
     assert sent['rospy_depth_flood'] / 5.0 > 2000 and sent['raw_depth_flood'] / 6.0 > 20_000
     assert all(h['control_period']['count'] > 50 for h in healths.values())
+
+
+def test_a_second_publisher_flooding_plausible_depth_is_refused_and_the_depth_holds(graph: Graph) -> None:
+    """Issue 19: a second node floods the depth topic at rospy's rate with a plausible depth, 0.5 m shallower than
+    the vehicle is. Taken, it pins the estimate and the vehicle dives; refused (one publisher per sensor topic),
+    the vehicle keeps its depth, the real sensor's samples still arrive and health says who was refused."""
+    graph.wait_holding()
+    before = query(graph.port)
+    t0 = time.monotonic()
+    attacker = graph.attack('depth_flood', duration=6.0, value=SENSOR_DEPTH - 0.5)
+    during = []
+    while attacker.poll() is None:
+        during.append(query(graph.port))
+        time.sleep(0.5)
+    out, err = attacker.communicate(timeout=60)
+    assert attacker.returncode == 0, err
+    sent = json.loads(out.strip().splitlines()[-1])['sent']
+    time.sleep(2.0)
+    t1 = time.monotonic()
+    after = query(graph.port)
+    record = graph.finish()
+    truth = np.array(record['truth'])
+    truth = truth[(truth[:, 0] >= t0) & (truth[:, 0] <= t1)]
+    dz = np.abs(truth[:, 3] - STATION[2])
+    flagged = [h for h in during if 'depth_second_publisher' in h['degraded']]
+    print(
+        f'second depth publisher: {sent} msgs sent, {after["rejected"].get("depth_second_publisher")} refused; '
+        f'true depth error max {dz.max() * 100:.1f} cm; {len(flagged)} of {len(during)} reports degraded; '
+        f'last rejection {after["last_rejection"]}'
+    )
+    assert sent > 2000 and len(truth) > 200
+    assert dz.max() <= 0.10  # taken (sole_release None), the flood drove it 3.0 m down in 8 s
+    assert flagged and all(h['healthy'] is False for h in flagged)
+    assert after['rejected']['depth_second_publisher'] >= 0.5 * sent
+    assert (
+        '/attacker_depth_flood' in after['last_rejection']['reason']
+        and '/sim_vehicle' in after['last_rejection']['reason']
+    )
+    # the vehicle's own sensor kept its place: ~20 Hz of depth taken throughout
+    taken = after['sensor_counters']['depth'] - before['sensor_counters']['depth']
+    assert taken >= 10 * (after['t'] - before['t'])
+    assert graph.node.poll() is None and after['mode'] == 11
 
 
 def _bogus_slave_calls(master_uri: str, stop: threading.Event, counts: dict[str, int]) -> None:
@@ -426,10 +484,9 @@ def test_live_soak_under_mixed_attack(graph: Graph) -> None:
     graph.wait_holding()
     time.sleep(5.0)  # settled on the station
     t0 = time.monotonic()
-    # The floods carry depths no sensor can mean (NaN): a flood of a plausible constant is spoofing, not a load
-    # attack (run at 500 msg/s against the sensor's 20 Hz it holds the estimate while the vehicle sinks: 0.98 m
-    # after 10 min); the valid-value floods are timed in the short test above.
-    sensor_depth = float('nan')
+    # The floods carry what the depth sensor reads at the station: plausible values, from second publishers (before
+    # the sensor topics took one publisher only, they held the estimate while the vehicle sank 0.98 m in 10 min)
+    sensor_depth = SENSOR_DEPTH
     if 'flood' in attacks:
         graph.attack('depth_flood', duration=duration, value=sensor_depth)
     if 'absurd' in attacks:
@@ -476,7 +533,7 @@ def test_live_soak_under_mixed_attack(graph: Graph) -> None:
         f'[{power.pwm_min}, {power.pwm_max}]); station error max {error.max() * 100:.1f} cm, p99 '
         f'{np.percentile(error, 99) * 100:.1f} cm over {len(truth)} true states; raw flood {raw_sent} msgs, '
         f'slave calls {counts}; watchdog {health["control_period"]}; refusals {health["refusals"]}, errors '
-        f'{health["errors"]}, sensor counters {health["sensor_counters"]}'
+        f'{health["errors"]}, sensor counters {health["sensor_counters"]}, rejected {health["rejected"]}'
     )
     k = int(np.argmax(error))
     far = truth[error > 0.10, 0] - t0

@@ -307,9 +307,12 @@ def test_absurd_input_is_dropped_counted_and_logged_station_holds(case: str, cap
     assert reason in h['last_rejection']['reason']
     lines = [r.getMessage() for r in caplog.records if 'dropped (implausible' in r.getMessage()]
     assert len(lines) == 1 and key in lines[0] and reason in lines[0]  # one line, not one per sample
-    sensor = key in ('imu', 'dvl', 'depth')
-    assert h['healthy'] is (not sensor) and h['degraded'] == ([key] if sensor else [])
-    st.run_until(HOLD_T + 4.0)
+    # a sensor is degraded for limits.fault_hold s after its last rejection, a command for limits.command_hold s
+    assert h['healthy'] is False and h['degraded'] == [key]
+    hold = CFG.limits.fault_hold if key in ('imu', 'dvl', 'depth') else CFG.limits.command_hold
+    st.run_until(st.t + hold - 0.1)
+    assert st.node.health()['degraded'] == [key]
+    st.run_until(max(HOLD_T + 4.0, st.t + 0.5))
     assert st.excursion < 0.03
     assert st.health[-1]['healthy'] is True
     assert np.all(np.isfinite(st.node.estimator.state())) and st.node.mpc_status in (1, 2)

@@ -541,6 +541,50 @@ def test_killed_and_restarted_rospy_publisher_reconnects(
     assert [c.connected for c in sub.connections] == [True]
 
 
+NAMED_TALKER = """
+from std_msgs.msg import String
+rospy.init_node(sys.argv[2], disable_signals=True)
+pub = rospy.Publisher(sys.argv[1], String, queue_size=10)
+i = 0
+while not rospy.is_shutdown():
+    pub.publish(String(data='%s %d' % (sys.argv[3], i)))
+    i += 1
+    time.sleep(0.01)
+"""
+
+
+def test_sole_publisher_topic_refuses_a_second_one_and_takes_its_restarted_driver_back(
+    nodes: Callable[..., Ros1Node], peers: Callable[..., Peer]
+) -> None:
+    """The sensors' policy (TopicSpec.sole_release): the first publisher owns the topic; a second one is refused
+    (counted, reported) while the owner is connected and while it restarts under its name; after sole_release s
+    without it, the next publisher is taken."""
+    node = nodes('sole')
+    got: list[str] = []
+    refused: list[tuple[str, str, int]] = []
+    sub = node.subscribe('/sensor', 'std_msgs/String', lambda m: got.append(m.data), sole_release=20.0)
+    sub.on_foreign = lambda peer, owner, n: refused.append((peer, owner, n))
+    node.start()
+    driver = peers(NAMED_TALKER, '/sensor', 'driver', 'run1')
+    wait_for(lambda: any(g.startswith('run1') for g in got), 20, 'the driver taken')
+    peers(NAMED_TALKER, '/sensor', 'intruder', 'intruder')
+    wait_for(lambda: sum(n for *_, n in refused) >= 20, 20, 'the intruder refused')
+    assert sub.owner == '/driver' and {r[:2] for r in refused} == {('/intruder', '/driver')}
+    for run in ('run2', 'run3'):  # the driver dies, is restarted under its name and gets its topic back
+        driver.proc.kill()
+        driver.proc.wait()
+        if run == 'run3':
+            sub.sole_release = 0.5  # shortened: this time the driver stays away and the intruder is taken after
+            wait_for(lambda: any(g.startswith('intruder') for g in got), 20, 'the intruder taken')
+            assert sub.owner == '/intruder'
+            break
+        driver = peers(NAMED_TALKER, '/sensor', 'driver', run)
+        wait_for(lambda: any(g.startswith('run2') for g in got), 20, 'the restarted driver taken')
+        assert not any(g.startswith('intruder') for g in got) and sub.foreign == sum(n for *_, n in refused)
+    first = next(i for i, g in enumerate(got) if g.startswith('intruder'))
+    assert not any(g.startswith('run') for g in got[first:])
+
+
 def test_restarted_rosmaster_gets_everything_registered_again(
     rosmaster: Any, nodes: Callable[..., Ros1Node], peers: Callable[..., Peer], caplog: pytest.LogCaptureFixture
 ) -> None:

@@ -73,7 +73,7 @@ safety:
 # Plausibility limits of sensor readings and commands: a value beyond them is dropped and counted (drivers and node),
 # never used. Each default and its source (VN-100 ±2000 °/s and ±16 g, PathFinder ±10 m/s, ...) is in
 # proc_control/limits.py; keys: angular_rate, acceleration, quaternion_tolerance, dvl_speed, depth_min, depth_max,
-# position, weight, fault_hold, innovation_gate, velocity_screen.
+# position, weight, fault_hold, command_hold, innovation_gate, velocity_screen.
 limits:
   dvl_speed: 10.0             # m/s per component: PathFinder range; SONIA rejects |v| >= this (safety/dvl_max_speed)
 estimation:

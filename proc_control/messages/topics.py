@@ -34,10 +34,16 @@ class TopicSpec:
     # Over ROS 1, a message of this input longer than max_bytes is dropped undecoded (None: no limit): decoding is
     # pure Python, ~14 µs per waypoint, and a 10 000-pose MultiAddPose took 0.14 s of the interpreter.
     max_bytes: int | None = None
+    # Over ROS 1, take this input from one publisher only (None: from all): the first to deliver owns it; another
+    # publisher's messages are dropped undecoded, counted and reported to the node (health: degraded
+    # ``<key>_second_publisher``) while the owner is connected and for sole_release s after it left; the owner's
+    # caller id is always taken (a driver restarted under its name). Against a second node flooding plausible values.
+    sole_release: float | None = None
 
 
 SENSOR_QUEUE = 200  # frames per socket read: 1 s of a 200 Hz IMU (a loaded sender bursts); beyond, a flood, undecoded
 SENSOR_MAX_RATE = 500.0  # Hz: 2.5 times the VN-100's 200 Hz binary output, 25 times the DVL's and the depth's
+SENSOR_RELEASE = 5.0  # s a sensor topic waits for its driver to come back (restart) before another publisher may own it
 
 
 def _s(key: str, name: str, typename: str, direction: str = 'in', latched: bool = False) -> TopicSpec:
@@ -49,13 +55,13 @@ def _bounded(key: str, name: str, typename: str, max_bytes: int) -> TopicSpec:
 
 
 def _sensor(key: str, name: str, typename: str) -> TopicSpec:
-    return TopicSpec(key, name, typename, in_queue=SENSOR_QUEUE, max_rate=SENSOR_MAX_RATE)
+    return TopicSpec(key, name, typename, in_queue=SENSOR_QUEUE, max_rate=SENSOR_MAX_RATE, sole_release=SENSOR_RELEASE)
 
 
 _DEFAULTS: tuple[TopicSpec, ...] = (
     # sensors and commands the control process subscribes to (sonia-interface.md); commands are all decoded (a
-    # burst of waypoints must not lose any), sensors keep their newest SENSOR_QUEUE frames per socket read and at most
-    # SENSOR_MAX_RATE messages a second
+    # burst of waypoints must not lose any), sensors keep their newest SENSOR_QUEUE frames per socket read, at most
+    # SENSOR_MAX_RATE messages a second, from one publisher (sole_release)
     _sensor('imu', '/provider_imu/imu_info', 'sensor_msgs/Imu'),
     _sensor('dvl', '/provider_dvl/dvl_velocity', 'sonia_common/BodyVelocityDVL'),
     _sensor('depth', '/provider_depth/depth', 'std_msgs/Float32'),

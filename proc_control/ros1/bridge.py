@@ -45,7 +45,9 @@ class Ros1Bridge:
     ROS_MASTER_URI; ``env`` replaces os.environ for ROS_* variables. The bus topic keeps the spec's name; the ROS
     topic is that name after ROS remapping. ``queue_size`` is per outgoing ROS connection (oldest dropped when
     full); ``in_queue_size`` bounds incoming messages per socket read for every topic; None (default): each topic's
-    ``TopicSpec.in_queue`` (None there: keep all, the bus's queues then decide).
+    ``TopicSpec.in_queue`` (None there: keep all, the bus's queues then decide). An input with
+    ``TopicSpec.sole_release`` takes one publisher only; ``on_refused(key, reason, n)`` hears of the messages refused
+    from another (the node's ``input_refused``: health).
     """
 
     def __init__(
@@ -63,6 +65,7 @@ class Ros1Bridge:
         master_poll: float = 1.0,
         on_shutdown: Callable[[str], None] | None = None,
         on_param: Callable[[str, Any], None] | None = None,
+        on_refused: Callable[[str, str, int], None] | None = None,
     ) -> None:
         self.bus = bus
         self.node = Ros1Node(
@@ -83,6 +86,9 @@ class Ros1Bridge:
         self._inbound = threading.local()  # set while the bridge publishes onto the bus
         self.rate_dropped: dict[str, int] = {}  # per input: messages above its TopicSpec.max_rate, not decoded
         self.size_dropped: dict[str, int] = {}  # per input: messages longer than its TopicSpec.max_bytes, not decoded
+        self.foreign_dropped: dict[str, int] = {}  # per input: messages of a second publisher (TopicSpec.sole_release)
+        # on_refused(key, reason, n): n messages of input ``key`` refused from a second publisher (the node's health)
+        self.on_refused = on_refused
         self._started = False
 
     # -- lifecycle ----------------------------------------------------------------------------------------
@@ -100,7 +106,10 @@ class Ros1Bridge:
             bus_pub = self.bus.advertise(spec.name, spec.typename, spec.latched)
             in_queue = spec.in_queue if self.in_queue_size is None else self.in_queue_size
             inbound = self._make_inbound(bus_pub.publish, spec)
-            self.node.subscribe(spec.name, spec.typename, inbound, in_queue, raw=True)
+            sub = self.node.subscribe(
+                spec.name, spec.typename, inbound, in_queue, raw=True, sole_release=spec.sole_release
+            )
+            sub.on_foreign = self._make_foreign(spec)
         self.bus.add_tap(self._tap)
         for spec in self.publish_specs:  # a latched output published before we started
             if spec.latched:
@@ -148,6 +157,23 @@ class Ros1Bridge:
             pub.publish(env.msg)
         except Exception as exc:  # a message we cannot serialise must not break the publisher's loop
             log.error('cannot send %s to ROS: %s', env.topic, exc)
+
+    def _make_foreign(self, spec: TopicSpec) -> Callable[[str, str, int], None]:
+        """Messages of a second publisher on a sole-publisher input: counted, logged once per RATE_LOG_PERIOD and
+        reported through ``on_refused``."""
+        logged = [-float('inf')]
+
+        def foreign(peer: str, owner: str, n: int) -> None:
+            dropped = self.foreign_dropped[spec.name] = self.foreign_dropped.get(spec.name, 0) + n
+            reason = f'second publisher {peer} refused ({owner} publishes {spec.name})'
+            now = time.monotonic()
+            if now - logged[0] >= RATE_LOG_PERIOD:
+                logged[0] = now
+                log.warning('%s: %d messages dropped so far', reason, dropped)
+            if self.on_refused is not None:
+                self.on_refused(spec.key, reason, n)
+
+        return foreign
 
     def _make_inbound(self, publish: Callable[[Any], None], spec: TopicSpec) -> Callable[[bytes], None]:
         """Decode and publish on the bus; above ``spec.max_rate`` or ``spec.max_bytes`` a message is dropped

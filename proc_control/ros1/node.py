@@ -213,10 +213,12 @@ class Ros1Node:
         queue_size: int | None = None,
         raw: bool = False,
         tcp_nodelay: bool = True,
+        sole_release: float | None = None,
     ) -> Subscription:
         """Subscribe to ``topic``; ``callback(msg)`` (``callback(bytes)`` with ``raw``) runs in a connection thread.
 
         ``queue_size`` as rospy's: None (the default) keeps every message; N drops the oldest beyond N per read.
+        ``sole_release``: take one publisher only (see tcpros.Subscription._admit); None takes every publisher.
         """
         name = self.identity.resolve(topic)
         typename = ros1_name(typename)
@@ -239,6 +241,7 @@ class Ros1Node:
                 queue_size,
                 tcp_nodelay,
                 own_uri=self._slave.uri if self._slave else '',
+                sole_release=sole_release,
             )
             sub.on_peer = self.peers
             self._subs[name] = sub

@@ -7,6 +7,8 @@ oldest first before the callback runs, like rospy's receive loop; ``queue_size=N
 default for subscribers). One incoming connection may keep the interpreter busy (framing, decoding, the callbacks)
 at most MAX_DUTY of the time: past that its reader pauses and TCP holds the sender back, so a flood or a stream
 of huge messages on one topic cannot starve the process's other threads (the control step) of the GIL.
+A subscription may take one publisher only (``sole_release``, the sensors': issue 19, a second publisher's flood of
+plausible values pinned the estimate): see Subscription.
 """
 
 from __future__ import annotations
@@ -394,7 +396,7 @@ class _InConnection:
             if used:
                 del buf[:used]
                 self.received += len(frames)
-                sub._deliver(frames)
+                sub._deliver(frames, self)
             if len(buf) >= 4 and int.from_bytes(buf[:4], 'little') > MAX_FRAME:
                 raise HeaderError(f'publisher {self.peer} sent a {int.from_bytes(buf[:4], "little")}-byte frame')
             # work / (work + rest) <= MAX_DUTY, the time spent waiting in recv counting as rest
@@ -446,6 +448,7 @@ class Subscription:
         queue_size: int | None,
         tcp_nodelay: bool = True,
         own_uri: str = '',
+        sole_release: float | None = None,
     ) -> None:
         if queue_size is not None and queue_size < 1:
             raise Ros1Error(f'{topic}: queue_size must be >= 1, got {queue_size}')
@@ -468,10 +471,46 @@ class Subscription:
         self._conns: dict[str, _InConnection] = {}
         self._closed = False
         self.on_peer: PeerEvent | None = None  # as Publication.on_peer
+        # sole publisher: frames of any publisher but the owner are dropped undecoded, counted and reported
+        self.sole_release = sole_release
+        self.owner: str | None = None  # caller id of the publisher whose frames are taken
+        self._owner_gone: float | None = None  # monotonic time the owner's last connection ended
+        self.foreign = 0  # frames refused from other publishers
+        # on_foreign(publisher, owner, frames): called for each refused batch (the bridge reports it to the node)
+        self.on_foreign: Callable[[str, str, int], None] | None = None
 
     def _peer(self, conn: _InConnection, joined: bool) -> None:
+        if not joined and conn.peer == self.owner:
+            with self._lock:
+                if not any(c.connected and c.peer == self.owner for c in self._conns.values() if c is not conn):
+                    self._owner_gone = time.monotonic()
         if self.on_peer is not None and not (self._closed and not joined):
             self.on_peer('publisher', conn.peer, self.topic, conn.id, joined)
+
+    def _admit(self, conn: _InConnection) -> bool:
+        """Sole-publisher policy: the first publisher to deliver owns the topic (by caller id, so the driver
+        restarted under its name, which the master lets only one node have, gets it back at once). Another one's
+        frames are refused while the owner is connected and for ``sole_release`` s after its last connection ended
+        (a restarting driver is not pre-empted by whoever waits); then the first to deliver owns it."""
+        peer = conn.peer
+        if self.sole_release is None or peer == self.owner:
+            if self._owner_gone is not None and peer == self.owner:
+                self._owner_gone = None
+            return True
+        with self._lock:
+            owner = self.owner
+            if owner is not None:
+                if any(c.connected and c.peer == owner for c in self._conns.values()):
+                    return False
+                now = time.monotonic()
+                if self._owner_gone is None:  # its end not seen yet (a race with _peer): the release starts now
+                    self._owner_gone = now
+                if now - self._owner_gone < self.sole_release:
+                    return False
+            self.owner, self._owner_gone = peer, None
+        if owner is not None:
+            log.warning('%s: taken from %s now (%s gone for %g s)', self.topic, peer, owner, self.sole_release)
+        return True
 
     @property
     def connections(self) -> list[_InConnection]:
@@ -518,7 +557,12 @@ class Subscription:
     def _on_header(self, header: dict[str, str]) -> None:
         self.last_header = header
 
-    def _deliver(self, frames: list[bytes]) -> None:
+    def _deliver(self, frames: list[bytes], conn: _InConnection | None = None) -> None:
+        if conn is not None and not self._admit(conn):
+            self.foreign += len(frames)
+            if self.on_foreign is not None:
+                self.on_foreign(conn.peer, self.owner or '?', len(frames))
+            return
         excess = len(frames) - self.queue_size if self.queue_size is not None else 0
         if excess > 0:
             self.dropped += excess
