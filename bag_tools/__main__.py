@@ -7,6 +7,7 @@ COMMANDS = {
     'convert': ('convert between .bag and .mcap (compression, topic and time filters)', 'bag_tools.cmd_convert'),
     'replay': ('replay a recording through the control process and report', 'bag_tools.cmd_replay'),
     'sweep': ('gain sets x recordings through replay on Dask: comparison metrics per pair', 'bag_tools.cmd_sweep'),
+    'identify': ('damping, added mass, buoyancy, rb from recordings -> vehicle overlay', 'bag_tools.cmd_identify'),
 }
 
 if __name__ == '__main__':

@@ -444,22 +444,48 @@ def vehicle_from_environment(env: Mapping[str, str]) -> str:
     return vehicle
 
 
-def resolve_vehicle(vehicle: str | Path) -> tuple[dict[str, Any], str]:
-    """A shipped vehicle name or a path -> (raw nested data, source label)."""
+def resolve_vehicle(vehicle: str | Path, _chain: tuple[str, ...] = ()) -> tuple[dict[str, Any], str]:
+    """A shipped vehicle name or a path -> (raw nested data, source label).
+
+    A file with ``base: NAME`` overrides another vehicle (an identified overlay of ``bag_tools identify``, a SONIA
+    parameter file): NAME is a shipped vehicle or a YAML path, relative to the overlaying file's folder; bases
+    may chain, a loop is refused."""
     text = str(vehicle)
     if text.lower() in SHIPPED_VEHICLES:
         text = f'{text.lower()}.yaml'
         data = _read_yaml(_shipped(text[:-5]), text)
+        path = None
     else:
         path = Path(text)
         if not path.suffix and not path.exists():
             raise ConfigError(f'{text}: unknown vehicle (shipped: {", ".join(SHIPPED_VEHICLES)}; or give a YAML path)')
         data = _read_yaml(path, text)
-    base_name = data.get('base')
-    if base_name:  # a SONIA parameter file that only overrides: base: auv8
-        base, _ = resolve_vehicle(str(base_name))
-        data = merge(base, {k: v for k, v in data.items() if k != 'base'})
-    return data, text
+    if 'base' not in data:
+        return data, text
+    base_name = data['base']
+    if not isinstance(base_name, str) or not base_name.strip():
+        raise ConfigError(f'{text}: base: expected a shipped vehicle ({", ".join(SHIPPED_VEHICLES)}) or a YAML path')
+    base_name = base_name.strip()
+    here = text if path is None else str(path.resolve())
+    if base_name.lower() in (*_chain, here) or f'{base_name.lower()}.yaml' in (*_chain, here):
+        raise ConfigError(f'{text}: base: the chain of bases loops ({" -> ".join((*_chain, here, base_name))})')
+    if base_name.lower() not in SHIPPED_VEHICLES:
+        if path is None:
+            raise ConfigError(f'{text}: base: a shipped vehicle is based on a shipped one, got {base_name!r}')
+        base_path = Path(base_name).expanduser()
+        if not base_path.is_absolute():
+            base_path = path.parent / base_path
+        if not base_path.exists():
+            raise ConfigError(
+                f'{text}: base: {base_name!r} is neither a shipped vehicle ({", ".join(SHIPPED_VEHICLES)}) '
+                f'nor a file (looked for {base_path})'
+            )
+        if str(base_path.resolve()) in (*_chain, here):
+            loop = ' -> '.join((*_chain, here, str(base_path.resolve())))
+            raise ConfigError(f'{text}: base: the chain of bases loops ({loop})')
+        base_name = str(base_path)
+    base, _ = resolve_vehicle(base_name, (*_chain, here))
+    return merge(base, {k: v for k, v in data.items() if k != 'base'}), text
 
 
 def load_vehicle(
