@@ -479,12 +479,13 @@ def plan(campaign: Campaign, out: Path) -> list[Job]:
 def execute_run(payload: Mapping[str, Any]) -> dict[str, Any]:
     """One campaign run on a worker: the closed loop without a bag; its metrics and a compact log."""
     from proc_control.config import load_vehicle
-    from sim.runner import run_scenario
+    from sim.runner import run_scenario, scenario_problem
 
     cfg = load_vehicle(payload['vehicle'], profile=payload['profile'])
     scenario = parse_scenario(payload['scenario'], payload['source']).with_options(seed=payload['seed'])
-    if scenario.mode not in cfg.modes:
-        raise CampaignError(f'{scenario.source}: mode {scenario.mode} is not in {cfg.source}')
+    problem = scenario_problem(cfg, scenario)
+    if problem:
+        raise CampaignError(problem)
     result = run_scenario(cfg, scenario, None)
     metrics = result.metrics
     values = {k: metrics.get(k) for k in METRIC_COLUMNS if k != 'non_finite'}

@@ -153,10 +153,11 @@ def run(args: argparse.Namespace) -> int:
         )
     except ScenarioError as exc:
         raise CommandError(str(exc)) from None
-    if scenario.mode not in cfg.modes:
-        raise CommandError(
-            f'{scenario.source}: mode {scenario.mode} is not in {cfg.source} (modes {sorted(cfg.modes)})'
-        )
+    from sim.runner import scenario_problem
+
+    problem = scenario_problem(cfg, scenario)
+    if problem:
+        raise CommandError(problem)
     try:
         options = HilOptions(
             imu_format=args.imu_format,

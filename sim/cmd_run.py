@@ -91,9 +91,11 @@ def run(args: argparse.Namespace) -> int:
     if args.seed is not None and args.seed < 0:
         raise CommandError(f'--seed must be >= 0, got {args.seed}')
     plot_names(args)  # an unknown figure fails before the run, not after it
-    if scenario.mode not in cfg.modes:
-        modes = sorted(cfg.modes)
-        raise CommandError(f'{scenario.source}: mode {scenario.mode} is not in {cfg.source} (modes {modes})')
+    from sim.runner import scenario_problem
+
+    problem = scenario_problem(cfg, scenario)
+    if problem:
+        raise CommandError(problem)
     out: Path = args.out
     if out.exists() and not out.is_dir():
         raise CommandError(f'--out {out}: exists and is not a folder')
@@ -158,4 +160,9 @@ def _print_summary(metrics: dict[str, Any], out: Path) -> None:
         w(f'  gate crossing {c["direction"]:8s} t={c["t"]:.1f} s offset {c["offset_m"]:+.3f} m inside={c["inside"]}\n')
     for key, check in metrics.get('acceptance', {}).items():
         w(f'  [{"pass" if check["passed"] else "FAIL"}] {key} = {check["value"]} (limit {check["threshold"]})\n')
+    if 'safety_breaches' in metrics:
+        breaches = metrics['safety_breaches']
+        w(f'  scripted segments: {len(metrics["segments"])}, safety limits broken: {len(breaches)}\n')
+        for b in breaches:
+            w(f'  [SAFETY] {b}\n')
     w(f'  output: {out}\n')

@@ -78,7 +78,7 @@ from sim.emulators import (
 )
 from sim.loop import PlantLoop
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
-from sim.runner import at, schedule_events, topic_map
+from sim.runner import at, scenario_problem, schedule_events, topic_map
 from sim.scenario import Scenario
 from sim.sensors import depth_value, dvl_values, imu_values
 from sim.truth import initial_state
@@ -382,8 +382,9 @@ class HilRig:
     ) -> None:
         self.cfg = cfg
         self.options = opts = options or HilOptions()
-        if scenario.mode not in cfg.modes:
-            raise HilError(f'{scenario.source}: mode {scenario.mode} is not in {cfg.source}')
+        problem = scenario_problem(cfg, scenario)
+        if problem:
+            raise HilError(problem)
         # The sensor noise's gyro walk step follows the IMU's actual rate; the DVL pings at its own.
         dvl_rate = scenario.rates.dvl if opts.dvl_rate is None else float(opts.dvl_rate)
         self.scenario = scenario = replace(

@@ -18,7 +18,7 @@ from collections.abc import Callable
 from proc_control.config import VehicleConfig
 from proc_control.messages import Bus, TopicMap
 from sim.loop import EMITTED_TOPICS, PlantLoop
-from sim.runner import schedule_events, topic_map
+from sim.runner import scenario_problem, schedule_events, topic_map
 from sim.scenario import Scenario, load_scenario
 from sim.truth import initial_state
 
@@ -34,10 +34,9 @@ class LivePlant:
     them; ``ticks`` counts plant steps, ``thrust_commands`` the thrust messages received."""
 
     def __init__(self, cfg: VehicleConfig, bus: Bus, scenario: Scenario, topics: TopicMap | None = None) -> None:
-        if scenario.mode not in cfg.modes:
-            raise LiveError(
-                f'{scenario.source}: mode {scenario.mode} is not in {cfg.source} (modes {sorted(cfg.modes)})'
-            )
+        problem = scenario_problem(cfg, scenario)
+        if problem:
+            raise LiveError(problem)
         self.cfg = cfg
         self.bus = bus
         self.scenario = scenario

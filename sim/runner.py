@@ -37,7 +37,8 @@ from proc_control.node import ControlNode, NodeOptions
 from sim.loop import PlantLoop
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
 from sim.plant import Plant
-from sim.scenario import Scenario, addpose_msg, twist_at
+from sim.scenario import Scenario, TwistSegment, addpose_msg, twist_at
+from sim.segments import WAYPOINT_DELAY, Segment, check_twist_range, segment_report
 from sim.sensors import EmulatedSensors
 from sim.truth import initial_state
 
@@ -93,8 +94,9 @@ def schedule_events(
     timers = [
         at(clock, t0 + ev.kill_switch, lambda _t: start.publish(pose)),
         at(clock, t0 + ev.kill_switch, lambda _t: kill.publish(T.new('std_msgs/Bool', data=True))),
-        at(clock, t0 + ev.set_mode, lambda _t: mode.publish(T.new('std_msgs/UInt8', data=s.mode))),
     ]
+    if not s.segments:
+        timers.append(at(clock, t0 + ev.set_mode, lambda _t: mode.publish(T.new('std_msgs/UInt8', data=s.mode))))
     declared = s.plant.thrusters.declared_failed
     if declared:  # the scenario's failed thrusters, told to the controller as an operator would (latched)
         spec = topics['thrusters_failed']
@@ -104,6 +106,8 @@ def schedule_events(
     if s.twist:
         timers += schedule_twist(bus, topics, scenario, t0)
     behaviour = cfg.modes[s.mode].behaviour if s.mode in cfg.modes else None
+    if s.segments:
+        return timers + _schedule_segments(bus, topics, cfg, s, t0)
     if not s.waypoints:
         return timers
     if behaviour is Behaviour.SINGLE_WAYPOINT:
@@ -120,10 +124,14 @@ def schedule_events(
     return timers
 
 
-def schedule_twist(bus: Bus, topics: TopicMap, scenario: Scenario, t0: float = 0.0) -> list[Timer]:
+def schedule_twist(
+    bus: Bus, topics: TopicMap, scenario: Scenario, t0: float = 0.0, segments: tuple[TwistSegment, ...] | None = None
+) -> list[Timer]:
     """The scenario's scripted twist on the ``spacenav`` topic: every 1/rates.twist s from the first segment's start
-    to the last one's end, then one zero twist (the stick released)."""
-    T, clock, segments = bus.types, bus.clock, scenario.twist
+    to the last one's end, then one zero twist (the stick released). ``segments``: these instead of
+    ``scenario.twist`` (a scripted scenario's, from :func:`segment_twists`)."""
+    T, clock = bus.types, bus.clock
+    segments = scenario.twist if segments is None else segments
     spec = topics['spacenav']
     pub = bus.advertise(spec.name, spec.typename)
     first, last = min(g.start for g in segments), max(g.end for g in segments)
@@ -145,6 +153,55 @@ def schedule_twist(bus: Bus, topics: TopicMap, scenario: Scenario, t0: float = 0
 
     holder.append(clock.add_timer(1.0 / scenario.rates.twist, tick, start=t0 + first))
     return holder
+
+
+def net_buoyancy_twist(cfg: VehicleConfig) -> float:
+    """The heave twist (open loop, normalised) that cancels the vehicle file's net buoyancy: (B − W)/max_force."""
+    return (cfg.physics.buoyancy - cfg.physics.weight) / cfg.manual.max_force
+
+
+def scenario_problem(cfg: VehicleConfig, scenario: Scenario) -> str | None:
+    """Why the scenario cannot run on this vehicle (a mode it sets is not in the table, a scripted twist the node
+    would clip), or None. Every world asks it before it starts (sim run, sim hil, proc_control run --sim, campaigns)."""
+    for mode in scenario.modes_used:
+        if mode not in cfg.modes:
+            return f'{scenario.source}: mode {mode} is not in {cfg.source} (modes {sorted(cfg.modes)})'
+    if scenario.segments:
+        problem = check_twist_range(scenario.segments, net_buoyancy_twist(cfg))
+        if problem:
+            return f'{scenario.source}: {problem}'
+    return None
+
+
+def segment_twists(segments: tuple[Segment, ...], trim: float) -> tuple[TwistSegment, ...]:
+    """A scripted scenario's twists (sim.segments, trim = :func:`net_buoyancy_twist`) as steps of the scenario's
+    scripted-twist form (sim.scenario.TwistSegment): one step per axis and piece of constant twist."""
+    out = []
+    for seg in segments:
+        changes = seg.twists(trim)
+        for k, (t, v) in enumerate(changes):
+            end = changes[k + 1][0] if k + 1 < len(changes) else seg.end
+            out += [TwistSegment(i, t, end - t, 'step', float(v[i])) for i in range(6) if v[i] != 0.0 and end > t]
+    return tuple(out)
+
+
+def _schedule_segments(bus: Bus, topics: TopicMap, cfg: VehicleConfig, s: Scenario, t0: float) -> list[Timer]:
+    """A scripted scenario's segments (sim.segments): each segment's set_mode at its start, its AddPose
+    WAYPOINT_DELAY s later, its twist on /spacenav/twist as the scripted twist is sent (:func:`schedule_twist`)."""
+    T, clock = bus.types, bus.clock
+    mode = bus.advertise(topics.name('set_mode'), topics['set_mode'].typename)
+    add = bus.advertise(topics.name('add_pose'), topics['add_pose'].typename)
+    timers: list[Timer] = []
+    twists = segment_twists(s.segments, net_buoyancy_twist(cfg))
+    if twists:
+        timers += schedule_twist(bus, topics, s, t0, twists)
+    for seg in s.segments:
+        number = T.new('std_msgs/UInt8', data=seg.mode)
+        timers.append(at(clock, t0 + seg.start, lambda _t, m=number: mode.publish(m)))
+        if seg.waypoint is not None:
+            pose = addpose_msg(T, seg.waypoint)
+            timers.append(at(clock, t0 + seg.start + WAYPOINT_DELAY, lambda _t, m=pose: add.publish(m)))
+    return timers
 
 
 class ClosedLoop:
@@ -217,6 +274,8 @@ class ClosedLoop:
         metrics['disturbances'] = self.scenario.disturbances_enabled
         metrics['thrust_commands'] = self.thrust_commands
         metrics['wall_s'] = round(wall, 3)
+        if self.scenario.segments and self.scenario.safety is not None:
+            metrics.update(segment_report(self.scenario.segments, self.scenario.safety, log.t_truth, log.x_truth))
         if self.scenario.acceptance:
             checks = check_acceptance(metrics, self.scenario.acceptance)
             metrics['acceptance'] = checks

@@ -5,6 +5,8 @@ proc_control.trajectory.Waypoint), the mode
 that follows them (the vehicle's mode table: 10 trajectory, 11 single waypoint), when the kill switch, the mode and
 the waypoints are published, the disturbances, the water current, the sensor noise and rates, the run's length
 and seed, and optionally a gate and a pole (RoboSub pre-qualification, seed §10.2) and acceptance thresholds.
+Instead of one mode and its waypoints, a scenario may give ``segments:`` (sim.segments): a timed script of modes,
+open-loop twists and hold waypoints, with the ``safety`` limits a pool crew keeps to (``sim plan`` prints it).
 
 Open-loop scenarios (mode 0, or the open-loop modes 20/21, seed figures 21–22) need no waypoints; a ``twist:`` list
 scripts the SpaceNav input (/spacenav/twist, each axis in [−1, 1]) that modes 20/21 turn into a wrench (and
@@ -38,11 +40,11 @@ from proc_control.trajectory import TrajectoryError, Waypoint
 from proc_control.trajectory.waypoint import validate_waypoint
 from sim.metrics import ERROR_METRICS
 from sim.plant_effects import PlantSettings, PlantSettingsError, parse_plant
+from sim.segments import AXES as TWIST_AXES
+from sim.segments import Segment, SegmentError, parse_segments
 
-INTERPOLATIONS = (0, 1, 2)
-#: twist axes in geometry_msgs/Twist order (linear x, y, z, angular x, y, z): SNAME's surge ... yaw
-TWIST_AXES = ('surge', 'sway', 'heave', 'roll', 'pitch', 'yaw')
-TWIST_SHAPES = ('step', 'doublet', 'chirp')  # MultiAddPose.interpolation_method: pchip, cubic spline, fifth order
+INTERPOLATIONS = (0, 1, 2)  # MultiAddPose.interpolation_method: pchip, cubic spline, fifth order
+TWIST_SHAPES = ('step', 'doublet', 'chirp')
 METRIC_THRESHOLDS = ERROR_METRICS  # what an acceptance section may bound
 
 
@@ -161,6 +163,17 @@ class Pole:
 
 
 @dataclass(frozen=True)
+class Safety:
+    """Limits a scripted test keeps to (pool crew: kill beyond them; ``sim run`` reports the run's extremes)."""
+
+    max_depth: float = 3.0  # m
+    min_depth: float = 0.5  # m, during the excitation segments (off the surface, the bottom of the plan's holds)
+    max_speed: float = 0.8  # m/s, |velocity| of the body
+    max_rate: float = 0.6  # rad/s, |angular velocity|
+    max_tilt_deg: float = 35.0  # deg, roll and pitch
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A scenario file, validated: start, mode, waypoints, duration (s), seed, events, rates, plant effects."""
 
@@ -183,6 +196,13 @@ class Scenario:
     acceptance: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
     plant: PlantSettings = field(default_factory=PlantSettings)  # the plant apart from the controller
     twist: tuple[TwistSegment, ...] = ()  # scripted /spacenav/twist (open-loop and SpaceNav modes)
+    segments: tuple[Segment, ...] = ()  # a scripted scenario's segments (then ``mode`` is the first one's)
+    safety: Safety | None = None  # a scripted scenario's limits
+
+    @property
+    def modes_used(self) -> tuple[int, ...]:
+        """Every mode the scenario sets (its segments' or its one mode)."""
+        return tuple(sorted({s.mode for s in self.segments})) if self.segments else (self.mode,)
 
     @property
     def disturbances_enabled(self) -> bool:
@@ -200,10 +220,11 @@ class Scenario:
         if seed is not None:
             out = replace(out, seed=int(seed))
         if duration is not None:
-            if not (math.isfinite(duration) and duration > self.events.waypoints):
+            first = self.events.set_mode if self.segments else self.events.waypoints
+            if not (math.isfinite(duration) and duration > first):
+                what = 'the first segment starts' if self.segments else 'the waypoints are sent'
                 raise ScenarioError(
-                    f'{self.source}: duration must exceed the time the waypoints are sent '
-                    f'({self.events.waypoints:g} s), got {duration!r}'
+                    f'{self.source}: duration must exceed the time {what} ({first:g} s), got {duration!r}'
                 )
             out = replace(out, duration=float(duration))
         if disturbances is not None:
@@ -342,6 +363,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
         {
             'name', 'description', 'duration', 'seed', 'start', 'mode', 'waypoints', 'interpolation_method',
             'events', 'rates', 'disturbances', 'current', 'noise', 'gate', 'pole', 'acceptance', 'plant', 'twist',
+            'segments', 'safety',
         }
     )  # fmt: skip
     name = data.get('name', Path(source).stem)
@@ -359,11 +381,6 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
         s.boolean('at_surface', False),
     )
 
-    waypoints = _waypoints(r, data.get('waypoints')) if 'waypoints' in data else ()
-    mode = r.integer('mode')
-    if mode < 0 or mode > 255:
-        raise r.fail('mode', f'a mode is a uint8, got {mode}')
-
     e = r.sub('events')
     e.unknown({'kill_switch', 'set_mode', 'waypoints'})
     events = Events(
@@ -374,9 +391,32 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
         raise e.fail('set_mode', 'events must come in the order kill_switch <= set_mode <= waypoints')
 
     rates = _rates(r.sub('rates'))
-    duration = r.number('duration', positive=True)
-    if duration <= events.waypoints:
-        raise r.fail('duration', f'must exceed events.waypoints ({events.waypoints:g} s), got {duration:g}')
+    segments: tuple[Segment, ...] = ()
+    safety = None
+    if r.has('segments'):
+        for key in ('mode', 'waypoints', 'twist'):
+            if key in data:
+                raise r.fail(key, 'a scenario with segments gives its modes, waypoints and twists in the segments')
+        try:
+            segments = parse_segments(data['segments'], events.set_mode, lambda m, where: _waypoint(r, m, where))
+        except SegmentError as exc:
+            raise ScenarioError(f'{source}: {exc}') from None
+        waypoints: tuple[Waypoint, ...] = ()
+        mode = segments[0].mode
+        safety = _safety(r.sub('safety'))
+        duration = r.number('duration', segments[-1].end, positive=True)
+        if duration <= events.set_mode:
+            raise r.fail('duration', f'must exceed events.set_mode ({events.set_mode:g} s), got {duration:g}')
+    else:
+        if r.has('safety'):
+            raise r.fail('safety', 'belongs to a scenario with segments')
+        waypoints = _waypoints(r, data.get('waypoints')) if 'waypoints' in data else ()
+        mode = r.integer('mode')
+        if mode < 0 or mode > 255:
+            raise r.fail('mode', f'a mode is a uint8, got {mode}')
+        duration = r.number('duration', positive=True)
+        if duration <= events.waypoints:
+            raise r.fail('duration', f'must exceed events.waypoints ({events.waypoints:g} s), got {duration:g}')
 
     disturbances = _passthrough(r, 'disturbances')
     noise = _passthrough(r, 'noise')
@@ -424,7 +464,29 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
         acceptance=MappingProxyType(acceptance),
         plant=plant,
         twist=twist,
+        segments=segments,
+        safety=safety,
     )
+
+
+def _waypoint(r: _Reader, item: Any, where: str) -> Waypoint:
+    """One AddPose mapping, parsed and checked by the trajectory package (one definition of a waypoint)."""
+    try:
+        wp = Waypoint.from_mapping(dict(item) if isinstance(item, Mapping) else item, where)
+        validate_waypoint(wp, 0)
+    except TrajectoryError as exc:
+        raise r.fail(where, str(exc)) from None
+    return wp
+
+
+def _safety(r: _Reader) -> Safety:
+    d = Safety()
+    names = ('max_depth', 'min_depth', 'max_speed', 'max_rate', 'max_tilt_deg')
+    r.unknown(set(names))
+    out = Safety(**{n: r.number(n, getattr(d, n), positive=True) for n in names})
+    if out.min_depth >= out.max_depth:
+        raise r.fail('min_depth', f'must be below max_depth ({out.max_depth:g} m), got {out.min_depth:g}')
+    return out
 
 
 def _twist(r: _Reader, value: Any, duration: float, rate: float) -> tuple[TwistSegment, ...]:
