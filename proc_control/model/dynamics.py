@@ -144,14 +144,16 @@ def nu_dot(model: VehicleModel, k: Sequence[float], nu: Sequence[float], tau: Se
     e3 = tau[3] - s3 - (dl[3] + dq[3] * abs(p)) * p + (ry * k2 - rz * k1)
     e4 = tau[4] - s4 - (dl[4] + dq[4] * abs(q)) * q + (rz * k0 - rx * k2)
     e5 = tau[5] - s5 - (dl[5] + dq[5] * abs(r)) * r + (rx * k1 - ry * k0)
+    # M⁻¹·e written out (the same sums, left to right, as a loop over the rows: bit-identical, without the indexing)
+    (a00, a01, a02, a03, a04, a05, a10, a11, a12, a13, a14, a15, a20, a21, a22, a23, a24, a25,
+     a30, a31, a32, a33, a34, a35, a40, a41, a42, a43, a44, a45, a50, a51, a52, a53, a54, a55) = Mi  # fmt: skip
     return [
-        Mi[6 * i] * e0
-        + Mi[6 * i + 1] * e1
-        + Mi[6 * i + 2] * e2
-        + Mi[6 * i + 3] * e3
-        + Mi[6 * i + 4] * e4
-        + Mi[6 * i + 5] * e5
-        for i in range(6)
+        a00 * e0 + a01 * e1 + a02 * e2 + a03 * e3 + a04 * e4 + a05 * e5,
+        a10 * e0 + a11 * e1 + a12 * e2 + a13 * e3 + a14 * e4 + a15 * e5,
+        a20 * e0 + a21 * e1 + a22 * e2 + a23 * e3 + a24 * e4 + a25 * e5,
+        a30 * e0 + a31 * e1 + a32 * e2 + a33 * e3 + a34 * e4 + a35 * e5,
+        a40 * e0 + a41 * e1 + a42 * e2 + a43 * e3 + a44 * e4 + a45 * e5,
+        a50 * e0 + a51 * e1 + a52 * e2 + a53 * e3 + a54 * e4 + a55 * e5,
     ]
 
 

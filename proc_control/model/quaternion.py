@@ -44,8 +44,9 @@ def _columns(q: ArrayLike) -> list[np.ndarray]:
     return [a[..., i] for i in range(a.shape[-1])]
 
 
-def _norm(a: np.ndarray, axis: int, keepdims: bool = False) -> np.ndarray:
-    """np.linalg.norm(a, axis=axis, keepdims=keepdims) of a real array, the same sum, without its dispatch."""
+def vector_norm(a: np.ndarray, axis: int = -1, keepdims: bool = False) -> np.ndarray:
+    """Euclidean norms along ``axis``: np.linalg.norm(a, axis=axis, keepdims=keepdims) of a real array, the same
+    sum (bit-identical), without its dispatch (a few µs per call at the MPC's sizes)."""
     squares = np.add.reduce(a * a, axis=axis, keepdims=True) if keepdims else np.add.reduce(a * a, axis=axis)
     out: np.ndarray = np.sqrt(squares)
     return out
@@ -254,7 +255,7 @@ def quat_from_rotvec_batch(phi: np.ndarray) -> np.ndarray:
 
     Same exponential as `quat_exp_batch` (the trajectory generator's) with the products in another order; the two
     differ in the last bit, and merging them would change the simulator's results, so both are kept."""
-    angle = _norm(phi, axis=1)
+    angle = vector_norm(phi, axis=1)
     half = 0.5 * angle
     # sin(|φ|/2)/|φ| → 1/2 as |φ| → 0
     s = np.where(angle > 1e-9, np.sin(half) / np.where(angle > 1e-9, angle, 1.0), 0.5)
@@ -265,7 +266,7 @@ def rotvec_batch(q: np.ndarray) -> np.ndarray:
     """Rotation vectors (n, 3), rad, of unit quaternions (n, 4), taking the short way (angle ≤ π)."""
     q = np.where(q[:, :1] < 0.0, -q, q)
     v = q[:, 1:]
-    s = _norm(v, axis=1)
+    s = vector_norm(v, axis=1)
     angle = 2.0 * np.arctan2(s, q[:, 0])
     # angle/sin(angle/2) → 2 as the angle → 0
     k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
@@ -303,6 +304,6 @@ def continuous_batch(q: ArrayLike, prev: ArrayLike | None = None) -> np.ndarray:
 def canonical_batch(q: ArrayLike) -> np.ndarray:
     """Unit quaternions (rows, scalar first) with a non-negative scalar part: one representative of ±q."""
     a = np.asarray(q, dtype=float)
-    out = a / _norm(a, axis=-1, keepdims=True)
+    out = a / vector_norm(a, axis=-1, keepdims=True)
     canonical: np.ndarray = np.where(out[..., :1] < 0.0, -out, out)
     return canonical

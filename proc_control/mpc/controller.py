@@ -66,6 +66,7 @@ from proc_control.model.quaternion import (
     quat_from_rotvec_batch,
     quat_mul_batch,
     rotvec_batch,
+    vector_norm,
 )
 from proc_control.model.state import N_STATES, POSITION, QUATERNION, VELOCITY
 from proc_control.mpc.attitude import attitude_weights
@@ -346,9 +347,9 @@ class MpcController:
         if x.shape != (N_STATES,):
             raise MpcError(f'x: expected shape ({N_STATES},), got {x.shape}')
         ref = self._reference(reference)
-        qn = math.sqrt(float(x[QUATERNION] @ x[QUATERNION])) if np.all(np.isfinite(x)) else math.nan
-        ref_qn = np.linalg.norm(ref[:, QUATERNION], axis=1) if np.all(np.isfinite(ref)) else np.array([math.nan])
-        if not (qn > 1e-9 and np.all(ref_qn > 1e-9)):
+        qn = math.sqrt(float(x[QUATERNION] @ x[QUATERNION])) if np.isfinite(x).all() else math.nan
+        ref_qn = vector_norm(ref[:, QUATERNION], axis=1) if np.isfinite(ref).all() else np.array([math.nan])
+        if not (qn > 1e-9 and (ref_qn > 1e-9).all()):
             self._x_prev = None
             return self._fallback(MpcStatus.NON_FINITE, t0)
         x0 = x.copy()
@@ -356,8 +357,8 @@ class MpcController:
         ref = ref.copy()
         ref[:, QUATERNION] = ref[:, QUATERNION] / ref_qn[:, None]
         try:
-            predicted = self._screen_velocity(x0)
-            self._update_disturbance(x0, freeze_disturbance, predicted)
+            innovation = self._screen_velocity(x0)
+            self._update_disturbance(x0, freeze_disturbance, innovation)
             status, iterations, z = self._solve(x0, ref)
         except (ModelError, FloatingPointError, ValueError, np.linalg.LinAlgError):
             status, iterations, z = MpcStatus.NON_FINITE, 0, None
@@ -365,7 +366,7 @@ class MpcController:
         if z is None:
             return self._fallback(status, t0, iterations)
         lay = self.layout
-        moves = np.clip(z[lay.U].reshape(self.m, self.n_u), self._lo, self._hi)
+        moves = np.minimum(np.maximum(z[lay.U].reshape(self.m, self.n_u), self._lo), self._hi)  # = np.clip
         self._plan = moves[lay.block_of]
         self._failures = 0
         thrust = self._plan[0].copy()
@@ -385,28 +386,31 @@ class MpcController:
             ref = np.vstack([ref, np.repeat(ref[-1:], self.p - ref.shape[0], axis=0)])
         return ref[: self.p]
 
-    def _screen_velocity(self, x0: np.ndarray) -> np.ndarray | None:
-        """The one-step prediction of the velocity (None without a previous step). A measured velocity that jumped
-        beyond what any force explains (the innovation gate) is replaced in ``x0`` by the prediction, for at most
-        ``limits.velocity_screen`` s in a row: a spoofed rate within the gyro's range does not steer the plan, and a
-        real change of velocity is taken after that time."""
+    def _screen_velocity(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The one-step prediction of the state and its innovation force M·(ν_measured − ν_predicted)/Ts (None
+        without a previous step). A measured velocity that jumped beyond what any force explains (the innovation
+        gate) is replaced in ``x0`` by the prediction, for at most ``limits.velocity_screen`` s in a row: a spoofed
+        rate within the gyro's range does not steer the plan, and a real change of velocity is taken after that
+        time."""
         if self._x_prev is None:
             self._screened = 0
             return None
         predicted: np.ndarray = rk4_step(self.model, self._x_prev, self._u_prev, self.ts, tau_ext=self._d)
         force = (self.model.M @ (x0[VELOCITY] - predicted[VELOCITY])) / self.ts
-        jumped = not np.all(np.isfinite(force)) or bool(np.any(np.abs(force) > self._gate))
+        jumped = not np.isfinite(force).all() or bool((np.abs(force) > self._gate).any())
         if jumped and self._screened < self._screen_steps:
             self.gated += 1
             self._gate_hold = self._gate_steps
             self._frozen = True
             self._screened += 1
             x0[VELOCITY] = predicted[VELOCITY]
-        else:
-            self._screened = 0
-        return predicted
+            return predicted, (self.model.M @ (x0[VELOCITY] - predicted[VELOCITY])) / self.ts
+        self._screened = 0
+        return predicted, force
 
-    def _update_disturbance(self, x0: np.ndarray, freeze: bool = False, predicted: np.ndarray | None = None) -> None:
+    def _update_disturbance(
+        self, x0: np.ndarray, freeze: bool = False, innovation: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> None:
         if self._gate_hold > 0:
             self._gate_hold -= 1
             freeze = True
@@ -415,22 +419,24 @@ class MpcController:
             return
         if self._frozen:  # the fault is over: restart the prediction here; a saturated estimate is not trusted
             self._frozen = False
-            if not np.all(np.isfinite(self._d)) or np.any(np.abs(self._d) >= self._d_max):
+            if not np.isfinite(self._d).all() or (np.abs(self._d) >= self._d_max).any():
                 self._d = np.zeros(6)
             return
         if self._x_prev is None or self.disturbance_gain == 0.0:
             return
-        if predicted is None:
+        if innovation is None:
             predicted = rk4_step(self.model, self._x_prev, self._u_prev, self.ts, tau_ext=self._d)
-        force = (self.model.M @ (x0[VELOCITY] - predicted[VELOCITY])) / self.ts
-        if not np.all(np.isfinite(force)) or np.any(np.abs(force) > self._gate):
+            force = (self.model.M @ (x0[VELOCITY] - predicted[VELOCITY])) / self.ts
+        else:
+            force = innovation[1]
+        if not np.isfinite(force).all() or (np.abs(force) > self._gate).any():
             self.gated += 1  # no disturbance is that large: a bad measurement is
             self._gate_hold = self._gate_steps
             self._frozen = True
             return
         d = self._d + self.disturbance_gain * force
-        if np.all(np.isfinite(d)):
-            self._d = np.clip(d, -self._d_max, self._d_max)
+        if np.isfinite(d).all():
+            self._d = np.minimum(np.maximum(d, -self._d_max), self._d_max)  # = np.clip
 
     def _steady_thrust(self, x_ref: np.ndarray) -> np.ndarray:
         """Minimum-norm thrust holding x_ref (its velocity included) against restoring forces and d̂."""
