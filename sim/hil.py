@@ -206,7 +206,9 @@ class ControlProcess:
         try:
             for key, device in (('imu', 'vn100'), ('dvl', 'pathfinder'), ('depth', 'depth')):
                 spec = topics[key]
-                self.drivers[key] = SensorDriver(bus, spec.name, spec.typename, DEVICES[device].build)
+                # the vehicle's plausibility limits, as `drivers stream --vehicle` and the node apply them
+                build = DEVICES[device].build
+                self.drivers[key] = SensorDriver(bus, spec.name, spec.typename, build, limits=cfg.limits)
             imu = self.drivers['imu']
 
             def on_imu(item: Any) -> None:

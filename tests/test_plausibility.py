@@ -142,6 +142,31 @@ def test_depth_driver_drops_unserialisable_and_implausible_depths(value: str) ->
             TYPES.serialize(TYPES.new('std_msgs/Float32', data=1e300), 'std_msgs/Float32')
 
 
+def test_hil_drivers_bound_what_they_publish_by_the_vehicle_limits(tmp_path) -> None:
+    """`sim hil`'s control process: its drivers apply the vehicle file's limits (here depth_max 3 m), not the
+    sensors' specifications (100 m)."""
+    import dataclasses
+
+    from drivers.framing import xor8
+    from sim.hil import ControlProcess, Ports
+
+    def sentence(depth: str) -> bytes:
+        body = f'ISDPT,{depth},M,1.0,B,20.0'.encode()
+        return b'$' + body + b'*' + f'{xor8(body):02X}'.encode() + b'\r\n'
+
+    cfg = dataclasses.replace(CFG, limits=Limits(depth_max=3.0))
+    ports = Ports(imu=str(tmp_path / 'imu'), depth=str(tmp_path / 'depth'), rs485=str(tmp_path / 'rs485'))
+    proc = ControlProcess(cfg, TopicMap.default(), ports)
+    try:
+        spec = TopicMap.default()['depth']
+        sub = proc.bus.subscribe(spec.name, spec.typename, queue_size=None)
+        driver = proc.drivers['depth']
+        _feed(driver, DepthDecoder(), sentence('4.0') + sentence('2.5'))  # 4 m: plausible by the datasheet
+        assert driver.implausible == 1 and [e.msg.data for e in sub.take()] == [2.5]
+    finally:
+        proc.close()
+
+
 def test_one_check_serves_driver_and_node() -> None:
     """The node's estimator rejects exactly what the driver edge rejects (same function, same limits)."""
     from proc_control.estimation import StateEstimator
