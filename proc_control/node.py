@@ -44,7 +44,7 @@ from proc_control.model.state import N_STATES, POSE, POSITION, QUATERNION, VELOC
 from proc_control.mpc import MpcController, MpcStatus
 from proc_control.trajectory import TargetReachedDetector, TrajectoryManager
 from proc_control.trajectory.jobs import Outcome, TrajectoryJobs
-from proc_control.watchdog import PeriodWatchdog
+from proc_control.watchdog import GcMeter, PeriodWatchdog
 
 LOG = logging.getLogger('proc_control.node')
 AUV_STATES_RATE = 50.0  # Hz, as SONIA's proc_control
@@ -141,6 +141,9 @@ class ControlNode:
         self.watchdog = PeriodWatchdog(
             cfg.safety.control_period_factor * cfg.mpc.ts, cfg.safety.watchdog_window, self._monotonic
         )
+        # live, a missed period is logged with the GC time within it (issue 19: a 1.34 s stall of unknown cause)
+        self._gc = None if simulated else GcMeter()
+        self._late_logged = -math.inf
         self._refusal_second, self._refusals_logged, self._refusals_unlogged = -math.inf, 0, 0
         self.t200 = T200.from_power(cfg.power)
         self.estimator = StateEstimator(cfg)
@@ -305,6 +308,8 @@ class ControlNode:
             timer.cancel()
         self._subs.clear()
         self.jobs.close()
+        if self._gc is not None:
+            self._gc.close()
 
     def _publish(self, key: str, msg: Any) -> None:
         self._pubs[key].publish(msg)
@@ -317,6 +322,25 @@ class ControlNode:
         if self.options.state_from == 'odometry':
             return e.last_odometry is not None
         return e.last_imu is not None and e.last_dvl is not None
+
+    def _log_late(self, period: float, gc_s: float, gc_n: int, gc_gen: int) -> None:
+        """A missed control period, with what may explain it; at most one line a second (the count is in health)."""
+        now = self._monotonic()
+        if now - self._late_logged < 1.0:
+            return
+        self._late_logged = now
+        LOG.warning(
+            '%s: control step late: %.3f s since the previous one (limit %.3f s), %d missed so far; garbage '
+            'collection %.3f s in %d collections (oldest generation %d) meanwhile; previous MPC solve %.1f ms',
+            self.options.node_name,
+            period,
+            self.watchdog.limit,
+            self.watchdog.missed,
+            gc_s,
+            gc_n,
+            gc_gen,
+            self.last_solve_ms,
+        )
 
     def _refuse(self, why: str) -> None:
         """Counted always; logged up to REFUSAL_LOGS_PER_S lines a second, then one line saying how many were not
@@ -490,7 +514,11 @@ class ControlNode:
         return np.tile(self.hold, (p, 1)), False
 
     def control_step(self, t: float) -> None:
-        self.watchdog.tick()
+        period = self.watchdog.tick()
+        if self._gc is not None:
+            gc_s, gc_n, gc_gen = self._gc.take()
+            if period is not None and period > self.watchdog.limit:
+                self._log_late(period, gc_s, gc_n, gc_gen)
         for outcome in self.jobs.poll():
             self._trajectory_outcome(outcome)
         est = self.estimator

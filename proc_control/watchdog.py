@@ -8,8 +8,10 @@ or the current period already exceeds the limit.
 
 from __future__ import annotations
 
+import gc
 import math
 import threading
+import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -61,8 +63,10 @@ class PeriodWatchdog:
         self._last_tick: float | None = None
         self.missed = 0
 
-    def tick(self) -> None:
+    def tick(self) -> float | None:
+        """A control step begins; returns the period it ends (s), None for the first."""
         t = self._now()
+        period = None
         with self._lock:
             if self._last_tick is not None:
                 period = t - self._last_tick
@@ -71,6 +75,7 @@ class PeriodWatchdog:
                     self.missed += 1
             self._last_tick = t
             self._trim(t)
+        return period
 
     def _trim(self, t: float) -> None:
         periods = self._periods
@@ -93,3 +98,38 @@ class PeriodWatchdog:
         if values.size:
             last, peak, p99 = float(values[-1]), float(values.max()), float(np.percentile(values, 99))
         return PeriodReport(last, peak, p99, int(values.size), missed, in_window, since, not stalled and in_window == 0)
+
+
+class GcMeter:
+    """Time the interpreter spends in garbage collection (gc.callbacks), to tell a GC pause from other causes
+    when a control period is missed. ``take()`` returns (seconds, collections, oldest generation) since the last
+    take. ``close()`` unregisters it."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._started: float | None = None
+        self._pause = 0.0
+        self._count = 0
+        self._generation = -1
+        gc.callbacks.append(self._on_gc)
+
+    def _on_gc(self, phase: str, info: dict[str, Any]) -> None:
+        now = time.perf_counter()
+        if phase == 'start':
+            self._started = now
+        elif self._started is not None:
+            with self._lock:
+                self._pause += now - self._started
+                self._count += 1
+                self._generation = max(self._generation, int(info.get('generation', 0)))
+            self._started = None
+
+    def take(self) -> tuple[float, int, int]:
+        with self._lock:
+            out = (self._pause, self._count, self._generation)
+            self._pause, self._count, self._generation = 0.0, 0, -1
+        return out
+
+    def close(self) -> None:
+        if self._on_gc in gc.callbacks:
+            gc.callbacks.remove(self._on_gc)

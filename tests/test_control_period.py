@@ -7,6 +7,7 @@ p99 is printed for the report), and the health report carries the watchdog's fig
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -120,12 +121,23 @@ def test_executor_fires_due_timers_while_an_input_floods() -> None:
     assert sub.dropped > 0
 
 
-def test_health_and_controller_info_report_a_missed_period() -> None:
+def test_health_and_controller_info_report_a_missed_period(caplog: pytest.LogCaptureFixture) -> None:
     """A callback that blocks the executor 0.6 s (what generating 3 M trajectory rows in it did): health says so
-    while it lasts, the miss is counted, and MpcInfo says not alive / PERIOD_MISSED."""
+    while it lasts, the miss is counted and logged with the GC time within it (here a full collection of 0.3 s
+    forced into the stall), and MpcInfo says not alive / PERIOD_MISSED."""
+
+    def block(_msg: object) -> None:
+        time.sleep(0.3)
+        garbage = [[i] for i in range(300_000)]  # a full collection with something to walk through
+        started = time.perf_counter()
+        while time.perf_counter() - started < 0.3:
+            gc.collect()
+        del garbage
+
+    caplog.set_level(logging.WARNING, logger='proc_control.node')
     with LiveRig() as rig:
         info = rig.bus.subscribe(TOPICS.name('controller_info'), 'sonia_common/MpcInfo', None, queue_size=None)
-        blocker = rig.bus.subscribe('/test/block', 'std_msgs/Bool', lambda m: time.sleep(0.6))
+        blocker = rig.bus.subscribe('/test/block', 'std_msgs/Bool', block)
         time.sleep(2.5)
         before = rig.node.health()
         rig.bus.publish('/test/block', rig.bus.new('std_msgs/Bool', data=True))
@@ -141,6 +153,10 @@ def test_health_and_controller_info_report_a_missed_period() -> None:
     assert not after['healthy'] and period['missed'] == 1 and period['max_s'] > 0.55 and period['last_s'] < 0.2
     assert any(m.mpc_status == int(NodeStatus.PERIOD_MISSED) and not m.is_mpc_alive for m in infos)
     assert infos[0].is_mpc_alive
+    late = [r.getMessage() for r in caplog.records if 'control step late' in r.getMessage()]
+    assert len(late) == 1, late
+    gc_s = float(late[0].split('garbage collection ')[1].split(' s')[0])
+    assert 0.25 <= gc_s <= period['max_s'] and 'oldest generation 2' in late[0]
 
 
 def test_depth_flood_does_not_slow_the_control_step() -> None:
