@@ -139,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
     from sim.emulators import EmulatorError
     from sim.hil import HilError, HilOptions, run_hil
     from sim.metrics import MetricsError
-    from sim.scenario import ScenarioError, load_scenario, parse_set_options
+    from sim.scenario import ScenarioError, load_scenario, scenario_overrides
 
     try:
         cfg = load_vehicle(args.vehicle, profile=args.profile)
@@ -148,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
     if args.seed is not None and args.seed < 0:
         raise CommandError(f'--seed must be >= 0, got {args.seed}')
     try:
-        scenario = load_scenario(args.scenario, parse_set_options(args.set)).with_options(
+        scenario = load_scenario(args.scenario, scenario_overrides(args.overlay, args.set)).with_options(
             seed=args.seed, duration=args.duration, disturbances=False if args.no_disturbance else None
         )
     except ScenarioError as exc:

@@ -1,7 +1,7 @@
 """``python -m sim plan SCENARIO --vehicle auv8``: a scripted scenario as a pool crew follows it.
 
-Prints the safety limits, the ``rosbag record`` line (topic names from the vehicle's topic map; the topic keys are
-proc_control.messages.topics' IDENTIFICATION_*), then each segment: start and end time, mode and behaviour, the
+Prints the safety limits, the ``rosbag record`` line (the topics ``bag_tools identify`` reads, by the vehicle's topic
+map), then each segment: start and end time, mode and behaviour, the
 waypoint to send, each twist change (normalised /spacenav/twist values) and the ``rostopic pub`` commands that send
 them. ``--json`` prints the same as one JSON object. ``sim run`` executes the same segments (sim.runner).
 """
@@ -30,20 +30,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def record_topics(cfg: Any, simulation: bool = False) -> list[str]:
-    """The topic names a recording for identification needs, in the vehicle's topic map (the truth in simulation)."""
-    from proc_control.messages.topics import (
-        IDENTIFICATION_CONTEXT,
-        IDENTIFICATION_SENSORS,
-        IDENTIFICATION_SIM_ONLY,
-        IDENTIFICATION_THRUST,
-    )
+    """The topic names ``bag_tools identify`` reads (bag_tools.identify_data.RECORD_KEYS) in the vehicle's topic map,
+    and the true state in simulation."""
+    from bag_tools.identify_data import RECORD_KEYS
     from sim.runner import topic_map
 
     topics = topic_map(cfg)
-    keys = IDENTIFICATION_SENSORS + IDENTIFICATION_THRUST + IDENTIFICATION_CONTEXT
-    if simulation:
-        keys += IDENTIFICATION_SIM_ONLY
-    return [topics.name(k) for k in keys]
+    return [topics.name(k) for k in (*RECORD_KEYS, *(('sim_truth',) if simulation else ()))]
 
 
 def _twist_yaml(v: np.ndarray) -> str:

@@ -45,6 +45,14 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, duration_help: str) 
         help='override a scenario key (dotted path, YAML value), e.g. --set plant.physics.cdl.scale=0.8; repeatable '
         '(a campaign row gives the --set options that rerun it)',
     )
+    parser.add_argument(
+        '--overlay',
+        action='append',
+        default=[],
+        metavar='FILE',
+        help='a YAML mapping of scenario keys merged into the scenario before --set, e.g. a plant: section; a shipped '
+        'name (sim/overlays: identification_truth, the hidden plant of issue 16) or a path; repeatable',
+    )
     parser.add_argument('--no-plots', action='store_true', help='skip the PNG figures')
     parser.add_argument(
         '--plots',
@@ -76,14 +84,14 @@ def _write_json(path: Path, obj: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from sim.metrics import MetricsError
-    from sim.scenario import ScenarioError, load_scenario, parse_set_options
+    from sim.scenario import ScenarioError, load_scenario, scenario_overrides
 
     try:
         cfg = load_vehicle(args.vehicle, profile=args.profile)
     except ConfigError as exc:
         raise CommandError(str(exc)) from None
     try:
-        scenario = load_scenario(args.scenario, parse_set_options(args.set)).with_options(
+        scenario = load_scenario(args.scenario, scenario_overrides(args.overlay, args.set)).with_options(
             seed=args.seed, duration=args.duration, disturbances=False if args.no_disturbance else None
         )
     except ScenarioError as exc:

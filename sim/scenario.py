@@ -273,6 +273,31 @@ def apply_overlay(data: Mapping[str, Any], overlay: Mapping[str, Any], source: s
     return merge(data, unflatten_dotted(overlay, source))
 
 
+def shipped_overlays() -> tuple[str, ...]:
+    """Names of the overlays shipped in ``sim/overlays/`` (e.g. identification_truth: issue 16's hidden plant)."""
+    root = resources.files('sim') / 'overlays'
+    return tuple(sorted(e.name[:-5] for e in root.iterdir() if e.name.endswith('.yaml')))
+
+
+def read_overlay(overlay: str | Path) -> dict[str, Any]:
+    """A shipped overlay name or a YAML path -> its mapping (scenario keys, nested or dotted), not yet validated."""
+    text = str(overlay)
+    if text in shipped_overlays():
+        return _read(resources.files('sim') / 'overlays' / f'{text}.yaml', f'{text}.yaml')
+    path = Path(text)
+    if not path.suffix and not path.exists():
+        raise ScenarioError(f'{text}: unknown overlay (shipped: {", ".join(shipped_overlays())}; or give a YAML path)')
+    return _read(path, text)
+
+
+def scenario_overrides(overlays: list[str] | tuple[str, ...], sets: list[str] | tuple[str, ...]) -> dict[str, Any]:
+    """``--overlay FILE`` mappings merged in order, then the ``--set KEY=VALUE`` options on top (they win)."""
+    out: dict[str, Any] = {}
+    for overlay in overlays:
+        out = apply_overlay(out, read_overlay(overlay), str(overlay))
+    return apply_overlay(out, parse_set_options(sets), '--set') if sets else out
+
+
 def parse_set_options(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
     """``--set KEY=VALUE`` options -> an overlay; VALUE is YAML (``0.8``, ``true``, ``[0, 0, 0.01]``)."""
     out: dict[str, Any] = {}

@@ -12,10 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bag_tools.identify_data import RECORD_KEYS
 from proc_control.config import load_vehicle
 from proc_control.messages import TopicMap
 from sim.runner import ClosedLoop, net_buoyancy_twist, scenario_problem
-from sim.scenario import ScenarioError, load_scenario, parse_scenario
+from sim.scenario import ScenarioError, load_scenario, parse_scenario, read_overlay, scenario_overrides
 from sim.segments import WAYPOINT_DELAY, prbs_levels
 
 CFG = load_vehicle('auv8')
@@ -92,6 +93,17 @@ def test_a_twist_the_node_would_clip_is_refused_before_the_run():
     assert problem is not None and "segment 'push'" in problem and 'leaves [-1, 1]' in problem
 
 
+def test_the_hidden_truth_overlay_changes_the_plant_only_and_set_wins_over_it():
+    truth = read_overlay('identification_truth')['plant']['physics']
+    s = load_scenario('identification', scenario_overrides(['identification_truth'], ['plant.physics.volume.scale=1']))
+    plant, file = s.plant.plant_physics(CFG.physics), CFG.physics
+    np.testing.assert_allclose(plant.cdl, file.cdl * np.array(truth['cdl']['scale']))
+    np.testing.assert_allclose(plant.rb, file.rb + np.array(truth['rb']['offset']))
+    assert truth['volume'] == {'scale': 1.015} and plant.volume == file.volume  # --set replaced the overlay's
+    with pytest.raises(ScenarioError, match='unknown overlay'):
+        scenario_overrides(['no_such_truth'], [])
+
+
 def test_prbs_is_a_maximal_length_sequence():
     for order in (3, 5, 7):
         seq = np.array(prbs_levels(order, 1.0))
@@ -138,7 +150,9 @@ def test_sim_plan_prints_the_commands_the_safety_limits_and_the_record_line():
     assert plan['duration_s'] == pytest.approx(scenario.segments[-1].end)
     assert 240 <= plan['duration_s'] <= 600  # a pool session of 4 to 10 minutes
     record = plan['record'].split()
-    for key in ('imu', 'dvl', 'depth', 'thrust_command', 'thruster_pwm', 'controller_info', 'spacenav'):
+    assert record[:4] == ['rosbag', 'record', '-O', 'identification.bag']
+    assert record[4:] == [TOPICS.name(k) for k in RECORD_KEYS]  # what identify reads, one list
+    for key in ('imu', 'dvl', 'depth', 'thrust_command', 'thruster_pwm', 'controller_info'):
         assert TOPICS.name(key) in record
     assert TOPICS.name('sim_truth') not in record and TOPICS.name('sim_truth') in plan['record_simulation']
     # every DOF but roll and pitch is excited in SONIA's velocity mode, roll and pitch open loop, each alone

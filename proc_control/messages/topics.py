@@ -122,16 +122,6 @@ _DEFAULTS: tuple[TopicSpec, ...] = (
 )
 
 
-# What a recording for system identification holds (bag_tools identify reads it, sim plan prints the rosbag record
-# line), by topic key: the sensors (all needed), the thrust applied (one is enough, best first: exact newtons, rounded
-# newtons, PWM through the T-200 table), what tells the segments apart (mode, twist, waypoints, kill switch, the
-# node's own state), and the true state, which only a simulation has.
-IDENTIFICATION_SENSORS = ('imu', 'dvl', 'depth')
-IDENTIFICATION_THRUST = ('thrust_command', 'thruster_newton', 'thruster_pwm')
-IDENTIFICATION_CONTEXT = ('controller_info', 'set_mode', 'spacenav', 'add_pose', 'kill_switch', 'auv_states')
-IDENTIFICATION_SIM_ONLY = ('sim_truth',)
-
-
 @dataclass(frozen=True)
 class TopicMap:
     """Immutable mapping logical key -> TopicSpec."""
