@@ -3,7 +3,8 @@
 Two operating points (``--at``, default both): ``trim`` (at rest at ``--depth``, level, with the trim thrust) and
 ``floating`` (the seed's own point, §6.1: the plant's floating equilibrium with zero thrust). ``--json`` keeps the
 trim point's keys at the top level (when it is asked for) and gives the floating point as ``floating`` (null if the
-vehicle sinks)."""
+vehicle sinks). ``--added-mass`` prints instead the strip-theory added-mass prior (seed §5.3,
+proc_control.model.added_mass) from the file's hull envelope beside the file's added mass."""
 
 from __future__ import annotations
 
@@ -34,6 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="operating point: trim (rest at --depth, trim thrust), floating (the seed's §6.1 point: floating "
         'equilibrium, zero thrust) or both (default)',
     )
+    parser.add_argument(
+        '--added-mass',
+        action='store_true',
+        help="print only the strip-theory added-mass prior (seed §5.3) from physics/hull beside the file's values",
+    )
     parser.add_argument('--json', action='store_true', help='print one JSON object')
 
 
@@ -60,7 +66,44 @@ def _point_lines(point: LinearPoint, thrusters: list[str]) -> list[str]:
     return out
 
 
+DOF_NAMES = ('surge', 'sway', 'heave', 'roll', 'pitch', 'yaw')
+SNAME_NAMES = ('X_udot', 'Y_vdot', 'Z_wdot', 'K_pdot', 'M_qdot', 'N_rdot')
+
+
+def _added_mass(args: argparse.Namespace) -> int:
+    """``--added-mass``: the strip-theory prior beside the vehicle file's added mass."""
+    from proc_control.model.added_mass import AddedMassError, added_mass_prior
+
+    try:
+        cfg = load_vehicle(args.vehicle, profile=args.profile)
+        prior = added_mass_prior(cfg.physics)
+    except (ConfigError, AddedMassError) as exc:
+        raise CommandError(f'{args.vehicle}: {exc}') from None
+    ph = cfg.physics
+    file = np.asarray(ph.added_mass, dtype=float)
+    hull = {'length': ph.hull_length, 'width': ph.hull_width, 'height': ph.sub_height}
+    if args.json:
+        print_json({
+            'vehicle': cfg.source, 'hull_m': hull, 'rho': ph.rho, 'dof': list(DOF_NAMES),
+            'strip_theory': [round(float(v), 6) for v in prior], 'vehicle_file': [float(v) for v in file],
+        })  # fmt: skip
+        return 0
+    lines = [
+        f'Added mass of {cfg.source} (SNAME sign, kg and kg·m²): strip theory (seed §5.3; Fossen 1994 §2.4.1) of an '
+        f'elliptic-section hull {hull["length"]:g} × {hull["width"]:g} × {hull["height"]:g} m (length × width × '
+        'height) beside the file',
+        f'{"":16s}{"strip theory":>14s}{"vehicle file":>14s}{"ratio":>8s}',
+    ]
+    for dof, name, p, v in zip(DOF_NAMES, SNAME_NAMES, prior, file, strict=True):
+        ratio = f'{p / v:8.2f}' if v != 0 else f'{"-":>8s}'
+        lines.append(f'{dof:8s}{name:8s}{p:14.4f}{v:14.4f}{ratio}')
+    print('\n'.join(lines))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, 'added_mass', False):
+        return _added_mass(args)
     at = getattr(args, 'at', 'both')
     try:
         cfg = load_vehicle(args.vehicle, profile=args.profile)
@@ -100,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
         )
     if at in ('floating', 'both'):
         if floating is None:
-            out += ['', "== Floating point (seed §6.1, zero thrust): none, the vehicle sinks (W ≥ B)"]
+            out += ['', '== Floating point (seed §6.1, zero thrust): none, the vehicle sinks (W ≥ B)']
         else:
             fe = floating.equilibrium
             out += [

@@ -8,6 +8,9 @@ physics:
   mass: 43.78
   volume: 0.04503
   sub_height: 0.3
+  hull:                 # m, strip-theory added-mass prior (analyze --added-mass); height = sub_height (AUV8's)
+    length: 0.54        # ASSUMED, not measured: the horizontal thrusters sit at x = ±0.270 m
+    width: 0.35         # ASSUMED: the elliptic section 0.35 × 0.3 m over 0.54 m displaces the file's 45.0 L
   I: '1.613, 0.008, 0.004, 0.008, 1.613, -0.001, 0.004, -0.001, 2.9030'
   rg: '-0.0035, 0.001, 0.008'
   rb: '0.00, 0.00, -0.004'

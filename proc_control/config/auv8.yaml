@@ -8,6 +8,9 @@ physics:
   mass: 35.42           # kg
   volume: 0.0365        # m³
   sub_height: 0.3       # m, hull height for the plant's bounded buoyancy
+  hull:                 # m, envelope of the strip-theory added-mass prior (analyze --added-mass); height = sub_height
+    length: 0.60        # ASSUMED, not measured: the horizontal thrusters sit at x = ±0.292 m, at the frame's ends
+    width: 0.26         # ASSUMED: the elliptic section 0.26 × 0.3 m over 0.6 m displaces the file's 36.5 L
   I: '0.5020, -0.0013, -0.0094, -0.0013, 1.5266, -0.0021, -0.0094, -0.0021, 1.6682'   # kg·m², row-major
   rg: '0.0028, 0.0001, 0.0222'        # m, centre of gravity
   rb: '0.003, -0.0002, 0.021'         # m, centre of buoyancy

@@ -93,6 +93,9 @@ class Physics:
     dvl_rotation: np.ndarray  # (3,) rad, DVL -> body as SONIA's ZYX triplet (yaw, pitch, roll)
     depth_pose: np.ndarray  # (3,) m, depth sensor position, body frame
     thrusters: tuple[Thruster, ...]
+    # hull envelope for the strip-theory added-mass prior (proc_control.model.added_mass); height is sub_height
+    hull_length: float | None = None  # m, along x
+    hull_width: float | None = None  # m, along y
 
     @property
     def weight(self) -> float:
@@ -777,7 +780,20 @@ def _physics(r: _Reader) -> Physics:
         dvl_rotation=r.array('physics/dvl_rotation', 3),
         depth_pose=r.array('physics/depth_pose', 3),
         thrusters=tuple(thrusters),
+        **_hull(r),
     )
+
+
+def _hull(r: _Reader) -> dict[str, float]:
+    """``physics/hull: {length, width}`` (m, optional): the envelope of the strip-theory added-mass prior."""
+    if r.raw('physics/hull', None) is None:
+        return {}
+    if not isinstance(r.raw('physics/hull'), Mapping):
+        raise r.fail('physics/hull', 'expected {length: m, width: m}')
+    return {
+        'hull_length': r.number('physics/hull/length', positive=True),
+        'hull_width': r.number('physics/hull/width', positive=True),
+    }
 
 
 def _gains(r: _Reader, key: str, n: int) -> Gains:
