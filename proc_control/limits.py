@@ -60,8 +60,9 @@ class Limits:
     - ``velocity_screen`` 0.3 s: the longest the MPC plans from its predicted velocity instead of a measured one
       that the innovation gate refused (a real change of velocity, a collision, is then taken): 3 control steps,
       the length of the issue's attack. Measured (benchmarks/bench_imu_attack.py): forged rates of 1 to 30 rad/s
-      for 0.3 s move the station 1.2 cm instead of 0.3 to 3.8 m; one of 0.5 rad/s, under the gate, 0.32 m (0.20 m
-      without the screen, which then also refuses the vehicle's real reaction).
+      for 0.3 s move the station 1.2 cm instead of 0.3 to 3.8 m; rates of 0.4 to 0.7 rad/s, under the gate or
+      just at it, still 0.20 to 0.38 m (0.20 m at 0.5 rad/s, as without the gate: a jump the estimate of
+      fault_hold s before explains is the vehicle's real reaction, taken, and the estimate rolled back).
     """
 
     angular_rate: float = math.radians(2000.0)

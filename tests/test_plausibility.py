@@ -281,6 +281,27 @@ def test_in_range_rate_spoof_is_gated_by_the_disturbance_estimate() -> None:
     assert st.excursion < 0.03 and st.saturated_s == 0.0
 
 
+def test_a_small_rate_spoof_is_not_made_worse_by_screening_the_vehicles_reaction() -> None:
+    """0.5 rad/s on three axes for 0.3 s, under the gate, cannot be told from motion and moves the vehicle; its real
+    reaction afterwards is what the estimate of fault_hold s before explains: it is taken, not screened (screened,
+    here 0.18 m instead of 0.14 m; at the benchmark's time 0.32 m instead of 0.20 m: bench_imu_attack.py)."""
+    st = Station()
+    genuine = st.loop.sensors.imu_message
+
+    def spoof(t, x, x_prev):
+        msg = genuine(t, x, x_prev)
+        if HOLD_T <= t < HOLD_T + 0.3:
+            msg.angular_velocity.x = msg.angular_velocity.y = msg.angular_velocity.z = 0.5
+        return msg
+
+    st.loop.sensors.imu_message = spoof
+    st.run_until(HOLD_T - 0.01)
+    st.mark()
+    st.run_until(HOLD_T + 6.0)
+    print(f'0.5 rad/s spoof: excursion {st.excursion:.3f} m (0.181 m screened), gated {st.node.mpc.gated}')
+    assert st.node.mpc.gated == 0 and st.excursion < 0.16  # deterministic (simulated time, seeded)
+
+
 def _imu(q_xyzw, w=(0.0, 0.0, 0.0)):
     T = TYPES
     return T.new(

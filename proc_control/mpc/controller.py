@@ -17,7 +17,9 @@ Each `step(x, reference)`:
    ``limits.fault_hold`` s (a spoofed value held constant after its jump would otherwise look consistent); while the
    caller says a sensor is faulty
    (``step(..., freeze_disturbance=True)``) it is frozen; after the fault the prediction restarts from the next
-   state, and an estimate left at its bound is reset to zero.
+   state, and an estimate left at its bound is reset to zero. When the gate trips, the updates of the last
+   fault_hold s are suspect too (a spoofed rate under the gate fed them): the estimate goes back to its value of
+   fault_hold s before, and a jump that value explains is taken as the vehicle's real reaction, not screened.
 2. **Linearisation** about the current estimate x0 and the last command u_prev (the model's analytic Jacobians),
    reduced to 12 error states [δp, φ, ν] with the attitude as a rotation vector about q0 (see `attitude`), then
    discretised exactly with a zero-order hold (`discretize.zoh`).
@@ -50,6 +52,7 @@ from __future__ import annotations
 import enum
 import math
 import time
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -326,6 +329,9 @@ class MpcController:
         """Forget the plan, the last command, the disturbance estimate and the failure count (e.g. on a mode
         change: the estimate assumes that every command returned by `step` was applied for Ts)."""
         self._d = np.zeros(6)
+        # the estimate before each of the last fault_hold s of updates: when the gate trips, the updates just
+        # before it are suspect too (a spoofed rate under the gate fed them), so the estimate goes back to the oldest
+        self._d_history: deque[np.ndarray] = deque(maxlen=self._gate_steps)
         self._frozen = False
         self._gate_hold = 0
         self._screened = 0  # consecutive steps whose measured velocity was replaced by the prediction
@@ -398,15 +404,36 @@ class MpcController:
         predicted: np.ndarray = rk4_step(self.model, self._x_prev, self._u_prev, self.ts, tau_ext=self._d)
         force = (self.model.M @ (x0[VELOCITY] - predicted[VELOCITY])) / self.ts
         jumped = not np.isfinite(force).all() or bool((np.abs(force) > self._gate).any())
+        if jumped and self._gate_hold == 0 and self._d_history:
+            # explained by the estimate of fault_hold s ago? Then the recent updates were wrong (fed by a spoofed
+            # rate under the gate), not this measurement (the vehicle's real reaction to them): take it, roll back
+            d_old = self._d_history[0]
+            again: np.ndarray = rk4_step(self.model, self._x_prev, self._u_prev, self.ts, tau_ext=d_old)
+            force_old = (self.model.M @ (x0[VELOCITY] - again[VELOCITY])) / self.ts
+            if np.isfinite(force_old).all() and not (np.abs(force_old) > self._gate).any():
+                self._d = d_old
+                self._d_history.clear()
+                self._screened = 0
+                return again, force_old
         if jumped and self._screened < self._screen_steps:
-            self.gated += 1
-            self._gate_hold = self._gate_steps
-            self._frozen = True
+            self._trip_gate()
             self._screened += 1
             x0[VELOCITY] = predicted[VELOCITY]
             return predicted, (self.model.M @ (x0[VELOCITY] - predicted[VELOCITY])) / self.ts
         self._screened = 0
         return predicted, force
+
+    def _trip_gate(self) -> None:
+        """A velocity jump no force explains: count it, freeze the estimate for fault_hold s and, on a new fault,
+        take it back to what it was fault_hold s before (benchmarks/bench_imu_attack.py: a 0.5 rad/s forged rate,
+        under the gate, had moved the estimate by 2 N and 1.8 N·m before the vehicle's reaction tripped it, and the
+        frozen wrong estimate then drove the station 0.32 m away)."""
+        self.gated += 1
+        if self._gate_hold == 0 and self._d_history:
+            self._d = self._d_history[0]
+            self._d_history.clear()
+        self._gate_hold = self._gate_steps
+        self._frozen = True
 
     def _update_disturbance(
         self, x0: np.ndarray, freeze: bool = False, innovation: tuple[np.ndarray, np.ndarray] | None = None
@@ -430,10 +457,9 @@ class MpcController:
         else:
             force = innovation[1]
         if not np.isfinite(force).all() or (np.abs(force) > self._gate).any():
-            self.gated += 1  # no disturbance is that large: a bad measurement is
-            self._gate_hold = self._gate_steps
-            self._frozen = True
+            self._trip_gate()  # no disturbance is that large: a bad measurement is
             return
+        self._d_history.append(self._d)
         d = self._d + self.disturbance_gain * force
         if np.isfinite(d).all():
             self._d = np.minimum(np.maximum(d, -self._d_max), self._d_max)  # = np.clip
