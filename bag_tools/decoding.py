@@ -4,6 +4,9 @@ Per connection, compared with the project's typestore by md5sum:
 - ``current``: same type and md5sum as the project's: decoded with the project's classes (what the node expects);
 - ``file-definition``: a type the project does not know: decoded with the definition stored in the file
   (``MessageTypes.with_definitions``) and passed through unchanged on output;
+- ``legacy``: a known name with an older md5sum this project still accepts (`proc_control.messages.legacy`: the
+  seed's 2021 AddPose): decoded with that definition and upgraded to the current one, the fields it lacks taking
+  the old behaviour;
 - ``different``: a known name with another md5sum (an older or newer definition): not decoded, passed through
   raw, reported;
 - ``undecodable``: no usable definition stored (or it does not reproduce the stored md5sum): passed through raw.
@@ -16,7 +19,15 @@ from dataclasses import dataclass
 from typing import Any
 
 from bag_tools.writer import ConnectionInfo
-from proc_control.messages import MessageError, MessageTypes, UnknownTypeError, ros1_name, store_name
+from proc_control.messages import (
+    LEGACY_TYPENAMES,
+    LegacyTypes,
+    MessageError,
+    MessageTypes,
+    UnknownTypeError,
+    ros1_name,
+    store_name,
+)
 
 _SEPARATOR = '=' * 80
 
@@ -28,7 +39,7 @@ class TypeCheck:
     typename: str
     md5_file: str
     md5_current: str | None
-    status: str  # current | file-definition | different | undecodable
+    status: str  # current | file-definition | legacy | different | undecodable
     detail: str = ''
 
 
@@ -64,6 +75,8 @@ class Decoder:
                     if not types.has(name):
                         unknown.setdefault(name, text)
         self.types = types
+        older = any(c.typename and ros1_name(c.typename) in LEGACY_TYPENAMES for c in connections.values())
+        self._legacy = LegacyTypes(types) if older else None
         if unknown:
             try:
                 self.types = types.with_definitions(unknown)
@@ -71,8 +84,10 @@ class Decoder:
                 self._definition_error = str(exc)
         for cid, conn in connections.items():
             self.checks[cid] = self._check(conn)
-        self._ok = {cid for cid, c in self.checks.items() if c.status in ('current', 'file-definition')}
+        self._ok = {cid for cid, c in self.checks.items() if c.status in ('current', 'file-definition', 'legacy')}
         self._names = {cid: store_name(connections[cid].typename) for cid in self._ok}
+        self._older = {cid: (connections[cid].typename, connections[cid].md5sum) for cid in self._ok
+                       if self.checks[cid].status == 'legacy'}  # fmt: skip
         self._deserialize = self.types.store.deserialize_ros1
 
     def _check(self, conn: ConnectionInfo) -> TypeCheck:
@@ -83,6 +98,12 @@ class Decoder:
             current = self.base.md5sum(name)
             if not conn.md5sum or conn.md5sum == current:
                 return TypeCheck(name, conn.md5sum or current, current, 'current')
+            legacy = self._legacy.definition(name, conn.md5sum) if self._legacy is not None else None
+            if legacy is not None:
+                return TypeCheck(
+                    name, conn.md5sum, current, 'legacy', f'{ros1_name(name)}: the {legacy.version} definition, read '
+                    f'with {legacy.why}'
+                )  # fmt: skip
             return TypeCheck(
                 name,
                 conn.md5sum,
@@ -112,6 +133,9 @@ class Decoder:
         if name is None:
             check = self.checks.get(cid)
             raise MessageError(check.detail if check else f'unknown connection {cid}')
+        older = self._older.get(cid)
+        if older is not None and self._legacy is not None:
+            return self._legacy.decode(older[0], older[1], data)
         try:  # the typestore directly: this is the per-message cost of info and replay
             return self._deserialize(data, name)
         except Exception as exc:  # rosbags raises several kinds on truncated or garbage bytes

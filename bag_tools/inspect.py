@@ -131,6 +131,8 @@ def anomalies(ins: Inspection, topic_map: TopicMap) -> tuple[list[str], dict[str
     for topic, chk in sorted(ins.checks.items()):
         if chk['status'] in ('different', 'undecodable'):
             found.append(f'{topic}: {chk["detail"]}; passed through undecoded')
+        elif chk['status'] == 'legacy':
+            found.append(f'{topic}: {chk["detail"]}')
         elif chk['status'] == 'file-definition':
             found.append(f'{topic}: {chk["type"]} is not a type this project knows; decoded with the stored definition')
     names = {s.name for s in topic_map}

@@ -264,7 +264,7 @@ class Replay:
                         raise ReplayError(
                             f'{conn.topic} carries {conn.typename}, the node expects {spec.typename} on {name}'
                         )
-                    if chk.status != 'current':
+                    if chk.status not in ('current', 'legacy'):  # legacy: upgraded by the decoder (2021 AddPose)
                         raise ReplayError(
                             f'{conn.topic}: {chk.detail}; the node cannot use it (no adapter for this definition)'
                         )

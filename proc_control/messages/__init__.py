@@ -16,16 +16,20 @@ from proc_control.messages.convert import (
 )
 from proc_control.messages.errors import MessageError, UnknownTypeError
 from proc_control.messages.executor import Executor
+from proc_control.messages.legacy import LEGACY_TYPENAMES, LegacyDefinition, LegacyTypes
 from proc_control.messages.topics import TopicMap, TopicSpec, parse_remap_args
 from proc_control.messages.types import MessageTypes, default_types, ros1_name, store_name
 
 __all__ = [
+    'LEGACY_TYPENAMES',
     'Bus',
     'BusError',
     'Clock',
     'ClockError',
     'Envelope',
     'Executor',
+    'LegacyDefinition',
+    'LegacyTypes',
     'MessageError',
     'MessageTypes',
     'Publisher',

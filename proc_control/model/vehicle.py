@@ -52,6 +52,10 @@ def thruster_column(position: Sequence[float], angles_deg: Sequence[float], rg: 
     The thruster's attitude is eul2quat(deg2rad(angles), 'ZYX'): about z by angles[0], then y by angles[1], then
     x by angles[2]; the reaction on the hull is F = −R(q)·[0 0 1]ᵀ. The arm is taken from the centre of gravity,
     exactly as SONIA computes it.
+
+    Sign of a positive thrust, body frame z down: with auv8.yaml's rows T5/T7 (0°) lift the hull (Fz = −1) and T6/T8
+    (180°) push it down, as SONIA's ThrusterVector.m gives and AUV8 flies. The seed's B (§6.2) has T5–T8 the other
+    way: it was built from its January-2021 symbolic thruster matrix; vehicle auv8_2021 (T5–T8 turned 180°) gives it.
     """
     yaw, pitch, roll = np.deg2rad(np.asarray(angles_deg, dtype=float)).tolist()
     force = -rotation_matrix(quat_from_euler(roll, pitch, yaw)) @ np.array([0.0, 0.0, 1.0])

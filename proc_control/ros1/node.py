@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from proc_control.messages import MessageTypes, default_types, ros1_name
+from proc_control.messages import LEGACY_TYPENAMES, LegacyTypes, MessageTypes, default_types, ros1_name
 from proc_control.ros1.errors import LocalAddressError, MasterUnreachableError, Ros1Error
 from proc_control.ros1.master import MasterClient
 from proc_control.ros1.names import NodeIdentity, node_identity
@@ -92,6 +92,7 @@ class Ros1Node:
         self._reminded = 0.0
         self._closed = False
         self.peers = PeerLog()  # the nodes connected to our topics, one log line per arrival and departure
+        self._legacy_types: LegacyTypes | None = None  # built on the first subscription to a type that has one
 
     # -- lifecycle ----------------------------------------------------------------------------------------
     @property
@@ -224,6 +225,8 @@ class Ros1Node:
         typename = ros1_name(typename)
         md5, definition = self.types.md5sum(typename), self.types.definition(typename)
         types = self.types
+        # older definitions of the type (the seed's 2021 AddPose) are accepted too, upgraded on arrival
+        alternates = self._legacy().upgraders(typename) if typename in LEGACY_TYPENAMES else {}
 
         def deliver(payload: bytes) -> None:
             callback(types.deserialize(payload, typename))
@@ -242,11 +245,18 @@ class Ros1Node:
                 tcp_nodelay,
                 own_uri=self._slave.uri if self._slave else '',
                 sole_release=sole_release,
+                alternates=alternates,
             )
             sub.on_peer = self.peers
             self._subs[name] = sub
         self._register_one(lambda: sub.update_publishers(self.master.register_subscriber(name, typename, self.uri)))
         return sub
+
+    def _legacy(self) -> LegacyTypes:
+        with self._lock:
+            if self._legacy_types is None:
+                self._legacy_types = LegacyTypes(self.types)
+            return self._legacy_types
 
     def publications(self) -> list[Publication]:
         with self._lock:

@@ -21,7 +21,7 @@ import threading
 import time
 import urllib.parse
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 from proc_control.ros1 import rpc
@@ -273,6 +273,7 @@ class _InConnection:
         self.received = 0
         self.throttled = 0  # pauses taken to keep within MAX_DUTY
         self._sub = sub
+        self.upgrade: Callable[[bytes], bytes] | None = None  # an older definition's bytes -> current bytes
         self._stop = threading.Event()
         self._sock: socket.socket | None = None
         self._thread = threading.Thread(target=self._run, name=f'tcpros-in-{sub.topic}', daemon=True)
@@ -355,7 +356,8 @@ class _InConnection:
         request = {
             'callerid': sub.caller_id,
             'topic': sub.topic,
-            'md5sum': sub.md5sum,
+            # with older definitions accepted, ask for any md5sum (as rostopic does) and check the answer below
+            'md5sum': ANY if sub.alternates else sub.md5sum,
             'type': sub.typename,
             'message_definition': sub.definition,
             'tcp_nodelay': '1' if sub.tcp_nodelay else '0',
@@ -369,11 +371,18 @@ class _InConnection:
                 raise _RefusedError(error)
             raise Ros1Error(error)  # e.g. 'node shutting down' or a race with unadvertise: worth retrying
         theirs = header.get('md5sum', '')
-        if sub.md5sum != ANY and theirs not in (sub.md5sum, ANY):
+        older = theirs in sub.alternates and header.get('type', sub.typename) == sub.typename
+        if sub.md5sum != ANY and theirs not in (sub.md5sum, ANY) and not older:
+            accepted = ' or '.join([sub.md5sum, *sub.alternates])
             raise _RefusedError(
                 f'refused publisher {self.peer} on {sub.topic}: it sends [{header.get("type")}/{theirs}], '
-                f'we expect [{sub.typename}/{sub.md5sum}]'
+                f'we expect [{sub.typename}/{accepted}]'
             )
+        self.upgrade = sub.alternates[theirs] if older else None
+        if older:
+            # str(upgrade) says what the older definition lacks and the values it gets
+            log.info('%s: publisher %s sends an older %s (md5 %s): %s', sub.topic, self.peer, sub.typename, theirs,
+                     self.upgrade)  # fmt: skip
         return sock, header
 
     def _read(self, sock: socket.socket, header: dict[str, str]) -> None:
@@ -449,12 +458,15 @@ class Subscription:
         tcp_nodelay: bool = True,
         own_uri: str = '',
         sole_release: float | None = None,
+        alternates: Mapping[str, Callable[[bytes], bytes]] | None = None,
     ) -> None:
         if queue_size is not None and queue_size < 1:
             raise Ros1Error(f'{topic}: queue_size must be >= 1, got {queue_size}')
         self.topic = topic
         self.typename = typename
         self.md5sum = md5sum
+        # older md5sums of the type accepted from a publisher -> their bytes to the current definition's bytes
+        self.alternates: Mapping[str, Callable[[bytes], bytes]] = dict(alternates or {})
         self.definition = definition
         self.caller_id = caller_id
         self.queue_size = queue_size
@@ -567,9 +579,10 @@ class Subscription:
         if excess > 0:
             self.dropped += excess
             frames = frames[excess:]
+        upgrade = conn.upgrade if conn is not None else None  # a publisher of an older definition of the type
         for payload in frames:
             try:
-                self._callback(payload)
+                self._callback(upgrade(payload) if upgrade is not None else payload)
             except Exception as exc:  # a bad message or a failing callback must not kill the connection
                 self.errors += 1
                 now = time.monotonic()
