@@ -73,6 +73,8 @@ class MessageTypes:
     _plans: dict[str, tuple[type, frozenset[str], tuple[Any, ...]]] = field(
         default_factory=dict, repr=False, compare=False
     )
+    # typename -> (store name, rosbags' decoder function, class), filled on first use: on every received message
+    _decoders: dict[str, tuple[str, Any, type]] = field(default_factory=dict, repr=False, compare=False)
 
     # -- lookup -------------------------------------------------------------------------------------------
     def has(self, typename: str) -> bool:
@@ -110,12 +112,22 @@ class MessageTypes:
             raise MessageError(f'cannot serialise {ros1_name(name)}: {exc}') from exc
 
     def deserialize(self, data: bytes | memoryview, typename: str) -> Any:
-        name = store_name(typename)
-        self.cls(name)
+        decoder = self._decoders.get(typename)
+        if decoder is None:
+            name = store_name(typename)
+            self.cls(name)
+            msgdef = self.store.get_msgdef(name)
+            decoder = self._decoders[typename] = (name, msgdef.deserialize_ros1, msgdef.cls)
+        name, func, cls = decoder
+        raw = data if type(data) is bytes else bytes(data)
         try:
-            return self.store.deserialize_ros1(bytes(data), name)
+            # rosbags' generated decoder, as store.deserialize_ros1 calls it (without its per-call look-up)
+            message, pos = func(raw, 0, cls, self.store)
+            if pos != len(raw):
+                raise ValueError(f'ROS1 message size mismatch for {name!r}.')
         except Exception as exc:  # rosbags raises several kinds on truncated or garbage bytes
             raise MessageError(f'cannot deserialise {len(data)} bytes as {ros1_name(name)}: {exc}') from exc
+        return message
 
     # -- construction -------------------------------------------------------------------------------------
     def new(self, typename: str, **fields: Any) -> Any:

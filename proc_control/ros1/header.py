@@ -72,10 +72,11 @@ def split_frames(buf: bytearray) -> tuple[list[bytes], int]:
     out: list[bytes] = []
     pos = 0
     end = len(buf)
-    while pos + 4 <= end:
-        (size,) = _LEN.unpack_from(buf, pos)
-        if pos + 4 + size > end:
-            break
-        out.append(bytes(buf[pos + 4 : pos + 4 + size]))
-        pos += 4 + size
+    with memoryview(buf) as view:  # one copy per frame (a bytearray slice would be a second); released for del
+        while pos + 4 <= end:
+            (size,) = _LEN.unpack_from(buf, pos)
+            if pos + 4 + size > end:
+                break
+            out.append(view[pos + 4 : pos + 4 + size].tobytes())
+            pos += 4 + size
     return out, pos
