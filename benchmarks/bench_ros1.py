@@ -6,7 +6,8 @@ message (median over REPEATS runs). Latency: receive time minus header.stamp (se
 clock) at a steady RATE; p50 and p99. Publisher and subscriber sides are compared against rospy's own:
 ours -> rospy vs rospy -> rospy measures our publisher, rospy -> ours vs rospy -> rospy our subscriber (bounded by
 rospy's publisher), ours -> ours vs ours -> rospy both subscribers behind our faster publisher (ours in a child
-process of this script).
+process of this script). blast -> ours* is blast -> ours with the reader's duty cap (tcpros.MAX_DUTY, a flood
+defence of issue 19) lifted in the subscriber's process, to measure the receive path itself.
 
     .venv/bin/python benchmarks/bench_ros1.py [--count 20000] [--repeats 5] [--rate 500] [--latency-count 1500]
 """
@@ -29,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from proc_control.messages import default_types
-from proc_control.ros1 import Ros1Node
+from proc_control.ros1 import Ros1Node, tcpros
 from proc_control.ros1.header import frame
 
 ROS_PYTHON = '/usr/bin/python3'
@@ -216,6 +217,12 @@ def blast_to_ours(rig: Rig, count: int, rate: float) -> dict[str, Any]:
     return blast(rig, count, [sys.executable, __file__, '--subscriber'])
 
 
+def blast_to_ours_uncapped(rig: Rig, count: int, rate: float) -> dict[str, Any]:
+    """The same, with the reader's duty cap (tcpros.MAX_DUTY, issue 19) lifted in the subscriber's process: what
+    the receive path itself (framing + deserialisation + callback) can take."""
+    return blast(rig, count, [sys.executable, __file__, '--duty', '1.0', '--subscriber'])
+
+
 def ours_to_ours(rig: Rig, count: int, rate: float) -> dict[str, Any]:
     """Our publisher (this process) to our subscriber (another process): our subscriber behind a fast publisher."""
     return ours_to_rospy(rig, count, rate, subscriber=[sys.executable, __file__, '--subscriber'])
@@ -260,7 +267,10 @@ def main() -> int:
     parser.add_argument('--rate', type=float, default=500.0, help='Hz for the latency runs')
     parser.add_argument('--latency-count', type=int, default=1500, help='messages per latency run')
     parser.add_argument('--subscriber', type=int, metavar='COUNT', help=argparse.SUPPRESS)  # child of ours -> ours
+    parser.add_argument('--duty', type=float, help=argparse.SUPPRESS)  # child: tcpros.MAX_DUTY for this process
     args = parser.parse_args()
+    if args.duty is not None:
+        tcpros.MAX_DUTY = args.duty
     if args.subscriber is not None:
         print('RESULT', json.dumps(receive(dict(os.environ), args.subscriber)), flush=True)
         return 0
@@ -271,6 +281,7 @@ def main() -> int:
         'ours -> ours': ours_to_ours,
         'blast -> rospy': blast_to_rospy,
         'blast -> ours': blast_to_ours,
+        'blast -> ours*': blast_to_ours_uncapped,
     }
     latency_cases = ('ours -> rospy', 'rospy -> ours', 'rospy -> rospy', 'ours -> ours')
     thr: dict[str, list[float]] = {k: [] for k in cases}
@@ -314,7 +325,11 @@ def main() -> int:
     )
     print(
         f'  subscriber: blast->ours / blast->rospy = {ratio("blast -> ours", "blast -> rospy")}'
-        ' (same pre-serialised stream, capacity)'
+        f' (same pre-serialised stream, capacity; reader duty cap MAX_DUTY = {tcpros.MAX_DUTY})'
+    )
+    print(
+        f'  subscriber: blast->ours* / blast->rospy = {ratio("blast -> ours*", "blast -> rospy")}'
+        ' (the same with the duty cap lifted: the receive path alone)'
     )
     print(f'  ours->ours / rospy->rospy = {ratio("ours -> ours", "rospy -> rospy")}')
     print(
