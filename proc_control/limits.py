@@ -63,6 +63,10 @@ class Limits:
       for 0.3 s move the station 1.2 cm instead of 0.3 to 3.8 m; rates of 0.4 to 0.7 rad/s, under the gate or
       just at it, still 0.20 to 0.38 m (0.20 m at 0.5 rad/s, as without the gate: a jump the estimate of
       fault_hold s before explains is the vehicle's real reaction, taken, and the estimate rolled back).
+    - ``image_size`` 10000 px: the largest pixel coordinate or size of a vision target (sonia_common/
+      FilterchainTargetAngle): SONIA's cameras are at most 4K wide (3840 px); a larger value is no detection.
+    Hydrophone angles (sonia_common/PingAngles, radians as SONIA's proc_hydrophone publishes them) are checked
+    against ±2π for the heading and ±π for the elevation (PING_BOUNDS): a ping in degrees is refused.
     """
 
     angular_rate: float = math.radians(2000.0)
@@ -77,6 +81,7 @@ class Limits:
     command_hold: float = 5.0
     innovation_gate: float = 0.25
     velocity_screen: float = 0.3
+    image_size: float = 10000.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -221,12 +226,36 @@ def check_reference_rows(limits: Limits, rows: Any) -> str | None:
     return None
 
 
+PING_BOUNDS = (2 * math.pi, math.pi)  # rad: |heading|, |elevation| of a plausible PingAngles
+
+
+def check_ping(limits: Limits, msg: Any) -> str | None:
+    """sonia_common/PingAngles: heading and elevation finite radians within PING_BOUNDS."""
+    for name, bound in zip(('heading', 'elevation'), PING_BOUNDS, strict=True):
+        v = float(getattr(msg, name))
+        if not math.isfinite(v) or abs(v) > bound:
+            return f'{name} = {v!r} outside ±{bound:.4g} rad'
+    return None
+
+
+def check_vision_target(limits: Limits, msg: Any) -> str | None:
+    """sonia_common/FilterchainTargetAngle: the centre (px) within [0, image_size], the size (px) within
+    (0, image_size] or 0 (no size measured)."""
+    c = msg.obj_ctr
+    for name, v in (('obj_ctr.x', float(c.x)), ('obj_ctr.y', float(c.y)), ('obj_size', float(msg.obj_size))):
+        if not math.isfinite(v) or not 0.0 <= v <= limits.image_size:
+            return f'{name} = {v!r} outside [0, {limits.image_size:g}] px'
+    return None
+
+
 # ---- dispatch by message type (the driver edge) -----------------------------------------------------------------
 SENSOR_CHECKS: Mapping[str, Callable[[Limits, Any], str | None]] = {
     'sensor_msgs/Imu': check_imu,
     'sonia_common/BodyVelocityDVL': check_dvl,
     'std_msgs/Float32': check_depth,
     'nav_msgs/Odometry': check_odometry,
+    'sonia_common/PingAngles': check_ping,
+    'sonia_common/FilterchainTargetAngle': check_vision_target,
 }
 
 

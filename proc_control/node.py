@@ -34,9 +34,10 @@ from typing import Any
 import numpy as np
 
 from proc_control.actuation import T200
+from proc_control.align import AlignTracker, vision_angles
 from proc_control.config import Behaviour, Gains, VehicleConfig
 from proc_control.estimation import StateEstimator
-from proc_control.limits import RejectionLog, check_gains, check_pose
+from proc_control.limits import RejectionLog, check_gains, check_ping, check_pose, check_vision_target
 from proc_control.messages import Bus, Subscription, TopicMap, header, quat_from_ros, quat_to_ros, ros_quat_fields
 from proc_control.model import VehicleModel, f
 from proc_control.model.quaternion import pose_enu_flu, twist_enu
@@ -150,6 +151,8 @@ class ControlNode:
         self.trajectory = TrajectoryManager(cfg, ts=cfg.mpc.ts)
         self.jobs = TrajectoryJobs(self.trajectory, threaded=not simulated)  # live: generated off the control path
         self.target = TargetReachedDetector(cfg.target_reached)
+        self.align = AlignTracker(cfg.align)
+        self._align_done = False
         self._alloc = np.linalg.pinv(self.model.T)
         self._odom_classes = {
             name.split('/')[1]: self.types.cls(name)
@@ -216,6 +219,9 @@ class ControlNode:
             'seed_add_pose': self._on_seed_add_pose,
             'compute_trajectory': self._on_compute_trajectory,
             'clear_waypoints': self._on_clear_waypoints,
+            'ping': self._on_ping,
+            'vision_target': self._on_vision_target,
+            'align_approach': self._on_align_approach,
         }
         e = self.estimator
         if self.options.state_from == 'odometry':
@@ -383,6 +389,8 @@ class ControlNode:
         x = self.estimator.state()
         # a non-finite estimate never becomes the held pose: the hold is taken from the next finite one
         self.hold = _pose_row(x[POSITION], x[QUATERNION]) if np.all(np.isfinite(x[POSE])) else None
+        self.align.reset(x if self.hold is not None else None)  # no approach until asked again
+        self._align_done = False
 
     def _on_kill(self, msg: Any) -> None:
         killed = not bool(msg.data)  # SONIA: data true means NOT killed
@@ -428,6 +436,35 @@ class ControlNode:
         p = msg.position
         self.estimator.set_pose(np.array([p.x, p.y, p.z]), quat_from_ros(msg.orientation))
         self._clear_trajectory()
+
+    # the alignment mode's inputs (proc_control.align): bearings are kept in every mode, used in 'align'
+    def _on_ping(self, msg: Any) -> None:
+        reason = check_ping(self.limits, msg)
+        if reason:
+            return self._reject_input('ping', reason)
+        x = self.estimator.state()
+        if np.all(np.isfinite(x[QUATERNION])):
+            self.align.add('hydrophone', self.bus.clock.now(), x[QUATERNION], float(msg.heading), float(msg.elevation))
+
+    def _on_vision_target(self, msg: Any) -> None:
+        reason = check_vision_target(self.limits, msg)
+        if reason:
+            return self._reject_input('vision_target', reason)
+        x = self.estimator.state()
+        if np.all(np.isfinite(x[QUATERNION])):
+            heading, elevation, rng = vision_angles(
+                self.cfg.align, float(msg.obj_ctr.x), float(msg.obj_ctr.y), float(msg.obj_size)
+            )
+            self.align.add('vision', self.bus.clock.now(), x[QUATERNION], heading, elevation, rng)
+
+    def _on_align_approach(self, msg: Any) -> None:
+        depth = float(msg.data)
+        if not math.isfinite(depth) or depth > self.cfg.trajectory.max_depth:
+            deepest = self.cfg.trajectory.max_depth
+            return self._refuse(f'align_approach {depth!r} refused: a depth in [0, {deepest:g}] m, or < 0 to face only')
+        self.align.set_approach(depth)
+        self.target.reset()
+        self.target_reached = False
 
     def _on_twist(self, msg: Any) -> None:
         tw = np.array([msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.x, msg.angular.y, msg.angular.z])
@@ -502,6 +539,9 @@ class ControlNode:
     def _reference(self, behaviour: Behaviour, x: np.ndarray) -> tuple[np.ndarray, bool]:
         """(p, 13) reference and whether it comes from the trajectory buffer."""
         p = self.cfg.mpc.p
+        if behaviour is Behaviour.ALIGN:
+            rows, self._align_done = self.align.reference(x, self.bus.clock.now(), p, self.cfg.mpc.ts)
+            return rows, False
         if behaviour is Behaviour.SPACENAV:
             row = _pose_row(x[POSITION], x[QUATERNION])
             row[VELOCITY] = spacenav_velocity(self.cfg, self.twist)
@@ -565,11 +605,10 @@ class ControlNode:
         if from_buffer:
             self.trajectory.advance()
         last = self.trajectory.last_sample if from_buffer else ref[-1]
-        if behaviour in (Behaviour.TRAJECTORY, Behaviour.SINGLE_WAYPOINT) and last is not None:
+        if behaviour in (Behaviour.TRAJECTORY, Behaviour.SINGLE_WAYPOINT, Behaviour.ALIGN) and last is not None:
+            done = self._align_done if behaviour is Behaviour.ALIGN else self._trajectory_done
             self.target_reached = bool(
-                self.target.update(
-                    t, x[POSITION], x[QUATERNION], last[POSITION], last[QUATERNION], self._trajectory_done
-                )
+                self.target.update(t, x[POSITION], x[QUATERNION], last[POSITION], last[QUATERNION], done)
             )
             self._publish('target_reached', self.types.new('std_msgs/Bool', data=self.target_reached))
             self._publish('seed_target_reached', self.types.new('std_msgs/Bool', data=self.target_reached))

@@ -26,11 +26,12 @@ from sim.plant import Plant
 from sim.plant_effects import Actuators
 from sim.scenario import Scenario
 from sim.sensors import EmulatedSensors
+from sim.targets import PingerEmulator, VisionEmulator
 from sim.truth import initial_state, truth_classes, truth_message, wrench_message
 
 #: Topic keys the plant loop publishes (with its sensors): with ``proc_control run --transport ros1 --sim`` they go out
 #: on ROS 1 under their SONIA names instead of coming in, so a ``rosbag record -a`` of a live run holds them.
-EMITTED_TOPICS = ('imu', 'dvl', 'depth', 'sim_truth', 'sim_disturbance')
+EMITTED_TOPICS = ('imu', 'dvl', 'depth', 'sim_truth', 'sim_disturbance', 'ping', 'vision_target')
 
 
 class SimulationError(RuntimeError):
@@ -104,6 +105,15 @@ class PlantLoop:
             # the effects' own generator (third child of the seed): the noise and disturbances stay as they were
             rng = np.random.default_rng(np.random.SeedSequence(scenario.seed).spawn(3)[2]) if effects.active else None
             self.sensors = EmulatedSensors(cfg, bus, topics, dividers, self.dt, self.noise, effects, rng)
+        # the alignment mode's targets (sim.targets), each with its own generator: the rest of the run is unchanged
+        self.targets: list[Any] = []
+        streams = np.random.SeedSequence(scenario.seed).spawn(5)
+        if scenario.pinger is not None:
+            rng = np.random.default_rng(streams[3])
+            self.targets.append(PingerEmulator(scenario.pinger, bus, topics, rng))
+        if scenario.vision_target is not None:
+            rng = np.random.default_rng(streams[4])
+            self.targets.append(VisionEmulator(scenario.vision_target, cfg.align, bus, topics, rng))
         self._truth_div = rates.divider('truth')
         self._truth = bus.advertise(topics.name('sim_truth'), topics['sim_truth'].typename)
         self._truth_cls = truth_classes(bus.types)
@@ -150,6 +160,8 @@ class PlantLoop:
         x_prev = self.x if k > 0 else None
         if self.sensors is not None:
             self.sensors.tick(k, t, x, x_prev)
+        for target in self.targets:
+            target.tick(t, x)
         if k % self._truth_div == 0:
             self._truth.publish(truth_message(self._truth_cls, t, x))
             if self._disturbance is not None:

@@ -105,6 +105,10 @@ def schedule_events(
         timers.append(at(clock, t0, lambda _t: failed.publish(T.new(spec.typename, data=np.array(flags, np.uint8)))))
     if s.twist:
         timers += schedule_twist(bus, topics, scenario, t0)
+    if s.align_approach is not None:  # the alignment mode's approach command (std_msgs/Float32: the depth)
+        spec, (t_ap, depth) = topics['align_approach'], s.align_approach
+        approach = bus.advertise(spec.name, spec.typename)
+        timers.append(at(clock, t0 + t_ap, lambda _t: approach.publish(T.new(spec.typename, data=float(depth)))))
     behaviour = cfg.modes[s.mode].behaviour if s.mode in cfg.modes else None
     if s.segments:
         return timers + _schedule_segments(bus, topics, cfg, s, t0)

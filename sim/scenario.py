@@ -42,6 +42,7 @@ from sim.metrics import ERROR_METRICS
 from sim.plant_effects import PlantSettings, PlantSettingsError, parse_plant
 from sim.segments import AXES as TWIST_AXES
 from sim.segments import Segment, SegmentError, parse_segments
+from sim.targets import PingerSettings, TargetSettingsError, VisionSettings, parse_pinger, parse_vision
 
 INTERPOLATIONS = (0, 1, 2)  # MultiAddPose.interpolation_method: pchip, cubic spline, fifth order
 TWIST_SHAPES = ('step', 'doublet', 'chirp')
@@ -196,6 +197,9 @@ class Scenario:
     acceptance: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
     plant: PlantSettings = field(default_factory=PlantSettings)  # the plant apart from the controller
     twist: tuple[TwistSegment, ...] = ()  # scripted /spacenav/twist (open-loop and SpaceNav modes)
+    pinger: PingerSettings | None = None  # emulated pinger (sim.targets) for the alignment mode
+    vision_target: VisionSettings | None = None  # emulated camera target (sim.targets)
+    align_approach: tuple[float, float] | None = None  # (t s, depth m): /proc_control/align_approach sent then
     segments: tuple[Segment, ...] = ()  # a scripted scenario's segments (then ``mode`` is the first one's)
     safety: Safety | None = None  # a scripted scenario's limits
 
@@ -389,6 +393,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
             'name', 'description', 'duration', 'seed', 'start', 'mode', 'waypoints', 'interpolation_method',
             'events', 'rates', 'disturbances', 'current', 'noise', 'gate', 'pole', 'acceptance', 'plant', 'twist',
             'segments', 'safety',
+            'pinger', 'vision_target', 'align_approach',
         }
     )  # fmt: skip
     name = data.get('name', Path(source).stem)
@@ -466,6 +471,20 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
 
     twist = _twist(r, data.get('twist'), duration, rates.twist)
     try:
+        pinger = parse_pinger(data.get('pinger'))
+        vision = parse_vision(data.get('vision_target'))
+    except TargetSettingsError as exc:
+        raise ScenarioError(f'{source}: {exc}') from None
+    if vision is not None:
+        ratio = rates.plant / vision.rate
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise r.fail('vision_target.rate', f'{vision.rate:g} Hz must divide the plant rate {rates.plant:g} Hz')
+    approach = None
+    if r.has('align_approach'):
+        ap = r.sub('align_approach')
+        ap.unknown({'t', 'depth'})
+        approach = (ap.number('t', minimum=0.0), ap.number('depth'))
+    try:
         plant = parse_plant(data.get('plant'))
     except PlantSettingsError as exc:
         raise ScenarioError(f'{source}: {exc}') from None
@@ -491,6 +510,9 @@ def parse_scenario(data: Mapping[str, Any], source: str = '<scenario>') -> Scena
         twist=twist,
         segments=segments,
         safety=safety,
+        pinger=pinger,
+        vision_target=vision,
+        align_approach=approach,
     )
 
 

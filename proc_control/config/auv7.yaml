@@ -67,6 +67,7 @@ modes:
   21: {behaviour: open_loop}
   30: {behaviour: single_waypoint, gains: default}
   31: {behaviour: trajectory, gains: runtime}
+  40: {behaviour: align, gains: c11}   # this stack's: face / approach a pinger or a vision target (docs/alignment.md)
 safety:
   imu_timeout: 0.2            # s without IMU -> neutral thrust
   dvl_timeout: 0.3            # s without DVL -> hold on the model-predicted velocity

@@ -73,6 +73,7 @@ modes:
   21: {behaviour: open_loop}
   30: {behaviour: single_waypoint, gains: default}
   31: {behaviour: trajectory, gains: runtime}
+  40: {behaviour: align, gains: c11}   # this stack's: face / approach a pinger or a vision target (docs/alignment.md)
 safety:
   imu_timeout: 0.2            # s without IMU -> neutral thrust
   dvl_timeout: 0.3            # s without DVL -> hold on the model-predicted velocity
@@ -96,6 +97,17 @@ manual:                       # SpaceNav open-loop modes 20/21: full stick = thi
   # (mpc/max_linear_velocity), p q r = −angular × 0.2 rad/s (mpc/max_angular_velocity); seed2021: the seed's
   # Tableau 13, each axis (−1..1) is the velocity in m/s or rad/s, no sign change.
   spacenav: sonia
+align:                        # mode 40 (docs/alignment.md): face a pinger / vision target, approach it when asked
+  approach_speed: 0.25        # m/s along the bearing (and to the approach depth)
+  heading_tolerance_deg: 10.0 # forward only this close to the bearing
+  stop_elevation_deg: 70.0    # hydrophone approach ends with the pinger this far below the horizontal
+  stop_range: 1.5             # m: vision approach ends at this range (needs target_width)
+  outlier_gate_deg: 15.0      # a bearing this far from every other of the last `window` is an outlier
+  window: 3
+  camera_hfov_deg: 60.0       # front camera
+  image_width: 640            # px
+  image_height: 480           # px
+  target_width: 0.0           # m, width of the vision target (0: unknown, no range from vision)
 power:
   voltage: 16.0               # V, battery voltage for the T-200 tables
   current_limit: 120.0        # A, what the power boards deliver to the eight thrusters together (seed §3.3)

@@ -37,6 +37,7 @@ class Behaviour(str, enum.Enum):
     SINGLE_WAYPOINT = 'single_waypoint'  # each AddPose replaces the target
     SPACENAV = 'spacenav'  # the MPC follows the joystick's velocity
     OPEN_LOOP = 'open_loop'  # the joystick's wrench allocated to the thrusters, no MPC
+    ALIGN = 'align'  # face a pinger or a vision target, approach it when asked (seed §9.2, docs/alignment.md)
 
     def __str__(self) -> str:
         return self.value
@@ -209,6 +210,32 @@ class Manual:
 
 
 @dataclass(frozen=True)
+class Align:
+    """``align``: the alignment mode (behaviour 'align', seed §9.2, docs/alignment.md). Bearings come from the
+    hydrophones (/proc_hydro/ping) and a camera (vision_target); angles in the file in degrees (``*_deg``), here
+    in radians."""
+
+    approach_speed: float = 0.25  # m/s along the bearing, and up or down to the approach depth
+    turn_rate: float = 0.3  # rad/s: the fastest the reference turns towards the bearing
+    heading_tolerance: float = math.radians(10.0)  # rad: the vehicle moves forward only this close to the bearing
+    stop_elevation: float = math.radians(70.0)  # rad: hydrophone approach ends with the pinger this far below
+    stop_range: float = 1.5  # m: vision approach ends at this range (when the target's width gives one)
+    outlier_gate: float = math.radians(15.0)  # rad: a bearing this far from every other of the window is an outlier
+    window: int = 3  # last bearings per source kept for the consensus and the mean
+    bearing_timeout: float = 10.0  # s: an older good bearing is not followed (the vehicle holds where it is)
+    camera_hfov: float = math.radians(60.0)  # rad: the front camera's horizontal field of view
+    image_width: float = 640.0  # px
+    image_height: float = 480.0  # px
+    camera_yaw: float = 0.0  # rad: the camera's axis from the bow, positive to starboard
+    target_width: float = 0.0  # m: the vision target's real width (0: unknown, no range from vision)
+
+    @property
+    def focal_px(self) -> float:
+        """Pinhole focal length (px) of the camera: (width / 2) / tan(hfov / 2)."""
+        return 0.5 * self.image_width / math.tan(0.5 * self.camera_hfov)
+
+
+@dataclass(frozen=True)
 class Power:
     """``power``: the thrusters' supply and PWM range (T-200 tables, seed §3.3)."""
 
@@ -235,6 +262,7 @@ class VehicleConfig:
     estimation: Estimation
     power: Power
     manual: Manual
+    align: Align = field(default_factory=Align)
     topics: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))  # topic-map overrides
     # every value the loader read, by its key path (physics/mass, mpc/gains/default/ov, ...), as parsed: SI floats,
     # ints, read-only arrays, mode strings (sonia_parameters() writes them in SONIA's layout)
@@ -659,6 +687,7 @@ def _build(r: _Reader, source: str) -> VehicleConfig:
     manual = Manual(
         r.number('manual/max_force', 20.0, positive=True), r.number('manual/max_torque', 5.0, positive=True), spacenav
     )
+    align = _align(r)
     topics = r.raw('topics', {}) or {}
     if not isinstance(topics, Mapping) or not all(isinstance(v, str) for v in topics.values()):
         raise r.fail('topics', 'must map topic keys or names to topic names')
@@ -675,6 +704,7 @@ def _build(r: _Reader, source: str) -> VehicleConfig:
         estimation=est,
         power=power,
         manual=manual,
+        align=align,
         topics=MappingProxyType({str(k): v for k, v in topics.items()}),
         parameters=MappingProxyType(dict(r.values)),
         limits=_limits(r),
@@ -723,6 +753,35 @@ def _limits(r: _Reader) -> Limits:
         return Limits(**values)
     except LimitsError as exc:
         raise ConfigError(f'{r.source}: {exc}') from None
+
+
+def _align(r: _Reader) -> Align:
+    """The ``align:`` section over Align's defaults (angles given in degrees)."""
+    d = Align()
+    deg = math.degrees
+
+    def angle(key: str, default: float, upper: float) -> float:
+        value = math.radians(r.number(f'align/{key}_deg', deg(default), positive=True))
+        if value > math.radians(upper):
+            raise r.fail(f'align/{key}_deg', f'must be at most {upper:g} deg, got {deg(value):g}')
+        return value
+
+    a = Align(
+        approach_speed=r.number('align/approach_speed', d.approach_speed, positive=True),
+        turn_rate=r.number('align/turn_rate', d.turn_rate, positive=True),
+        heading_tolerance=angle('heading_tolerance', d.heading_tolerance, 90.0),
+        stop_elevation=angle('stop_elevation', d.stop_elevation, 89.0),
+        stop_range=r.number('align/stop_range', d.stop_range, positive=True),
+        outlier_gate=angle('outlier_gate', d.outlier_gate, 180.0),
+        window=r.integer('align/window', d.window, minimum=2),
+        bearing_timeout=r.number('align/bearing_timeout', d.bearing_timeout, positive=True),
+        camera_hfov=angle('camera_hfov', d.camera_hfov, 179.0),
+        image_width=r.number('align/image_width', d.image_width, positive=True),
+        image_height=r.number('align/image_height', d.image_height, positive=True),
+        camera_yaw=math.radians(r.number('align/camera_yaw_deg', deg(d.camera_yaw))),
+        target_width=r.number('align/target_width', d.target_width, minimum=0.0),
+    )
+    return a
 
 
 def _rs485_slave(r: _Reader) -> int:

@@ -44,6 +44,8 @@ class TopicSpec:
 SENSOR_QUEUE = 200  # frames per socket read: 1 s of a 200 Hz IMU (a loaded sender bursts); beyond, a flood, undecoded
 SENSOR_MAX_RATE = 500.0  # Hz: 2.5 times the VN-100's 200 Hz binary output, 25 times the DVL's and the depth's
 SENSOR_RELEASE = 5.0  # s a sensor topic waits for its driver to come back (restart) before another publisher may own it
+VISION_QUEUE = 10  # frames per socket read of a vision target: the newest matter, a camera gives <= 60 a second
+VISION_MAX_RATE = 100.0  # Hz: beyond any of SONIA's cameras' frame rates
 
 
 def _s(key: str, name: str, typename: str, direction: str = 'in', latched: bool = False) -> TopicSpec:
@@ -67,6 +69,16 @@ _DEFAULTS: tuple[TopicSpec, ...] = (
     _sensor('depth', '/provider_depth/depth', 'std_msgs/Float32'),
     _sensor('odometry_in', '/proc_navigation/odom', 'nav_msgs/Odometry'),
     _sensor('ping', '/proc_hydro/ping', 'sonia_common/PingAngles'),
+    # a vision target for the alignment mode (docs/alignment.md): what proc_image_processing's filters publish
+    # (centre and size in pixels), on the topic of the filter chain that finds the target
+    TopicSpec(
+        'vision_target',
+        '/proc_image_processing/align_target',
+        'sonia_common/FilterchainTargetAngle',
+        in_queue=VISION_QUEUE,
+        max_rate=VISION_MAX_RATE,
+        sole_release=SENSOR_RELEASE,
+    ),
     _s('set_mode', '/proc_control/set_mode', 'std_msgs/UInt8'),
     _s('kill_switch', '/provider_kill_mission/kill_switch_msg', 'std_msgs/Bool', latched=True),
     _s('mission_switch', '/provider_kill_mission/mission_switch_msg', 'std_msgs/Bool', latched=True),
@@ -90,6 +102,8 @@ _DEFAULTS: tuple[TopicSpec, ...] = (
     # 64 KiB is ~1 100 waypoints of 59 bytes; the node refuses more than trajectory/max_waypoints anyway
     _bounded('multi_addpose', '/proc_planner/send_multi_addpose', 'sonia_common/MultiAddPose', 1 << 16),
     _s('set_mpc_gains', '/proc_control/set_mpc_gains', 'sonia_common/MpcGains'),
+    # alignment mode: approach the target at this depth (m, positive down); a negative value: face it only
+    _s('align_approach', '/proc_control/align_approach', 'std_msgs/Float32'),
     # the seed's (2021) MATLAB node topics
     _s('seed_add_pose', '/proc_control_matlab/add_pose', 'sonia_common/AddPose'),
     _s('compute_trajectory', '/proc_control_matlab/compute_trajectory', 'std_msgs/Bool'),
