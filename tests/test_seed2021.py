@@ -3,6 +3,7 @@ and linear study (§6.1, §6.2) reproduced with its 2021 model (vehicle auv8_202
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 
 from bag_tools.reader import open_reader
+from proc_control import cmd_analyze
 from proc_control.config import load_vehicle
 from proc_control.messages import TopicMap, default_types
 from proc_control.model import VehicleModel
@@ -123,7 +125,15 @@ def run_analyze(*args: str) -> subprocess.CompletedProcess:
     )
 
 
-def test_analyze_at_floating_and_both(seed_point, tmp_path: Path) -> None:
+def analyze_text(capsys: pytest.CaptureFixture[str], *args: str) -> str:
+    """The command in this process (its CLI is checked once by subprocess below)."""
+    parser = argparse.ArgumentParser()
+    cmd_analyze.add_arguments(parser)
+    assert cmd_analyze.run(parser.parse_args(list(args))) == 0
+    return capsys.readouterr().out
+
+
+def test_analyze_at_floating_and_both(seed_point, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     res = run_analyze('--vehicle', 'auv8_2021', '--at', 'floating', '--json')
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
@@ -131,15 +141,14 @@ def test_analyze_at_floating_and_both(seed_point, tmp_path: Path) -> None:
     np.testing.assert_allclose(out['floating']['A'], seed_point.A)
     np.testing.assert_allclose(out['floating']['B'], seed_point.B)
     assert out['floating']['controllability_rank'] == 12
-    text = run_analyze('--vehicle', 'auv8_2021').stdout  # default: both points
+    text = analyze_text(capsys, '--vehicle', 'auv8_2021')  # default: both points
     assert '== Trim point' in text and '== Floating point' in text
     assert 'z = 0.2243 m, φ = -0.02362 rad, θ = -0.00787 rad' in text
     assert text.count('Controllability rank 12 / 12') == 2
     assert text.count(f'(4 at zero, |λ| < {ZERO_POLE_TOLERANCE:g})') == 2
-    trim_only = run_analyze('--at', 'trim')
-    assert '== Trim point' in trim_only.stdout and 'Floating point' not in trim_only.stdout
+    trim_only = analyze_text(capsys, '--at', 'trim')
+    assert '== Trim point' in trim_only and 'Floating point' not in trim_only
     heavy = tmp_path / 'heavy.yaml'
     heavy.write_text('base: auv8\nphysics: {volume: 0.027}\n')  # seed §5.2: 27 L, it sinks
-    sinks = run_analyze('--vehicle', str(heavy), '--at', 'floating', '--json')
-    assert sinks.returncode == 0 and json.loads(sinks.stdout)['floating'] is None
-    assert 'none, the vehicle sinks' in run_analyze('--vehicle', str(heavy), '--at', 'floating').stdout
+    assert json.loads(analyze_text(capsys, '--vehicle', str(heavy), '--at', 'floating', '--json'))['floating'] is None
+    assert 'none, the vehicle sinks' in analyze_text(capsys, '--vehicle', str(heavy), '--at', 'floating')
