@@ -100,6 +100,9 @@ def run(args: argparse.Namespace) -> int:
             topics = topics.remapped(parse_remap_args([a for a in args.ros_args if not a.startswith('__')]))
     except (ConfigError, MessageError) as exc:
         raise CommandError(str(exc)) from None
+    if cfg.name == 'auv8_2021' and not args.sim:
+        LOG.warning('vehicle auv8_2021 is the seed\'s 2021 model (vertical thrusters T5-T8 of the opposite sign to '
+                    'the AUV8 wiring): for the study and the simulator, not for the vehicle')  # fmt: skip
     closers = []
     node_name = 'proc_control'
     stop = threading.Event()

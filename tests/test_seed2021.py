@@ -152,3 +152,15 @@ def test_analyze_at_floating_and_both(seed_point, tmp_path: Path, capsys: pytest
     heavy.write_text('base: auv8\nphysics: {volume: 0.027}\n')  # seed §5.2: 27 L, it sinks
     assert json.loads(analyze_text(capsys, '--vehicle', str(heavy), '--at', 'floating', '--json'))['floating'] is None
     assert 'none, the vehicle sinks' in analyze_text(capsys, '--vehicle', str(heavy), '--at', 'floating')
+
+
+def test_running_the_2021_model_outside_the_simulator_warns() -> None:
+    cmd = [sys.executable, '-m', 'proc_control', 'run', '--vehicle', 'auv8_2021', '--duration', '0.2']
+    res = subprocess.run(
+        [*cmd, '--health-port', '0'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 0, res.stderr
+    assert "auv8_2021 is the seed's 2021 model" in res.stderr and 'not for the vehicle' in res.stderr
