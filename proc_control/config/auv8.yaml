@@ -90,6 +90,7 @@ estimation:
   imu_rate: 100.0             # Hz expected
   depth_gain: 0.2             # complementary-filter weight of a depth sample against dead reckoning (0..1]
   dvl_gain: 1.0               # weight of a DVL sample against the model-predicted velocity (0..1]
+  dvl_max_acceleration: 3.0   # m/s²: a DVL sample further from the last than this (+ 0.05 m/s) is an outlier
 manual:                       # SpaceNav open-loop modes 20/21: full stick = this force / torque
   max_force: 20.0             # N
   max_torque: 5.0             # N·m

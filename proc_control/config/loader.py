@@ -192,6 +192,8 @@ class Estimation:
     imu_rate: float  # Hz expected from the IMU
     depth_gain: float  # (0, 1], weight of a depth sample against dead reckoning
     dvl_gain: float  # (0, 1], weight of a DVL sample against the current velocity
+    # m/s², the largest acceleration a DVL sample may show against the last one before it is an outlier
+    dvl_max_acceleration: float = 3.0
 
 
 SPACENAV_RULES = ('sonia', 'seed2021')  # manual/spacenav: how /spacenav/twist becomes the velocity reference
@@ -665,6 +667,7 @@ def _build(r: _Reader, source: str) -> VehicleConfig:
         r.number('estimation/imu_rate', positive=True),
         r.number('estimation/depth_gain', positive=True),
         r.number('estimation/dvl_gain', positive=True),
+        r.number('estimation/dvl_max_acceleration', Estimation.dvl_max_acceleration, positive=True),
     )
     for key, value in (('estimation/depth_gain', est.depth_gain), ('estimation/dvl_gain', est.dvl_gain)):
         if value > 1:

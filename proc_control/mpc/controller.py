@@ -30,7 +30,8 @@ Each `step(x, reference)`:
    reference row (its velocity included) against the restoring forces and d̂; with no restoring force and no
    disturbance it is zero, as MATLAB's default target.
 4. **Constraints**: thrust bounds [tmin, tmax] (hard), |u, v, w| ≤ max_linear_velocity and |p, q, r| ≤
-   max_angular_velocity (soft, one slack per axis shared over the horizon, so the QP is always feasible).
+   max_angular_velocity (soft, one slack per axis shared over the horizon, so the QP is always feasible); at
+   stage 1 the bound is never tighter than the free response (what one step of thrust cannot change).
 5. **Solve** one QP with OSQP, condensed over the predicted states (`qp`: 8·m + 6 variables, a sparse matrix
    with a pattern fixed at set-up), set up once; each step updates q, l, u and the values of P and A in place,
    warm-started from the previous solution (OSQP keeps it).
@@ -170,6 +171,9 @@ def _weights(gains: Any, n_u: int) -> _Weights:
         arrays[name] = a
     ov = arrays['ov']
     return _Weights(ov[POSITION] ** 2, ov[QUATERNION].copy(), ov[VELOCITY] ** 2, arrays['mv'] ** 2, arrays['mvr'] ** 2)
+
+
+STAGE1_MARGIN = 1e-3  # m/s, rad/s: stage 1 keeps this room above its free response (module docstring, item 4)
 
 
 class MpcController:
@@ -527,8 +531,16 @@ class MpcController:
         A[lay.vel_upper, lay.U] = G_nu
         A[lay.vel_lower, lay.U] = G_nu
         free = (x0[VELOCITY] + xi[:, E_VELOCITY]).ravel()
-        self._u[lay.vel_upper] = self._v_max_tiled - free
-        self._l[lay.vel_lower] = self._neg_v_max_tiled - free
+        upper, lower = self._v_max_tiled - free, self._neg_v_max_tiled - free
+        # Stage 1 is the current velocity's: one step of thrust cannot undo a free response already beyond the
+        # limit, and the shared slack would then price that excess at any cost to the attitude (a vehicle coming
+        # back from a large tilt faster than max_angular_velocity was braked into a limit cycle: issue 15's
+        # plants v009/v024 held 60-70° of pitch). So stage 1's bound is never tighter than its free response.
+        stage1 = np.maximum(self.v_max, np.abs(free[:NS]) + STAGE1_MARGIN)
+        upper[:NS] = stage1 - free[:NS]
+        lower[:NS] = -stage1 - free[:NS]
+        self._u[lay.vel_upper] = upper
+        self._l[lay.vel_lower] = lower
 
         Px, Ax = P.take(self._p_flat), A.take(self._a_flat)
         if not (np.isfinite(Px).all() and np.isfinite(Ax).all() and np.isfinite(qv).all()):
