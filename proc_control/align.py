@@ -12,13 +12,14 @@ Each bearing is turned into the world frame (NED) with the attitude estimated wh
 valid while the vehicle turns: the mode holds its last good bearing between pings (every ~2 s). Outliers: a
 bearing is good only if another of the last ``align.window`` of its source lies within ``align.outlier_gate`` (the
 angle between the two directions in 3-D: above the pinger the yaw of the direction turns fast, its direction not);
-the good bearing is then the direction of the mean of those that agree (with the newest range). The
-reference (MPC rows) turns towards the bearing at ``align.turn_rate`` and, when approaching and within
-``align.heading_tolerance``, moves along it at ``align.approach_speed``, the depth going to the approach depth at
-the same speed. The approach ends (the vehicle holds where it is, target_reached true) when the pinger is
-``align.stop_elevation`` below the horizontal (hydrophones: it is then within Δz / tan(stop_elevation)
-horizontally; the vehicle then keeps its heading, the bearing being meaningless above the pinger), or at
-``align.stop_range`` along the camera's axis (vision; the vehicle keeps facing the target).
+the good bearing is then the direction of the mean of those that agree (with the newest elevation and range).
+The reference (MPC rows) turns towards the bearing at ``align.turn_rate`` and, when approaching and within
+``align.heading_tolerance``, moves along it at ``align.approach_speed`` (reached and left at
+``align.acceleration``), the depth going to the approach depth at the same speed. The approach ends (the vehicle
+holds where it is, target_reached true) when the pinger is ``align.stop_elevation`` below the horizontal
+(hydrophones: it is then within Δz / tan(stop_elevation) horizontally; the vehicle then keeps its heading, the
+bearing being meaningless above the pinger), or at ``align.stop_range`` along the camera's axis (vision; the
+vehicle keeps facing the target).
 """
 
 from __future__ import annotations
@@ -101,11 +102,13 @@ class AlignTracker:
         self.approach_depth: float | None = None
         self.arrived = False
         self._hold: np.ndarray | None = None  # (x, y, z, ψ) held when not moving
+        self._speed = 0.0  # m/s forward of the last reference (ramped at align.acceleration)
 
     def reset(self, x: np.ndarray | None = None) -> None:
         """Forget the approach and the hold (a new mode); the bearings are kept: the target has not moved."""
         self.approach_depth = None
         self.arrived = False
+        self._speed = 0.0
         self._hold = None if x is None else np.r_[x[POSITION], yaw_of(x[QUATERNION])]
 
     def set_approach(self, depth: float) -> None:
@@ -178,16 +181,22 @@ class AlignTracker:
             z_k = pos[2] + np.clip(dz, -cfg.approach_speed * k, cfg.approach_speed * k)
             ahead = abs(turn) <= cfg.heading_tolerance
             assert b is not None
-            speed = self.speed(b) if ahead else 0.0
-            step = speed * k
+            # forward speed over the horizon, from the last one towards the wanted one at align.acceleration
+            speed = np.clip(self.speed(b) if ahead else 0.0, self._speed - cfg.acceleration * k,
+                            self._speed + cfg.acceleration * k)  # fmt: skip
+            self._speed = float(speed[0])
+            step = np.cumsum(speed) * ts
             rows[:, 0] = pos[0] + step * math.cos(target_yaw)
             rows[:, 1] = pos[1] + step * math.sin(target_yaw)
             rows[:, 2] = z_k
             rows[:, 7] = speed
+            rows[:, 9] = np.diff(np.r_[pos[2], z_k]) / ts  # w: level attitude, body z is down
             self._hold = np.r_[pos[:2], self.approach_depth, target_yaw]  # stop here if the bearing is lost
         else:
+            self._speed = 0.0
             rows[:, POSITION] = self._hold[:3]
             self._hold[3] = target_yaw
+        rows[:, 12] = np.diff(np.r_[yaw, yaw_k]) / ts  # r
         rows[:, QUATERNION] = np.array([quat_from_euler(0.0, 0.0, float(y)) for y in yaw_k])
         done = self.arrived if self.approach_depth is not None else b is not None
         return rows, done

@@ -164,6 +164,10 @@ def _print_summary(metrics: dict[str, Any], out: Path) -> None:
         for key in ('drift_m', 'max_tilt_deg', 'heading_change_deg'):
             w(f'  {key:26s} {metrics.get(key)}\n')
     w(f'  {"mpc_solve_ms":26s} {metrics["mpc_solve_ms"]}\n')
+    if 'align_target' in metrics:
+        a = metrics['align_target']
+        w(f'  {"align target at the end":26s} {a["horizontal_distance_m"]} m horizontally, '
+          f'{a["distance_m"]} m away, bearing error {a["bearing_error_deg"]} deg\n')  # fmt: skip
     for c in metrics.get('gate_crossings', []):
         w(f'  gate crossing {c["direction"]:8s} t={c["t"]:.1f} s offset {c["offset_m"]:+.3f} m inside={c["inside"]}\n')
     for key, check in metrics.get('acceptance', {}).items():

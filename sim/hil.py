@@ -79,7 +79,7 @@ from sim.emulators import (
 from sim.loop import PlantLoop
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
 from sim.runner import at, scenario_problem, schedule_events, topic_map
-from sim.scenario import Scenario
+from sim.scenario import Scenario, align_target
 from sim.sensors import depth_value, dvl_values, imu_values
 from sim.truth import initial_state
 
@@ -689,6 +689,7 @@ class HilRig:
             gate=s.gate,
             reference_lead_s=self.cfg.mpc.ts,
             realtime_factor=duration / wall if wall > 0 else None,
+            target=align_target(s),
         )
         metrics.update(vehicle=self.cfg.source, seed=s.seed, disturbances=s.disturbances_enabled)
         metrics['wall_s'] = round(time.perf_counter() - wall0, 3)

@@ -29,6 +29,9 @@ Definitions (all errors are between the TRUE plant state and the controller's re
   ``drift_m`` = ‖p_true(end) − p_true(start)‖ (m), ``max_tilt_deg`` = max over the truth of the angle between the
   body z axis and the vertical (roll and pitch together, deg), ``heading_change_deg`` = yaw(end) − yaw(start)
   wrapped to (−180, 180] (deg): seed figures 21–22, the response to the disturbances with no command.
+- ``align_target`` (scenarios with an emulated pinger or vision target, the alignment mode): at the last truth
+  sample, ``horizontal_distance_m`` = ‖(p_target − p_true)_xy‖, ``distance_m`` (3-D), and ``bearing_error_deg`` =
+  the target's bearing atan2(Δy, Δx) minus the true yaw, wrapped to (−180, 180] (meaningless right above it).
 - Gate crossings (scenarios with a gate): every time the true position crosses the gate's plane x = x_gate,
   linearly interpolated between truth samples, with the lateral offset y − y_gate, the depth, the direction
   (+1 forward = increasing x, −1 back) and whether it was inside the opening (|y − y_gate| ≤ width/2, and
@@ -316,6 +319,19 @@ def open_loop_metrics(log: RunLog) -> dict[str, float | None]:
     }
 
 
+def target_metrics(log: RunLog, target: Any) -> dict[str, float]:
+    """``align_target`` of the module docstring: where the run ended relative to the target at NED ``target``."""
+    x = log.x_truth[-1]
+    d = np.asarray(target, dtype=float) - x[POSITION]
+    qw, qx, qy, qz = (float(v) for v in x[QUATERNION])
+    yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy**2 + qz**2))
+    return {
+        'horizontal_distance_m': _r(math.hypot(float(d[0]), float(d[1]))),
+        'distance_m': _r(float(np.linalg.norm(d))),
+        'bearing_error_deg': _r(math.degrees(math.remainder(math.atan2(float(d[1]), float(d[0])) - yaw, 2 * math.pi))),
+    }
+
+
 def compute_metrics(
     log: RunLog,
     limits: Limits,
@@ -324,9 +340,11 @@ def compute_metrics(
     gate: Any | None = None,
     realtime_factor: float | None = None,
     reference_lead_s: float = 0.0,
+    target: Any | None = None,
 ) -> dict[str, Any]:
     """The metrics dictionary (JSON-ready, no NaN) of one run; ``gate``: a sim.scenario.Gate or None;
-    ``reference_lead_s``: how far ahead of its stamp a reference row is meant (cfg.mpc.ts for the node's)."""
+    ``reference_lead_s``: how far ahead of its stamp a reference row is meant (cfg.mpc.ts for the node's);
+    ``target``: the NED position (m) of the alignment mode's target (``align_target`` metrics), or None."""
     if len(log.t_truth) < 2:
         raise MetricsError('no true state recorded (sim_truth): at least two samples are needed')
     first_true = np.flatnonzero(log.target)
@@ -358,6 +376,8 @@ def compute_metrics(
         'samples': samples,
         **open_loop_metrics(log),
     })  # fmt: skip
+    if target is not None:
+        out['align_target'] = target_metrics(log, target)
     if gate is not None:
         crossings = gate_crossings(log.t_truth, log.x_truth[:, POSITION], gate.position, gate.width, gate.height)
         forward = [c for c in crossings if c.direction > 0]

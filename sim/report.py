@@ -27,7 +27,7 @@ from proc_control.model.quaternion import continuous_batch, euler_from_quat_batc
 from proc_control.model.state import ANGULAR_VELOCITY, LINEAR_VELOCITY, POSITION, QUATERNION
 from proc_control.output import write_atomic
 from sim.metrics import Limits, RunLog, gate_crossings, tracking_errors
-from sim.scenario import TWIST_AXES
+from sim.scenario import TWIST_AXES, align_target
 
 TRUE_STYLE = {'color': 'tab:blue', 'lw': 1.6, 'label': 'true state (plant)'}
 REF_STYLE = {'color': 'tab:orange', 'lw': 1.4, 'ls': '--', 'label': 'reference'}
@@ -206,6 +206,9 @@ def plot_path(log: RunLog, out: Path, name: str, scenario: Any | None = None) ->
                 textcoords='offset points',
                 fontsize=8,
             )
+    target = align_target(scenario) if scenario is not None else None
+    if target is not None:
+        top.scatter([target[1]], [target[0]], marker='*', color='tab:red', s=140, zorder=4, label='align target')
     if pole is not None:
         top.scatter([float(pole.position[1])], [float(pole.position[0])], color='tab:purple', s=80, label='pole')
     top.scatter([p[0, 1]], [p[0, 0]], color='tab:green', s=30, zorder=3, label='start')

@@ -37,7 +37,7 @@ from proc_control.node import ControlNode, NodeOptions
 from sim.loop import PlantLoop
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
 from sim.plant import Plant
-from sim.scenario import Scenario, TwistSegment, addpose_msg, twist_at
+from sim.scenario import Scenario, TwistSegment, addpose_msg, align_target, twist_at
 from sim.segments import WAYPOINT_DELAY, Segment, check_twist_range, segment_report
 from sim.sensors import EmulatedSensors
 from sim.truth import initial_state
@@ -272,6 +272,7 @@ class ClosedLoop:
             gate=self.scenario.gate,
             reference_lead_s=self.cfg.mpc.ts,
             realtime_factor=self.scenario.duration / wall if wall > 0 else None,
+            target=align_target(self.scenario),
         )
         metrics['vehicle'] = self.cfg.source
         metrics['seed'] = self.scenario.seed

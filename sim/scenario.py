@@ -138,6 +138,14 @@ class TwistSegment:
         return self.amplitude * math.sin(phase)
 
 
+def align_target(scenario: Scenario) -> tuple[float, float, float] | None:
+    """The NED position (m) of the scenario's emulated pinger, else of its vision target, else None."""
+    for target in (scenario.pinger, scenario.vision_target):
+        if target is not None:
+            return target.position
+    return None
+
+
 def twist_at(segments: tuple[TwistSegment, ...], t: float) -> np.ndarray:
     """The scripted twist at time t (s): 6 values (linear x y z, angular x y z), summed over the segments, clipped to
     the SpaceNav's [−1, 1]."""

@@ -94,7 +94,9 @@ def test_hydrophone_scenario_faces_then_approaches_the_pinger():
     facing = log.x_truth[np.searchsorted(log.t_truth, t_ask) - 1]
     assert abs(_bearing_error_deg(facing, pinger)) <= 3.0  # faced the pinger before the approach
     end = log.x_truth[-1]
-    assert math.hypot(*(pinger[:2] - end[:2])) <= 1.0  # the approach ended within 1 m of it (horizontally)
+    horizontal = math.hypot(*(pinger[:2] - end[:2]))
+    assert horizontal <= 1.0  # the approach ended within 1 m of it (horizontally)
+    assert r.metrics['align_target']['horizontal_distance_m'] == pytest.approx(horizontal, abs=1e-5)
     assert end[2] == pytest.approx(s.align_approach[1], abs=0.1)  # at the set depth
     emulator = loop.loop.targets[0]
     assert emulator.outliers >= 1 and emulator.dropped >= 1 and loop.node.align.outliers >= emulator.outliers

@@ -100,6 +100,7 @@ manual:                       # SpaceNav open-loop modes 20/21: full stick = thi
   spacenav: sonia
 align:                        # mode 40 (docs/alignment.md): face a pinger / vision target, approach it when asked
   approach_speed: 0.25        # m/s along the bearing (and to the approach depth)
+  acceleration: 0.1           # m/s², forward speed ramp
   heading_tolerance_deg: 10.0 # forward only this close to the bearing
   stop_elevation_deg: 70.0    # hydrophone approach ends with the pinger this far below the horizontal
   stop_range: 1.5             # m: vision approach ends at this range (needs target_width)

@@ -218,6 +218,7 @@ class Align:
     in radians."""
 
     approach_speed: float = 0.25  # m/s along the bearing, and up or down to the approach depth
+    acceleration: float = 0.1  # m/s²: the forward speed's ramp (SONIA's 'normal' speed profile)
     turn_rate: float = 0.3  # rad/s: the fastest the reference turns towards the bearing
     heading_tolerance: float = math.radians(10.0)  # rad: the vehicle moves forward only this close to the bearing
     stop_elevation: float = math.radians(70.0)  # rad: hydrophone approach ends with the pinger this far below
@@ -771,6 +772,7 @@ def _align(r: _Reader) -> Align:
 
     a = Align(
         approach_speed=r.number('align/approach_speed', d.approach_speed, positive=True),
+        acceleration=r.number('align/acceleration', d.acceleration, positive=True),
         turn_rate=r.number('align/turn_rate', d.turn_rate, positive=True),
         heading_tolerance=angle('heading_tolerance', d.heading_tolerance, 90.0),
         stop_elevation=angle('stop_elevation', d.stop_elevation, 89.0),
