@@ -124,6 +124,10 @@ def run(args: argparse.Namespace) -> int:
     out = [f'Vehicle {cfg.name} ({cfg.source}): m = {model.m} kg, W = {model.W:.2f} N, B = {model.B:.2f} N']
     out += ['', 'Thruster matrix T (N, N·m per N of thrust):', *_matrix(study.thruster_matrix, WRENCH_NAMES, thrusters)]
     out += ['  (reaction on the hull of a positive thrust, body frame x forward, y starboard, z down: seed §4.14)']
+    vertical = [(n, fz) for n, fz in zip(thrusters, study.thruster_matrix[2], strict=True) if abs(fz) > 0.5]
+    if vertical:  # the sign that differs between the seed's §6.2 B and SONIA's later matrix (auv8.yaml comments)
+        out += ['  positive thrust of the vertical thrusters: ' + ', '.join(
+            f'{n} {"lifts" if fz < 0 else "pushes down"}' for n, fz in vertical)]  # fmt: skip
     if at in ('trim', 'both'):
         out += ['', f'== Trim point: at rest, level, {args.depth} m deep (constant volume); u (N) =']
         out += ['  ' + '  '.join(f'{n}={v:.3f}' for n, v in zip(thrusters, study.trim_thrust, strict=True))]

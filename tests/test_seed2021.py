@@ -146,8 +146,10 @@ def test_analyze_at_floating_and_both(seed_point, tmp_path: Path, capsys: pytest
     assert 'z = 0.2243 m, φ = -0.02362 rad, θ = -0.00787 rad' in text
     assert text.count('Controllability rank 12 / 12') == 2
     assert text.count(f'(4 at zero, |λ| < {ZERO_POLE_TOLERANCE:g})') == 2
-    trim_only = analyze_text(capsys, '--at', 'trim')
+    assert 'vertical thrusters: T5 pushes down, T6 lifts, T7 pushes down, T8 lifts' in text  # the seed's sign
+    trim_only = analyze_text(capsys, '--at', 'trim', '--profile', 'seed2021')
     assert '== Trim point' in trim_only and 'Floating point' not in trim_only
+    assert 'vertical thrusters: T5 lifts, T6 pushes down, T7 lifts, T8 pushes down' in trim_only  # AUV8's, kept
     heavy = tmp_path / 'heavy.yaml'
     heavy.write_text('base: auv8\nphysics: {volume: 0.027}\n')  # seed §5.2: 27 L, it sinks
     assert json.loads(analyze_text(capsys, '--vehicle', str(heavy), '--at', 'floating', '--json'))['floating'] is None
