@@ -15,7 +15,7 @@ from types import MappingProxyType
 from typing import Any
 
 from proc_control.messages.errors import MessageError
-from proc_control.messages.types import MessageTypes, ros1_name
+from proc_control.messages.types import MessageTypes, ros1_name, store_name
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,7 @@ class LegacyTypes:
         if legacy is None:
             raise MessageError(f'{ros1_name(typename)}: no older definition with md5 {md5}')
         old = self._types.deserialize(data, legacy.store_name)
-        current = {name for name, _ in self.types.store.fielddefs[self._types_name(legacy.typename)][1]}
+        current = {name for name, _ in self.types.store.fielddefs[store_name(legacy.typename)][1]}
         fields = {name: getattr(old, name) for name in current if hasattr(old, name)}
         fields.update({k: v for k, v in legacy.missing.items() if k not in fields})
         return self.types.new(legacy.typename, **fields)
@@ -91,11 +91,6 @@ class LegacyTypes:
     def upgraders(self, typename: str) -> dict[str, Upgrade]:
         """Every older md5sum of ``typename`` -> its `Upgrade` (what a TCPROS subscription accepts besides)."""
         return {md5: self.upgrader(typename, md5) for md5 in self.md5sums(typename)}
-
-    @staticmethod
-    def _types_name(typename: str) -> str:
-        pkg, name = typename.split('/')
-        return f'{pkg}/msg/{name}'
 
 
 @dataclass(frozen=True, eq=False)
