@@ -134,6 +134,21 @@ class AlignTracker:
         self.good = Bearing(t, psi, new.elevation, range_m, source, d)  # the newest elevation and range: no lag
         return True
 
+    def report(self, t: float) -> dict[str, object]:
+        """The mode's state for health (docs/status.md): the good bearing's source, age and angles (deg), the
+        outliers refused, the approach depth (None: facing only) and whether the approach is over."""
+        b = self.good
+        return {
+            'source': None if b is None else b.source,
+            'bearing_age_s': None if b is None else round(t - b.t, 3),
+            'bearing_deg': None if b is None else round(math.degrees(b.psi), 2),
+            'elevation_deg': None if b is None else round(math.degrees(b.elevation), 2),
+            'range_m': None if b is None or b.range_m is None else round(b.range_m, 3),
+            'outliers': self.outliers,
+            'approach_depth': self.approach_depth,
+            'arrived': self.arrived,
+        }
+
     def current(self, t: float) -> Bearing | None:
         """The good bearing to follow at time t (None: none yet, or older than bearing_timeout)."""
         if self.good is None or t - self.good.t > self.cfg.bearing_timeout:

@@ -461,7 +461,8 @@ class ControlNode:
         depth = float(msg.data)
         if not math.isfinite(depth) or depth > self.cfg.trajectory.max_depth:
             deepest = self.cfg.trajectory.max_depth
-            return self._refuse(f'align_approach {depth!r} refused: a depth in [0, {deepest:g}] m, or < 0 to face only')
+            why = f'align_approach {depth!r} refused: a depth in [0, {deepest:g}] m, or < 0 to face only'
+            return self._command_refused('align_approach', why)
         self.align.set_approach(depth)
         self.target.reset()
         self.target_reached = False
@@ -782,4 +783,5 @@ class ControlNode:
             if last is None
             else {'input': last[0], 'reason': last[1], 'age_s': round(now - last[2], 3)},
             'disturbance_gated': self.mpc.gated,
+            'align': self.align.report(now),
         }

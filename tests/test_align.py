@@ -101,6 +101,9 @@ def test_hydrophone_scenario_faces_then_approaches_the_pinger():
     emulator = loop.loop.targets[0]
     assert emulator.outliers >= 1 and emulator.dropped >= 1 and loop.node.align.outliers >= emulator.outliers
     assert loop.node.align.arrived and r.metrics['target_reached'] is True
+    report = loop.node.health()['align']  # what /proc_control/status says (docs/status.md)
+    assert report['source'] == 'hydrophone' and report['arrived'] is True and report['approach_depth'] == 2.0
+    assert report['outliers'] == loop.node.align.outliers and 0 <= report['bearing_age_s'] <= 2.5
     assert r.metrics['rms_position_error_m'] is not None  # the mode publishes its reference: metrics apply
 
 
