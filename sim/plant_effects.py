@@ -30,9 +30,13 @@ import numpy as np
 
 from proc_control.actuation import T200
 from proc_control.config import Physics, VehicleConfig
+from proc_control.config.loader import closest_key, leaf_keys
 
 THRUSTER_FIELDS = ('position', 'angles_deg')
 PHYSICS_OPERATIONS = ('scale', 'offset', 'value')
+THRUSTER_KEYS = ('pwm', 'lag_s', 'battery', 'faults', 'declared_failed')
+SENSOR_KEYS = {'dvl': ('latency', 'dropout', 'outlier_rate', 'outlier'), 'depth': ('latency', 'offset'),
+               'imu': ('latency', 'gyro_bias_walk')}  # fmt: skip
 
 
 class PlantSettingsError(ValueError):
@@ -161,12 +165,43 @@ def _thruster_index(name: Any, names: tuple[str, ...], where: str) -> int:
     raise PlantSettingsError(f'plant.{where}: unknown thruster {name!r} (thrusters: {", ".join(names)})')
 
 
+def known_keys(thrusters: tuple[str, ...]) -> set[str]:
+    """Every key path of a ``plant:`` section ('physics/cdl/scale', 'sensors/dvl/latency', ...) and their parents."""
+    leaves = [f'thrusters/{k}' for k in THRUSTER_KEYS]
+    leaves += [f'sensors/{s}/{k}' for s, keys in SENSOR_KEYS.items() for k in keys]
+    for f in dataclasses.fields(Physics):
+        if f.name == 'thrusters':
+            bases = [f'physics/thrusters/{t}/{k}' for t in thrusters for k in THRUSTER_FIELDS]
+        else:
+            bases = [f'physics/{f.name}']
+        for base in bases:
+            leaves += [base] + [f'{base}/{op}' for op in PHYSICS_OPERATIONS]
+    known = set(leaves)
+    for leaf in leaves:  # an empty mapping is a leaf too
+        parts = leaf.split('/')
+        known.update('/'.join(parts[:i]) for i in range(1, len(parts)))
+    return known
+
+
+def check_keys(data: Mapping[str, Any], thrusters: tuple[str, ...]) -> None:
+    """Refuse the first unknown key of a ``plant:`` mapping, naming it and the key it most likely misspells (the
+    vehicle loader's did-you-mean): caught when the scenario, a campaign's variants or ``--set`` are parsed,
+    before anything runs."""
+    known = known_keys(thrusters)
+    for path in leaf_keys(data):
+        if path not in known:
+            close = closest_key(path, known)
+            hint = f' (did you mean plant.{close.replace("/", ".")}?)' if close else ''
+            raise PlantSettingsError(f'plant.{path.replace("/", ".")}: unknown key{hint}')
+
+
 def parse_plant(data: Any, cfg_thrusters: tuple[str, ...] = tuple(f'T{i}' for i in range(1, 9))) -> PlantSettings:
     """The ``plant:`` mapping -> PlantSettings (PlantSettingsError naming the key)."""
     if data is None:
         return PlantSettings()
     if not isinstance(data, Mapping):
         raise PlantSettingsError('plant: expected a mapping {physics, thrusters, sensors}')
+    check_keys(data, cfg_thrusters)
     _unknown(data, {'physics', 'thrusters', 'sensors'}, '')
     physics = data.get('physics') or {}
     if not isinstance(physics, Mapping):
@@ -174,7 +209,7 @@ def parse_plant(data: Any, cfg_thrusters: tuple[str, ...] = tuple(f'T{i}' for i 
     th = data.get('thrusters') or {}
     if not isinstance(th, Mapping):
         raise PlantSettingsError('plant.thrusters: expected a mapping')
-    _unknown(th, {'pwm', 'lag_s', 'battery', 'faults', 'declared_failed'}, 'thrusters')
+    _unknown(th, set(THRUSTER_KEYS), 'thrusters')
     battery = th.get('battery')
     if battery is not None:
         if not isinstance(battery, (list, tuple)) or len(battery) != 2:
@@ -208,9 +243,8 @@ def parse_plant(data: Any, cfg_thrusters: tuple[str, ...] = tuple(f'T{i}' for i 
         raise PlantSettingsError('plant.sensors: expected {dvl, depth, imu}')
     _unknown(se, {'dvl', 'depth', 'imu'}, 'sensors')
     dvl, depth, imu = (se.get(k) or {} for k in ('dvl', 'depth', 'imu'))
-    _unknown(dvl, {'latency', 'dropout', 'outlier_rate', 'outlier'}, 'sensors.dvl')
-    _unknown(depth, {'latency', 'offset'}, 'sensors.depth')
-    _unknown(imu, {'latency', 'gyro_bias_walk'}, 'sensors.imu')
+    for name, section in (('dvl', dvl), ('depth', depth), ('imu', imu)):
+        _unknown(section, set(SENSOR_KEYS[name]), f'sensors.{name}')
     sensors = SensorEffects(
         dvl_latency=_number(dvl.get('latency', 0.0), 'sensors.dvl.latency', 0.0, 2.0),
         dvl_dropout=_number(dvl.get('dropout', 0.0), 'sensors.dvl.dropout', 0.0, 1.0),

@@ -111,6 +111,9 @@ def test_grid_is_the_cartesian_product_and_seeds_expand():
         ({'acceptance': {'final_position_error_m': {'p42': 1}}}, 'unknown statistic'),
         ({'acceptance': {'nope': {'p95': 1}}}, 'acceptance.nope: unknown metric'),
         ({'worst': {'by': 'nope'}}, 'worst.by'),
+        # a misspelt plant key of a variant: refused before any run, with the key it misspells
+        ({'variants': {'grid': {'plant.physics.cdll.scale': [0.9]}}}, 'plant.physics.cdll.scale: unknown key'),
+        ({'variants': {'list': [{'set': {'plant.sensors.dvl.latncy': 0.1}}]}}, 'did you mean plant.sensors.dvl'),
     ],
 )
 def test_a_bad_campaign_is_one_error_naming_the_key(change, message):
@@ -138,6 +141,8 @@ def test_sim_run_takes_set_options(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)['duration_s'] == 2.5
     assert sim('run', 'station_keeping', '--out', str(tmp_path), '--set', 'rates.bogus=1') == 2
     assert 'rates.bogus: unknown key' in capsys.readouterr().err
+    assert sim('run', 'station_keeping', '--out', str(tmp_path), '--set', 'plant.physics.thrusters.T3.angle_deg=0') == 2
+    assert 'did you mean plant.physics.thrusters.T3.angles_deg?' in capsys.readouterr().err
 
 
 # -- running campaigns --------------------------------------------------------------------------------------

@@ -42,13 +42,13 @@ def test_physics_overlay_scales_and_replaces_fields_for_the_plant_only():
 @pytest.mark.parametrize(
     ('overlay', 'message'),
     [
-        ({'plant.physics.cdll': 1}, 'not a physics field'),
+        ({'plant.physics.cdll': 1}, r'plant.physics.cdll: unknown key \(did you mean plant.physics.cdl\?\)'),
         ({'plant.physics.cdl.scale': [1, 2]}, 'does not fit'),
         ({'plant.physics.cdl': {'scale': 1, 'offset': 0}}, 'give one of'),
         ({'plant.thrusters.faults': [{'thruster': 'T9'}]}, 'unknown thruster'),
         ({'plant.thrusters.battery': [16.8, 14.8]}, 'set plant.thrusters.pwm'),
         ({'plant.sensors.dvl.latency': -1}, 'outside'),
-        ({'plant.sensors.sonar': {}}, 'unknown keys'),
+        ({'plant.sensors.sonar': {}}, 'plant.sensors.sonar: unknown key'),
     ],
 )
 def test_bad_plant_sections_name_the_key(overlay, message):

@@ -581,6 +581,16 @@ def unknown_keys(tree: Mapping[str, Any], known: set[str]) -> list[tuple[str, st
     return out
 
 
+def leaf_keys(tree: Mapping[str, Any]) -> list[str]:
+    """Every key path ('a/b/c') of ``tree`` down to its values (lists and strings are values)."""
+    return _leaf_keys(tree)
+
+
+def closest_key(path: str, known: set[str]) -> str | None:
+    """The known key path ``path`` is most likely a misspelling of, or None (see ``_closest``)."""
+    return _closest(path, known)
+
+
 def _closest(path: str, known: set[str]) -> str | None:
     """A misspelt last part among its siblings (mpc/tmx -> mpc/tmax), else a misspelt section (mcp/tmax)."""
     parent, _, last = path.rpartition('/')
