@@ -45,10 +45,13 @@ SEED_POLES = sorted(
 
 def test_profile_runs_the_seed_weights_in_every_mpc_mode_the_scenarios_use() -> None:
     cfg = load_vehicle('auv8', profile='seed2021')
-    for number in (2, 10, 11, 30):
+    for number in (2, 10, 11, 30, 40):
         gains = cfg.mpc.gains[cfg.modes[number].gains]
         for part, expected in TABLEAU_7.items():
             np.testing.assert_array_equal(getattr(gains, part), expected, err_msg=f'mode {number} {part}')
+    # every MPC mode of the vehicle (a mode added later too) runs one of the seed's sets, or the uploaded one
+    for number, mode in cfg.modes.items():
+        assert mode.gains in (None, 'runtime', 'seed2021', 'seed2021_velocity'), (number, mode.gains)
     velocity = cfg.mpc.gains[cfg.modes[19].gains]
     np.testing.assert_array_equal(velocity.ov, [0] * 7 + TABLEAU_7['ov'][:6])
     assert cfg.modes[1].gains == cfg.modes[19].gains and cfg.modes[31].gains == 'runtime'

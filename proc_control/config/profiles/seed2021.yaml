@@ -3,10 +3,11 @@
 # Overlaid on a vehicle file with --profile seed2021.
 #
 # What the profile changes: the controller only. Every mode the shipped scenarios and SONIA's missions use runs the
-# seed's weights: the position modes (2 and 30; 10 and 11, which simulation1/2 and the other scenarios use) run the
-# `seed2021` set (Tableau 7), the SpaceNav modes (1, 19) the seed's velocity set (Tableau 7's weights moved to the
-# velocities, as §7.3.3 says to do for velocity control; the c19 of SONIA's 2021 ConfigAUV8.m). Mode 31 keeps the
-# weights uploaded at run time (set_mpc_gains); 0, 20, 21 use no MPC.
+# seed's weights: the position modes (2 and 30; 10 and 11, which simulation1/2 and the other scenarios use; the
+# alignment mode 40) run the `seed2021` set (Tableau 7), the SpaceNav modes (1, 19) the seed's velocity set
+# (Tableau 7's weights moved to the velocities, as §7.3.3 says to do for velocity control; the c19 of SONIA's 2021
+# ConfigAUV8.m). Mode 31 keeps the weights uploaded at run time (set_mpc_gains); 0, 20, 21 use no MPC. A mode added
+# to the vehicle file later must be mapped here too (tests/test_seed2021.py checks that none is left out).
 #
 # What stays from the vehicle file (2023), and why: the physics (mass, volume, inertia, centres, damping, added mass,
 # thruster geometry and sign) and the power, sensor and safety settings. The seed's own constants were provisional:
@@ -33,5 +34,6 @@ modes:
   11: {behaviour: single_waypoint, gains: seed2021}
   19: {behaviour: spacenav, gains: seed2021_velocity}
   30: {behaviour: single_waypoint, gains: seed2021}
+  40: {behaviour: align, gains: seed2021}     # this stack's alignment mode (after the seed, §9.2's plan)
 manual:
   spacenav: seed2021           # Tableau 13: each axis (-1..1) is the velocity itself, m/s and rad/s, no sign change
