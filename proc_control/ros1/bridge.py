@@ -113,10 +113,10 @@ class Ros1Bridge:
         self.bus.add_tap(self._tap)
         for spec in self.publish_specs:  # a latched output published before we started
             if spec.latched:
-                sub = self.bus.subscribe(spec.name, spec.typename, queue_size=1)
-                for env in sub.take():
+                held = self.bus.subscribe(spec.name, spec.typename, queue_size=1)
+                for env in held.take():
                     self._tap(env)
-                sub.close()
+                held.close()
         return self.node.start(wait_master)
 
     def close(self) -> None:
