@@ -88,7 +88,7 @@ class Decoder:
         self._names = {cid: store_name(connections[cid].typename) for cid in self._ok}
         self._older = {cid: (connections[cid].typename, connections[cid].md5sum) for cid in self._ok
                        if self.checks[cid].status == 'legacy'}  # fmt: skip
-        self._deserialize = self.types.store.deserialize_ros1
+        self._decoder = self.types.decoder  # per type: generated (proc_control.messages.fastdecode) or rosbags'
 
     def _check(self, conn: ConnectionInfo) -> TypeCheck:
         name = conn.typename
@@ -136,7 +136,7 @@ class Decoder:
         older = self._older.get(cid)
         if older is not None and self._legacy is not None:
             return self._legacy.decode(older[0], older[1], data)
-        try:  # the typestore directly: this is the per-message cost of info and replay
-            return self._deserialize(data, name)
+        try:  # the per-message cost of info and replay
+            return self._decoder(name)[1](data if type(data) is bytes else bytes(data))
         except Exception as exc:  # rosbags raises several kinds on truncated or garbage bytes
             raise MessageError(f'cannot deserialise {len(data)} bytes as {ros1_name(name)}: {exc}') from exc

@@ -204,3 +204,80 @@ def test_stamps() -> None:
     assert math.isclose(stamp_to_sec(st), 12.000000001)
     with pytest.raises(ValueError, match='non-negative'):
         sec_to_stamp(TYPES, -1.0)
+
+
+def _random_value(rng: np.random.Generator, kind: int, detail: object) -> object:
+    """A random value of a field description of rosbags' typestore (the ranges its ROS 1 serialiser accepts)."""
+    store = TYPES.store
+    kind = int(kind)
+    if kind == 1:
+        base = detail[0]  # type: ignore[index]
+        if base == 'string':
+            return ''.join(rng.choice(list('aé✓ z'), int(rng.integers(0, 5))))
+        if base == 'bool':
+            return bool(rng.integers(0, 2))
+        if base.startswith('float'):
+            return float(np.float32(rng.normal())) if base == 'float32' else float(rng.normal())
+        info = np.iinfo({'byte': 'int8', 'char': 'uint8'}.get(base, base))
+        return int(rng.integers(info.min, info.max, dtype=np.uint64 if base == 'uint64' else np.int64))
+    if kind == 2:
+        _, fields = store.fielddefs[detail]
+        return store.types[detail](**{f: _random_value(rng, k, d) for f, (k, d) in fields})
+    (inner_kind, inner), count = detail  # type: ignore[misc]
+    n = count if kind == 3 else int(rng.integers(0, 4))
+    values = [_random_value(rng, inner_kind, inner) for _ in range(n)]
+    if int(inner_kind) == 1 and inner[0] != 'string':
+        return np.array(values, dtype=TYPES._default((kind, detail)).dtype)
+    return values
+
+
+def _same(a: object, b: object) -> bool:
+    import dataclasses
+    import struct
+
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, np.ndarray):
+        return (a.dtype, a.shape, a.tobytes(), a.flags.writeable) == (b.dtype, b.shape, b.tobytes(), b.flags.writeable)
+    if dataclasses.is_dataclass(a):
+        return all(_same(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a))
+    if isinstance(a, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float):
+        return struct.pack('<d', a) == struct.pack('<d', b)
+    return a == b
+
+
+def test_generated_decoders_give_rosbags_objects_and_refuse_the_same_bytes() -> None:
+    """proc_control.messages.fastdecode against rosbags' deserialize_ros1, on random messages of every known type:
+    the same classes, values, array dtypes and read-only views; bytes one short, one long or cut in half refused
+    by both."""
+    import struct
+
+    from proc_control.messages.fastdecode import compile_decoder
+
+    store, rng = TYPES.store, np.random.default_rng(17)
+    covered = []
+    for name in sorted(store.fielddefs):
+        decode = compile_decoder(store, name)
+        if decode is None:
+            continue
+        covered.append(name)
+        for _ in range(3):
+            raw = bytes(store.serialize_ros1(_random_value(rng, 2, name), name))
+            assert _same(decode(raw), store.deserialize_ros1(raw, name)), name
+            for bad in (raw[:-1], raw + b'\0', raw[: len(raw) // 2]):
+                try:
+                    store.deserialize_ros1(bad, name)
+                    refused = False
+                except Exception:
+                    refused = True
+                try:
+                    decode(bad)
+                    assert not refused, (name, bad)
+                except (ValueError, struct.error, UnicodeDecodeError):
+                    assert refused, (name, bad)
+    hot = {'sensor_msgs/msg/Imu', 'nav_msgs/msg/Odometry', 'std_msgs/msg/Float32', 'std_msgs/msg/Float64MultiArray'}
+    assert len(covered) > 100 and hot - {'std_msgs/msg/Float64MultiArray'} <= set(covered), len(covered)
+    with pytest.raises(MessageError, match='cannot deserialise 3 bytes as sensor_msgs/Imu'):
+        TYPES.deserialize(b'\x00\x00\x00', 'sensor_msgs/Imu')
