@@ -230,9 +230,9 @@ def main() -> int:
         cfg = load_vehicle('auv8')
         topics = TopicMap.default().remapped(cfg.topics)
         out = root / 'replay.bag'
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         res = Replay(bag, out, cfg, types, topics, ReplayOptions()).run()
-        replay_s = time.perf_counter() - t
+        replay_s, replay_cpu_s = time.perf_counter() - t, time.process_time() - c
         floor_s = node_floor(bag, cfg, topics)
         solve = []
         with open_reader(out) as r:
@@ -245,6 +245,8 @@ def main() -> int:
             'bag_seconds': duration,
             'wall_s': replay_s,
             'realtime_factor': duration / replay_s,
+            'cpu_s': replay_cpu_s,
+            'realtime_factor_cpu': duration / replay_cpu_s,  # what a shared machine's load does not change
             'target_realtime_factor': 50.0,
             'mpc_steps': int(solve_ms.size),
             'mpc_solve_ms_median': float(np.median(solve_ms)) if solve_ms.size else None,
@@ -277,6 +279,7 @@ def main() -> int:
           f' (target {rp["target_realtime_factor"]:.0f}x); {rp["mpc_steps"]} MPC steps, solve median'
           f' {rp["mpc_solve_ms_median"]:.2f} ms, p99 {rp["mpc_solve_ms_p99"]:.2f} ms,'
           f' {100 * rp["mpc_share_of_wall"]:.0f}% of the wall time in the solver')  # fmt: skip
+    print(f'replay CPU time of this process: {rp["cpu_s"]:.1f} s = {rp["realtime_factor_cpu"]:.1f}x real time')
     floor, factor = rp['node_floor_wall_s'], rp['node_floor_realtime_factor']
     print(f'node + bus alone on the same inputs (pre-decoded, nothing recorded): {floor:.1f} s = {factor:.1f}x'
           f' real time; replay / node alone = {rp["replay_overhead"]:.2f}')  # fmt: skip

@@ -1,10 +1,11 @@
-"""Real-time factor of ``python -m sim run`` (issue #4 target: ≥ 20), and where the time goes.
+"""Real-time factor of ``python -m sim run`` (issue #4 target: ≥ 20; issue 17: ≥ 100 at bench_model's f ≈ 18 µs).
 
 Each scenario runs ``--repeat`` times exactly as the command does (node + plant + sensors + bag writer + metrics
 log; the plots are not part of the loop). Reported per scenario: the real-time factor (median and worst of the
-repeats), the cost of one physics tick (plant step + sensors + truth + their bag records; median and p99, µs),
-the MPC solve time the node reports (p50 / p99, ms), and, as the baseline of the same run, the real-time factor
-of the simulator side alone (simulated seconds / time spent in physics ticks) with its share of the wall time.
+repeats; and from the process's CPU time, which the load of a shared machine does not change), the cost of one
+physics tick (plant step + sensors + truth + their bag records; median and p99, µs), the MPC solve time the node
+reports (p50 / p99, ms), and, as the baseline of the same run, the real-time factor of the simulator side alone
+(simulated seconds / time spent in physics ticks) with its share of the wall time.
 
     .venv/bin/python benchmarks/bench_sim.py [--scenario simulation1 ...] [--vehicle auv8] [--repeat 3] [--json]
 """
@@ -49,11 +50,13 @@ class TimedLoop(ClosedLoop):
 def bench(scenario_name: str, vehicle: str, profile: str | None, repeat: int) -> dict[str, Any]:
     cfg = load_vehicle(vehicle, profile=profile)
     scenario = load_scenario(scenario_name)
-    rtf, sim_rtf, share, tick_us, solve = [], [], [], [], []
+    rtf, rtf_cpu, sim_rtf, share, tick_us, solve = [], [], [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeat):
             loop = TimedLoop(cfg, scenario, Path(tmp) / f'run{i}.bag')
+            cpu = time.process_time()
             result = loop.run()
+            rtf_cpu.append(scenario.duration / (time.process_time() - cpu))
             ticks_s = sum(loop.tick_ns) * 1e-9
             rtf.append(scenario.duration / result.wall_s)
             sim_rtf.append(scenario.duration / ticks_s)
@@ -68,6 +71,7 @@ def bench(scenario_name: str, vehicle: str, profile: str | None, repeat: int) ->
         'repeat': repeat,
         'realtime_factor_median': round(float(np.median(rtf)), 2),
         'realtime_factor_worst': round(float(np.min(rtf)), 2),
+        'realtime_factor_cpu_median': round(float(np.median(rtf_cpu)), 2),
         'target_realtime_factor': TARGET_RTF,
         'meets_target': bool(np.median(rtf) >= TARGET_RTF),
         'tick_us_median': round(float(np.median(tick)), 1),
@@ -95,7 +99,8 @@ def main() -> int:
         target = 'yes' if r['meets_target'] else 'NO'
         print(
             f'{r["scenario"]:18s} {r["duration_s"]:6.0f} s  RTF median {r["realtime_factor_median"]:6.2f} '
-            f'worst {r["realtime_factor_worst"]:6.2f} (target >= {TARGET_RTF:g}: {target})\n'
+            f'worst {r["realtime_factor_worst"]:6.2f} (target >= {TARGET_RTF:g}: {target}); '
+            f'from CPU time {r["realtime_factor_cpu_median"]:6.2f}\n'
             f'{"":18s} tick {r["tick_us_median"]:.0f} us p99 {r["tick_us_p99"]:.0f} us; simulator alone RTF '
             f'{r["simulator_only_realtime_factor"]:.0f} ({100 * r["simulator_share_of_wall"]:.0f} % of wall); '
             f'MPC solve p50 {r["mpc_solve_ms_p50_median"]:.2f} ms p99 {r["mpc_solve_ms_p99_median"]:.2f} ms'
