@@ -6,7 +6,6 @@ Every peer runs under /usr/bin/python3 (see conftest.RosMaster.peer) and is stop
 from __future__ import annotations
 
 import dataclasses
-import gc
 import glob
 import json
 import logging
@@ -289,36 +288,57 @@ time.sleep(2.0)
 """
 
 
-def test_imu_200hz_for_10s_from_rospy_reaches_the_bus_without_loss(rosmaster: Any, peers: Callable[..., Peer]) -> None:
-    """Acceptance: 200 Hz for 10 s (2000 messages), the full length, through the bridge onto the bus."""
-    spec = TOPICS['imu']
-    bus = Bus(TYPES, WallClock())
-    sub = bus.subscribe(spec.name, spec.typename, queue_size=None)
-    bridge = Ros1Bridge(bus, 'proc_control', subscribe=[spec], env=rosmaster.env)
-    # The bridge runs inside the test process, which holds the garbage of the whole suite by now: freeze it, so
-    # that a full collection cannot pause the reader longer than the node's own process would ever be paused.
-    gc.collect()
-    gc.freeze()
-    bridge.start(wait_master=5)
+# Our side of the 200 Hz test, in a process of its own as the node runs: the bridge onto a bus, every message kept;
+# prints one JSON line (what reached the bus, what the bridge and the transport dropped) after argv[1] messages.
+IMU_BUS = r"""
+import json, sys, time
+from proc_control.messages import Bus, TopicMap, WallClock, default_types
+from proc_control.ros1 import Ros1Bridge
+spec = TopicMap.default()['imu']
+bus = Bus(default_types(), WallClock())
+sub = bus.subscribe(spec.name, spec.typename, queue_size=None)
+bridge = Ros1Bridge(bus, 'proc_control', subscribe=[spec])
+bridge.start(wait_master=5)
+print('READY', flush=True)
+deadline = time.monotonic() + float(sys.argv[2])
+while len(sub.queue) < int(sys.argv[1]) and time.monotonic() < deadline:
+    time.sleep(0.02)
+time.sleep(0.5)  # anything beyond the count would show
+got = [e.msg for e in sub.take()]
+ros = bridge.node.subscriptions()[0]
+print(json.dumps({'x': [m.linear_acceleration.x for m in got], 'seq': [m.header.seq for m in got],
+                  'ok': all(m.header.frame_id == 'imu' and m.angular_velocity.z == 0.5 for m in got),
+                  'rate_dropped': bridge.rate_dropped, 'dropped': ros.dropped, 'foreign': ros.foreign}), flush=True)
+bridge.close()
+"""
+
+
+def test_imu_200hz_for_10s_from_rospy_reaches_the_bus_without_loss(
+    rosmaster: Any, peers: Callable[..., Peer], python: str
+) -> None:
+    """Acceptance: 200 Hz for 10 s (2000 messages), the full length, through the bridge onto the bus. Our side runs
+    in a fresh process, as the node does: in the test process, late in a full run, the suite's threads and garbage
+    paused the reader past the 1 s the sensor policy keeps (it failed there in 2 of 3 full runs, never alone)."""
+    ours = subprocess.Popen(
+        [python, '-c', IMU_BUS, '2000', '60'], env=rosmaster.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, cwd=Path(__file__).resolve().parents[1],
+    )  # fmt: skip
     try:
-        imu = peers(IMU_PUB, spec.name, '200', '10')
+        assert ours.stdout is not None and ours.stdout.readline().strip() == 'READY', ours.stderr
+        imu = peers(IMU_PUB, TOPICS['imu'].name, '200', '10')
         assert int(imu.expect('DONE', timeout=40)) == 2000
-        try:
-            wait_for(lambda: len(sub.queue) >= 2000, 10, '2000 Imu messages on the bus')
-        except AssertionError as exc:
-            raise AssertionError(
-                f'{exc}: got {len(sub.queue)}, rate_dropped {bridge.rate_dropped}, '
-                f'dropped {bridge.node.subscriptions()[0].dropped}'
-            ) from None
-        got = sub.take()
+        out, err = ours.communicate(timeout=60)
     finally:
-        bridge.close()
-        gc.unfreeze()
-    assert [e.msg.linear_acceleration.x for e in got] == [float(i) for i in range(2000)]
-    seqs = [e.msg.header.seq for e in got]
+        if ours.poll() is None:
+            ours.kill()
+            ours.wait()
+    assert ours.returncode == 0, err[-2000:]
+    got = json.loads(out.strip().splitlines()[-1])
+    counts = {k: got[k] for k in ('rate_dropped', 'dropped', 'foreign')}
+    assert got['x'] == [float(i) for i in range(2000)], (len(got['x']), counts)
+    seqs = got['seq']
     assert seqs == list(range(seqs[0], seqs[0] + 2000))  # rospy numbers them: no gap, no duplicate
-    assert all(e.msg.header.frame_id == 'imu' and e.msg.angular_velocity.z == 0.5 for e in got)
-    assert bridge.node.subscriptions()[0].dropped == 0
+    assert got['ok'] and counts == {'rate_dropped': {}, 'dropped': 0, 'foreign': 0}
 
 
 ECHO_PEER = """
