@@ -432,6 +432,7 @@ def test_a_non_finite_estimate_recovers_from_the_next_good_data() -> None:
 def test_drivers_stream_bounds_what_it_publishes_by_the_vehicle_limits(tmp_path) -> None:
     """`drivers stream depth --port PTY --vehicle FILE`: a depth beyond the file's limits/depth_max is not printed
     nor published, and the final counters say so."""
+    import contextlib
     import os
     import subprocess
     import sys
@@ -452,13 +453,18 @@ def test_drivers_stream_bounds_what_it_publishes_by_the_vehicle_limits(tmp_path)
         text=True,
     )  # fmt: skip
     try:
-        time.sleep(1.0)  # the port opened
 
         def sentence(depth: str) -> bytes:
             body = f'ISDPT,{depth},M,1.0,B,20.0'.encode()
             return b'$' + body + b'*' + f'{xor8(body):02X}'.encode() + b'\r\n'
 
-        os.write(master, sentence('2.5') + sentence('1.5'))
+        # what reaches the pty before the driver opened it is flushed (a start-up can take seconds under load):
+        # the pair is written again (one write, all or nothing) until the driver has published its one message
+        deadline = time.monotonic() + 20
+        while proc.poll() is None and time.monotonic() < deadline:
+            os.write(master, sentence('2.5') + sentence('1.5'))
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(0.5)
         out, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
