@@ -106,10 +106,10 @@ class Ros1Bridge:
             bus_pub = self.bus.advertise(spec.name, spec.typename, spec.latched)
             in_queue = spec.in_queue if self.in_queue_size is None else self.in_queue_size
             inbound = self._make_inbound(bus_pub.publish, spec)
-            sub = self.node.subscribe(
+            ros_sub = self.node.subscribe(
                 spec.name, spec.typename, inbound, in_queue, raw=True, sole_release=spec.sole_release
             )
-            sub.on_foreign = self._make_foreign(spec)
+            ros_sub.on_foreign = self._make_foreign(spec)
         self.bus.add_tap(self._tap)
         for spec in self.publish_specs:  # a latched output published before we started
             if spec.latched:
