@@ -1,0 +1,92 @@
+"""The closed-loop check of system identification (issue 16): does the identified file fly better than the file?
+
+On one hidden plant (a scenario overlay, default ``identification_truth``, sim/overlays/): run the pool plan
+(scenario ``identification``) and record it, identify a vehicle overlay from the bag (``bag_tools identify``), then
+fly a scenario (default ``simulation1``) on the same hidden plant twice: with the unmodified vehicle file as the
+controller's model, and with the identified one. ``python scripts/identification_closed_loop.py`` prints both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from proc_control.config import VehicleConfig, load_vehicle
+from sim.runner import run_scenario
+from sim.scenario import load_scenario, scenario_overrides
+
+TRUTH = 'identification_truth'  # the shipped hidden plant (sim/overlays/identification_truth.yaml)
+COMPARED = (
+    'rms_position_error_m',
+    'max_position_error_m',
+    'final_position_error_m',
+    'rms_attitude_error_deg',
+    'final_attitude_error_deg',
+    'max_thrust_violation_n',
+    'target_reached',
+)
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One closed-loop run of the comparison: which controller file flew, and its metrics."""
+
+    vehicle: str
+    metrics: dict[str, Any]
+
+    def row(self) -> dict[str, Any]:
+        return {'vehicle': self.vehicle, **{k: self.metrics.get(k) for k in COMPARED}}
+
+
+def record_session(
+    out: Path, vehicle: str = 'auv8', overlay: str = TRUTH, duration: float | None = None, seed: int | None = None
+) -> Path:
+    """``sim run identification`` on the hidden plant ``overlay``, with the sensor noise on; returns the bag."""
+    cfg = load_vehicle(vehicle)
+    scenario = load_scenario('identification', scenario_overrides([overlay], [])).with_options(
+        duration=duration, seed=seed
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    result = run_scenario(cfg, scenario, out / 'identification.bag')
+    assert result.bag is not None
+    return result.bag
+
+
+def identify(bags: Sequence[Path], out: Path, vehicle: str = 'auv8') -> dict[str, Any]:
+    """``python -m bag_tools identify BAGS --vehicle V --out OUT --json`` in this process; returns its summary."""
+    import contextlib
+    import io
+    import json
+
+    from bag_tools.__main__ import COMMANDS
+    from proc_control.cli_support import run_cli
+
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        code = run_cli('bag_tools', 'bag_tools', COMMANDS, ['identify', *map(str, bags), '--vehicle', vehicle,
+                                                            '--out', str(out), '--json'])  # fmt: skip
+    if code != 0:
+        raise RuntimeError(f'bag_tools identify failed ({code}): {stderr.getvalue().strip()}')
+    summary: dict[str, Any] = json.loads(stdout.getvalue())
+    return summary
+
+
+def fly(cfg: VehicleConfig, scenario: str = 'simulation1', overlay: str = TRUTH, seed: int | None = None) -> Flight:
+    """``scenario`` on the hidden plant ``overlay`` with ``cfg`` as the controller's vehicle file (no bag)."""
+    s = load_scenario(scenario, scenario_overrides([overlay], [])).with_options(seed=seed)
+    return Flight(cfg.source, run_scenario(cfg, s).metrics)
+
+
+def compare(
+    identified: Path, vehicle: str = 'auv8', scenario: str = 'simulation1', overlay: str = TRUTH,
+    seeds: Sequence[int] = (1,),
+) -> dict[str, Any]:  # fmt: skip
+    """Both flights per seed: the unmodified ``vehicle`` and the ``identified`` overlay, on the same hidden plant."""
+    base, ident = load_vehicle(vehicle), load_vehicle(identified)
+    runs = []
+    for seed in seeds:
+        a, b = fly(base, scenario, overlay, seed), fly(ident, scenario, overlay, seed)
+        runs.append({'seed': seed, 'vehicle_file': a.row(), 'identified': b.row()})
+    return {'scenario': scenario, 'plant': overlay, 'runs': runs}

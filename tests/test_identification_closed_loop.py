@@ -1,0 +1,49 @@
+"""Closed loop after system identification (issue 16, sim.identification): simulation1 on the hidden plant
+(sim/overlays/identification_truth.yaml) flown with the unmodified auv8.yaml, with the file identified from the pool
+plan recorded on that plant, and with the true constants themselves. Slow: a 337 s session, identify, six flights."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from proc_control.config import load_vehicle
+from sim.identification import TRUTH, compare, fly, identify, record_session
+from sim.scenario import load_scenario, scenario_overrides
+
+SEEDS = (1, 2)
+
+
+def _truth_vehicle(path: Path) -> Path:
+    """A vehicle overlay holding the hidden plant's own constants (the best model the controller could have)."""
+    file = load_vehicle('auv8').physics
+    true = load_scenario('simulation1', scenario_overrides([TRUTH], [])).plant.plant_physics(file)
+    physics = {k: [float(v) for v in np.ravel(getattr(true, k))] for k in ('cdl', 'cdq', 'added_mass', 'rb')}
+    path.write_text(yaml.safe_dump({'base': 'auv8', 'name': 'truth', 'physics': {**physics, 'volume': true.volume}}))
+    return path
+
+
+@pytest.mark.slow
+def test_simulation1_with_the_identified_file_flies_as_well_as_the_file_and_the_truth(tmp_path: Path):
+    bag = record_session(tmp_path / 'session')
+    identified = tmp_path / 'identified.yaml'
+    identify([bag], identified)
+    result = compare(identified, seeds=SEEDS)
+    truth = load_vehicle(_truth_vehicle(tmp_path / 'truth.yaml'))
+    for run in result['runs']:
+        file, ident = run['vehicle_file'], run['identified']
+        best = fly(truth, seed=run['seed']).row()
+        print(f'seed {run["seed"]}: file {file}\n  identified {ident}\n  truth {best}')  # the figures, with -s
+        for row in (file, ident):  # simulation1's acceptance (issue 4) holds on this plant for both files
+            assert row['final_position_error_m'] <= 0.05 and row['rms_position_error_m'] <= 0.10
+            assert row['final_attitude_error_deg'] <= 2.0 and row['max_thrust_violation_n'] == 0.0
+            assert row['target_reached'] is True
+        # position: the identified file as good as the file (measured: +0.1 % and +2.0 % rms; 5 % allowed)
+        assert ident['rms_position_error_m'] <= 1.05 * file['rms_position_error_m']
+        assert ident['final_position_error_m'] <= 1.05 * file['final_position_error_m'] + 1e-3
+        # every metric within 5 % of what the true constants give: the identified model is as good as a model gets
+        for key in ('rms_position_error_m', 'final_position_error_m', 'rms_attitude_error_deg'):
+            assert ident[key] == pytest.approx(best[key], rel=0.05, abs=1e-3), key
