@@ -129,7 +129,9 @@ class FaultInjector:
         self.counts.flipped_bits += n
         return bytes(out)
 
-    def push(self, t: float, frame: bytes) -> None:
+    def push(self, t: float, frame: bytes, delay: float = 0.0) -> None:
+        """``frame`` sent at ``t``; it reaches the link ``latency`` + ``delay`` s later (``delay``: the scenario's
+        plant.sensors latency, on top of the bench's)."""
         c = self.counts
         c.frames += 1
         if self.unplugged(t):
@@ -138,7 +140,7 @@ class FaultInjector:
         if self.faults.drop_rate and self.rng.random() < self.faults.drop_rate:
             c.dropped += 1
             return
-        self._queue.append((t + self.faults.latency, self.corrupt(frame)))
+        self._queue.append((t + self.faults.latency + delay, self.corrupt(frame)))
 
     def ready(self, t: float) -> list[bytes]:
         out = []

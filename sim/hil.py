@@ -76,11 +76,11 @@ from sim.emulators import (
     Vn100Emulator,
     ypr_deg,
 )
-from sim.loop import PlantLoop
+from sim.loop import PlantLoop, effects_rng
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
 from sim.runner import at, scenario_problem, schedule_events, topic_map
 from sim.scenario import Scenario, align_target
-from sim.sensors import depth_value, dvl_values, imu_values
+from sim.sensors import SensorImperfections, depth_value, dvl_values, imu_values
 from sim.truth import initial_state
 
 LOG = logging.getLogger('sim.hil')
@@ -358,9 +358,9 @@ class _Device:
         self.injector = FaultInjector(faults, rng)
         self.frames = 0
 
-    def send(self, rel: float, frame: bytes) -> None:
+    def send(self, rel: float, frame: bytes, delay: float = 0.0) -> None:
         self.frames += 1
-        self.injector.push(rel, frame)
+        self.injector.push(rel, frame, delay)
         self.flush(rel)
 
     def flush(self, rel: float) -> None:
@@ -496,6 +496,9 @@ class HilRig:
         bus.add_tap(self._tap)
         self.loop = PlantLoop(cfg, self.scenario, bus, self.topics, emit_sensors=False, thrust_from_pwm=True)
         self.plant, self.noise = self.loop.plant, self.loop.noise
+        effects = self.scenario.plant.sensors  # as sim run's sensors do, before the emulators encode the values
+        self.imperfections = SensorImperfections(effects, effects_rng(self.scenario)) if effects.active else None
+        self._gyro_t: float | None = None
         if opts.imu_port is None:
             self.vn = Vn100Emulator(baud=opts.imu_baud)
             self.devices['imu'] = _Device('imu', self._ptys['imu'], self._faults('imu'), self._rng['imu'])
@@ -596,11 +599,15 @@ class HilRig:
         q, omega, accel = imu_values(self.loop.x, self.loop.x_prev, self.dt, self.cfg.physics.g)
         if self.noise is not None:
             q, omega, accel = self.noise.imu(q, omega, accel)
+        fx, delay = self.imperfections, 0.0
+        if fx is not None:
+            omega = fx.gyro(omega, 0.0 if self._gyro_t is None else t - self._gyro_t)
+            self._gyro_t, delay = t, fx.latency('imu')
         try:
             frame = self.vn.frame(output, q, omega, accel, time_ns=round(max(self._rel(t), 0.0) * 1e9))
         except EmulatorError:  # the output was switched off since the timer fired
             return
-        self.devices['imu'].send(max(self._rel(t), 0.0), frame)
+        self.devices['imu'].send(max(self._rel(t), 0.0), frame, delay)
 
     def _emit_dvl(self, t: float) -> None:
         assert self.dvl is not None
@@ -611,14 +618,23 @@ class HilRig:
         v = dvl_values(x, self._r_dvl)
         if self.noise is not None:
             v = self.noise.dvl(v)
-        self.devices['dvl'].send(max(self._rel(t), 0.0), self.dvl.frame(v, float(x[2]), ypr_deg(x[QUATERNION])))
+        fx, delay = self.imperfections, 0.0
+        if fx is not None:
+            v, delay = fx.dvl(v), fx.latency('dvl')
+            if fx.dvl_dropped():
+                return
+        frame = self.dvl.frame(v, float(x[2]), ypr_deg(x[QUATERNION]))
+        self.devices['dvl'].send(max(self._rel(t), 0.0), frame, delay)
 
     def _emit_depth(self, t: float) -> None:
         assert self.loop is not None
         d = depth_value(self.loop.x, self._depth_pose)
         if self.noise is not None:
             d = self.noise.depth(d)
-        self.devices['depth'].send(max(self._rel(t), 0.0), encode_isdpt(d))
+        fx, delay = self.imperfections, 0.0
+        if fx is not None:
+            d, delay = fx.depth(d), fx.latency('depth')
+        self.devices['depth'].send(max(self._rel(t), 0.0), encode_isdpt(d), delay)
 
     def _record_status(self, t: float) -> None:
         status = int(self.control.node.status)
@@ -731,6 +747,10 @@ class HilRig:
             'faults': {
                 k: {**v.__dict__, 'unplug': [list(w) for w in v.unplug]} for k, v in self.options.faults.items()
             },
+            # the scenario's plant.sensors, applied before the emulators encode the values (None: none given)
+            'plant_sensors': None
+            if self.imperfections is None
+            else {'dvl_dropped': self.imperfections.dropped, 'dvl_outliers': self.imperfections.outliers},
             'rates_hz': {
                 'plant': round(self._ticks / duration, 2),
                 'control': rate('thrust_command'),

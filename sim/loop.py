@@ -64,6 +64,12 @@ def build_plant(cfg: VehicleConfig, scenario: Scenario, model: VehicleModel) -> 
     return plant, noise
 
 
+def effects_rng(scenario: Scenario) -> np.random.Generator:
+    """The generator of the scenario's ``plant.sensors`` effects: the seed's third child, so the noise and the
+    disturbances of a seed stay the same with or without them (every world draws them alike)."""
+    return np.random.default_rng(np.random.SeedSequence(scenario.seed).spawn(3)[2])
+
+
 class PlantLoop:
     """The plant, its emulated sensors (``emit_sensors``; HIL emits bytes itself) and the truth publisher on ``bus``.
 
@@ -103,7 +109,7 @@ class PlantLoop:
             dividers = (rates.divider('imu'), rates.divider('dvl'), rates.divider('depth'))
             effects = scenario.plant.sensors
             # the effects' own generator (third child of the seed): the noise and disturbances stay as they were
-            rng = np.random.default_rng(np.random.SeedSequence(scenario.seed).spawn(3)[2]) if effects.active else None
+            rng = effects_rng(scenario) if effects.active else None
             self.sensors = EmulatedSensors(cfg, bus, topics, dividers, self.dt, self.noise, effects, rng)
         # the alignment mode's targets (sim.targets), each with its own generator: the rest of the run is unchanged
         self.targets: list[Any] = []

@@ -70,6 +70,52 @@ def depth_value(x: np.ndarray, depth_pose: np.ndarray) -> float:
     return z + 2.0 * (qx * qz - qw * qy) * rx + 2.0 * (qy * qz + qw * qx) * ry + (1.0 - 2.0 * (qx * qx + qy * qy)) * rz
 
 
+class SensorImperfections:
+    """A scenario's ``plant.sensors`` applied to the values a sensor is about to send (the one implementation for
+    ``sim run`` / ``run --sim``, through EmulatedSensors, and for ``sim hil``, whose emulators encode the values
+    into bytes): gyro bias random walk, DVL outliers and dropouts, depth offset; ``latency(sensor)`` in s.
+    ``rng`` is the effects' own generator (the seed's third child), drawn in the order the calls are made."""
+
+    def __init__(self, effects: SensorEffects, rng: np.random.Generator) -> None:
+        self.effects = effects
+        self.rng = rng
+        self.gyro_bias = np.zeros(3)
+        self.dropped = 0  # DVL messages dropped by plant.sensors.dvl.dropout
+        self.outliers = 0
+
+    def latency(self, sensor: str) -> float:
+        """plant.sensors.<sensor>.latency (s) for 'imu', 'dvl' or 'depth'."""
+        fx = self.effects
+        return {'imu': fx.imu_latency, 'dvl': fx.dvl_latency, 'depth': fx.depth_latency}[sensor]
+
+    def gyro(self, omega: np.ndarray, dt: float) -> np.ndarray:
+        """``omega`` plus the bias, which first walks for ``dt`` s."""
+        walk = self.effects.gyro_bias_walk
+        if not walk:
+            return omega
+        self.gyro_bias = self.gyro_bias + self.rng.normal(0.0, walk * np.sqrt(dt), 3)
+        return omega + self.gyro_bias
+
+    def dvl(self, v: np.ndarray) -> np.ndarray:
+        """``v`` (m/s, DVL frame), an outlier of ± ``dvl.outlier`` on each axis at ``dvl.outlier_rate``."""
+        fx = self.effects
+        if fx.dvl_outlier_rate and self.rng.random() < fx.dvl_outlier_rate:
+            v = v + self.rng.choice([-1.0, 1.0], 3) * fx.dvl_outlier
+            self.outliers += 1
+        return v
+
+    def dvl_dropped(self) -> bool:
+        """Whether this DVL ensemble is not sent (``dvl.dropout``), counted."""
+        p = self.effects.dvl_dropout
+        if p and self.rng.random() < p:
+            self.dropped += 1
+            return True
+        return False
+
+    def depth(self, d: float) -> float:
+        return d + self.effects.depth_offset
+
+
 @dataclass(frozen=True)
 class SensorCounts:
     """Messages published per emulated sensor."""
@@ -109,19 +155,17 @@ class EmulatedSensors:
         self._depth = bus.advertise(topics.name('depth'), topics['depth'].typename)
         self._counts = [0, 0, 0]
         self._seq = 0
-        self._fx = effects if effects is not None and effects.active else None
-        self._rng = rng if rng is not None else np.random.default_rng(0)
+        self._fx = (
+            SensorImperfections(effects, rng if rng is not None else np.random.default_rng(0))
+            if effects is not None and effects.active
+            else None
+        )
         fx = self._fx
         self._delay = (
-            (0, 0, 0)
-            if fx is None
-            else tuple(round(lat / plant_dt) for lat in (fx.imu_latency, fx.dvl_latency, fx.depth_latency))
+            (0, 0, 0) if fx is None else tuple(round(fx.latency(name) / plant_dt) for name in ('imu', 'dvl', 'depth'))
         )
         self._pending: list[tuple[int, int, Any, Any]] = []  # (due tick, order, publisher, message), a heap
         self._order = 0
-        self._gyro_bias = np.zeros(3)
-        self.dropped = 0  # DVL messages dropped by plant.sensors.dvl.dropout
-        self.outliers = 0
         # Message classes looked up once: building messages at 140 Hz is a large share of a run's time.
         T = bus.types
         self._Imu, self._Dvl = T.cls(topics['imu'].typename), T.cls(topics['dvl'].typename)
@@ -132,6 +176,15 @@ class EmulatedSensors:
     @property
     def counts(self) -> SensorCounts:
         return SensorCounts(*self._counts)
+
+    @property
+    def dropped(self) -> int:
+        """DVL messages dropped by plant.sensors.dvl.dropout."""
+        return 0 if self._fx is None else self._fx.dropped
+
+    @property
+    def outliers(self) -> int:
+        return 0 if self._fx is None else self._fx.outliers
 
     def tick(self, k: int, t: float, x: np.ndarray, x_prev: np.ndarray | None) -> None:
         """Plant tick number ``k`` at time ``t`` (s) with true state ``x``: emit the sensors due at this tick."""
@@ -144,9 +197,7 @@ class EmulatedSensors:
         if k % self._div_dvl == 0:
             msg = self.dvl_message(t, x)
             self._counts[1] += 1
-            if self._fx is not None and self._fx.dvl_dropout and self._rng.random() < self._fx.dvl_dropout:
-                self.dropped += 1
-            else:
+            if not (self._fx is not None and self._fx.dvl_dropped()):
                 self._send(k, 1, self._dvl, msg)
         if k % self._div_depth == 0:
             self._send(k, 2, self._depth, self.depth_message(x))
@@ -170,10 +221,8 @@ class EmulatedSensors:
         q, omega, accel = imu_values(x, x_prev, self._dt, self._g)
         if self._noise is not None:
             q, omega, accel = self._noise.imu(q, omega, accel)
-        if self._fx is not None and self._fx.gyro_bias_walk:
-            step = self._fx.gyro_bias_walk * np.sqrt(self._dt * self._div_imu)
-            self._gyro_bias = self._gyro_bias + self._rng.normal(0.0, step, 3)
-            omega = omega + self._gyro_bias
+        if self._fx is not None:
+            omega = self._fx.gyro(omega, self._dt * self._div_imu)
         self._seq += 1
         V, z9 = self._Vector3, np.zeros(9)
         return self._Imu(
@@ -190,10 +239,8 @@ class EmulatedSensors:
         v = dvl_values(x, self._r_dvl)
         if self._noise is not None:
             v = self._noise.dvl(v)
-        fx = self._fx
-        if fx is not None and fx.dvl_outlier_rate and self._rng.random() < fx.dvl_outlier_rate:
-            v = v + self._rng.choice([-1.0, 1.0], 3) * fx.dvl_outlier
-            self.outliers += 1
+        if self._fx is not None:
+            v = self._fx.dvl(v)
         return self._Dvl(
             header=self._header(t, DVL_FRAME),
             xVelBtm=float(v[0]),
@@ -211,6 +258,6 @@ class EmulatedSensors:
         if self._noise is not None:
             d = self._noise.depth(d)
         if self._fx is not None:
-            d += self._fx.depth_offset
+            d = self._fx.depth(d)
         # rounded to float32 as on the wire: the node sees in simulation exactly what it sees replaying the bag
         return self._Float32(data=float(np.float32(d)))

@@ -398,7 +398,9 @@ def killed(tmp_path_factory: pytest.TempPathFactory) -> HilResult:
             depth_port=device.path,
             kill_at=3.0,
         )
-        return run_hil(CFG, load_scenario('simulation1'), options, None, 4.5)
+        # the scenario's plant.sensors act in sim hil too: 30 % of the DVL ensembles are never sent
+        scenario = load_scenario('simulation1', {'plant.sensors.dvl.dropout': 0.3})
+        return run_hil(CFG, scenario, options, None, 4.5)
     finally:
         stop.set()
         thread.join(2.0)
@@ -425,7 +427,11 @@ def test_mixed_setup_uses_the_real_device_and_emulates_the_rest(killed: HilResul
     assert hil['drivers']['depth']['published'] >= 60  # 20 Hz from the test's device
     assert hil['setup']['imu_outputs'] == [['ascii', 100.0]] and hil['setup']['dvl_format'] == 'PD4'
     assert hil['drivers']['imu']['by_type'].get('VNQMR', 0) > 200
-    assert 35 <= hil['drivers']['dvl']['by_type'].get('PD4', 0) <= 60  # 10 Hz over 4.5 s and the set-up, not 20
+    # 10 Hz over 4.5 s and the set-up, not 20, less the scenario's 30 % dropouts (plant.sensors.dvl.dropout)
+    dropped = hil['plant_sensors']['dvl_dropped']
+    pd4 = hil['drivers']['dvl']['by_type'].get('PD4', 0)
+    assert 0.15 <= dropped / (pd4 + dropped) <= 0.45
+    assert 35 <= pd4 + dropped <= 60
     assert hil['drivers']['dvl']['bad_checksums'] == 0
 
 
