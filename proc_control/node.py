@@ -40,7 +40,7 @@ from proc_control.estimation import StateEstimator
 from proc_control.limits import RejectionLog, check_gains, check_ping, check_pose, check_vision_target
 from proc_control.messages import Bus, Subscription, TopicMap, header, quat_from_ros, quat_to_ros, ros_quat_fields
 from proc_control.model import VehicleModel, f
-from proc_control.model.quaternion import pose_enu_flu, twist_enu
+from proc_control.model.quaternion import attitude_error_angle, pose_enu_flu, twist_enu
 from proc_control.model.state import N_STATES, POSE, POSITION, QUATERNION, VELOCITY
 from proc_control.mpc import MpcController, MpcStatus
 from proc_control.trajectory import TargetReachedDetector, TrajectoryManager
@@ -182,6 +182,10 @@ class ControlNode:
         self.errors = 0
         self.refusals = 0
         self.last_solve_ms = math.nan
+        # attitude watch (safety.attitude_loss_*): the estimate's angle to the MPC's reference, since when too far
+        self.attitude_error_deg: float | None = None
+        self._attitude_far_since: float | None = None
+        self.attitude_lost = False
         self.limits = cfg.limits
         self.rejections = RejectionLog(LOG, self.options.node_name)
         self._fault_until: dict[str, float] = {}  # sensor -> time its fault_hold ends (the disturbance is frozen)
@@ -613,6 +617,7 @@ class ControlNode:
             )
             self._publish('target_reached', self.types.new('std_msgs/Bool', data=self.target_reached))
             self._publish('seed_target_reached', self.types.new('std_msgs/Bool', data=self.target_reached))
+        self._watch_attitude(t, x, ref[0])
         self._publish_reference(t, ref[0])
         self._output(
             thrust,
@@ -736,6 +741,27 @@ class ControlNode:
             self._publish('current_target', self._odometry(t, target, 'odom').pose.pose)
         self._publish('status', tp.new('std_msgs/String', data=json.dumps(self.health(t), allow_nan=False)))
 
+    def _watch_attitude(self, t: float, x: np.ndarray, ref: np.ndarray) -> None:
+        """An attitude loss is never silent: farther than safety.attitude_loss_deg from the reference for
+        safety.attitude_loss_time s makes health unhealthy (``attitude.lost``) and is logged, once per loss."""
+        safety = self.cfg.safety
+        err = math.degrees(attitude_error_angle(x[QUATERNION], ref[QUATERNION]))
+        self.attitude_error_deg = err if math.isfinite(err) else None
+        if not err <= safety.attitude_loss_deg:  # NaN too
+            if self._attitude_far_since is None:
+                self._attitude_far_since = t
+            if not self.attitude_lost and t - self._attitude_far_since >= safety.attitude_loss_time:
+                self.attitude_lost = True
+                LOG.error(
+                    '%s: attitude lost: %.0f° from the reference for %.1f s (safety/attitude_loss_deg %g)',
+                    self.options.node_name, err, t - self._attitude_far_since, safety.attitude_loss_deg,
+                )  # fmt: skip
+        else:
+            if self.attitude_lost:
+                LOG.warning('%s: attitude back within %g° of the reference', self.options.node_name,
+                            safety.attitude_loss_deg)  # fmt: skip
+            self._attitude_far_since, self.attitude_lost = None, False
+
     def health(self, t: float | None = None) -> dict[str, Any]:
         """What `python -m proc_control status` and /proc_control/status report (schema: docs/status.md); healthy =
         no controller error, fresh sensors and the control step on time (``control_period``: the watchdog's figures,
@@ -759,7 +785,7 @@ class ControlNode:
             'node': self.options.node_name,
             'vehicle': self.cfg.name,
             't': round(now, 3),
-            'healthy': not stale and period.ok and not degraded,
+            'healthy': not stale and period.ok and not degraded and not self.attitude_lost,
             'degraded': degraded,
             'mode': self.mode,
             'killed': self.killed,
@@ -783,5 +809,9 @@ class ControlNode:
             if last is None
             else {'input': last[0], 'reason': last[1], 'age_s': round(now - last[2], 3)},
             'disturbance_gated': self.mpc.gated,
+            'attitude': {
+                'error_deg': None if self.attitude_error_deg is None else round(self.attitude_error_deg, 2),
+                'lost': self.attitude_lost,
+            },
             'align': self.align.report(now),
         }

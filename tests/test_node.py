@@ -407,3 +407,25 @@ def test_sensor_on_is_published_the_moment_it_turns_true() -> None:
     assert rig.bus.clock.now() - t0 < 0.1 and rig.node.sensor_on
     rig.run_for(1.0)
     assert [m.data for m in rig.outputs['sensor_on']] == [False, True, True]  # then at the info rate, once
+
+
+def test_an_attitude_loss_is_never_silent(caplog: pytest.LogCaptureFixture) -> None:
+    """Holding a level pose, the vehicle knocked to 90° of roll: farther than safety.attitude_loss_deg (30°) for
+    attitude_loss_time (2 s) is an attitude loss — health unhealthy, logged once — until it is back within 30°."""
+    rig = make_rig()
+    rig.run_for(0.3)
+    rig.mode(11)
+    rig.run_for(1.0)
+    assert rig.node.health()['attitude'] == {'error_deg': pytest.approx(0.0, abs=1.0), 'lost': False}
+    rig.x[3:7] = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0]  # a 90° roll, e.g. a collision
+    with caplog.at_level(logging.ERROR, logger='proc_control.node'):
+        rig.run_for(1.5)
+        assert rig.node.health()['attitude']['error_deg'] > 30.0 and not rig.node.health()['attitude']['lost']
+        rig.run_for(1.0)  # > 2 s beyond 30° (the MPC brings it back at max_angular_velocity = 0.2 rad/s at most)
+        report = rig.node.health()
+        assert report['attitude']['lost'] and not report['healthy']
+        assert next(r.message for r in caplog.records if 'attitude lost' in r.message).startswith('proc_control: ')
+    rig.run_for(12.0)
+    report = rig.node.health()
+    assert report['attitude']['error_deg'] < 5.0 and not report['attitude']['lost']
+    assert sum('attitude lost' in r.message for r in caplog.records) == 1

@@ -183,6 +183,9 @@ class Safety:
     # a control period longer than this many mpc.ts is a miss (one step skipped): health unhealthy, MpcInfo not alive
     control_period_factor: float = 2.0
     watchdog_window: float = 30.0  # s over which the watchdog reports max / p99 and a miss keeps health unhealthy
+    # attitude farther than this from the MPC's reference (deg) for attitude_loss_time s: attitude lost (health)
+    attitude_loss_deg: float = 30.0
+    attitude_loss_time: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -669,6 +672,8 @@ def _build(r: _Reader, source: str) -> VehicleConfig:
         r.number('safety/dvl_hold_time', minimum=0.0),
         r.number('safety/control_period_factor', Safety.control_period_factor, positive=True),
         r.number('safety/watchdog_window', Safety.watchdog_window, positive=True),
+        r.number('safety/attitude_loss_deg', Safety.attitude_loss_deg, positive=True),
+        r.number('safety/attitude_loss_time', Safety.attitude_loss_time, positive=True),
     )
     if safety.control_period_factor <= 1:
         raise r.fail(
