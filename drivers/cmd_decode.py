@@ -1,15 +1,25 @@
-"""``python -m drivers decode DEVICE [FILE|-]``: raw bytes -> one JSON object per frame (or per rejection)."""
+"""``python -m drivers decode DEVICE [FILE|-]``: raw bytes -> one JSON object per frame (or per rejection).
+
+A FILE of a VN-100 or a PathFinder is decoded by the batch path (drivers/batch.py: numpy over the whole capture
+for its fixed-length frames, the stream decoder elsewhere; the same output); stdin and the other devices, or
+``--streaming``, by the stream decoder fed in CHUNK reads as a live link would.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
-from typing import BinaryIO
+from collections.abc import Iterable
+from typing import Any, BinaryIO
 
+from drivers import batch
 from drivers.devices import DEVICES, jsonable
+from drivers.framing import Rejected
 from proc_control.cli_support import CommandError, print_json
 
-CHUNK = 65536
+CHUNK = batch.CHUNK
+_LINES = 4096  # lines per write on the batch path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -17,18 +27,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('file', nargs='?', default='-', help='raw capture to decode, - for stdin (default)')
     parser.add_argument('--stats', action='store_true', help='print the decoder counters as a last JSON object')
     parser.add_argument('--no-garbage', action='store_true', help='do not print bytes found outside frames')
+    parser.add_argument(
+        '--no-frames', action='store_true', help='do not print decoded frames (only rejections, and --stats)'
+    )
+    parser.add_argument(
+        '--streaming',
+        action='store_true',
+        help=f'decode a FILE with the stream decoder in {CHUNK}-byte reads instead of the batch path over the whole '
+        f'file ({", ".join(sorted(batch.BATCH_DEVICES))}); same output, the work counter "scanned" aside',
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    decoder = DEVICES[args.device].decoder()
     if args.file == '-':
-        return _decode(decoder, sys.stdin.buffer, args)
+        return _decode(DEVICES[args.device].decoder(), sys.stdin.buffer, args)
     try:
         fh = open(args.file, 'rb')  # noqa: SIM115 - closed below
     except OSError as exc:
         raise CommandError(f'cannot read {args.file}: {exc.strerror}') from None
     with fh:
-        return _decode(decoder, fh, args)
+        if args.device in batch.BATCH_DEVICES and not args.streaming:
+            try:
+                data = fh.read()
+            except OSError as exc:
+                raise CommandError(f'cannot read {args.file}: {exc.strerror}') from None
+            return _decode_batch(batch.decode(args.device, data, CHUNK), args)
+        return _decode(DEVICES[args.device].decoder(), fh, args)
 
 
 def _decode(decoder, stream: BinaryIO, args: argparse.Namespace) -> int:
@@ -47,9 +71,39 @@ def _decode(decoder, stream: BinaryIO, args: argparse.Namespace) -> int:
     return 0
 
 
-def _emit(items, args: argparse.Namespace) -> None:
+def _shown(item: Any, args: argparse.Namespace) -> dict[str, Any] | None:
+    if not isinstance(item, Rejected):
+        return None if args.no_frames else item.to_dict()
+    d = item.to_dict()
+    return None if args.no_garbage and d.get('kind') == 'garbage' else d
+
+
+def _emit(items: Iterable[Any], args: argparse.Namespace) -> None:
     for item in items:
-        d = item.to_dict()
-        if args.no_garbage and d.get('kind') == 'garbage':
-            continue
-        print_json(jsonable(d))
+        d = _shown(item, args)
+        if d is not None:
+            print_json(jsonable(d))
+
+
+def _decode_batch(result: batch.BatchResult, args: argparse.Namespace) -> int:
+    """The same lines as print_json, written a block at a time (one write per line is the cost otherwise)."""
+    dumps = json.JSONEncoder(separators=(',', ':'), allow_nan=False, default=jsonable).encode
+    out = sys.stdout
+    lines: list[str] = []
+    try:
+        for item in result.items(frames=not args.no_frames):
+            d = _shown(item, args)
+            if d is not None:
+                lines.append(dumps(jsonable(d)))
+                if len(lines) >= _LINES:
+                    out.write('\n'.join(lines) + '\n')
+                    lines.clear()
+        if lines:
+            out.write('\n'.join(lines) + '\n')
+        out.flush()
+        if args.stats:
+            print_json({'stats': result.stats.to_dict()})
+    except BrokenPipeError:
+        sys.stderr.close()
+        return 0
+    return 0
