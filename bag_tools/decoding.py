@@ -88,7 +88,7 @@ class Decoder:
         self._names = {cid: store_name(connections[cid].typename) for cid in self._ok}
         self._older = {cid: (connections[cid].typename, connections[cid].md5sum) for cid in self._ok
                        if self.checks[cid].status == 'legacy'}  # fmt: skip
-        self._decoder = self.types.decoder  # per type: generated (proc_control.messages.fastdecode) or rosbags'
+        self._decoder = self.types.decoder  # per type: generated (proc_control.messages.fastcodec) or rosbags'
 
     def _check(self, conn: ConnectionInfo) -> TypeCheck:
         name = conn.typename

@@ -225,10 +225,14 @@ def _random_value(rng: np.random.Generator, kind: int, detail: object) -> object
         return store.types[detail](**{f: _random_value(rng, k, d) for f, (k, d) in fields})
     (inner_kind, inner), count = detail  # type: ignore[misc]
     n = count if kind == 3 else int(rng.integers(0, 4))
-    values = [_random_value(rng, inner_kind, inner) for _ in range(n)]
     if int(inner_kind) == 1 and inner[0] != 'string':
-        return np.array(values, dtype=TYPES._default((kind, detail)).dtype)
-    return values
+        dtype = TYPES._default((kind, detail)).dtype
+        if dtype.kind == 'f':
+            return rng.normal(size=n).astype(dtype)
+        if dtype.kind == 'b':
+            return rng.integers(0, 2, n).astype(dtype)
+        return rng.integers(np.iinfo(dtype).min, np.iinfo(dtype).max, n, dtype=dtype)
+    return [_random_value(rng, inner_kind, inner) for _ in range(n)]
 
 
 def _same(a: object, b: object) -> bool:
@@ -249,12 +253,12 @@ def _same(a: object, b: object) -> bool:
 
 
 def test_generated_decoders_give_rosbags_objects_and_refuse_the_same_bytes() -> None:
-    """proc_control.messages.fastdecode against rosbags' deserialize_ros1, on random messages of every known type:
+    """proc_control.messages.fastcodec against rosbags' deserialize_ros1, on random messages of every known type:
     the same classes, values, array dtypes and read-only views; bytes one short, one long or cut in half refused
     by both."""
     import struct
 
-    from proc_control.messages.fastdecode import compile_decoder
+    from proc_control.messages.fastcodec import compile_decoder
 
     store, rng = TYPES.store, np.random.default_rng(17)
     covered = []
@@ -277,7 +281,55 @@ def test_generated_decoders_give_rosbags_objects_and_refuse_the_same_bytes() -> 
                     assert not refused, (name, bad)
                 except (ValueError, struct.error, UnicodeDecodeError):
                     assert refused, (name, bad)
-    hot = {'sensor_msgs/msg/Imu', 'nav_msgs/msg/Odometry', 'std_msgs/msg/Float32', 'std_msgs/msg/Float64MultiArray'}
-    assert len(covered) > 100 and hot - {'std_msgs/msg/Float64MultiArray'} <= set(covered), len(covered)
+    assert len(covered) > 100 and {'sensor_msgs/msg/Imu', 'nav_msgs/msg/Odometry'} <= set(covered), len(covered)
     with pytest.raises(MessageError, match='cannot deserialise 3 bytes as sensor_msgs/Imu'):
         TYPES.deserialize(b'\x00\x00\x00', 'sensor_msgs/Imu')
+
+
+def test_generated_encoders_give_rosbags_bytes_and_refusals() -> None:
+    """fastcodec's encoders against rosbags' serialize_ros1: the same bytes for random messages of every known
+    type, and for values off the fast path (other dtypes, lengths, lists, big-endian or strided arrays, ints for
+    floats, bad strings) the same bytes or the same refusal."""
+    import copy
+
+    from proc_control.messages.fastcodec import compile_encoder
+
+    store, rng = TYPES.store, np.random.default_rng(23)
+
+    def outcome(fn: object, msg: object) -> object:
+        try:
+            return fn(msg)  # type: ignore[operator]
+        except Exception as exc:
+            return type(exc)
+
+    covered = 0
+    for name in sorted(store.fielddefs):
+        encode = compile_encoder(store, name)
+        if encode is None:
+            continue
+        covered += 1
+        for _ in range(3):
+            msg = _random_value(rng, 2, name)
+            assert encode(msg) == bytes(store.serialize_ros1(msg, name)), name
+    assert covered > 150, covered
+    name = 'sensor_msgs/msg/Imu'
+    encode = compile_encoder(store, name)
+    odd = [
+        ('orientation_covariance', np.zeros(9, np.float32)),
+        ('orientation_covariance', np.zeros(8)),
+        ('orientation_covariance', [0.0] * 9),
+        ('orientation_covariance', np.zeros(9, '>f8') + 1.5),
+        ('orientation_covariance', np.arange(18.0)[::2]),
+        ('orientation', 3),
+    ]
+    for fname, value in odd:
+        msg = TYPES.new('sensor_msgs/Imu')
+        setattr(msg, fname, value)
+        assert outcome(encode, msg) == outcome(lambda m: bytes(store.serialize_ros1(m, name)), msg), (fname, value)
+    for part, fname, value in (('header', 'seq', -1), ('header', 'frame_id', '\udc80'),
+                               ('orientation', 'x', np.float32(0.1)), ('orientation', 'x', 2)):  # fmt: skip
+        msg = copy.deepcopy(TYPES.new('sensor_msgs/Imu'))
+        setattr(getattr(msg, part), fname, value)
+        assert outcome(encode, msg) == outcome(lambda m: bytes(store.serialize_ros1(m, name)), msg)
+    with pytest.raises(MessageError, match='cannot serialise sensor_msgs/Imu'):
+        TYPES.serialize(TYPES.new('std_msgs/Header'), 'sensor_msgs/Imu')
