@@ -517,8 +517,12 @@ def test_live_soak_under_mixed_attack(graph: Graph) -> None:
         _, err = attacker.communicate(timeout=120)
         assert attacker.returncode == 0, err
     health = query(graph.port)
-    log = graph.node_log()
+    log = graph.node_log(tail=None)
     record = graph.finish()
+    late = [line for line in log.splitlines() if 'control step late' in line]
+    print(f'{len(late)} late-step lines in the node log (1/s at most); the longest ones:')
+    for line in sorted(late, key=lambda s: -float(s.split('late: ')[1].split(' s')[0]))[:5]:
+        print('  ' + line)
     pwm = np.array(record['pwm'])
     pwm = pwm[(pwm[:, 0] >= t0) & (pwm[:, 0] <= t0 + duration)]
     gaps = np.diff(pwm[:, 0])
@@ -541,7 +545,7 @@ def test_live_soak_under_mixed_attack(graph: Graph) -> None:
         f'largest station error at t = {truth[k, 0] - t0:.1f} s: {np.round(truth[k, 1:4] - STATION, 3)} m; '
         f'> 10 cm during {len(far) / 50:.1f} s' + (f' from {far[0]:.1f} s to {far[-1]:.1f} s' if len(far) else '')
     )
-    assert graph.node.poll() is None, log
+    assert graph.node.poll() is None, log[-4000:]
     assert len(pwm) > 0.9 * duration / CFG.mpc.ts
     assert p99 <= 0.15
     assert np.all(pwm[:, 3] == CFG.n_thrusters)
