@@ -12,6 +12,13 @@ Adversarial (``--adversarial``): every worst-case pattern of drivers/adversarial
 (median of ``--repeat`` runs, CPU time): µs per byte at each size and their ratio (1.0 = linear; the quadratic
 PathFinder decoder of issue 19 spent 5.25 s on one 64 KB datagram of ':', a ratio of ~100 here).
 
+Batch (``--batch``): ``drivers decode DEVICE FILE``'s path over a whole capture (drivers/batch.py) on a clean capture
+of ``--frames`` frames per format, in the same run as the stream decoder (fed in the CLI's 64 KiB reads) and the
+minimal-decode baseline (per frame, as above): frames/s medians over ``--repeat`` runs and their ratios. "batch"
+= frames found, checked and counted (what ``--no-frames --stats`` costs); "batch+values" adds the structured array
+of every value; "cli" = the whole CLI run in-process (JSON lines written to /dev/null), batch and ``--streaming``.
+Target (issue #17): batch >= 1 M frames/s for VN-100 binary and PD4.
+
 Latency: a writer thread writes one VN-100 frame at a time into the master side of a pty (every 2 ms); the
 SerialReader on the slave decodes it, builds the sensor_msgs/Imu and publishes on the bus; a bus tap takes the
 time. Baseline: the raw pty hop (write -> a thread blocked in read wakes up). Target: p99 <= 2 ms.
@@ -32,7 +39,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from drivers import adversarial, depth, pathfinder, rs485, vn100
+from drivers import adversarial, batch, cmd_decode, depth, pathfinder, rs485, vn100
 from drivers.adapters import SensorDriver
 from drivers.bus_messages import imu_message
 from drivers.framing import crc16_xmodem, decode_all, sum16, xor8
@@ -254,6 +261,86 @@ def bench_adversarial(repeat: int, sizes: tuple[int, int] = (10_000, 1_000_000))
     return out
 
 
+BATCH_FORMATS = {'vn100-binary': 'vn100', 'pd4': 'pathfinder', 'pd5': 'pathfinder', 'vn100-ascii': 'vn100',
+                 'pd0': 'pathfinder'}  # fmt: skip
+
+
+def _median_rate(n: int, repeat: int, fn: Callable[[], object]) -> float:
+    rates = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        rates.append(n / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
+def _cli_rate(device: str, path: str, n: int, repeat: int, *extra: str) -> float:
+    import contextlib
+
+    parser = argparse.ArgumentParser()
+    cmd_decode.add_arguments(parser)
+    args = parser.parse_args([device, path, *extra])
+
+    def once() -> None:
+        with open(os.devnull, 'w') as null, contextlib.redirect_stdout(null):
+            cmd_decode.run(args)
+
+    return _median_rate(n, repeat, once)
+
+
+def bench_batch(n: int, repeat: int, formats: list[str], cli: bool) -> dict[str, dict]:
+    import tempfile
+
+    results = {}
+    all_frames = frames(n)
+    for name in formats:
+        fs, make, baseline = all_frames[name]
+        device = BATCH_FORMATS[name]
+        data = b''.join(fs)
+
+        def run_batch(data: bytes = data, device: str = device) -> None:
+            assert batch.decode(device, data).stats.frames == n
+
+        def run_values(data: bytes = data, device: str = device) -> None:
+            r = batch.decode(device, data)
+            assert sum(len(b.fmt.arrays(data, b.starts)) for b in r.blocks()) == r.stats.frames == n or not r.blocks()
+
+        def run_stream(data: bytes = data, make: Callable = make) -> None:
+            dec = make()
+            for i in range(0, len(data), batch.CHUNK):
+                dec.feed(data[i : i + batch.CHUNK])
+            dec.flush()
+            assert dec.stats.frames == n
+
+        def run_base(fs: list[bytes] = fs, baseline: Callable = baseline) -> None:
+            for f in fs:
+                baseline(f)
+
+        rates = {}
+        for label, fn in (('batch', run_batch), ('batch_values', run_values), ('streaming', run_stream),
+                          ('baseline', run_base)):  # fmt: skip
+            rates[label] = _median_rate(n, repeat, fn)
+        if cli:
+            with tempfile.NamedTemporaryFile(suffix='.bin') as fh:
+                fh.write(data)
+                fh.flush()
+                cli_repeat = max(1, repeat // 2)
+                rates['cli_batch'] = _cli_rate(device, fh.name, n, cli_repeat)
+                rates['cli_streaming'] = _cli_rate(device, fh.name, n, cli_repeat, '--streaming')
+                rates['cli_batch_no_frames'] = _cli_rate(device, fh.name, n, cli_repeat, '--no-frames', '--stats')
+        blocks = batch.decode(device, data).blocks()
+        results[name] = {
+            **{f'{k}_frames_per_s': v for k, v in rates.items()},
+            'batch_to_streaming': rates['batch'] / rates['streaming'],
+            'batch_to_baseline': rates['batch'] / rates['baseline'],
+            'batch_values_to_streaming': rates['batch_values'] / rates['streaming'],
+            'frames_in_blocks': sum(len(b.starts) for b in blocks),
+            'meets_target_1M': rates['batch'] >= 1_000_000 if name in ('vn100-binary', 'pd4') else None,
+            'bytes_per_frame': len(fs[0]),
+        }
+    return results
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--frames', type=int, default=20000)
@@ -263,7 +350,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         '--adversarial', action='store_true', help='only the worst-case inputs: µs/byte at 10 KB and 1 MB, ratio'
     )
+    parser.add_argument(
+        '--batch', action='store_true', help='only the batch path of drivers decode FILE vs streaming and baseline'
+    )
+    parser.add_argument(
+        '--batch-formats',
+        default='vn100-binary,pd4',
+        help=f'formats for --batch, comma-separated, of {",".join(BATCH_FORMATS)} (default vn100-binary,pd4)',
+    )
+    parser.add_argument('--no-cli', action='store_true', help='with --batch: skip the in-process CLI runs')
     args = parser.parse_args(argv)
+    if args.batch:
+        res = bench_batch(args.frames, args.repeat, args.batch_formats.split(','), not args.no_cli)
+        if args.json:
+            print(json.dumps(res, indent=2))
+            return 0
+        print(f'batch decode of a clean capture ({args.frames} frames, median of {args.repeat} runs), frames/s')
+        cols = ['batch', 'batch_values', 'streaming', 'baseline', 'cli_batch', 'cli_streaming', 'cli_batch_no_frames']
+        print(f'{"format":13s} ' + ' '.join(f'{c:>13s}' for c in cols) + f' {"b/stream":>9s} {"b/base":>7s}')
+        for name, r in res.items():
+            vals = [r.get(f'{c}_frames_per_s') for c in cols]
+            met = r['meets_target_1M']
+            print(f'{name:13s} ' + ' '.join(f'{"-":>13s}' if v is None else f'{v:13,.0f}' for v in vals)
+                  + f' {r["batch_to_streaming"]:9.1f} {r["batch_to_baseline"]:7.1f}'
+                  + ('' if met is None else f'  >= 1M: {"ok" if met else "MISSED"}'))  # fmt: skip
+        return 0
     if args.adversarial:
         adv = bench_adversarial(args.repeat)
         if args.json:
