@@ -87,14 +87,23 @@ def _emit(items: Iterable[Any], args: argparse.Namespace) -> None:
 
 def _decode_batch(result: batch.BatchResult, args: argparse.Namespace) -> int:
     """The same lines as print_json, written a block at a time (one write per line is the cost otherwise)."""
-    dumps = json.JSONEncoder(separators=(',', ':'), allow_nan=False, default=jsonable).encode
+    encode = json.JSONEncoder(separators=(',', ':'), allow_nan=False, default=jsonable).encode
+
+    def dumps(d: dict[str, Any]) -> str:
+        # The C encoder on the dict as is gives print_json's text (string keys, finite floats); a NaN or an infinity
+        # (refused) goes through jsonable (-> null) as print_json does.
+        try:
+            return encode(d)
+        except ValueError:
+            return encode(jsonable(d))
+
     out = sys.stdout
     lines: list[str] = []
     try:
         for item in result.items(frames=not args.no_frames):
             d = _shown(item, args)
             if d is not None:
-                lines.append(dumps(jsonable(d)))
+                lines.append(dumps(d))
                 if len(lines) >= _LINES:
                     out.write('\n'.join(lines) + '\n')
                     lines.clear()
