@@ -16,6 +16,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from bag_tools.identify import (
@@ -30,7 +31,8 @@ from bag_tools.identify import (
     identify,
     smooth,
 )
-from bag_tools.identify_data import IdentifyError, Segment, read_usable, segments_of
+from bag_tools.identify_data import IdentifyError, Segment, held_average, read_usable, segments_of
+from bag_tools.identify_oe import refine
 from proc_control.cli_support import CommandError, print_json
 from proc_control.config import ConfigError, VehicleConfig, load_vehicle
 from proc_control.config.loader import SHIPPED_VEHICLES
@@ -63,6 +65,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--thrust-delay', default='auto', metavar='S|auto', help='time (s) from a recorded thrust '
                         'to the force on the hull (ESC, propeller); auto: the one that best explains the data, '
                         'searched in [-0.05, 0.25] s (default)')  # fmt: skip
+    parser.add_argument(
+        '--method',
+        choices=('oe', 'ee'),
+        default='oe',
+        help='oe: equation error, then output '
+        'error over windows (default); ee: equation error only (faster, biased in closed loop)',
+    )
+    parser.add_argument('--horizon', type=float, default=4.0, help='output-error window in s (default %(default)s)')
     parser.add_argument('--json', action='store_true', help='print the summary as one JSON object')
 
 
@@ -176,6 +186,24 @@ def run(args: argparse.Namespace) -> int:
         result = identify(model, cfg.physics, filtered, groups, [t.name for t in cfg.physics.thrusters])
     except IdentificationError as exc:
         raise CommandError(f'{", ".join(args.bags)}: {exc}') from None
+    delay_se: float | None = None
+    if args.method == 'oe':
+        recs = {rec.source: rec for rec in recordings}
+
+        def thrust_of(d: float) -> list[np.ndarray]:
+            return [
+                held_average(recs[s.source].thrust_t + d, recs[s.source].thrust, s.t + 0.5 / args.rate) for s in fit
+            ]
+
+        try:
+            result, delay, delay_se = refine(
+                model, cfg.physics, result, fit, thrust_of, delay, horizon=args.horizon,
+                fit_delay=args.thrust_delay == 'auto',
+            )  # fmt: skip
+        except ValueError as exc:
+            raise CommandError(f'{", ".join(args.bags)}: output error: {exc}') from None
+    # scored as the controller will use the file: the thrust at its recorded time for both models
+    held = split_holdout(segments_of(usable, cfg, args.rate, 0.0), args.holdout)[1]
     out = Path(args.out)
     identified = _write_overlay(out, overlay_text(cfg, _base_ref(args.vehicle), result, list(args.bags)))
     model_id = VehicleModel.from_physics(identified.physics)
@@ -184,6 +212,8 @@ def run(args: argparse.Namespace) -> int:
     after = fit_quality(model_id, held) if held else None
     summary = _summary(args, cfg, result, segments, fit, held, dropped, recordings, before, after, out)
     summary['thrust_delay_s'] = round(delay, 4)
+    summary['thrust_delay_se_s'] = None if delay_se is None else round(delay_se, 4)
+    summary['method'] = result.extra.get('method', 'equation error')
     summary['thrust_delay_search'] = [{'delay_s': round(d, 3), 'misfit': c} for d, c in curve]
     if args.report:
         from bag_tools.identify_report import write_identify_report

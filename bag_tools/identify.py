@@ -101,6 +101,12 @@ class Identification:
     residual_std: list[float]  # per DOF, N and N·m
     samples: int
     extra: dict[str, Any] = field(default_factory=dict)
+    # the regression's own view, for a refinement (identify_oe): unknowns, their values (regression units),
+    # which were solved for, and why the others were not
+    params: list[Param] = field(default_factory=list)
+    theta: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    free: list[int] = field(default_factory=list)
+    notes: dict[int, str] = field(default_factory=dict)
 
     def value(self, group: str, index: int = 0) -> Estimate:
         return next(e for e in self.estimates if e.group == group and e.index == index)
@@ -138,14 +144,26 @@ def submerged_fraction(z: np.ndarray, height: float) -> np.ndarray:
     return 0.5 * erf(4.0 / height * (np.asarray(z) - 0.5 * height)) + 0.5
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis (broadcast); written out: numpy's own cross costs ~10× more on small arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
+
 def rigid_body_coriolis(model: VehicleModel, nu: np.ndarray) -> np.ndarray:
-    """C_RB(ν)·ν per row (n, 6): [m(ω×v + ω×(ω×rg)); ω×(I_b·ω) + m·rg×(ω×v)] (Fossen 2011 eq. 3.49–3.50)."""
-    v, w = nu[:, :3], nu[:, 3:]
-    c = np.cross(w, v)
+    """C_RB(ν)·ν over the last axis (…, 6): [m(ω×v + ω×(ω×rg)); ω×(I_b·ω) + m·rg×(ω×v)] (Fossen 2011 eq.
+    3.49–3.50)."""
+    v, w = nu[..., :3], nu[..., 3:]
+    c = cross(w, v)
     rg = np.broadcast_to(model.rg, v.shape)
-    trans = model.m * (c + np.cross(w, np.cross(w, rg)))
-    rot = np.cross(w, w @ model.I_b.T) + model.m * np.cross(rg, c)
-    return np.column_stack([trans, rot])
+    trans = model.m * (c + cross(w, cross(w, rg)))
+    rot = cross(w, w @ model.I_b.T) + model.m * cross(rg, c)
+    return np.concatenate([trans, rot], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -211,7 +229,7 @@ def regressors(model: VehicleModel, f: Filtered) -> tuple[np.ndarray, dict[tuple
     n = nu.shape[0]
     tau = f.u @ model.T.T
     rg = np.broadcast_to(model.rg, k.shape)
-    known = np.column_stack([model.W * k, model.W * np.cross(rg, k)])
+    known = np.column_stack([model.W * k, model.W * cross(rg, k)])
     y_no_tau = -nd @ model.M_RB.T - rigid_body_coriolis(model, nu) + known
     cols: dict[tuple[str, int], np.ndarray] = {}
     v, w = nu[:, :3], nu[:, 3:]
@@ -221,11 +239,11 @@ def regressors(model: VehicleModel, f: Filtered) -> tuple[np.ndarray, dict[tuple
         e = np.zeros((n, 3))
         if j < 3:  # C_A: ω × (A11·ν1) and ν1 × (A11·ν1)
             e[:, j] = v[:, j]
-            c[:, :3] += np.cross(w, e)
-            c[:, 3:] += np.cross(v, e)
+            c[:, :3] += cross(w, e)
+            c[:, 3:] += cross(v, e)
         else:  # ω × (A22·ν2)
             e[:, j - 3] = w[:, j - 3]
-            c[:, 3:] += np.cross(w, e)
+            c[:, 3:] += cross(w, e)
         cols[('added_mass', j)] = c
         lin = np.zeros((n, 6))
         lin[:, j] = nu[:, j]
@@ -241,7 +259,7 @@ def regressors(model: VehicleModel, f: Filtered) -> tuple[np.ndarray, dict[tuple
         e = np.zeros((n, 3))
         e[:, j] = 1.0
         c = np.zeros((n, 6))
-        c[:, 3:] = rho_g * s[:, None] * np.cross(e, k)
+        c[:, 3:] = rho_g * s[:, None] * cross(e, k)
         cols[('rb', j)] = c
     for j in range(model.n_thrusters):
         cols[('thrust_scale', j)] = -f.u[:, j : j + 1] * model.T[:, j][None, :]
@@ -249,7 +267,7 @@ def regressors(model: VehicleModel, f: Filtered) -> tuple[np.ndarray, dict[tuple
     return y_no_tau, cols
 
 
-def _hac(scores: list[np.ndarray], lags: int) -> np.ndarray:
+def hac(scores: list[np.ndarray], lags: int) -> np.ndarray:
     """Newey–West S = Σ_l (1 − l/(L+1))·(Γ_l + Γ_lᵀ) (Γ_0 once) of per-sample scores, summed over segments."""
     p = scores[0].shape[1]
     S = np.zeros((p, p))
@@ -261,7 +279,7 @@ def _hac(scores: list[np.ndarray], lags: int) -> np.ndarray:
     return S
 
 
-def _tolerance(p: Param, value: float) -> float:
+def tolerance(p: Param, value: float) -> float:
     if p.group == 'rb':
         return TOLERANCE['rb']
     if p.group == 'volume':
@@ -353,14 +371,14 @@ def identify(
                 continue
             theta, cov, resid = _solve(Y, Phi, prior, free, weight, lags)
         se = np.sqrt(np.maximum(np.diag(cov), 0.0))
-        ratio = {i: se[i] / _tolerance(params[i], theta[i]) for i in free}
+        ratio = {i: se[i] / tolerance(params[i], theta[i]) for i in free}
         wrong = [i for i in free if params[i].group in ('added_mass', 'cdl', 'cdq') and theta[i] < 0]
         worst = max(free, key=lambda i: ratio[i], default=None)
         if wrong and (worst is None or ratio[worst] <= 1.0):
             worst = min(wrong, key=lambda i: theta[i] / max(se[i], 1e-300))
             notes[worst] = (
-                f'not identifiable from these data: estimate {_show(params[worst], theta[worst], physics)} '
-                f'({_show_se(params[worst], se[worst], physics)}) has the wrong sign (the model does not explain '
+                f'not identifiable from these data: estimate {show(params[worst], theta[worst], physics)} '
+                f'({show_se(params[worst], se[worst], physics)}) has the wrong sign (the model does not explain '
                 'these data on this axis); the vehicle file value is kept'
             )
             free.remove(worst)
@@ -369,13 +387,29 @@ def identify(
             break
         v, e = theta[worst], se[worst]
         notes[worst] = (
-            f'not identifiable from these data: estimate {_show(params[worst], v, physics)} with standard error '
-            f'{_show_se(params[worst], e, physics)} above the tolerance; the vehicle file value is kept'
+            f'not identifiable from these data: estimate {show(params[worst], v, physics)} with standard error '
+            f'{show_se(params[worst], e, physics)} above the tolerance; the vehicle file value is kept'
         )
         free.remove(worst)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    estimates = _estimates(params, theta, cov, se, free, notes, physics)
-    corr = []
+    estimates = estimates_of(params, theta, cov, se, free, notes, physics)
+    return Identification(
+        estimates=estimates,
+        condition_number=cond_all,
+        correlations=correlations_of(params, cov, free),
+        residual_std=[float(x) for x in resid.std(axis=0)],
+        samples=n,
+        extra={'condition_number_identified': _condition(Phi, weight, free)},
+        params=params,
+        theta=theta,
+        free=list(free),
+        notes=notes,
+    )
+
+
+def correlations_of(params: Sequence[Param], cov: np.ndarray, free: Sequence[int]) -> list[tuple[str, str, float]]:
+    """Pairs of solved parameters whose estimates correlate beyond CORRELATION_REPORTED."""
+    out = []
     if free:
         sub = cov[np.ix_(free, free)]
         d = np.sqrt(np.maximum(np.diag(sub), 1e-300))
@@ -383,15 +417,8 @@ def identify(
         for a in range(len(free)):
             for b in range(a + 1, len(free)):
                 if abs(r[a, b]) >= CORRELATION_REPORTED:
-                    corr.append((params[free[a]].name, params[free[b]].name, float(r[a, b])))
-    return Identification(
-        estimates=estimates,
-        condition_number=cond_all,
-        correlations=corr,
-        residual_std=[float(x) for x in resid.std(axis=0)],
-        samples=n,
-        extra={'condition_number_identified': _condition(Phi, weight, free)},
-    )
+                    out.append((params[free[a]].name, params[free[b]].name, float(r[a, b])))
+    return out
 
 
 def _solve(
@@ -416,7 +443,7 @@ def _solve(
     scores = np.einsum('nip,ni->np', Phi[:, :, free] * weight[None, :, None], e) / scale
     As = A / scale
     H_inv = np.linalg.pinv(As.T @ As)
-    S = _hac([scores], lags)
+    S = hac([scores], lags)
     cov = np.zeros((p, p))
     cov[np.ix_(free, free)] = (H_inv @ S @ H_inv) / np.outer(scale, scale)
     return theta, cov, resid
@@ -440,15 +467,15 @@ def _vehicle_value(p: Param, v: float, volume: float) -> float:
     return v
 
 
-def _show(p: Param, v: float, physics: Any) -> str:
+def show(p: Param, v: float, physics: Any) -> str:
     return f'{_vehicle_value(p, v, float(physics.volume)):.6g}'
 
 
-def _show_se(p: Param, e: float, physics: Any) -> str:
+def show_se(p: Param, e: float, physics: Any) -> str:
     return f'{e / float(physics.volume) if p.group == "rb" else e:.3g}'
 
 
-def _estimates(
+def estimates_of(
     params: list[Param],
     theta: np.ndarray,
     cov: np.ndarray,
@@ -485,7 +512,7 @@ def estimate_delay(
     groups: Sequence[str] = DEFAULT_GROUPS,
     lo: float = -0.05,
     hi: float = 0.25,
-    step: float = 0.02,
+    step: float = 0.03,
 ) -> tuple[float, list[tuple[float, float]]]:
     """The delay (s) between the recorded thrust and the force on the hull that best explains the data: the
     minimum of the equation error over a grid of delays (``build(delay)`` gives the smoothed segments), refined by
@@ -525,7 +552,7 @@ def simulate(model: VehicleModel, seg: Segment, max_step: float = 0.025) -> np.n
         dt = float(seg.t[k + 1] - seg.t[k])
         m = max(1, math.ceil(dt / max_step - 1e-9))
         for _ in range(m):
-            x = rk4_step(model, x, seg.u[k], dt / m, buoyancy=buoy)
+            x = rk4_step(model, x, seg.u_step[k], dt / m, buoyancy=buoy)
         out[k + 1] = x[7:]
     return out
 
@@ -539,7 +566,7 @@ def one_step(model: VehicleModel, seg: Segment, max_step: float = 0.025) -> np.n
         m = max(1, math.ceil(dt / max_step - 1e-9))
         x = np.array(_state(seg, k))
         for _ in range(m):
-            x = rk4_step(model, x, seg.u[k], dt / m, buoyancy=buoy)
+            x = rk4_step(model, x, seg.u_step[k], dt / m, buoyancy=buoy)
         out[k] = x[7:]
     return out
 

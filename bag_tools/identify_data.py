@@ -95,6 +95,7 @@ class Segment:
     q: np.ndarray
     z: np.ndarray
     u: np.ndarray
+    u_step: np.ndarray  # (n, 8) N, thrust averaged over [t_k, t_k+1] (what a simulation step sees); last: held
 
     @property
     def duration(self) -> float:
@@ -106,7 +107,7 @@ class Segment:
         parts = []
         for sl in (slice(0, k), slice(k, None)):
             parts.append(
-                Segment(self.source, self.t[sl], self.nu[sl], self.q[sl], self.z[sl], self.u[sl])
+                Segment(self.source, self.t[sl], self.nu[sl], self.q[sl], self.z[sl], self.u[sl], self.u_step[sl])
                 if self.t[sl].size
                 else None
             )
@@ -332,13 +333,16 @@ def resample(rec: Recording, cfg: VehicleConfig, a: float, b: float, rate: float
     d = np.interp(t, rec.depth_t, rec.depth)
     # lever arm of the depth sensor removed, as the estimator does: z = d - (R(q)·depth_pose)_z
     lever = down_in_body(q) @ np.asarray(cfg.physics.depth_pose, dtype=float)
+    t_cmd = rec.thrust_t + thrust_delay
+    h = 1.0 / rate
     return Segment(
-        rec.source, t, np.column_stack([v, w]), q, d - lever, held_average(rec.thrust_t + thrust_delay, rec.thrust, t)
-    )
+        rec.source, t, np.column_stack([v, w]), q, d - lever, held_average(t_cmd, rec.thrust, t),
+        held_average(t_cmd, rec.thrust, t + 0.5 * h),
+    )  # fmt: skip
 
 
 def held_average(t_cmd: np.ndarray, u: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """The mean over [t − h/2, t + h/2] (h the grid step) of the commands held from their times (zero-order hold),
+    """The mean over [t − h/2, t + h/2] (h the grid step of t) of the commands held from their times (zero-order hold),
     exactly, from the piecewise-linear integral: sampling the held value at the grid instead mixes in a delay of
     up to one grid step wherever the grid and the commands meet (it biased the added mass)."""
     h = float(t[1] - t[0]) if t.size > 1 else 1.0

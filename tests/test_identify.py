@@ -167,7 +167,7 @@ def test_gap_kill_and_saturation_are_dropped_and_said(session: Path, tmp_path: P
     bag = tmp_path / 'damaged.bag'
     _damaged(session, bag, 60.0)
     out = tmp_path / 'id.yaml'
-    proc = _cli('bag_tools', 'identify', str(bag), '--out', str(out), '--json', '--thrust-delay', '0')
+    proc = _cli('bag_tools', 'identify', str(bag), '--out', str(out), '--json', '--thrust-delay', '0', '--method', 'ee')
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
     reasons = {d['reason'].split(' (')[0].split(' of ')[0]: d for d in summary['dropped']}
@@ -179,3 +179,73 @@ def test_gap_kill_and_saturation_are_dropped_and_said(session: Path, tmp_path: P
         for s in summary['segments']:
             assert s['end'] <= d['start'] + 1e-6 or s['start'] >= d['end'] - 1e-6
     assert load_vehicle(out).name == 'auv8-identified'
+
+
+# --- acceptance (issue 16) ------------------------------------------------------------------------------------------
+
+
+def _estimate(summary: dict, name: str) -> dict:
+    return next(e for e in summary['estimates'] if e['name'] == name)
+
+
+def test_identify_recovers_the_hidden_plant_within_the_issue_bounds(identified: tuple[Path, dict, Path]) -> None:
+    out, summary, _ = identified
+    truth = _truth()
+    dof = ('surge', 'sway', 'heave', 'roll', 'pitch', 'yaw')
+    checks = [('volume', 'volume', 0, 0.01)]
+    checks += [(f'rb[{a}]', 'rb', i, None) for i, a in enumerate('xy')]
+    checks += [(f'cdl[{dof[i]}]', 'cdl', i, 0.15) for i in (0, 1, 2, 5)]
+    checks += [(f'added_mass[{dof[i]}]', 'added_mass', i, 0.30) for i in (0, 1, 2)]
+    for name, group, i, rel in checks:
+        e = _estimate(summary, name)
+        true = float(truth[group][i])
+        assert e['identified'], (name, e['note'])
+        if rel is None:  # rb: within 2 mm
+            assert abs(e['value'] - true) <= 0.002, (name, e['value'], true)
+        else:
+            assert abs(e['value'] - true) <= rel * abs(true), (name, e['value'], true)
+        assert abs(e['value'] - true) <= 3 * e['se'], (name, e['value'], true, e['se'])  # truth inside 3 SE
+        assert abs(e['prior'] - true) > 3 * e['se']  # and the vehicle file is not: the data decided
+    # what the data cannot separate is said, not returned: the quadratic damping here
+    for i in range(6):
+        e = _estimate(summary, f'cdq[{dof[i]}]')
+        assert not e['identified'] and e['value'] is None and 'not identifiable' in e['note']
+        assert e['name'] in summary['not_identifiable']
+    # the overlay holds the identified values and the base's where not identified
+    cfg = load_vehicle(out)
+    assert cfg.physics.volume == pytest.approx(_estimate(summary, 'volume')['value'])
+    assert cfg.physics.cdq.tolist() == load_vehicle('auv8').physics.cdq.tolist()
+    assert cfg.physics.cdl[5] == pytest.approx(_estimate(summary, 'cdl[yaw]')['value'])
+    assert yaml.safe_load(out.read_text())['base'] == 'auv8'
+
+
+def test_identified_file_predicts_held_out_velocity_at_least_twice_better(identified: tuple[Path, dict, Path]) -> None:
+    _, summary, report = identified
+    fq = summary['fit_quality']
+    assert summary['holdout_seconds'] > 40.0
+    for d in ('surge', 'sway', 'heave', 'yaw'):
+        before, after = fq['vehicle_file']['open_loop_nrmse'][d], fq['identified']['open_loop_nrmse'][d]
+        assert after <= 0.5 * before, (d, before, after)
+        assert fq['identified']['one_step_nrmse'][d] <= fq['vehicle_file']['one_step_nrmse'][d] + 1e-3
+    written = json.loads((report / 'summary.json').read_text())
+    assert written['fit_quality'] == fq and sorted(written['plots']) == ['estimates.png', 'open_loop.png']
+    for name in written['plots']:
+        assert (report / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    assert not list(report.glob('*.tmp*')) and not list(report.glob('.*'))
+
+
+def test_the_identified_overlay_is_accepted_by_every_command(identified: tuple[Path, dict, Path], session: Path,
+                                                             tmp_path: Path) -> None:  # fmt: skip
+    out = str(identified[0])
+    proc = _cli('proc_control', 'analyze', '--vehicle', out, '--json')
+    assert proc.returncode == 0, proc.stderr
+    assert len(json.loads(proc.stdout)['poles']) == 12
+    proc = _cli('sim', 'run', 'simulation1', '--vehicle', out, '--out', str(tmp_path / 'sim'), '--duration', '3',
+                '--json')  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    bag = json.loads(proc.stdout)['bag']
+    proc = _cli('bag_tools', 'replay', bag, '--out', str(tmp_path / 'replayed.bag'), '--vehicle', out, '--json')
+    assert proc.returncode == 0, proc.stderr
+    proc = _cli('proc_control', 'run', '--vehicle', out, '--sim', 'simulation1', '--duration', '1',
+                '--health-port', '0')  # fmt: skip
+    assert proc.returncode == 0, proc.stderr

@@ -1,0 +1,427 @@
+"""Output-error refinement of an equation-error identification (bag_tools.identify), over short windows.
+
+The equation error regresses on a differentiated, measured ν: in closed loop the controller's thrust answers the
+same sensor noise that is in the regressors, and that correlation biases the estimates (errors in variables;
+Ljung 1999 §13.4; Söderström & Stoica 1989 ch. 7) — measured here: the thrust delay came out +20…37 ms with noise
+against −10 ms without, and the surge added mass lost its identifiability. The output error instead simulates ν
+from a measured start with the recorded thrust and compares it with the measured ν: its residual is then the
+measurement noise itself, white and independent of the past thrust, so the closed loop does not bias it (the
+direct prediction-error approach with the right noise model, Ljung 1999 §13.4; Klein & Morelli 2006 ch. 6).
+
+Windows of ``horizon`` s cut from each segment (multiple shooting without continuity: each window starts from the
+smoothed measured ν, so a model error cannot accumulate over a whole recording and the problem stays well
+conditioned, Bock & Plitt 1984). Inside a window the attitude k(t) and depth z(t) are the measured ones
+(exogenous), ν follows
+
+    ν̇ = M⁻¹·(τ − C_RB(ν)·ν − C_A(ν)·ν − (D_l + D_q|ν|)·ν + [(W − B·s(z))·k; (W·rg − B·s(z)·rb) × k])   (seed §4.15)
+
+integrated by RK4 over the grid step with the thrust averaged over the step. ``scipy.optimize.least_squares``
+(trust-region reflective, bounds a, cdl, cdq ≥ 0) minimises the residuals weighted by each DOF's measurement noise
+(the measurement's deviation from its own smoothing); the thrust delay is one more unknown. Standard errors: the
+sandwich (Jᵀ·J)⁻¹·S·(Jᵀ·J)⁻¹ with S of the per-sample scores J_tᵀ·r_t (Newey & West 1987) over each window.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.signal import savgol_filter
+
+from bag_tools.identify import (
+    Identification,
+    Param,
+    correlations_of,
+    cross,
+    estimates_of,
+    hac,
+    show,
+    show_se,
+    submerged_fraction,
+    tolerance,
+)
+from bag_tools.identify_data import Segment, down_in_body
+from proc_control.model import VehicleModel
+
+DELAY_BOUNDS = (-0.1, 0.3)  # s
+DELAY_TOLERANCE = 0.02  # s: a thrust delay known worse than this is reported as not identified
+
+
+@dataclass(frozen=True)
+class Windows:
+    """Windows stacked for a batch simulation: (w, L+1, ...) arrays, the thrust by window step from ``u_of``."""
+
+    nu: np.ndarray  # (w, L+1, 6) measured
+    nu0: np.ndarray  # (w, 6) smoothed start
+    k: np.ndarray  # (w, L+1, 3) down in body
+    s: np.ndarray  # (w, L+1) submerged fraction
+    h: float  # s, grid step
+    index: list[tuple[int, int]]  # (segment, first sample) of each window
+
+
+def windows(segments: Sequence[Segment], horizon: float, height: float, smooth_s: float = 0.5) -> Windows:
+    """Non-overlapping windows of ``horizon`` s of every segment (a shorter tail is left out)."""
+    h = float(segments[0].t[1] - segments[0].t[0])
+    L = max(2, round(horizon / h))
+    nus, nu0, ks, ss, index = [], [], [], [], []
+    win = max(5, round(smooth_s / h) | 1)
+    for si, seg in enumerate(segments):
+        if seg.t.size < L + 1 or seg.t.size < win:
+            continue
+        smooth = savgol_filter(seg.nu, win, 2, axis=0, mode='interp')
+        k = down_in_body(seg.q)
+        s = submerged_fraction(seg.z, height)
+        for a in range(0, seg.t.size - L, L):
+            nus.append(seg.nu[a : a + L + 1])
+            nu0.append(smooth[a])
+            ks.append(k[a : a + L + 1])
+            ss.append(s[a : a + L + 1])
+            index.append((si, a))
+    if not nus:
+        raise ValueError(f'no segment as long as the output-error horizon ({horizon:g} s)')
+    return Windows(np.array(nus), np.array(nu0), np.array(ks), np.array(ss), h, index)
+
+
+class Simulator:
+    """ν of every window at once for P parameter vectors at once (regression units of bag_tools.identify.Param):
+    the finite-difference Jacobian is one batched run."""
+
+    def __init__(self, model: VehicleModel, params: Sequence[Param]) -> None:
+        self.model = model
+        self.groups = [(p.group, p.index) for p in params]
+
+    def constants(self, thetas: np.ndarray) -> dict[str, np.ndarray]:
+        """The model's constants for each row of ``thetas`` (P, p), with a leading axis P."""
+        m = self.model
+        P = thetas.shape[0]
+        a = np.tile(np.asarray(m.added, dtype=float), (P, 1))
+        cdl = np.tile(np.asarray(m.cdl, dtype=float), (P, 1))
+        cdq = np.tile(np.asarray(m.cdq, dtype=float), (P, 1))
+        V = np.full(P, m.volume)
+        psi = np.tile(m.volume * np.asarray(m.rb, dtype=float), (P, 1))
+        scale = np.ones((P, m.n_thrusters))
+        for j, (g, i) in enumerate(self.groups):
+            col = thetas[:, j]
+            if g == 'added_mass':
+                a[:, i] = col
+            elif g == 'cdl':
+                cdl[:, i] = col
+            elif g == 'cdq':
+                cdq[:, i] = col
+            elif g == 'volume':
+                V = col
+            elif g == 'rb':
+                psi[:, i] = col
+            elif g == 'thrust_scale':
+                scale[:, i] = col
+        M = m.M_RB[None] + a[:, :, None] * np.eye(6)[None]
+        rho_g = m.rho * m.gravity
+        return {
+            'a': a[:, None], 'cdl': cdl[:, None], 'cdq': cdq[:, None], 'B': (rho_g * V)[:, None, None],
+            'rbB': (rho_g * psi)[:, None], 'M_T': np.transpose(M, (0, 2, 1)),
+            'Minv_T': np.transpose(np.linalg.inv(M), (0, 2, 1)),
+            'T_T': np.transpose(m.T[None] * scale[:, None, :], (0, 2, 1)),
+        }  # fmt: skip
+
+    def restoring(self, c: dict[str, np.ndarray], k: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """g(q, z) moved to the right-hand side, (P, w, 6): [(W − B·s)·k; (W·rg − B·s·rb) × k] (seed §4.11)."""
+        m = self.model
+        sk = s[:, None] * k
+        P = c['B'].shape[0]
+        out = np.empty((P, *k.shape[:-1], 6))
+        out[..., :3] = m.W * k - c['B'] * sk
+        out[..., 3:] = cross(m.W * m.rg, k) - cross(c['rbB'], sk)
+        return out
+
+    def nu_dot(self, c: dict[str, np.ndarray], nu: np.ndarray, rhs0: np.ndarray) -> np.ndarray:
+        """ν̇ (P, w, 6) for states ν (P, w, 6); ``rhs0`` = τ + restoring. C(ν)·ν of M = M_RB + M_A in Kirchhoff's
+        form [ω × p1; ω × p2 + v × p1] with p = M·ν (Fossen 2011 eq. 6.43 and 3.57; equal to the Newton–Euler
+        terms of proc_control.model.dynamics.nu_dot by the Jacobi identity)."""
+        p = nu @ c['M_T']
+        v, w = nu[..., :3], nu[..., 3:]
+        coriolis = np.empty_like(nu)
+        coriolis[..., :3] = cross(w, p[..., :3])
+        coriolis[..., 3:] = cross(w, p[..., 3:]) + cross(v, p[..., :3])
+        rhs = rhs0 - coriolis - (c['cdl'] + c['cdq'] * np.abs(nu)) * nu
+        out: np.ndarray = rhs @ c['Minv_T']
+        return out
+
+    def run(self, thetas: np.ndarray, win: Windows, u: np.ndarray, nu0: np.ndarray | None = None) -> np.ndarray:
+        """ν (P, w, L+1, 6) from the windows' starts; ``u`` (P or 1, w, L, n) the thrust averaged over each step."""
+        c = self.constants(thetas)
+        h = win.h
+        P = thetas.shape[0]
+        nu = np.broadcast_to(win.nu0 if nu0 is None else nu0, (P, *win.nu0.shape)).copy()
+        out = np.empty((P, *win.nu.shape))
+        out[:, :, 0] = nu
+        tau_all = np.einsum('pwln,pnj->pwlj', np.broadcast_to(u, (P, *u.shape[1:])), c['T_T'])
+        g_next = self.restoring(c, win.k[:, 0], win.s[:, 0])
+        for j in range(win.nu.shape[1] - 1):
+            g0 = g_next
+            g_next = self.restoring(c, win.k[:, j + 1], win.s[:, j + 1])
+            tau = tau_all[:, :, j]
+            r0, r1 = tau + g0, tau + g_next
+            rm = 0.5 * (r0 + r1)  # the restoring force is linear in k and s: the mid-step one is their mean
+            d1 = self.nu_dot(c, nu, r0)
+            d2 = self.nu_dot(c, nu + 0.5 * h * d1, rm)
+            d3 = self.nu_dot(c, nu + 0.5 * h * d2, rm)
+            d4 = self.nu_dot(c, nu + h * d3, r1)
+            nu = nu + h / 6.0 * (d1 + 2.0 * (d2 + d3) + d4)
+            out[:, :, j + 1] = nu
+        return out
+
+
+def measurement_noise(segments: Sequence[Segment]) -> np.ndarray:
+    """Per DOF, the standard deviation of ν about its own 1 s smoothing: the sensors' white noise (m/s, rad/s)."""
+    parts = []
+    for seg in segments:
+        n = min((seg.t.size - 1) // 2 * 2 + 1, round(1.0 / float(seg.t[1] - seg.t[0])) | 1)
+        if n >= 5:
+            parts.append(seg.nu - savgol_filter(seg.nu, n, 2, axis=0))
+    if not parts:
+        return np.full(6, 1e-3)
+    out: np.ndarray = np.maximum(np.concatenate(parts).std(axis=0), 1e-5)
+    return out
+
+
+PRIOR_UNCERTAINTY = 0.3  # of a vehicle-file value held because the data cannot tell it (the issue's ±30 %)
+PRIOR_UNCERTAINTY_RB = 0.002  # m
+PRIOR_UNCERTAINTY_VOLUME = 0.02  # of the volume
+
+
+def consider_covariance(
+    held: list[int],
+    free: list[int],
+    J: np.ndarray,
+    H_inv: np.ndarray,
+    params: Sequence[Param],
+    theta: np.ndarray,
+    residuals_at: Callable[[np.ndarray], np.ndarray],
+    volume: float,
+) -> np.ndarray:
+    """The covariance the held parameters' own uncertainty adds to the solved ones (consider analysis, Tapley,
+    Schutz & Born 2004 §6.8): a held value wrong by Δ moves the estimates by −(JᵀJ)⁻¹·Jᵀ·J_h·Δ, with Δ of
+    PRIOR_UNCERTAINTY. Without it, a linear damping fitted beside a quadratic one held at the file's value
+    came out 3 standard errors from the truth (the quadratic's error absorbed and not counted)."""
+    ths = np.repeat(theta[None], len(held) + 1, axis=0)
+    steps = np.array([1e-6 * max(1.0, abs(theta[i])) for i in held])
+    for j, i in enumerate(held):
+        ths[j + 1, i] += steps[j]
+    r = residuals_at(ths)
+    Jh = ((r[1:] - r[0]) / steps[:, None]).T  # (N, h)
+    A = H_inv @ (J.T @ Jh)  # (free + nuisance, h)
+    sd = []
+    for i in held:  # regression units: ψ = V·rb for rb
+        g = params[i].group
+        if g == 'rb':
+            sd.append(PRIOR_UNCERTAINTY_RB * volume)
+        else:
+            sd.append((PRIOR_UNCERTAINTY_VOLUME if g == 'volume' else PRIOR_UNCERTAINTY) * abs(params[i].prior))
+    extra = A @ np.diag(np.square(sd)) @ A.T
+    out = np.zeros((len(params), len(params)))
+    out[np.ix_(free, free)] = extra[: len(free), : len(free)]
+    return out
+
+
+def start_basis(sim: Simulator, theta: np.ndarray, win: Windows, u: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """Per window, an orthonormal basis (w, 6·L, 6) of the weighted misfit an error of its start state causes
+    (the six sensitivities of the simulated ν to ν(0), by finite differences at ``theta``).
+
+    The windows start from the measured ν, whose noise the controller has already answered: an error of the start
+    is then correlated with the thrust that follows, and fitting it with the constants biased them (measured:
+    every quadratic damping driven to 0 and the linear ones up by 1-3 %, which noise-free data did not show).
+    Projecting it out of the residual is the variable-projection solution of the start states as free unknowns
+    (Golub & Pereyra 1973), linearised: exact here to first order, as the start's effect is nearly linear."""
+    step = 1e-3
+    starts = win.nu0[None] + step * np.eye(6)[:, None, :]  # (6, w, 6)
+    starts = np.concatenate([win.nu0[None], starts])
+    pred = sim.run(np.repeat(theta[None], 7, axis=0), win, u[None], starts)  # (7, w, L+1, 6)
+    sens = (pred[1:, :, 1:] - pred[0][None, :, 1:]) / step / sigma  # (6, w, L, 6)
+    S = np.transpose(sens.reshape(6, win.nu.shape[0], -1), (1, 2, 0))  # (w, 6L, 6)
+    q, _ = np.linalg.qr(S)
+    out: np.ndarray = q
+    return out
+
+
+def refine(
+    model: VehicleModel,
+    physics: Any,
+    first: Identification,
+    segments: Sequence[Segment],
+    thrust_of: Callable[[float], list[np.ndarray]],
+    delay0: float,
+    *,
+    horizon: float = 4.0,
+    lags: int = 20,
+    fit_delay: bool = True,
+) -> tuple[Identification, float, float | None]:
+    """(refined identification, thrust delay (s), its standard error or None when fixed).
+
+    ``first``: the equation-error result (its solved parameters are the unknowns here, its values the start);
+    ``thrust_of(delay)``: per segment, the thrust (n − 1, n_thrusters) averaged over each grid step [t_k, t_k+1]
+    with the commands applied ``delay`` s after their recorded time."""
+    params = first.params
+    # every unknown with a regressor starts again (the equation error's screening is itself biased in closed
+    # loop): from its equation-error value when it had one, else from the vehicle file
+    empty = {i for i, why in first.notes.items() if why.startswith('no excitation')}
+    free = [i for i in range(len(params)) if i not in empty]
+    notes = {i: first.notes[i] for i in empty}
+    win = windows(segments, horizon, float(physics.sub_height))
+    L = win.nu.shape[1] - 1
+    sigma = measurement_noise(segments)
+
+    def stacked_u(delay: float) -> np.ndarray:
+        per_seg = thrust_of(delay)
+        return np.array([per_seg[si][a : a + L] for si, a in win.index])
+
+    sim = Simulator(model, params)
+    theta = first.theta.copy()
+    for i in free:
+        if i not in first.free:
+            theta[i] = params[i].prior
+    delay = float(delay0)
+    delay_se: float | None = None
+    bias = np.zeros(6)
+    bias_se = np.zeros(6)
+    basis = start_basis(sim, theta, win, stacked_u(delay), sigma)
+
+    def project(r: np.ndarray) -> np.ndarray:
+        """(P, N) weighted residuals without the part an error of each window's start explains."""
+        r = r.reshape(r.shape[0], win.nu.shape[0], -1)
+        r = r - np.einsum('wkj,pwj->pwk', basis, np.einsum('wkj,pwk->pwj', basis, r))
+        out: np.ndarray = r.reshape(r.shape[0], -1)
+        return out
+
+    def residuals_at(ths: np.ndarray) -> np.ndarray:
+        """Weighted residuals (P, N) for parameter vectors ths (P, p) at the current biases and delay."""
+        pred = sim.run(ths, win, stacked_u(delay)[None], win.nu0[None] - bias) + bias
+        out: np.ndarray = ((pred[:, :, 1:] - win.nu[None, :, 1:]) / sigma).reshape(ths.shape[0], -1)
+        return out
+
+    cov = np.zeros((len(params) + 1, len(params) + 1))
+
+    def fit(
+        theta: np.ndarray, free: list[int], bias: np.ndarray, delay: float
+    ) -> tuple[np.ndarray, np.ndarray, float, Any, np.ndarray]:
+        """least_squares over the ``free`` parameters, the sensor biases (and the delay): (θ, biases, delay,
+        result, x_scale)."""
+        nf = len(free)
+        x_scale = np.array(
+            [max(abs(theta[i]), abs(params[i].prior), 1e-6) for i in free] + [1e-3] * 6 + [0.01] * fit_delay
+        )
+
+        def unpack(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+            th = theta.copy()
+            th[free] = x[:nf] * x_scale[:nf]
+            return th, x[nf : nf + 6] * x_scale[nf : nf + 6], (float(x[-1] * x_scale[-1]) if fit_delay else delay)
+
+        def batch(xs: np.ndarray) -> np.ndarray:
+            """Residuals (P, N) for parameter vectors xs (P, len(x))."""
+            ths, bs, ds = zip(*(unpack(x) for x in xs), strict=True)
+            us = {d: stacked_u(d) for d in set(ds)}
+            u = np.stack([us[d] for d in ds]) if len(us) > 1 else us[ds[0]][None]
+            b = np.array(bs)[:, None, :]  # (P, 1, 6): the sensors read ν + b
+            pred = sim.run(np.array(ths), win, u, win.nu0[None] - b) + b[:, :, None, :]
+            # the part of each window's misfit that an error of its start explains is not the model's
+            return project(((pred[:, :, 1:] - win.nu[None, :, 1:]) / sigma).reshape(len(xs), -1))
+
+        def residuals(x: np.ndarray) -> np.ndarray:
+            out: np.ndarray = batch(x[None])[0]
+            return out
+
+        def jacobian(x: np.ndarray) -> np.ndarray:
+            steps = 1e-6 * np.maximum(1.0, np.abs(x))
+            if fit_delay:  # piecewise linear in the delay (kinks at the command times): 1 ms steps
+                steps[-1] = 0.001 / x_scale[-1]
+            xs = np.vstack([x, x + np.diag(steps)])
+            r = batch(xs)
+            out: np.ndarray = ((r[1:] - r[0]) / steps[:, None]).T
+            return out
+
+        x0 = np.array([theta[i] for i in free] + list(bias) + [delay] * fit_delay) / x_scale
+        lo = np.array([0.0 if params[i].group in ('added_mass', 'cdl', 'cdq') else -np.inf for i in free]
+                      + [-np.inf] * 6 + [DELAY_BOUNDS[0]] * fit_delay) / x_scale  # fmt: skip
+        hi = np.array([np.inf] * (nf + 6) + [DELAY_BOUNDS[1]] * fit_delay) / x_scale
+        res = least_squares(residuals, np.clip(x0, lo, hi), jac=jacobian, bounds=(lo, hi), method='trf', max_nfev=60)
+        th, b, d = unpack(res.x)
+        return th, b, d, res, x_scale
+
+    for _ in range(len(params) + 1):
+        th, b, d, res, x_scale = fit(theta, free, bias, delay)
+        J = res.jac / x_scale[None, :]
+        r = res.fun
+        npar = J.shape[1]
+        # per-sample scores, summed over the six DOFs of a step, per window
+        Jw = J.reshape(win.nu.shape[0], L, 6, npar)
+        rw = r.reshape(win.nu.shape[0], L, 6)
+        scores = [np.einsum('lip,li->lp', Jw[w], rw[w]) for w in range(Jw.shape[0])]
+        H_inv = np.linalg.pinv(J.T @ J)
+        S = hac(scores, lags)
+        c = H_inv @ S @ H_inv
+        se = np.sqrt(np.maximum(np.diag(c), 0.0))
+        ratio = {i: se[j] / tolerance(params[i], th[i]) for j, i in enumerate(free)}
+        theta, bias, delay = th, b, d
+        bias_se = se[len(free) : len(free) + 6]
+        cov = np.zeros((len(params), len(params)))
+        cov[np.ix_(free, free)] = c[: len(free), : len(free)]
+        delay_se = float(se[-1]) if fit_delay else None
+        bounded = [
+            i
+            for i in free
+            if params[i].group in ('added_mass', 'cdl', 'cdq') and th[i] <= 1e-9 * x_scale[free.index(i)]
+        ]
+        if bounded:  # pushed onto a ≥ 0 bound: its Jacobian error means nothing there; the data cannot place it
+            for i in bounded:
+                notes[i] = (
+                    'not identifiable from these data (output error): the estimate went to its bound 0 (the data '
+                    'cannot tell it from the others on its axis); the vehicle file value is kept'
+                )
+                theta[i] = params[i].prior
+                free.remove(i)
+            continue
+        worst = max(free, key=lambda i: ratio[i], default=None)
+        if worst is None or ratio[worst] <= 1.0:
+            break
+        notes[worst] = (
+            f'not identifiable from these data (output error): estimate {show(params[worst], th[worst], physics)} '
+            f'with standard error {show_se(params[worst], se[free.index(worst)], physics)} above the tolerance; '
+            'the vehicle file value is kept'
+        )
+        theta[worst] = params[worst].prior
+        free.remove(worst)
+    held = [i for i in range(len(params)) if i not in free and i not in empty]
+    if held and free:
+        cov = cov + consider_covariance(
+            held, free, J, H_inv, params, theta, lambda ths: project(residuals_at(ths)), float(physics.volume)
+        )
+    se_full = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    fitted = sim.run(theta[None], win, stacked_u(delay)[None], win.nu0[None] - bias)[0] + bias
+    resid = (fitted[:, 1:] - win.nu[:, 1:]).reshape(-1, 6)
+    out = Identification(
+        estimates=estimates_of(params, theta, cov, se_full, free, notes, physics),
+        condition_number=first.condition_number,
+        correlations=correlations_of(params, cov, free),
+        residual_std=[float(x) for x in resid.std(axis=0)],
+        samples=int(resid.shape[0]),
+        extra={
+            **first.extra,
+            'method': 'output error',
+            'windows': int(win.nu.shape[0]),
+            'horizon_s': L * win.h,
+            'noise_std': [float(x) for x in sigma],
+            'sensor_bias': [float(x) for x in bias],  # DVL u v w (m/s), gyro p q r (rad/s): nuisance unknowns
+            'sensor_bias_se': [float(x) for x in bias_se],
+            'equation_error': [e.to_dict() for e in first.estimates],
+        },
+        params=params,
+        theta=theta,
+        free=free,
+        notes=notes,
+    )
+    if delay_se is not None and not math.isfinite(delay_se):
+        delay_se = None
+    return out, delay, delay_se
