@@ -63,8 +63,8 @@ def main() -> None:
     summary = {}
     for i in range(a.repeat):
         args = parser.parse_args(
-            [str(bag), '--vehicle', 'auv8', '--out', str(work / f'identified{i}.yaml'), '--report', str(work / 'report'),
-             '--json', '--method', a.method]
+            [str(bag), '--vehicle', 'auv8', '--out', str(work / f'identified{i}.yaml'),
+             '--report', str(work / 'report'), '--json', '--method', a.method]
         )  # fmt: skip
         out = io.StringIO()
         t0, c0 = time.perf_counter(), time.process_time()

@@ -1,8 +1,9 @@
 """System identification (issue 16): ``bag_tools identify`` on simulated pool sessions with a hidden truth.
 
-The truth is a plant whose constants differ from auv8.yaml (scenario ``plant.physics``, docs/plant.md) by up to
-±30 % (damping, added mass), +1.5 % of volume and a millimetre of rb; the recording is a real ``sim run`` bag with
-the sensor noise on. The vehicle overlays it writes (``base: auv8``) are loaded by the real commands.
+The truth is a plant whose constants differ from auv8.yaml (sim/overlays/identification_truth.yaml, docs/plant.md)
+by up to ±30 % (damping, added mass), +1.5 % of volume and a millimetre of rb; the recording is a real ``sim run``
+bag with the sensor noise on (a short test-local session, the shipped plan being 6 minutes long).
+The vehicle overlays it writes (``base: auv8``) are loaded by the real commands.
 """
 
 from __future__ import annotations
@@ -23,13 +24,9 @@ from conftest import LEGACY_BAG
 from proc_control.config import ConfigError, load_vehicle
 from proc_control.messages import default_types
 
-TRUTH = {  # the hidden plant: scale (or offset for rb) against auv8.yaml
-    'cdl': {'scale': [1.25, 0.8, 1.2, 0.8, 1.2, 0.75]},
-    'cdq': {'scale': [0.8, 1.25, 0.8, 1.2, 0.8, 1.3]},
-    'added_mass': {'scale': [1.3, 0.75, 1.25, 0.8, 1.3, 0.7]},
-    'volume': {'scale': 1.015},
-    'rb': {'offset': [0.0009, -0.0006, -0.0003]},
-}
+# the hidden plant (scale, or offset for rb, against auv8.yaml): the one definition of the acceptance's truth
+TRUTH_OVERLAY = Path(__file__).resolve().parents[1] / 'sim' / 'overlays' / 'identification_truth.yaml'
+TRUTH = yaml.safe_load(TRUTH_OVERLAY.read_text())['plant']['physics']
 # one axis at a time between holds at 1.5 m (test-local until the shipped `identification` scenario is used);
 # the first 8 s float at rest at the surface with zero thrust (seed §5.4)
 SCENARIO = {
