@@ -155,9 +155,9 @@ def test_sim_plan_prints_the_commands_the_safety_limits_and_the_record_line():
     for key in ('imu', 'dvl', 'depth', 'thrust_command', 'thruster_pwm', 'controller_info'):
         assert TOPICS.name(key) in record
     assert TOPICS.name('sim_truth') not in record and TOPICS.name('sim_truth') in plan['record_simulation']
-    # every DOF but roll and pitch is excited in SONIA's velocity mode, roll and pitch open loop, each alone
-    axes = {s['signal']['axis']: s['mode'] for s in plan['segments'] if 'signal' in s}
-    assert axes == {'surge': 19, 'sway': 19, 'heave': 19, 'yaw': 19, 'roll': 20, 'pitch': 20}
+    # surge, sway, heave and yaw in SONIA's velocity mode, roll, pitch (and fast yaw) open loop, each axis alone
+    axes = {(s['signal']['axis'], s['mode']) for s in plan['segments'] if 'signal' in s}
+    assert axes == {('surge', 19), ('sway', 19), ('heave', 19), ('yaw', 19), ('yaw', 20), ('roll', 20), ('pitch', 20)}
     assert {s['mode'] for s in plan['segments'] if 'signal' not in s} == {0, 11}  # rests and holds
     surge = next(s for s in plan['segments'] if s['name'] == 'surge steps')
     assert surge['commands'][0] == f'rostopic pub -1 {TOPICS.name("set_mode")} std_msgs/UInt8 "data: 19"'

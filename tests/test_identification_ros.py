@@ -5,7 +5,6 @@ reads at its rate, and ``identify`` turns it into a vehicle overlay the loader a
 
 from __future__ import annotations
 
-import json
 import signal
 import subprocess
 import time
@@ -105,17 +104,12 @@ def test_the_real_rosbag_holds_every_topic_identify_reads_at_its_rate(recording:
             assert dt[dt > 0.2].sum() < 0.1 * span, (name, np.sort(dt)[-5:])
 
 
-def test_identify_turns_the_ros_recording_into_a_vehicle_overlay(
-    recording: tuple[Path, dict], tmp_path: Path, python: str
-):
+def test_identify_turns_the_ros_recording_into_a_vehicle_overlay(recording: tuple[Path, dict], tmp_path: Path):
+    from sim.identification import identify
+
     bag, _ = recording
     out = tmp_path / 'identified.yaml'
-    proc = subprocess.run(
-        [python, '-m', 'bag_tools', 'identify', str(bag), '--vehicle', 'auv8', '--out', str(out), '--json'],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
-    summary = json.loads(proc.stdout)
+    summary = identify([bag], out)  # python -m bag_tools identify BAG --vehicle auv8 --out OUT --json, in-process
     overlay = yaml.safe_load(out.read_text())
     assert overlay['base'] in ('auv8', 'auv8.yaml'), overlay['base']  # an overlay on the shipped file
     cfg = load_vehicle(out)

@@ -5,6 +5,9 @@
 # Surge, sway, heave and yaw are excited in SONIA's mode 19: the MPC follows the twist as a velocity on one axis and
 # holds the other velocities at zero. Open loop (mode 20) is used only for the short roll and pitch doublets: a
 # simulated open-loop surge step of 0.6 × 20 N tipped AUV8 over by 119° (Munk moment against a 1 mm metacentric height).
+# Order: what the acceptance needs (surge, sway, heave, yaw; PRBS for the added mass) comes in the first 70 %; the
+# last 30 % (most of the sway PRBS, the roll and pitch doublets, the ascent and rest) is what
+# `bag_tools identify` holds out by default (--holdout 0.3) to score the fit on data it did not use.
 # `python -m sim plan identification` prints it as a crew follows it; `python -m sim run identification` runs it.
 # Twists are SpaceNav's normalised values (/spacenav/twist, each in [-1, 1]): mode 19 follows twist × (max_linear_velocity,
 # max_angular_velocity) with SONIA's sign flip on the angular axes; mode 20 applies twist × manual.max_force /
@@ -46,9 +49,10 @@ segments:
     mode: 11
     duration: 12.0
     waypoint: {position: [0.0, 0.0, 1.5], orientation: [0.0, 0.0, 0.0]}
-  - name: sway steps
+  - name: surge PRBS
     mode: 19
-    twist: {axis: sway, levels: [0.3, -0.3, 0.0, 0.6, -0.6, 0.0], hold: 4.0}
+    twist: {axis: surge, prbs: {amplitude: 0.5, bit: 0.5, order: 6}}
+    note: 63 bits of ±0.5 m/s, 0.5 s each — broadband data; the fast switching is what separates the surge added mass
   - name: hold
     mode: 11
     duration: 12.0
@@ -61,6 +65,13 @@ segments:
     mode: 11
     duration: 12.0
     waypoint: {position: [0.0, 0.0, 1.5], orientation: [0.0, 0.0, 0.0]}
+  - name: sway steps
+    mode: 19
+    twist: {axis: sway, levels: [0.3, -0.3, 0.0, 0.6, -0.6, 0.0], hold: 4.0}
+  - name: hold
+    mode: 11
+    duration: 12.0
+    waypoint: {position: [0.0, 0.0, 1.5], orientation: [0.0, 0.0, 0.0]}
   - name: yaw steps
     mode: 19
     twist: {axis: yaw, levels: [0.5, -0.5, 0.0, 1.0, -1.0, 0.0], hold: 4.0}
@@ -68,30 +79,44 @@ segments:
     mode: 11
     duration: 12.0
     waypoint: {position: [0.0, 0.0, 1.5], orientation: [0.0, 0.0, 0.0]}
-  - name: roll doublet
-    mode: 20
-    trim: buoyancy
-    twist: {axis: roll, levels: [0.2, -0.2, -0.2, 0.2, 0.0], hold: 1.0}
-    note: short (weak roll restoring moment); the hold after it rights the vehicle
-  - name: pitch doublet
-    mode: 20
-    trim: buoyancy
-    twist: {axis: pitch, levels: [0.2, -0.2, -0.2, 0.2, 0.0], hold: 1.0}
-  - name: hold
+  - name: yaw PRBS
+    mode: 19
+    twist: {axis: yaw, prbs: {amplitude: 1.0, bit: 0.5, order: 5}}
+    note: 31 bits of ±0.2 rad/s, 0.5 s each
+  - name: hold deeper
     mode: 11
     duration: 12.0
-    waypoint: {position: [0.0, 0.0, 1.5], orientation: [0.0, 0.0, 0.0]}
-  - name: surge PRBS
-    mode: 19
-    twist: {axis: surge, prbs: {amplitude: 0.4, bit: 1.0, order: 5}}
-    note: 31 bits of ±0.4 m/s, 1 s each — broadband data, held out or added to the fit
+    waypoint: {position: [0.0, 0.0, 2.0], orientation: [0.0, 0.0, 0.0]}
+  - name: yaw doublet
+    mode: 20
+    trim: buoyancy
+    twist: {axis: yaw, levels: [0.4, -0.4, -0.4, 0.4, 0.0], hold: 1.5}
+    note: open loop, 2 N·m — yaw rates beyond mode 19's 0.2 rad/s (linear against quadratic yaw damping)
   - name: hold
     mode: 11
     duration: 12.0
     waypoint: {position: [0.0, 0.0, 1.5], orientation: [0.0, 0.0, 0.0]}
   - name: sway PRBS
     mode: 19
-    twist: {axis: sway, prbs: {amplitude: 0.4, bit: 1.0, order: 5}}
+    twist: {axis: sway, prbs: {amplitude: 0.5, bit: 0.5, order: 6}}
+  - name: hold deeper
+    mode: 11
+    duration: 12.0
+    waypoint: {position: [0.0, 0.0, 2.0], orientation: [0.0, 0.0, 0.0]}
+    note: the open-loop doublets start at 2 m (an error of the buoyancy trim makes the vehicle rise or sink)
+  - name: roll doublet
+    mode: 20
+    trim: buoyancy
+    twist: {axis: roll, levels: [0.2, -0.2, -0.2, 0.2, 0.0], hold: 1.0}
+    note: short (weak roll restoring moment); the hold after it rights the vehicle
+  - name: hold deeper
+    mode: 11
+    duration: 12.0
+    waypoint: {position: [0.0, 0.0, 2.0], orientation: [0.0, 0.0, 0.0]}
+  - name: pitch doublet
+    mode: 20
+    trim: buoyancy
+    twist: {axis: pitch, levels: [0.2, -0.2, -0.2, 0.2, 0.0], hold: 1.0}
   - name: hold
     mode: 11
     duration: 12.0
