@@ -115,8 +115,8 @@ class _Emitter:
             raise _UnsupportedError('empty message')  # rosbags' placeholder field, absent from the ROS 1 bytes
         cls = self.const('C', self.store.types[typename])
         args = []
-        for fname, (kind, detail) in fields:
-            args.append(f'{fname}={self.field(int(kind), detail)}')
+        for _, (kind, detail) in fields:
+            args.append(self.field(int(kind), detail))  # positional: the class's fields are in this order
         obj = self.var('o')
         self.objects.append((obj, f'{cls}({", ".join(args)})'))  # built once every leaf is read
         return obj
