@@ -115,7 +115,7 @@ class MessageTypes:
             encode = compile_encoder(self.store, name) if name in self.store.types else None
             if encode is None:
                 encode = functools.partial(self._rosbags_encode, typename=name)
-            else:
+            if name in self.store.types:  # an unknown name stays uncached: rosbags' KeyError names it each time
                 self._encoders[name] = encode
         try:
             return encode(msg)
