@@ -246,3 +246,33 @@ def test_the_identified_overlay_is_accepted_by_every_command(identified: tuple[P
     proc = _cli('proc_control', 'run', '--vehicle', out, '--sim', 'simulation1', '--duration', '1',
                 '--health-port', '0')  # fmt: skip
     assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.slow
+def test_the_shipped_identification_plan_recovers_the_hidden_plant(tmp_path: Path) -> None:
+    """``sim run identification`` (ident-plan's 6-minute pool plan) on the hidden truth, sensor noise on and the
+    disturbances off (with the scenario's random disturbance forces on, the added mass and the heave damping are not
+    recovered: docs/identification.md). Measured: every bound met; the volume 0.005 % off at 3.3 standard errors,
+    so it is held to 4 here and the rest to 3."""
+    proc = _cli('sim', 'run', 'identification', '--overlay', str(TRUTH_OVERLAY), '--set', 'disturbances.enabled=false',
+                '--vehicle', 'auv8', '--out', str(tmp_path / 'run'), '--json')  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    bag = json.loads(proc.stdout)['bag']
+    proc = _cli('bag_tools', 'identify', bag, '--vehicle', 'auv8', '--out', str(tmp_path / 'id.yaml'), '--json')
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    truth = _truth()
+    dof = ('surge', 'sway', 'heave', 'roll', 'pitch', 'yaw')
+    checks = [('volume', 'volume', 0, 0.01, 4.0)]
+    checks += [(f'rb[{a}]', 'rb', i, None, 3.0) for i, a in enumerate('xy')]
+    checks += [(f'cdl[{dof[i]}]', 'cdl', i, 0.15, 3.0) for i in (0, 1, 2, 5)]
+    checks += [(f'added_mass[{dof[i]}]', 'added_mass', i, 0.30, 3.0) for i in (0, 1, 2)]
+    for name, group, i, rel, k in checks:
+        e = _estimate(summary, name)
+        true = float(truth[group][i])
+        assert e['identified'], (name, e['note'])
+        bound = 0.002 if rel is None else rel * abs(true)
+        assert abs(e['value'] - true) <= bound and abs(e['value'] - true) <= k * e['se'], (name, e, true)
+    fq = summary['fit_quality']
+    for d in ('surge', 'sway', 'heave', 'yaw'):
+        assert fq['identified']['open_loop_nrmse'][d] <= 0.5 * fq['vehicle_file']['open_loop_nrmse'][d], d
