@@ -41,7 +41,7 @@ def test_simulation1_with_the_identified_file_flies_as_well_as_the_file_and_the_
             assert row['final_position_error_m'] <= 0.05 and row['rms_position_error_m'] <= 0.10
             assert row['final_attitude_error_deg'] <= 2.0 and row['max_thrust_violation_n'] == 0.0
             assert row['target_reached'] is True
-        # position: the identified file as good as the file (measured: +0.1 % and +2.0 % rms; 5 % allowed)
+        # position: the identified file as good as the file (measured: -0.1 % and +1.7 % rms; 5 % allowed)
         assert ident['rms_position_error_m'] <= 1.05 * file['rms_position_error_m']
         assert ident['final_position_error_m'] <= 1.05 * file['final_position_error_m'] + 1e-3
         # every metric within 5 % of what the true constants give: the identified model is as good as a model gets

@@ -22,7 +22,7 @@ start:
   orientation: [0.0, 0.0, 0.0]
 events: {kill_switch: 0.0, set_mode: 0.5}
 rates: {plant: 100.0, imu: 100.0, dvl: 20.0, depth: 20.0, truth: 50.0}
-disturbances: {enabled: true}
+disturbances: {enabled: false}   # a pool at 1.5–2 m is calm; --set disturbances.enabled=true rehearses the seed's τ_E
 current: [0.0, 0.0, 0.0]
 noise: {enabled: true}
 safety:                   # the crew kills the vehicle beyond these; sim run reports the run's extremes against them
