@@ -1,6 +1,6 @@
 """``python -m drivers decode DEVICE [FILE|-]``: raw bytes -> one JSON object per frame (or per rejection).
 
-A FILE of a VN-100 or a PathFinder is decoded by the batch path (drivers/batch.py: numpy over the whole capture
+A regular FILE of a VN-100 or a PathFinder is decoded by the batch path (drivers/batch.py: numpy over the whole capture
 for its fixed-length frames, the stream decoder elsewhere; the same output); stdin and the other devices, or
 ``--streaming``, by the stream decoder fed in CHUNK reads as a live link would.
 """
@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import stat
 import sys
 from collections.abc import Iterable
 from typing import Any, BinaryIO
@@ -46,7 +48,9 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise CommandError(f'cannot read {args.file}: {exc.strerror}') from None
     with fh:
-        if args.device in batch.BATCH_DEVICES and not args.streaming:
+        # Only a regular file: a FIFO or a serial device named as FILE is a live stream (read() would wait for EOF).
+        regular = stat.S_ISREG(os.fstat(fh.fileno()).st_mode)
+        if args.device in batch.BATCH_DEVICES and not args.streaming and regular:
             try:
                 data = fh.read()
             except OSError as exc:

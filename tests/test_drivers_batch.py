@@ -214,3 +214,26 @@ def test_cli_batch_and_streaming_print_the_same(tmp_path):
     only = cli('pathfinder', str(path), '--no-frames', '--no-garbage', '--stats').stdout.decode().splitlines()
     rejected = [x for x in b[:-1] if 'type' not in json.loads(x) and json.loads(x)['kind'] != 'garbage']
     assert only[:-1] == rejected and json.loads(only[-1])['stats']['frames'] == sa['frames']
+
+
+def test_cli_a_fifo_named_as_file_is_streamed(tmp_path):
+    """A live source named as FILE (a FIFO here, a serial device in use) is decoded as it comes, a read at a time,
+    not read to its end first."""
+    import os
+    import threading
+
+    fifo = tmp_path / 'imu.fifo'
+    os.mkfifo(fifo)
+    data = b''.join(vn_frames(1300))  # more than one 64 KiB read
+    proc = subprocess.Popen([sys.executable, '-m', 'drivers', 'decode', 'vn100', str(fifo)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+    with open(fifo, 'wb') as writer:
+        writer.write(data)
+        writer.flush()
+        got: list[bytes] = []
+        reader = threading.Thread(target=lambda: got.append(proc.stdout.readline()), daemon=True)
+        reader.start()
+        reader.join(30)
+        first = list(got)  # read while the writer still holds the FIFO open
+    proc.communicate(timeout=30)
+    assert first and json.loads(first[0])['type'] == 'binary'
