@@ -80,6 +80,7 @@ from sim.loop import PlantLoop, effects_rng
 from sim.metrics import Limits, LogCollector, RunLog, check_acceptance, compute_metrics
 from sim.runner import at, scenario_problem, schedule_events, topic_map
 from sim.scenario import Scenario, align_target
+from sim.segments import segment_report
 from sim.sensors import SensorImperfections, depth_value, dvl_values, imu_values
 from sim.truth import initial_state
 
@@ -709,6 +710,8 @@ class HilRig:
         )
         metrics.update(vehicle=self.cfg.source, seed=s.seed, disturbances=s.disturbances_enabled)
         metrics['wall_s'] = round(time.perf_counter() - wall0, 3)
+        if s.segments and s.safety is not None:  # a scripted scenario: each segment's extremes against its limits
+            metrics.update(segment_report(s.segments, s.safety, log.t_truth, log.x_truth))
         if s.acceptance:
             checks = check_acceptance(metrics, s.acceptance)
             metrics['acceptance'] = checks
