@@ -14,19 +14,12 @@ from pathlib import Path
 from typing import Any
 
 from proc_control.config import VehicleConfig, load_vehicle
+from sim.metrics import ERROR_METRICS
 from sim.runner import run_scenario
 from sim.scenario import load_scenario, scenario_overrides
 
 TRUTH = 'identification_truth'  # the shipped hidden plant (sim/overlays/identification_truth.yaml)
-COMPARED = (
-    'rms_position_error_m',
-    'max_position_error_m',
-    'final_position_error_m',
-    'rms_attitude_error_deg',
-    'final_attitude_error_deg',
-    'max_thrust_violation_n',
-    'target_reached',
-)
+COMPARED = (*ERROR_METRICS, 'target_reached')  # what the closed-loop comparison reports per flown file
 
 
 @dataclass(frozen=True)

@@ -97,9 +97,10 @@ def plot_quaternion(log: RunLog, out: Path, name: str, lead: float) -> Path:
     return _save(fig, out / 'quaternion.png')
 
 
-def plot_thrust(log: RunLog, out: Path, name: str, limits: Limits) -> Path:
-    """Figures 59 / 66: the eight thrust commands (N) with the bounds [tmin, tmax]."""
-    n = log.thrust.shape[1] if log.thrust.ndim == 2 and log.thrust.shape[1] else 8
+def _per_thruster(t: np.ndarray, values: np.ndarray, label: str, unit: str, draw_limits: Any) -> Figure:
+    """A 2-column grid with one axis per thruster: ``values[:, j]`` stepped over ``t`` with its limits drawn by
+    ``draw_limits(ax)``; the thrust and the PWM figures share it."""
+    n = values.shape[1] if values.ndim == 2 and values.shape[1] else 8
     rows = (n + 1) // 2
     fig = Figure(figsize=(11, 1.9 * rows + 1.2), layout='constrained')
     axes = np.atleast_2d(fig.subplots(rows, 2, sharex=True, sharey=True))
@@ -108,15 +109,25 @@ def plot_thrust(log: RunLog, out: Path, name: str, limits: Limits) -> Path:
         if j >= n:
             ax.set_visible(False)
             continue
-        if len(log.t_thrust):
-            ax.step(log.t_thrust, log.thrust[:, j], where='post', color='tab:blue', lw=1.0, label='command')
-        ax.axhline(limits.tmax, **BOUND_STYLE, label=f'bounds [{limits.tmin:g}, {limits.tmax:g}] N')
-        ax.axhline(limits.tmin, **BOUND_STYLE)
-        ax.set_ylabel(f'T{j + 1} [N]')
+        if len(t):
+            ax.step(t, values[:, j], where='post', color='tab:blue', lw=1.0, label=label)
+        draw_limits(ax)
+        ax.set_ylabel(f'T{j + 1} [{unit}]')
         ax.grid(True, alpha=0.3)
     axes[0, 0].legend(loc='upper right', fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel('time [s]')
+    return fig
+
+
+def plot_thrust(log: RunLog, out: Path, name: str, limits: Limits) -> Path:
+    """Figures 59 / 66: the eight thrust commands (N) with the bounds [tmin, tmax]."""
+
+    def bounds(ax: Any) -> None:
+        ax.axhline(limits.tmax, **BOUND_STYLE, label=f'bounds [{limits.tmin:g}, {limits.tmax:g}] N')
+        ax.axhline(limits.tmin, **BOUND_STYLE)
+
+    fig = _per_thruster(log.t_thrust, log.thrust, 'command', 'N', bounds)
     _title(fig, f'{name}: MPC thrust commands', 'cf. seed figures 59, 66 (exact commands, before PWM)')
     return _save(fig, out / 'thrust.png')
 
@@ -387,25 +398,13 @@ def plot_solve_time(log: RunLog, out: Path, name: str, fl: FigureLimits) -> Path
 
 def plot_pwm(log: RunLog, out: Path, name: str, fl: FigureLimits) -> Path:
     """The PWM (µs) sent to each thruster with [pwm_min, pwm_max] and the neutral."""
-    n = log.pwm.shape[1] if log.pwm.ndim == 2 and log.pwm.shape[1] else 8
-    rows = (n + 1) // 2
-    fig = Figure(figsize=(11, 1.9 * rows + 1.2), layout='constrained')
-    axes = np.atleast_2d(fig.subplots(rows, 2, sharex=True, sharey=True))
-    for j in range(rows * 2):
-        ax = axes[j // 2, j % 2]
-        if j >= n:
-            ax.set_visible(False)
-            continue
-        if len(log.t_pwm):
-            ax.step(log.t_pwm, log.pwm[:, j], where='post', color='tab:blue', lw=1.0, label='PWM')
+
+    def bounds(ax: Any) -> None:
         ax.axhline(fl.pwm_max, **BOUND_STYLE, label=f'[{fl.pwm_min:g}, {fl.pwm_max:g}] µs')
         ax.axhline(fl.pwm_min, **BOUND_STYLE)
         ax.axhline(fl.pwm_neutral, color='grey', lw=0.8, label=f'neutral {fl.pwm_neutral:g} µs')
-        ax.set_ylabel(f'T{j + 1} [µs]')
-        ax.grid(True, alpha=0.3)
-    axes[0, 0].legend(loc='upper right', fontsize=8)
-    for ax in axes[-1]:
-        ax.set_xlabel('time [s]')
+
+    fig = _per_thruster(log.t_pwm, log.pwm, 'PWM', 'µs', bounds)
     _title(fig, f'{name}: thruster PWM', '/provider_thruster/thruster_pwm (after the T-200 table)')
     return _save(fig, out / 'pwm.png')
 

@@ -19,27 +19,12 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, cast
 
+from proc_control.messages.fastcodec import STRUCT_CODES
 from proc_control.messages.types import MessageTypes, ros1_name, shipped_definitions, store_name
 
 GENERATOR = 'python -m proc_control msgs'
 CATKIN_DIR = 'catkin_ws'
 
-# genpy's struct codes per ROS 1 base type (char is uint8, byte is int8, bool one byte)
-_STRUCT = {
-    'bool': 'B',
-    'int8': 'b',
-    'uint8': 'B',
-    'byte': 'b',
-    'char': 'B',
-    'int16': 'h',
-    'uint16': 'H',
-    'int32': 'i',
-    'uint32': 'I',
-    'int64': 'q',
-    'uint64': 'Q',
-    'float32': 'f',
-    'float64': 'd',
-}
 _TIME = {'builtin_interfaces/msg/Time': ('time', '2I'), 'builtin_interfaces/msg/Duration': ('duration', '2i')}
 _BASE, _NAME, _ARRAY, _SEQUENCE = 1, 2, 3, 4
 _Desc = tuple[int, Any]  # a field description of rosbags' type store: (node type, detail)
@@ -112,7 +97,7 @@ class _Gen:
                     f'{ind}buff.write(_x)',
                 ]
             else:
-                out.append(f'{ind}buff.write({self.struct(_STRUCT[base])}.pack({expr}))')
+                out.append(f'{ind}buff.write({self.struct(STRUCT_CODES[base])}.pack({expr}))')
         elif kind == _NAME and detail in _TIME:
             out.append(f'{ind}buff.write({self.struct(_TIME[detail][1])}.pack({expr}.secs, {expr}.nsecs))')
         elif kind == _NAME:
@@ -131,7 +116,7 @@ class _Gen:
                     f"{ind}  buff.write(struct.Struct('<%sB' % len(_x)).pack(*_x))",
                 ]
             elif inner[0] == _BASE and inner[1][0] != 'string':
-                code = _STRUCT[inner[1][0]]
+                code = STRUCT_CODES[inner[1][0]]
                 out.append(f"{ind}buff.write(struct.Struct('<%s{code}' % len({expr})).pack(*{expr}))")
             else:
                 self.depth += 1
@@ -154,7 +139,7 @@ class _Gen:
                 self.take('length', out, ind)
                 out.append(f"{ind}{expr} = str[start:end].decode('utf-8', 'rosmsg')")
             else:
-                st = self.struct(_STRUCT[base])
+                st = self.struct(STRUCT_CODES[base])
                 self.take(f'{st}.size', out, ind)
                 value = f'{st}.unpack(str[start:end])[0]'
                 out.append(f'{ind}{expr} = {"bool(" + value + ")" if base == "bool" else value}')
@@ -178,7 +163,7 @@ class _Gen:
                 self.take(n, out, ind)
                 out.append(f'{ind}{expr} = bytes(str[start:end])')
             elif inner[0] == _BASE and inner[1][0] != 'string':
-                code = _STRUCT[inner[1][0]]
+                code = STRUCT_CODES[inner[1][0]]
                 out += [f"{ind}s = struct.Struct('<%s{code}' % {n})"]
                 self.take('s.size', out, ind)
                 value = 's.unpack(str[start:end])'

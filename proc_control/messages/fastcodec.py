@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-# ROS 1 base types: struct format and numpy dtype (as rosbags maps them)
-_FORMATS = {
-    'bool': '?',
+# genpy's struct codes per ROS 1 base type (char is uint8, byte is int8, bool one byte); msgs export writes them
+STRUCT_CODES = {
+    'bool': 'B',
     'int8': 'b',
     'uint8': 'B',
     'byte': 'b',
@@ -40,6 +40,8 @@ _FORMATS = {
     'float32': 'f',
     'float64': 'd',
 }
+# ROS 1 base types: struct format (genpy's codes, but bool as '?': rosbags gives a Python bool) and numpy dtype
+_FORMATS = {**STRUCT_CODES, 'bool': '?'}
 _DTYPES = {
     'bool': np.dtype('bool'),
     'int8': np.dtype('<i1'),
@@ -270,7 +272,6 @@ class _Encoder:
         self.flush()
         a = self.array(expr, dtype, None)
         self.lines += [f'parts.append(U32.pack(len({a})))', f'parts.append({a}.tobytes())']
-
 
     def items(self, kind: int, inner_kind: int, inner: Any, count: int, expr: str) -> None:
         """An array or sequence of strings or messages: one loop (a message item by its own generated encoder)."""
