@@ -64,14 +64,14 @@ class _UnsupportedError(Exception):
     """A field kind the generator leaves to rosbags."""
 
 
-class _Emitter:
+class _Source:
+    """The generated function's lines and its constants, named by a counter (shared by decoder and encoder)."""
+
     def __init__(self, store: Any) -> None:
         self.store = store
         self.lines: list[str] = []
         self.consts: dict[str, Any] = {}
         self.n = 0
-        self.run: list[tuple[str, str, Any]] = []  # pending fixed-size leaves: (var, kind, detail)
-        self.objects: list[tuple[str, str]] = []  # (variable, constructor call), children before their parents
 
     def var(self, prefix: str) -> str:
         self.n += 1
@@ -81,6 +81,15 @@ class _Emitter:
         name = self.var(prefix)
         self.consts[name] = value
         return name
+
+
+class _Emitter(_Source):
+    """Emits the statements of one decoder: runs of fixed-size leaves read by one ``struct`` call, then the objects."""
+
+    def __init__(self, store: Any) -> None:
+        super().__init__(store)
+        self.run: list[tuple[str, str, Any]] = []  # pending fixed-size leaves: (var, kind, detail)
+        self.objects: list[tuple[str, str]] = []  # (variable, constructor call), children before their parents
 
     # a run of fixed-size leaves is read at once when something variable (or the end) comes
     def flush(self) -> None:
@@ -191,26 +200,14 @@ def compile_decoder(store: Any, typename: str) -> Callable[[bytes], Any] | None:
     return decoder
 
 
-class _Encoder:
+class _Encoder(_Source):
     """Emits the statements of one encoder: fixed-size leaves (scalars and checked numeric arrays) packed by one
     ``struct`` call per run, strings and sequences between the runs."""
 
     def __init__(self, store: Any) -> None:
-        self.store = store
-        self.lines: list[str] = []
-        self.consts: dict[str, Any] = {}
-        self.n = 0
+        super().__init__(store)
         self.fmt = '<'
         self.values: list[str] = []
-
-    def var(self, prefix: str) -> str:
-        self.n += 1
-        return f'{prefix}{self.n}'
-
-    def const(self, prefix: str, value: Any) -> str:
-        name = self.var(prefix)
-        self.consts[name] = value
-        return name
 
     def flush(self) -> None:
         if self.values:
