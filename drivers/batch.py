@@ -166,34 +166,21 @@ def vn100_binary_format(data: bytes, probe: int = 256) -> FixedFormat | None:
         if p + header > len(data):
             continue
         try:
-            layout = vn100._layout(groups, struct.unpack_from(f'<{groups.bit_count()}H', data, p + 2))
+            layout = vn100.binary_layout(groups, struct.unpack_from(f'<{groups.bit_count()}H', data, p + 2))
         except FrameError:
             continue
         end = p + layout.length
         if end > len(data) or crc16_xmodem(memoryview(data)[p + 1 : end]) != 0:
             continue
-        unpack_struct = layout.unpack.__self__  # the layout's struct.Struct (its unpack_from is bound to it)
         try:
-            dtype = struct_dtype(unpack_struct.format, layout.header)
+            dtype = struct_dtype(layout.payload.format, layout.header)
         except BatchError:
             return None
         dtype = _with_itemsize(dtype, layout.length)
         key = data[p : p + header]
-        return FixedFormat(
-            'binary', key, layout.length, dtype, _crc_zero(1, layout.length), _vn_builder(groups, layout)
-        )
+        # the frame the stream decoder returns for this layout: the layout's own
+        return FixedFormat('binary', key, layout.length, dtype, _crc_zero(1, layout.length), layout.frame)
     return None
-
-
-def _vn_builder(groups: int, layout: Any) -> Callable[[bytes, int], vn100.VnBinary]:
-    """The frame Vn100Decoder returns for this layout (its struct unpacking, its field slices)."""
-    masks, slices, unpack, header = layout.masks, layout.slices, layout.unpack, layout.header
-
-    def build(buf: bytes, start: int) -> vn100.VnBinary:
-        values = unpack(buf, start + header)
-        return vn100.VnBinary(groups, masks, {n: values[i] if c == 1 else values[i : i + c] for n, i, c in slices})
-
-    return build
 
 
 def _with_itemsize(dtype: np.dtype, itemsize: int) -> np.dtype:
@@ -208,9 +195,10 @@ def pd45_format(data: bytes) -> FixedFormat | None:
     arr = np.frombuffer(data, np.uint8)
     best: FixedFormat | None = None
     count = -1
+    pd4 = pathfinder.PD4_STRUCT.format
     for sid, nbytes, fmt in (
-        (pathfinder.PD4_ID, pathfinder.PD4_NBYTES, pathfinder._PD4.format),
-        (pathfinder.PD5_ID, pathfinder.PD5_NBYTES, pathfinder._PD4.format + pathfinder._PD5_EXTRA.format[1:]),
+        (pathfinder.PD4_ID, pathfinder.PD4_NBYTES, pd4),
+        (pathfinder.PD5_ID, pathfinder.PD5_NBYTES, pd4 + pathfinder.PD5_EXTRA_STRUCT.format[1:]),
     ):
         header = bytes([pathfinder.PD45_SYNC, sid]) + nbytes.to_bytes(2, 'little')
         starts = np.flatnonzero(arr[: max(0, len(arr) - 3)] == header[0])
@@ -220,7 +208,7 @@ def pd45_format(data: bytes) -> FixedFormat | None:
             count = len(starts)
 
             def build(buf: bytes, start: int, _sid: int = sid) -> pathfinder.Pd45:
-                return pathfinder._unpack_pd45(buf, start, _sid)  # the stream decoder's own unpacking
+                return pathfinder.unpack_pd45(buf, start, _sid)  # the stream decoder's own unpacking
 
             dtype = _with_itemsize(struct_dtype(fmt), nbytes + 2)
             best = FixedFormat(f'PD{4 + sid}', header, nbytes + 2, dtype, _sum16_le(nbytes), build)

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from drivers.framing import NEED, FrameError, Need, StreamDecoder, hex_checksum, xor8
+from drivers.framing import FrameError, LineRules, Need, StreamDecoder, all_finite, frozen_builder, hex_checksum, xor8
 
 SYNC = b'$'
 TALKER = 'ISDPT'
@@ -73,9 +73,12 @@ def parse_isdpt(line: bytes | bytearray, require_checksum: bool = False) -> IsdD
         depth, pressure, temperature = float(parts[1]), float(parts[3]), float(parts[5])
     except ValueError:
         raise FrameError(f'${TALKER}: non-numeric field') from None
-    if not all(math.isfinite(v) for v in (depth, pressure, temperature)) or '_' in body.decode('ascii'):
+    if not all_finite((depth, pressure, temperature)) or b'_' in body:  # float() takes '1_0'
         raise FrameError(f'${TALKER}: non-finite or malformed number')
-    return IsdDepth(depth, pressure, temperature, how)
+    return _isd_depth(depth, pressure, temperature, how)
+
+
+_isd_depth = frozen_builder(IsdDepth)
 
 
 def encode_isdpt(
@@ -96,6 +99,9 @@ class DepthDecoder(StreamDecoder):
 
     max_frame = MAX_SENTENCE
     syncs = (SYNC,)
+    line_rules = LineRules(
+        MAX_SENTENCE, (), '', 'depth sentence without end of line', 'depth sentence cut short'
+    )  # nothing binary on this line: no sentence is broken by a sync of another kind
 
     def __init__(self, require_checksum: bool | None = None) -> None:
         """``require_checksum``: True / False, or None (default) = required once a checksummed sentence was seen."""
@@ -104,21 +110,10 @@ class DepthDecoder(StreamDecoder):
         self._seen_checksum = False
 
     def _decode_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
-        nl = self._next(buf, b'\n', start)
-        if nl < 0 or nl - start >= MAX_SENTENCE:
-            if len(buf) - start >= MAX_SENTENCE:
-                # Only a '$' less than MAX_SENTENCE bytes before the next end of line (or buffer end) may end.
-                limit = nl if nl >= 0 else len(buf)
-                self._resume = max(start + 1, limit - MAX_SENTENCE + 1)
-                return self._reject('malformed', 'depth sentence without end of line', buf, start, start + 1), 0
-            if final:
-                self._resume = len(buf)  # the rest is one cut sentence
-                return self._reject('truncated', 'depth sentence cut short', buf, start, len(buf)), 0
-            return NEED
+        return self._line_at(buf, start, final)
+
+    def _parse_line(self, line: bytearray) -> IsdDepth:
         require = self._seen_checksum if self.require_checksum is None else self.require_checksum
-        try:
-            item = parse_isdpt(buf[start : nl + 1], require)
-            self._seen_checksum = self._seen_checksum or item.checksum == 'xor'
-            return item, nl + 1
-        except FrameError as exc:
-            return self._reject(exc.kind, str(exc), buf, start, nl + 1), nl + 1
+        item = parse_isdpt(line, require)
+        self._seen_checksum = self._seen_checksum or item.checksum == 'xor'
+        return item

@@ -18,9 +18,10 @@ protocol constant stay in the protocol's own module.
 from __future__ import annotations
 
 import binascii
-from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
-from typing import Any
+import math
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import MISSING, dataclass, field, fields
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
@@ -87,6 +88,46 @@ class Need:
 NEED = Need()
 
 
+@dataclass(frozen=True)
+class LineRules:
+    """How a text line of a protocol is delimited on a stream that may also carry binary frames.
+
+    A line runs from its sync byte to the next ``\\n``, at most ``max_len`` bytes; no line contains a byte string of
+    ``breakers`` (the syncs of the stream's binary frames), so a candidate with one inside is broken there. The
+    reasons name the protocol's line in the rejections.
+    """
+
+    max_len: int
+    breakers: tuple[bytes, ...]
+    broken: str  # reason: a breaker inside the candidate
+    no_eol: str  # reason: no end of line within max_len
+    cut: str  # reason: the input ended inside the line
+
+
+_T = TypeVar('_T')
+
+
+def frozen_builder(cls: type[_T]) -> Callable[..., _T]:
+    """A constructor of the frozen, slotted dataclass ``cls`` (its fields in order, defaults kept), 2x faster than its
+    ``__init__`` (which goes through ``object.__setattr__`` once per field): it sets the slots through their
+    descriptors. Same object (no ``__post_init__`` exists to skip: refused if the class has one)."""
+    if hasattr(cls, '__post_init__') or not getattr(cls, '__slots__', None):
+        raise TypeError(f'{cls.__name__}: frozen_builder needs a slotted dataclass without __post_init__')
+    fs = fields(cls)  # type: ignore[arg-type]
+    names = [f.name for f in fs]
+    env: dict[str, Any] = {'_new': object.__new__, '_cls': cls}
+    env.update({f'_set_{n}': cls.__dict__[n].__set__ for n in names})
+    env.update({f'_default_{f.name}': f.default for f in fs if f.default is not MISSING})
+    if any(f.default_factory is not MISSING for f in fs):
+        raise TypeError(f'{cls.__name__}: frozen_builder does not support default factories')
+    args = ', '.join(n if f.default is MISSING else f'{n}=_default_{n}' for n, f in zip(names, fs, strict=True))
+    body = ''.join(f'    _set_{n}(obj, {n})\n' for n in names)
+    exec(f'def build({args}):\n    obj = _new(_cls)\n{body}    return obj\n', env)  # generated once per class
+    build = env['build']
+    build.__doc__ = f'A {cls.__name__} from every field, in order (the dataclass __init__ without its per-field cost).'
+    return build  # type: ignore[no-any-return]
+
+
 class StreamDecoder:
     """Incremental decoder: ``feed(bytes)`` returns the frames and rejections completed by those bytes, in order."""
 
@@ -94,6 +135,23 @@ class StreamDecoder:
     max_frame: int = 4096
     #: the byte strings a frame may start with
     syncs: tuple[bytes, ...] = ()
+    #: a protocol with text lines: how they are delimited (``_line_at``), and ``_parse_line`` parses one
+    line_rules: LineRules | None = None
+
+    #: first byte of a sync -> () if that byte is a sync, else the longer syncs starting with it (see _drain)
+    _lead: ClassVar[dict[int, tuple[bytes, ...]]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        # A sync right at the drain position is the first one at or after it: the search can be skipped. Only for
+        # the default _find_sync (which looks for exactly ``syncs``, a class attribute).
+        lead: dict[int, tuple[bytes, ...]] = {}
+        for sync in sorted(cls.syncs, key=len):
+            if len(sync) == 1:
+                lead[sync[0]] = ()
+            elif lead.get(sync[0]) != ():
+                lead[sync[0]] = (*lead.get(sync[0], ()), sync)
+        cls._lead = lead if cls._find_sync is StreamDecoder._find_sync else {}
 
     def __init__(self) -> None:
         self._buf = bytearray()
@@ -172,8 +230,13 @@ class StreamDecoder:
         pos = 0
         n = len(buf)
         stats = self.stats
+        lead = self._lead
         while pos < n:
-            start = self._find_sync(buf, pos)
+            at = lead.get(buf[pos])
+            if at is not None and (not at or any(buf.startswith(sync, pos) for sync in at)):
+                start = pos
+            else:
+                start = self._find_sync(buf, pos)
             if start < 0:
                 # Keep a possible partial sync at the tail unless this is the end.
                 keep = 0 if final else self._tail_keep(buf, pos)
@@ -217,6 +280,48 @@ class StreamDecoder:
             del buf[:pos]
             self._offset += pos
         return out
+
+    # -- text lines -------------------------------------------------------------------------------------------
+    def _parse_line(self, line: bytearray) -> Any:  # pragma: no cover
+        """One whole line (end of line included) -> a frame; FrameError says what is wrong."""
+        raise NotImplementedError
+
+    def _line_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
+        """The text line starting at ``start`` (``line_rules``), with the resynchronisation every text protocol
+        shares: a line broken by a binary sync resumes at that sync; one without end of line within ``max_len``
+        resumes at the first sync that may still end in time; cut by the end of input, the rest is one rejection."""
+        rules: LineRules = self.line_rules  # type: ignore[assignment]
+        max_len = rules.max_len
+        n = len(buf)
+        nl = self._next(buf, b'\n', start)
+        far = nl < 0 or nl - start >= max_len  # no end of line within the longest line
+        breakers = rules.breakers
+        if not breakers:
+            binary = -1
+        elif len(breakers) == 1:
+            binary = self._next(buf, breakers[0], start)
+        else:
+            binary = self._first(buf, breakers, start)
+        if binary >= 0 and binary < (min(n, start + max_len) if far else nl):
+            # Every line sync before the binary sync is broken by it too: resume there, one rejection for the run.
+            self._resume = binary
+            return self._reject('malformed', rules.broken, buf, start, start + 1), start + 1
+        if far:
+            if n - start >= max_len:
+                # Only a sync less than max_len bytes before the next end of line (or the end of the buffer) may
+                # still make a line; every one before cannot.
+                limit = nl if nl >= 0 else n
+                self._resume = max(start + 1, min(limit - max_len + 1, binary if binary >= 0 else limit))
+                return self._reject('malformed', rules.no_eol, buf, start, start + 1), start + 1
+            if not final:
+                return NEED
+            self._resume = n  # no end of line nor binary sync to come: the rest is one cut line
+            return self._reject('truncated', rules.cut, buf, start, n), n
+        end = nl + 1
+        try:
+            return self._parse_line(buf[start:end]), end
+        except FrameError as exc:
+            return self._reject(exc.kind, str(exc), buf, start, end), end
 
     def _tail_keep(self, buf: bytearray, pos: int) -> int:
         """How many trailing bytes might start a frame once more bytes arrive (protocols with 2-byte syncs)."""
@@ -276,12 +381,18 @@ def sum16(data: bytes | bytearray | memoryview) -> int:
 _NUMPY_SUM = 256  # below this, the builtin is faster than numpy's call overhead
 
 
-_HEX = frozenset(b'0123456789ABCDEF')
+def all_finite(values: Sequence[float]) -> bool:
+    """No inf nor NaN among ``values`` (a sequence of floats)."""
+    # A finite sum has neither (either one makes the sum inf or NaN); an infinite sum may be an overflow.
+    return math.isfinite(sum(values)) or all(map(math.isfinite, values))
+
+
+_HEX = b'0123456789ABCDEF'
 
 
 def hex_checksum(digits: bytes) -> int:
     """A checksum written as uppercase hex digits; int() alone would also take spaces, signs and lowercase
     (a one-bit change turns 'A' into 'a'), so such digits are refused."""
-    if not digits or not all(c in _HEX for c in digits):
+    if not digits or digits.translate(None, _HEX):  # what is left once the hex digits are deleted
         raise FrameError(f'bad checksum digits {digits!r}')
     return int(digits, 16)

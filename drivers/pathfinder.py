@@ -21,9 +21,10 @@ import math
 import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import astuple, dataclass, fields
+from operator import itemgetter
 from typing import Any, ClassVar
 
-from drivers.framing import NEED, FrameError, Need, StreamDecoder, sum16
+from drivers.framing import NEED, FrameError, LineRules, Need, StreamDecoder, frozen_builder, sum16
 
 INVALID = -32768
 PD0_SYNC = b'\x7f\x7f'
@@ -57,9 +58,11 @@ def _valid(v: int) -> float | None:
 
 
 # -- PD4 / PD5 ------------------------------------------------------------------------------------------------
-_PD4 = struct.Struct('<BBHB4h4HB4h2HB4BHHh')  # 45 counted bytes
-_PD5_EXTRA = struct.Struct('<BHhhH4i4i')  # 41 more: PD5
-assert _PD4.size == PD4_NBYTES and _PD4.size + _PD5_EXTRA.size == PD5_NBYTES
+#: the 45 counted bytes of a PD4 ensemble (sync, id and byte count included), little-endian
+PD4_STRUCT = struct.Struct('<BBHB4h4HB4h2HB4BHHh')
+#: the 41 more of a PD5, right after them
+PD5_EXTRA_STRUCT = struct.Struct('<BHhhH4i4i')
+assert PD4_STRUCT.size == PD4_NBYTES and PD4_STRUCT.size + PD5_EXTRA_STRUCT.size == PD5_NBYTES
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,6 +137,10 @@ class Pd5Extra:
     ref_dmg: tuple[int, int, int, int]
 
 
+_pd45 = frozen_builder(Pd45)
+_pd5_extra = frozen_builder(Pd5Extra)
+
+
 def _ranges_m(ranges_cm: Sequence[int]) -> tuple[float | None, ...]:
     """cm -> m per beam; None for 0 (no bottom detection)."""
     return tuple(None if r == 0 else r / 100.0 for r in ranges_cm)
@@ -160,16 +167,20 @@ def parse_pd45(frame: bytes | bytearray | memoryview) -> Pd45:
     sent = frame[nbytes] | frame[nbytes + 1] << 8
     if sum16(memoryview(frame)[:nbytes]) != sent:
         raise FrameError(f'PD{4 + sid} checksum mismatch', 'checksum')
-    return _unpack_pd45(frame, 0, sid)
+    return unpack_pd45(frame, 0, sid)
 
 
-def _unpack_pd45(buf: Any, start: int, sid: int) -> Pd45:
-    v = _PD4.unpack_from(buf, start)
+# struct values -> the dataclasses' fields (a scalar or a tuple each)
+_PD4_PICK = itemgetter(3, slice(4, 8), slice(8, 12), 12, slice(13, 17), 17, 18, 19, slice(20, 24), 24, 25, 26)
+_PD5_PICK = itemgetter(0, 1, 2, 3, 4, slice(5, 9), slice(9, 13))
+
+
+def unpack_pd45(buf: bytes | bytearray | memoryview, start: int, sid: int) -> Pd45:
+    """The PD4 (``sid`` PD4_ID) or PD5 ensemble at ``start`` in ``buf``, its header and checksum already checked."""
     extra = None
     if sid == PD5_ID:
-        e = _PD5_EXTRA.unpack_from(buf, start + PD4_NBYTES)
-        extra = Pd5Extra(e[0], e[1], e[2], e[3], e[4], e[5:9], e[9:13])
-    return Pd45(v[3], v[4:8], v[8:12], v[12], v[13:17], v[17], v[18], v[19], v[20:24], v[24], v[25], v[26], extra)
+        extra = _pd5_extra(*_PD5_PICK(PD5_EXTRA_STRUCT.unpack_from(buf, start + PD4_NBYTES)))
+    return _pd45(*_PD4_PICK(PD4_STRUCT.unpack_from(buf, start)), extra)
 
 
 def encode_pd45(frame: Pd45) -> bytes:
@@ -177,14 +188,14 @@ def encode_pd45(frame: Pd45) -> bytes:
     sid = PD5_ID if frame.pd5 else PD4_ID
     nbytes = PD5_NBYTES if frame.pd5 else PD4_NBYTES
     try:
-        body = _PD4.pack(
+        body = PD4_STRUCT.pack(
             PD45_SYNC, sid, nbytes, frame.system_config, *frame.velocity, *frame.ranges, frame.bottom_status,
             *frame.ref_velocity, frame.ref_start, frame.ref_end, frame.ref_status, *frame.first_ping, frame.bit,
             frame.speed_of_sound, frame.temperature,
         )  # fmt: skip
         if frame.pd5:
             p = frame.pd5
-            body += _PD5_EXTRA.pack(p.salinity, p.depth, p.pitch, p.roll, p.heading, *p.bottom_dmg, *p.ref_dmg)
+            body += PD5_EXTRA_STRUCT.pack(p.salinity, p.depth, p.pitch, p.roll, p.heading, *p.bottom_dmg, *p.ref_dmg)
     except struct.error as exc:
         raise FrameError(f'PD{4 + sid} field out of range: {exc}') from None
     return body + sum16(body).to_bytes(2, 'little')
@@ -602,7 +613,13 @@ class PathfinderDecoder(StreamDecoder):
 
     max_frame = PD0_MAX + 2
     syncs = (PD0_SYNC, bytes([PD45_SYNC]), bytes([PD6_SYNC]))
-    _binary_syncs = (PD0_SYNC, bytes([PD45_SYNC]))
+    line_rules = LineRules(
+        MAX_PD6,
+        (PD0_SYNC, bytes([PD45_SYNC])),  # no PD6 line contains a binary ensemble's sync
+        'PD6 line broken by a binary ensemble',
+        'PD6 line without end of line',
+        'frame cut short',
+    )
 
     def _decode_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
         b0 = buf[start]
@@ -620,9 +637,9 @@ class PathfinderDecoder(StreamDecoder):
                 return self._trunc(buf, start) if final else NEED
             if sum16(memoryview(buf)[start : start + nbytes]) != (buf[end - 2] | buf[end - 1] << 8):
                 return self._reject('checksum', f'PD{4 + sid} checksum mismatch', buf, start, end), end
-            return _unpack_pd45(buf, start, sid), end
+            return unpack_pd45(buf, start, sid), end
         if b0 == PD6_SYNC:
-            return self._pd6_at(buf, start, final)
+            return self._line_at(buf, start, final)
         # PD0
         if n < 6:
             return self._trunc(buf, start) if final else NEED
@@ -650,26 +667,5 @@ class PathfinderDecoder(StreamDecoder):
     def _trunc(self, buf: bytearray, start: int) -> tuple[Any, int]:
         return self._reject('truncated', 'frame cut short', buf, start, len(buf)), len(buf)
 
-    def _pd6_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
-        nl = self._next(buf, b'\n', start)
-        far = nl < 0 or nl - start >= MAX_PD6  # no end of line within the longest line
-        binary = self._first(buf, self._binary_syncs, start)
-        if binary >= 0 and binary < (min(len(buf), start + MAX_PD6) if far else nl):
-            # Every ':' before the binary sync is broken by it too: resume there, one rejection for the run.
-            self._resume = binary
-            return self._reject('malformed', 'PD6 line broken by a binary ensemble', buf, start, start + 1), 0
-        if far:
-            if len(buf) - start >= MAX_PD6:
-                # A ':' less than MAX_PD6 bytes before the next end of line (or the end of the buffer) may still
-                # make a line; every one before cannot.
-                limit = nl if nl >= 0 else len(buf)
-                self._resume = max(start + 1, min(limit - MAX_PD6 + 1, binary if binary >= 0 else limit))
-                return self._reject('malformed', 'PD6 line without end of line', buf, start, start + 1), 0
-            if not final:
-                return NEED
-            self._resume = len(buf)  # no end of line nor binary sync to come: the rest is one cut line
-            return self._trunc(buf, start)
-        try:
-            return parse_pd6_line(buf[start : nl + 1]), nl + 1
-        except FrameError as exc:
-            return self._reject(exc.kind, str(exc), buf, start, nl + 1), nl + 1
+    def _parse_line(self, line: bytearray) -> Pd6Line:
+        return parse_pd6_line(line)

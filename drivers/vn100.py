@@ -16,11 +16,24 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from operator import itemgetter
 from typing import Any
 
-from drivers.framing import NEED, FrameError, Need, Rejected, StreamDecoder, crc16_xmodem, hex_checksum, xor8
+from drivers.framing import (
+    NEED,
+    FrameError,
+    LineRules,
+    Need,
+    Rejected,
+    StreamDecoder,
+    all_finite,
+    crc16_xmodem,
+    frozen_builder,
+    hex_checksum,
+    xor8,
+)
 from proc_control.messages.convert import wxyz_from_xyzw, xyzw_from_wxyz
 from proc_control.model.quaternion import quat_from_euler
 
@@ -80,6 +93,9 @@ class VnAscii:
         if self.count is not None:
             out['count'] = self.count
         return out
+
+
+_vn_ascii = frozen_builder(VnAscii)
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,16 +182,33 @@ class VnBinary:
         }
 
 
+_vn_binary = frozen_builder(VnBinary)
+
+
 @dataclass(frozen=True, slots=True)
-class _Layout:
+class BinaryLayout:
+    """The structure of a binary frame for one groups byte and its masks (what the header announces)."""
+
+    groups: int
     length: int  # whole frame, sync to CRC
     header: int  # bytes before the payload (sync, groups, masks)
     masks: tuple[int, ...]
-    unpack: Any  # struct.Struct.unpack_from
-    slices: tuple[tuple[str, int, int], ...]  # name, first value index, value count (1 = scalar)
+    payload: struct.Struct  # the payload's values, little-endian, in protocol order
+    slices: tuple[tuple[str, int, int], ...]  # field name, first value index, value count (1 = scalar)
+    names: tuple[str, ...]  # the field names, in ``slices`` order
+    #: values tuple -> (field value, ...) in ``slices`` order (a scalar or a tuple each)
+    pick: Callable[[tuple[Any, ...]], tuple[Any, ...]] = field(repr=False, compare=False)
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> BinaryLayout:
+        return self  # immutable (a decoder copied with its layout cache shares them)
+
+    def frame(self, buf: bytes | bytearray | memoryview, start: int) -> VnBinary:
+        """The frame whose sync is at ``start`` in ``buf`` (its CRC already checked)."""
+        values = self.payload.unpack_from(buf, start + self.header)
+        return _vn_binary(self.groups, self.masks, dict(zip(self.names, self.pick(values), strict=True)))
 
 
-def _layout(groups: int, masks: Sequence[int]) -> _Layout:
+def binary_layout(groups: int, masks: Sequence[int]) -> BinaryLayout:
     """Payload structure for a groups byte and its masks; FrameError for what a VN-100 cannot send."""
     present = [g for g in range(8) if groups >> g & 1]
     if not present:
@@ -200,11 +233,10 @@ def _layout(groups: int, masks: Sequence[int]) -> _Layout:
                 index += count
     header = 2 + 2 * len(present)
     s = struct.Struct(fmt)
-    return _Layout(header + s.size + 2, header, tuple(masks), s.unpack_from, tuple(slices))
-
-
-def _all_finite(values: Sequence[float]) -> bool:
-    return all(math.isfinite(v) for v in values)
+    keys = [i if count == 1 else slice(i, i + count) for _, i, count in slices]
+    pick = itemgetter(*keys) if len(keys) > 1 else lambda v, k=keys[0]: (v[k],)  # itemgetter(k) gives no tuple
+    names = tuple(name for name, _, _ in slices)
+    return BinaryLayout(groups, header + s.size + 2, header, tuple(masks), s, tuple(slices), names, pick)
 
 
 class Vn100Decoder(StreamDecoder):
@@ -216,46 +248,46 @@ class Vn100Decoder(StreamDecoder):
 
     max_frame = 1024
     syncs = (bytes([ASCII_SYNC]), bytes([BINARY_SYNC]))
+    line_rules = LineRules(
+        MAX_ASCII,
+        (_BINARY,),  # no sentence contains 0xFA: a binary frame inside a candidate gets its chance at once
+        'ASCII sentence broken by a binary frame',
+        'ASCII sentence without end of line',
+        'ASCII sentence cut short',
+    )
 
     def __init__(self, accept_unchecked: bool = True) -> None:
         super().__init__()
         self.accept_unchecked = accept_unchecked
-        self._layouts: dict[bytes, _Layout | FrameError] = {}
+        self._layouts: dict[bytes, BinaryLayout | FrameError] = {}
+        self._last: tuple[bytes, BinaryLayout] | None = None  # the last good header (after the sync), its layout
 
     def _decode_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
         if buf[start] == BINARY_SYNC:
             return self._binary_at(buf, start, final)
-        return self._ascii_at(buf, start, final)
+        return self._line_at(buf, start, final)
 
-    # -- ASCII ------------------------------------------------------------------------------------------------
-    def _ascii_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
-        nl = self._next(buf, b'\n', start)
-        far = nl < 0 or nl - start >= MAX_ASCII  # no end of line within the longest sentence
-        binary = self._next(buf, _BINARY, start)
-        # A binary sync inside the candidate: no sentence contains 0xFA, give the binary frame its chance now
-        # (and every '$' before it is broken the same way: resume there).
-        if binary >= 0 and binary < (min(len(buf), start + MAX_ASCII) if far else nl):
-            self._resume = binary
-            return self._reject('malformed', 'ASCII sentence broken by a binary frame', buf, start, start + 1), 0
-        if far:
-            if len(buf) - start >= MAX_ASCII:
-                # Only a '$' less than MAX_ASCII bytes before the next end of line (or buffer end) may still end.
-                limit = nl if nl >= 0 else len(buf)
-                self._resume = max(start + 1, min(limit - MAX_ASCII + 1, binary if binary >= 0 else limit))
-                return self._reject('malformed', 'ASCII sentence without end of line', buf, start, start + 1), 0
-            if final:
-                self._resume = len(buf)  # the rest is one cut sentence
-                return self._reject('truncated', 'ASCII sentence cut short', buf, start, len(buf)), 0
-            return NEED
-        end = nl + 1
-        try:
-            item = parse_ascii(bytes(buf[start:end]), self.accept_unchecked)
-        except FrameError as exc:
-            return self._reject(exc.kind, str(exc), buf, start, end), end
-        return item, end
+    def _parse_line(self, line: bytearray) -> VnAscii | VnError | VnReply:
+        return parse_ascii(bytes(line), self.accept_unchecked)
 
     # -- binary -----------------------------------------------------------------------------------------------
     def _binary_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
+        last = self._last
+        if last is not None and buf.startswith(last[0], start + 1):  # the header of the last good one: its layout
+            layout = last[1]
+        else:
+            got = self._header_at(buf, start, final)
+            if not isinstance(got, BinaryLayout):
+                return got
+            layout = got
+        end = start + layout.length
+        if len(buf) < end:
+            return self._truncated(buf, start) if final else NEED
+        if crc16_xmodem(buf[start + 1 : end]) != 0:
+            return self._reject('checksum', 'binary frame CRC-16 mismatch', buf, start, end), end
+        return layout.frame(buf, start), end
+
+    def _header_at(self, buf: bytearray, start: int, final: bool) -> BinaryLayout | tuple[Any, int] | Need:
         n = len(buf)
         if n - start < 2:
             return self._truncated(buf, start) if final else NEED
@@ -268,21 +300,15 @@ class Vn100Decoder(StreamDecoder):
         if layout is None:
             try:
                 masks = struct.unpack_from(f'<{groups.bit_count()}H', key, 1)
-                layout = _layout(groups, masks)
+                layout = binary_layout(groups, masks)
             except FrameError as exc:
                 layout = exc
             if len(self._layouts) < 256:  # a bounded cache: garbage headers must not grow it forever
                 self._layouts[key] = layout
         if isinstance(layout, FrameError):
             return self._reject('malformed', str(layout), buf, start, start + header), start + header
-        end = start + layout.length
-        if n < end:
-            return self._truncated(buf, start) if final else NEED
-        if crc16_xmodem(memoryview(buf)[start + 1 : end]) != 0:
-            return self._reject('checksum', 'binary frame CRC-16 mismatch', buf, start, end), end
-        values = layout.unpack(buf, start + layout.header)
-        fields = {name: values[i] if count == 1 else values[i : i + count] for name, i, count in layout.slices}
-        return VnBinary(groups, layout.masks, fields), end
+        self._last = (key, layout)
+        return layout
 
     def _truncated(self, buf: bytearray, start: int) -> tuple[Rejected, int]:
         return self._reject('truncated', 'binary frame cut short', buf, start, len(buf)), len(buf)
@@ -349,9 +375,10 @@ def parse_ascii(line: bytes, accept_unchecked: bool = True) -> VnAscii | VnError
         values = tuple(map(float, args))
     except ValueError:
         raise FrameError(f'{kind}: non-numeric field') from None
-    if not _all_finite(values) or any('_' in a for a in args):
+    # float() takes '1_000': refused. Here kind is a known type and the counter all digits, so a '_' is in args.
+    if not all_finite(values) or b'_' in body:
         raise FrameError(f'{kind}: non-finite or malformed number')
-    return VnAscii(kind, values, how, count)
+    return _vn_ascii(kind, values, how, count)
 
 
 # -- encoders -------------------------------------------------------------------------------------------------
@@ -492,7 +519,7 @@ def set_binary_output(
     for name, mask in masks.items():
         if name not in bits:
             raise FrameError(f'unknown binary group {name!r}')
-        _layout(1 << bits[name], [mask])  # validates the mask against the VN-100's fields
+        binary_layout(1 << bits[name], [mask])  # validates the mask against the VN-100's fields
         groups |= 1 << bits[name]
     ordered = [masks[GROUP_NAMES[g]] for g in sorted(bits.values()) if groups >> g & 1]
     values = [async_mode, rate_divisor, f'{groups:02X}', *(f'{m:04X}' for m in ordered)]
