@@ -1,10 +1,12 @@
 """Closed loop after system identification (issue 16): simulation1 on the hidden plant, flown with the unmodified
-vehicle file and with the file identified from a simulated pool session on the same plant. Prints both.
+vehicle file, with the file identified from a simulated pool session on the same plant, and with the plant's true
+constants. Prints the three.
 
     python scripts/identification_closed_loop.py --out DIR [--seeds 1 2 3] [--json]
 
 Steps (sim.identification): ``sim run identification --overlay identification_truth`` -> DIR/session/identification.bag,
-``bag_tools identify`` -> DIR/identified.yaml, then ``simulation1`` on the same plant with each file.
+``bag_tools identify`` -> DIR/identified.yaml, then ``simulation1`` on the same plant with each file
+(the overlay's ``plant.vehicle`` keeps the plant the same whatever file the controller flies with).
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ import json
 import sys
 import time
 from pathlib import Path
+
+COLUMNS = ('vehicle_file', 'identified', 'truth')  # sim.identification.compare's flights
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,9 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     for run in result['runs']:
         w(f'seed {run["seed"]}\n')
         keys = [k for k in run['vehicle_file'] if k != 'vehicle']
-        w(f'  {"":28s}{"vehicle file":>14s}{"identified":>14s}\n')
+        w(f'  {"":28s}{"vehicle file":>14s}{"identified":>14s}{"truth":>14s}\n')
         for k in keys:
-            w(f'  {k:28s}{run["vehicle_file"][k]!s:>14s}{run["identified"][k]!s:>14s}\n')
+            w(f'  {k:28s}' + ''.join(f'{run[c][k]!s:>14s}' for c in COLUMNS) + '\n')
     w(f'({result["wall_s"]} s)\n')
     return 0
 

@@ -2,12 +2,15 @@
 
 On one hidden plant (a scenario overlay, default ``identification_truth``, sim/overlays/): run the pool plan
 (scenario ``identification``) and record it, identify a vehicle overlay from the bag (``bag_tools identify``), then
-fly a scenario (default ``simulation1``) on the same hidden plant twice: with the unmodified vehicle file as the
-controller's model, and with the identified one. ``python scripts/identification_closed_loop.py`` prints both.
+fly a scenario (default ``simulation1``) on the same hidden plant three times: with the unmodified vehicle file as
+the controller's model, with the identified one, and with the plant's true constants (the best a model can be).
+``python scripts/identification_closed_loop.py`` prints the three. The overlay names its plant's own vehicle file
+(``plant.vehicle``), so the three flights fly one plant whatever file the controller has.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -72,14 +75,22 @@ def fly(cfg: VehicleConfig, scenario: str = 'simulation1', overlay: str = TRUTH,
     return Flight(cfg.source, run_scenario(cfg, s).metrics)
 
 
+def truth_vehicle(vehicle: str = 'auv8', scenario: str = 'simulation1', overlay: str = TRUTH) -> VehicleConfig:
+    """``vehicle`` with the hidden plant's physics: the controller's file holding the true constants."""
+    cfg = load_vehicle(vehicle)
+    true = load_scenario(scenario, scenario_overrides([overlay], [])).plant.plant_physics(cfg.physics)
+    return dataclasses.replace(cfg, name=f'{cfg.name}-truth', source=f'{cfg.source}+{overlay}', physics=true)
+
+
 def compare(
     identified: Path, vehicle: str = 'auv8', scenario: str = 'simulation1', overlay: str = TRUTH,
     seeds: Sequence[int] = (1,),
 ) -> dict[str, Any]:  # fmt: skip
-    """Both flights per seed: the unmodified ``vehicle`` and the ``identified`` overlay, on the same hidden plant."""
-    base, ident = load_vehicle(vehicle), load_vehicle(identified)
+    """The three flights per seed on the same hidden plant: the unmodified ``vehicle``, the ``identified`` overlay
+    and the plant's true constants (`truth_vehicle`)."""
+    files = {'vehicle_file': load_vehicle(vehicle), 'identified': load_vehicle(identified),
+             'truth': truth_vehicle(vehicle, scenario, overlay)}  # fmt: skip
     runs = []
     for seed in seeds:
-        a, b = fly(base, scenario, overlay, seed), fly(ident, scenario, overlay, seed)
-        runs.append({'seed': seed, 'vehicle_file': a.row(), 'identified': b.row()})
+        runs.append({'seed': seed, **{k: fly(cfg, scenario, overlay, seed).row() for k, cfg in files.items()}})
     return {'scenario': scenario, 'plant': overlay, 'runs': runs}

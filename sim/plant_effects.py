@@ -1,6 +1,7 @@
 """The plant apart from the controller: a scenario's ``plant:`` section (docs/plant.md).
 
     plant:
+      vehicle: auv8            # the plant's own vehicle file (default: the controller's); physics applies to it
       physics: {cdl: {scale: 0.7}, mass: 31.0, rb: {offset: [0, 0, 0.005]}}   # any field of the vehicle's physics
       thrusters:
         pwm: true              # thrust -> PWM (node's T-200 conversion, whole µs) -> T-200 table at the battery
@@ -29,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from proc_control.actuation import T200
-from proc_control.config import Physics, VehicleConfig
+from proc_control.config import ConfigError, Physics, VehicleConfig, load_vehicle
 from proc_control.config.loader import closest_key, leaf_keys
 
 THRUSTER_FIELDS = ('position', 'angles_deg')
@@ -87,15 +88,19 @@ class SensorEffects:
 
 @dataclass(frozen=True)
 class PlantSettings:
-    """The validated ``plant:`` section; ``physics`` is the raw overlay (field -> value or {scale|offset|value})."""
+    """The validated ``plant:`` section; ``physics`` is the raw overlay (field -> value or {scale|offset|value});
+    ``vehicle`` the physics of ``plant.vehicle`` (the plant's own vehicle file), None for the controller's."""
 
     physics: Mapping[str, Any] = field(default_factory=dict)
     thrusters: ThrusterPath = field(default_factory=ThrusterPath)
     sensors: SensorEffects = field(default_factory=SensorEffects)
+    vehicle: Physics | None = None
 
     def plant_physics(self, base: Physics) -> Physics:
-        """The plant's physics: ``base`` (the controller's) with the overlay applied."""
-        return apply_physics(base, self.physics) if self.physics else base
+        """The plant's physics: ``plant.vehicle``'s, else ``base`` (the controller's), with the overlay applied.
+        With ``plant.vehicle`` the plant is the same whatever file the controller flies with (a hidden truth)."""
+        own = base if self.vehicle is None else self.vehicle
+        return apply_physics(own, self.physics) if self.physics else own
 
 
 def _number(value: Any, where: str, minimum: float | None = None, maximum: float | None = None) -> float:
@@ -167,7 +172,7 @@ def _thruster_index(name: Any, names: tuple[str, ...], where: str) -> int:
 
 def known_keys(thrusters: tuple[str, ...]) -> set[str]:
     """Every key path of a ``plant:`` section ('physics/cdl/scale', 'sensors/dvl/latency', ...) and their parents."""
-    leaves = [f'thrusters/{k}' for k in THRUSTER_KEYS]
+    leaves = ['vehicle'] + [f'thrusters/{k}' for k in THRUSTER_KEYS]
     leaves += [f'sensors/{s}/{k}' for s, keys in SENSOR_KEYS.items() for k in keys]
     for f in dataclasses.fields(Physics):
         if f.name == 'thrusters':
@@ -202,7 +207,8 @@ def parse_plant(data: Any, cfg_thrusters: tuple[str, ...] = tuple(f'T{i}' for i 
     if not isinstance(data, Mapping):
         raise PlantSettingsError('plant: expected a mapping {physics, thrusters, sensors}')
     check_keys(data, cfg_thrusters)
-    _unknown(data, {'physics', 'thrusters', 'sensors'}, '')
+    _unknown(data, {'vehicle', 'physics', 'thrusters', 'sensors'}, '')
+    vehicle = _plant_vehicle(data.get('vehicle'), cfg_thrusters)
     physics = data.get('physics') or {}
     if not isinstance(physics, Mapping):
         raise PlantSettingsError('plant.physics: expected a mapping of physics fields')
@@ -255,7 +261,23 @@ def parse_plant(data: Any, cfg_thrusters: tuple[str, ...] = tuple(f'T{i}' for i 
         imu_latency=_number(imu.get('latency', 0.0), 'sensors.imu.latency', 0.0, 2.0),
         gyro_bias_walk=_number(imu.get('gyro_bias_walk', 0.0), 'sensors.imu.gyro_bias_walk', 0.0),
     )
-    return PlantSettings(dict(physics), path, sensors)
+    return PlantSettings(dict(physics), path, sensors, vehicle)
+
+
+def _plant_vehicle(name: Any, thrusters: tuple[str, ...]) -> Physics | None:
+    """``plant.vehicle``: a shipped vehicle name or a vehicle YAML path -> its physics (None when absent)."""
+    if name is None:
+        return None
+    if not isinstance(name, str) or not name:
+        raise PlantSettingsError(f'plant.vehicle: expected a vehicle name or YAML path, got {name!r}')
+    try:
+        physics = load_vehicle(name).physics
+    except ConfigError as exc:
+        raise PlantSettingsError(f'plant.vehicle: {exc}') from None
+    names = tuple(t.name for t in physics.thrusters)
+    if names != thrusters:
+        raise PlantSettingsError(f'plant.vehicle: {name} has thrusters {", ".join(names)}, not {", ".join(thrusters)}')
+    return physics
 
 
 class Actuators:

@@ -6,24 +6,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
-import yaml
 
-from proc_control.config import load_vehicle
-from sim.identification import TRUTH, compare, fly, identify, record_session
-from sim.scenario import load_scenario, scenario_overrides
+from sim.identification import compare, identify, record_session
 
 SEEDS = (1, 2)
-
-
-def _truth_vehicle(path: Path) -> Path:
-    """A vehicle overlay holding the hidden plant's own constants (the best model the controller could have)."""
-    file = load_vehicle('auv8').physics
-    true = load_scenario('simulation1', scenario_overrides([TRUTH], [])).plant.plant_physics(file)
-    physics = {k: [float(v) for v in np.ravel(getattr(true, k))] for k in ('cdl', 'cdq', 'added_mass', 'rb')}
-    path.write_text(yaml.safe_dump({'base': 'auv8', 'name': 'truth', 'physics': {**physics, 'volume': true.volume}}))
-    return path
 
 
 @pytest.mark.slow
@@ -32,10 +19,8 @@ def test_simulation1_with_the_identified_file_flies_as_well_as_the_file_and_the_
     identified = tmp_path / 'identified.yaml'
     identify([bag], identified)
     result = compare(identified, seeds=SEEDS)
-    truth = load_vehicle(_truth_vehicle(tmp_path / 'truth.yaml'))
     for run in result['runs']:
-        file, ident = run['vehicle_file'], run['identified']
-        best = fly(truth, seed=run['seed']).row()
+        file, ident, best = run['vehicle_file'], run['identified'], run['truth']
         print(f'seed {run["seed"]}: file {file}\n  identified {ident}\n  truth {best}')  # the figures, with -s
         for row in (file, ident):  # simulation1's acceptance (issue 4) holds on this plant for both files
             assert row['final_position_error_m'] <= 0.05 and row['rms_position_error_m'] <= 0.10

@@ -39,6 +39,19 @@ def test_physics_overlay_scales_and_replaces_fields_for_the_plant_only():
     assert plant_model(CFG, s).M[0, 0] == pytest.approx(VehicleModel.from_physics(moved).M[0, 0])
 
 
+def test_plant_vehicle_makes_the_plant_independent_of_the_controllers_file():
+    # a hidden truth (sim/overlays/identification_truth.yaml): auv8 changed, whatever file the controller flies with
+    s = load_scenario('simulation1', {'plant.vehicle': 'auv8', 'plant.physics.cdl.scale': 0.8})
+    other = load_vehicle('auv7')
+    for cfg in (CFG, other):
+        assert np.array_equal(plant_model(cfg, s).cdl, 0.8 * CFG.physics.cdl)
+    loop = ClosedLoop(other, s.with_options(duration=2.0))
+    assert np.array_equal(loop.node.model.cdl, other.physics.cdl) and loop.plant.model.m == CFG.physics.mass
+    # without it, the overlay applies to the controller's file
+    assert np.array_equal(plant_model(other, load_scenario('simulation1', {'plant.physics.cdl.scale': 0.8})).cdl,
+                          0.8 * other.physics.cdl)  # fmt: skip
+
+
 @pytest.mark.parametrize(
     ('overlay', 'message'),
     [
@@ -49,6 +62,7 @@ def test_physics_overlay_scales_and_replaces_fields_for_the_plant_only():
         ({'plant.thrusters.battery': [16.8, 14.8]}, 'set plant.thrusters.pwm'),
         ({'plant.sensors.dvl.latency': -1}, 'outside'),
         ({'plant.sensors.sonar': {}}, 'plant.sensors.sonar: unknown key'),
+        ({'plant.vehicle': 'auv9'}, 'plant.vehicle: auv9: unknown vehicle'),
     ],
 )
 def test_bad_plant_sections_name_the_key(overlay, message):
