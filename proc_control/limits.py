@@ -104,6 +104,8 @@ DEFAULT_LIMITS = Limits()
 
 # ---- scalar helpers ---------------------------------------------------------------------------------------------
 def _vec(name: str, values: Sequence[float], bound: float, unit: str) -> str | None:
+    if all(map(math.isfinite, values)) and max(map(abs, values), default=0.0) <= bound:  # the usual case, per sample
+        return None
     for axis, v in zip('xyzw', values, strict=False):
         if not math.isfinite(v):
             return f'{name}.{axis} = {v!r} is not finite'

@@ -630,12 +630,15 @@ class ControlNode:
         thrust is the MPC's."""
         mpc = self.cfg.mpc
         thrust = np.asarray(thrust, dtype=float)
-        if thrust.shape != (self.cfg.n_thrusters,) or not np.all(np.isfinite(thrust)):
+        if thrust.shape != (self.cfg.n_thrusters,) or not np.isfinite(thrust).all():
             thrust = np.zeros(self.cfg.n_thrusters)
             status = int(NodeStatus.CONTROLLER_ERROR)
             closed_loop = False
         self.closed_loop = closed_loop
-        thrust = np.clip(self.t200.limit_current(np.clip(thrust, mpc.tmin, mpc.tmax)), mpc.tmin, mpc.tmax)
+        limited, pwm = self.t200.limit_current_pwm(np.clip(thrust, mpc.tmin, mpc.tmax))
+        thrust = np.clip(limited, mpc.tmin, mpc.tmax)
+        if pwm is not None and not np.array_equal(thrust, limited):
+            pwm = None  # the PWM computed with the current estimate is not the final thrust's
         self.thrust = thrust
         self.status = status
         t = self.types
@@ -646,7 +649,7 @@ class ControlNode:
             self._publish('mpc_solve_time', t.new('std_msgs/Float32', data=float(self.last_solve_ms)))
             self.last_solve_ms = math.nan
         if not self.dry_run:
-            pwm = np.asarray(self.t200.thrust_to_pwm(thrust), dtype=np.uint16)
+            pwm = np.asarray(self.t200.thrust_to_pwm(thrust) if pwm is None else pwm, dtype=np.uint16)
             self._publish('thruster_pwm', t.new('std_msgs/UInt16MultiArray', data=pwm))
 
     # ------------------------------------------------------------------------------------------------------------

@@ -166,6 +166,10 @@ class T200:
         self._current = _ro(current)
         self._fwd_end = float(pwm[fwd][-1])
         self._rev_end = float(pwm[rev][0])
+        # the scalars of thrust_to_pwm_float as Python floats: numpy scalars cost more in every expression there
+        self._fwd_max, self._rev_max = float(self._fwd_f[-1]), float(self._rev_f[-1])
+        self._fwd_half, self._rev_half = 0.5 * float(self._fwd_f[0]), 0.5 * float(self._rev_f[0])
+        self._pwm_lo, self._pwm_hi = float(self.pwm_min), float(self.pwm_max)
 
     @classmethod
     def from_power(cls, power: PowerSettings, voltage: float | None = None) -> T200:
@@ -206,14 +210,15 @@ class T200:
         finite = np.isfinite(f)
         f = np.where(finite, f, 0.0)
         mag = np.abs(f)
-        p_fwd = self._branch_pwm(mag, self._fwd_f, self._fwd_p, self._fwd_end)
-        p_rev = self._branch_pwm(mag, self._rev_f, self._rev_p, self._rev_end)
+        p_fwd = self._branch_pwm(mag, self._fwd_f, self._fwd_p, self._fwd_end, self._fwd_max)
+        p_rev = self._branch_pwm(mag, self._rev_f, self._rev_p, self._rev_end, self._rev_max)
         neutral = float(self.pwm_neutral)
-        out = np.where(f > 0, p_fwd, np.where(f < 0, p_rev, neutral))
+        forward = f > 0
+        out = np.where(forward, p_fwd, np.where(f < 0, p_rev, neutral))
         # Nearest achievable: below half the smallest non-zero thrust, neutral is closer than the first step.
-        small = np.where(f > 0, mag < 0.5 * self._fwd_f[0], mag < 0.5 * self._rev_f[0])
+        small = np.where(forward, mag < self._fwd_half, mag < self._rev_half)
         out = np.where(small | ~finite, neutral, out)
-        return np.clip(out, self.pwm_min, self.pwm_max)
+        return np.minimum(np.maximum(out, self._pwm_lo), self._pwm_hi)  # np.clip: out is finite
 
     def thrust_to_pwm(self, thrust: ArrayLike) -> NDArray[np.int64]:
         """PWM (whole µs) for thrust (N), elementwise; never NaN: non-finite input -> pwm_neutral."""
@@ -241,11 +246,19 @@ class T200:
         A common factor keeps the direction of the commanded wrench. Non-finite entries become 0 N. The factor is
         the largest one found by bisection for which the estimated total current of the rounded PWM holds the limit.
         """
+        return self.limit_current_pwm(thrust, current_limit)[0]
+
+    def limit_current_pwm(
+        self, thrust: ArrayLike, current_limit: float | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.int64] | None]:
+        """``limit_current`` and, when the thrusts were within the limit (returned unscaled), their PWM
+        (``thrust_to_pwm``), already computed for the current estimate; None when they were scaled."""
         limit = self.current_limit if current_limit is None else float(current_limit)
         f = np.asarray(thrust, dtype=np.float64)
         f = np.where(np.isfinite(f), f, 0.0)
-        if float(np.sum(self.current(f))) <= limit:
-            return f
+        pwm = self.thrust_to_pwm(f)
+        if float(np.sum(self.current_at_pwm(pwm))) <= limit:
+            return f, pwm
         lo, hi = 0.0, 1.0
         for _ in range(40):  # current(s·f) is non-decreasing in s: bisection on the step function
             mid = 0.5 * (lo + hi)
@@ -253,15 +266,17 @@ class T200:
                 lo = mid
             else:
                 hi = mid
-        return lo * f
+        return lo * f, None
 
     # -- internals ----------------------------------------------------------------------------------------------
 
     @staticmethod
-    def _branch_pwm(mag: NDArray[np.float64], fs: NDArray[np.float64], ps: NDArray[np.float64], end: float):
-        # Thrust beyond the branch maximum saturates at the branch's extreme PWM (full throttle).
+    def _branch_pwm(
+        mag: NDArray[np.float64], fs: NDArray[np.float64], ps: NDArray[np.float64], end: float, top: float
+    ) -> NDArray[np.float64]:
+        # Thrust beyond the branch maximum ``top`` (fs[-1]) saturates at the branch's extreme PWM (full throttle).
         p = np.interp(mag, fs, ps)
-        return np.where(mag >= fs[-1], end, p)
+        return np.where(mag >= top, end, p)
 
 
 def _strict_branch(force: NDArray[np.float64], pwm: NDArray[np.float64]):

@@ -124,13 +124,15 @@ class StateEstimator:
         if self.t is not None and t > self.t:
             dt = t - self.t
             x = self.x
-            if not all(math.isfinite(c) for c in x[0:10]):  # position, attitude, linear velocity
+            xl = x.tolist()  # plain floats: this runs at every sensor sample
+            if not all(map(math.isfinite, xl[0:10])):  # position, attitude, linear velocity
                 self._recover()
-            q, v = x[QUATERNION].tolist(), x[LINEAR_VELOCITY].tolist()
+                xl = x.tolist()
+            q, v = xl[QUATERNION], xl[LINEAR_VELOCITY]
             vn = rotate(q, v)
-            x[0] += vn[0] * dt
-            x[1] += vn[1] * dt
-            x[2] += vn[2] * dt
+            x[0] = xl[0] + vn[0] * dt
+            x[1] = xl[1] + vn[1] * dt
+            x[2] = xl[2] + vn[2] * dt
             hist = self._history
             hist.append([self.t, t, q, v])
             while hist[0][1] < t - HISTORY_S:
@@ -165,14 +167,16 @@ class StateEstimator:
         q = wxyz_from_ros(msg.orientation)
         w = (float(av.x), float(av.y), float(av.z))
         norm = math.sqrt(sum(c * c for c in q))
-        if not (0.5 < norm < 1.5 and all(math.isfinite(c) for c in w)):  # declared absent (covariance[0] = -1)
+        if not (0.5 < norm < 1.5 and all(map(math.isfinite, w))):  # declared absent (covariance[0] = -1)
             return self._reject('imu', f'no usable orientation (norm {norm:.3g}) or angular velocity {w}')
         self.propagate(t)
         x = self.x
-        if not np.all(np.isfinite(x[QUATERNION])):
+        q0 = x[QUATERNION].tolist()
+        if not all(map(math.isfinite, q0)):
             self._recover()
+            q0 = x[QUATERNION].tolist()
         # keep the hemisphere continuous: q and −q are the same attitude
-        sign = -1.0 if q[0] * x[3] + q[1] * x[4] + q[2] * x[5] + q[3] * x[6] < 0 else 1.0
+        sign = -1.0 if q[0] * q0[0] + q[1] * q0[1] + q[2] * q0[2] + q[3] * q0[3] < 0 else 1.0
         x[QUATERNION] = [sign * c / norm for c in q]
         x[ANGULAR_VELOCITY] = w
         self.last_imu = t

@@ -106,7 +106,8 @@ class Bus:
         self._wake = threading.Condition(self.lock)
         self._topics: dict[str, _Topic] = {}
         self._seq = itertools.count()
-        self._taps: list[Callable[[Envelope], None]] = []
+        self._taps: tuple[Callable[[Envelope], None], ...] = ()  # replaced, never mutated: publish reads it unlocked
+        self._waiters = 0  # threads in wait(): publish notifies only when there is one
         # (seq, subscription) in publish order, one per queued message of a callback subscription: spin_once
         # follows it instead of scanning every queue. An entry whose message was dropped (or taken) is skipped.
         self._ready: deque[tuple[int, Subscription]] = deque()
@@ -146,7 +147,8 @@ class Bus:
             top.subscriptions.append(sub)
             if top.latched and top.last is not None:
                 sub.push(top.last)
-                self._wake.notify_all()
+                if self._waiters:
+                    self._wake.notify_all()
             return sub
 
     def unsubscribe(self, sub: Subscription) -> None:
@@ -159,27 +161,33 @@ class Bus:
     def add_tap(self, tap: Callable[[Envelope], None]) -> None:
         """``tap(envelope)`` sees every published message synchronously (recorders, bridges). Keep it cheap."""
         with self.lock:
-            self._taps.append(tap)
+            self._taps = (*self._taps, tap)
 
     def remove_tap(self, tap: Callable[[Envelope], None]) -> None:
         with self.lock:
             if tap in self._taps:
-                self._taps.remove(tap)
+                taps = list(self._taps)
+                taps.remove(tap)
+                self._taps = tuple(taps)
 
     # -- data ---------------------------------------------------------------------------------------------
     def publish(self, topic: str, msg: Any, typename: str | None = None) -> None:
-        typename = ros1_name(typename or msg.__msgtype__)
-        if ros1_name(msg.__msgtype__) != typename:
-            raise BusError(f'message of type {ros1_name(msg.__msgtype__)} published on {topic} as {typename}')
+        own = ros1_name(msg.__msgtype__)
+        typename = ros1_name(typename) if typename else own
+        if own != typename:
+            raise BusError(f'message of type {own} published on {topic} as {typename}')
         with self.lock:
-            top = self._topic(topic, typename)
+            top = self._topics.get(topic)
+            if top is None or top.typename != typename:
+                top = self._topic(topic, typename)  # creates it, or raises on a type mismatch
             env = Envelope(topic, top.typename, msg, self.clock.now(), next(self._seq))
             if top.latched:
                 top.last = env
             for sub in top.subscriptions:
                 sub.push(env)
-            taps = list(self._taps)
-            self._wake.notify_all()
+            taps = self._taps
+            if self._waiters:
+                self._wake.notify_all()
         for tap in taps:
             tap(env)
 
@@ -227,7 +235,11 @@ class Bus:
         with self._wake:
             if self.pending():
                 return True
-            self._wake.wait(timeout)
+            self._waiters += 1
+            try:
+                self._wake.wait(timeout)
+            finally:
+                self._waiters -= 1
             return self.pending() > 0
 
     def new(self, typename: str, **fields: Any) -> Any:

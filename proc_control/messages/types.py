@@ -149,15 +149,35 @@ class MessageTypes:
     # -- construction -------------------------------------------------------------------------------------
     def new(self, typename: str, **fields: Any) -> Any:
         """A message with every field defaulted (zeros, empty strings and sequences) and ``fields`` applied."""
+        plan = self._plans.get(typename)
+        if plan is None:
+            plan = self._plan(typename)
+        cls, names, defaults = plan
+        if not names.issuperset(fields):
+            unknown = set(fields) - names
+            raise MessageError(f'{ros1_name(typename)} has no field(s) {", ".join(sorted(unknown))}')
+        # positional, in definition order (as the generated decoders build them); each default made afresh
+        return cls(
+            *[
+                fields[fname] if fname in fields else (const if make is None else make())
+                for fname, const, make in defaults
+            ]
+        )
+
+    def _plan(self, typename: str) -> tuple[type, frozenset[str], tuple[Any, ...]]:
+        """(class, field names, (name, immutable default, or a maker of a fresh one) per field) of a type."""
         name = store_name(typename)
         cls = self.cls(name)
         _, fielddefs = self.store.fielddefs[name]
-        names = {fname for fname, _ in fielddefs}
-        unknown = set(fields) - names
-        if unknown:
-            raise MessageError(f'{ros1_name(name)} has no field(s) {", ".join(sorted(unknown))}')
-        values = {fname: fields[fname] if fname in fields else self._default(desc) for fname, desc in fielddefs}
-        return cls(**values)
+        defaults = []
+        for fname, desc in fielddefs:
+            kind = int(desc[0])
+            if kind == 1:  # BASE: an immutable value, shared
+                defaults.append((fname, self._default(desc), None))
+            else:
+                defaults.append((fname, None, functools.partial(self._default, desc)))
+        plan = self._plans[typename] = (cls, frozenset(fname for fname, _ in fielddefs), tuple(defaults))
+        return plan
 
     def constants(self, typename: str) -> dict[str, Any]:
         consts, _ = self.store.fielddefs[store_name(typename)]
