@@ -49,8 +49,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         '--params',
         default=','.join(DEFAULT_GROUPS),
-        help=f'comma-separated groups to estimate among {", ".join(GROUPS)} (default: %(default)s; thrust_scale '
-        'is reported, not written: the vehicle file has no such constant)',
+        help=f'comma-separated groups to estimate among {", ".join(GROUPS)} (default: %(default)s; thrust_scale: '
+        'a scale per thruster, written to physics/thrust_scale where identified)',
     )
     parser.add_argument('--holdout', type=float, default=0.3, help='fraction of the usable time kept for scoring '
                         '(the last part; default %(default)s)')  # fmt: skip

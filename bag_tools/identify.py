@@ -113,12 +113,16 @@ class Identification:
 
     def physics_overlay(self, base_physics: Any) -> dict[str, Any]:
         """The identified values as a ``physics:`` mapping (whole arrays, the vehicle file's value where a part
-        was not identified); the thrust scales are not vehicle-file constants and are left out."""
+        was not identified). A thrust scale is estimated relative to the file's (its T already holds it): the
+        product is written."""
+        n = len(base_physics.thrusters)
+        file_scale = np.ones(n) if base_physics.thrust_scale is None else np.array(base_physics.thrust_scale)
         arrays = {
             'added_mass': np.array(base_physics.added_mass, dtype=float),
             'cdl': np.array(base_physics.cdl, dtype=float),
             'cdq': np.array(base_physics.cdq, dtype=float),
             'rb': np.array(base_physics.rb, dtype=float),
+            'thrust_scale': file_scale.astype(float),
         }
         out: dict[str, Any] = {}
         touched: set[str] = set()
@@ -128,9 +132,9 @@ class Identification:
             if e.group == 'volume':
                 out['volume'] = float(e.value)
             elif e.group in arrays:
-                arrays[e.group][e.index] = e.value
+                arrays[e.group][e.index] = e.value * (file_scale[e.index] if e.group == 'thrust_scale' else 1.0)
                 touched.add(e.group)
-        for name in ('added_mass', 'cdl', 'cdq', 'rb'):
+        for name in arrays:
             if name in touched:
                 out[name] = [float(x) for x in arrays[name]]
         return out

@@ -113,6 +113,9 @@ CASES = [
     ('power/rs485_slave', 256, 'power/rs485_slave: an RS-485 slave address is a byte (0..255), got 256'),
     ('estimation/depth_gain', 2.0, 'estimation/depth_gain: must be in (0, 1]'),
     ('physics/rho', float('nan'), 'physics/rho: must be finite'),
+    ('physics/thrust_scale', '1, 1, 1, 1, 1, 1, 1', 'physics/thrust_scale: expected 8 values, got 7'),
+    ('physics/thrust_scale', '1,1,0,1,1,1,1,1', 'physics/thrust_scale: a scale per thruster T1..T8, each > 0; got T3'),
+    ('physics/thrust_scale', '1, 1, 1, 1, 1, 1, 1, inf', 'physics/thrust_scale: values must be finite'),
 ]
 
 

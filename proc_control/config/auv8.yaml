@@ -34,6 +34,9 @@ physics:
     T6: '-0.181,  0.159, 0.082,   0, 180, 0'
     T7: '-0.181, -0.159, 0.082,   0,   0, 0'
     T8: ' 0.181, -0.159, 0.082,   0, 180, 0'
+  # Force per newton commanded, T1..T8 (optional, default 1 each): the T-200 table's thrust times this; multiplies the
+  # thruster's column of T in the model (controller and allocation). Measured: bag_tools identify --params ...,thrust_scale
+  thrust_scale: '1, 1, 1, 1, 1, 1, 1, 1'
 mpc:
   tmax: 30.0            # N
   tmin: -25.0           # N

@@ -97,6 +97,8 @@ class Physics:
     # hull envelope for the strip-theory added-mass prior (proc_control.model.added_mass); height is sub_height
     hull_length: float | None = None  # m, along x
     hull_width: float | None = None  # m, along y
+    # (n,) force per newton commanded, T1..Tn (1: the T-200 table's thrust); multiplies the thruster matrix's columns
+    thrust_scale: np.ndarray | None = None
 
     @property
     def weight(self) -> float:
@@ -839,6 +841,10 @@ def _physics(r: _Reader) -> Physics:
     added = r.array('physics/added_mass', 6)
     if np.any(added > 0):
         raise r.fail('physics/added_mass', 'SNAME sign: added-mass derivatives must be <= 0')
+    scale = r.array('physics/thrust_scale', len(thrusters), default=[1.0] * len(thrusters))
+    if np.any(scale <= 0):
+        names = ', '.join(f'{t.name} {v:g}' for t, v in zip(thrusters, scale, strict=True) if v <= 0)
+        raise r.fail('physics/thrust_scale', f'a scale per thruster T1..T{len(thrusters)}, each > 0; got {names}')
     cdl = r.array('physics/cdl', 6)
     cdq = r.array('physics/cdq', 6)
     for key, arr in (('physics/cdl', cdl), ('physics/cdq', cdq)):
@@ -859,6 +865,7 @@ def _physics(r: _Reader) -> Physics:
         dvl_rotation=r.array('physics/dvl_rotation', 3),
         depth_pose=r.array('physics/depth_pose', 3),
         thrusters=tuple(thrusters),
+        thrust_scale=scale,
         **_hull(r),
     )
 

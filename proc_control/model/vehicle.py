@@ -65,11 +65,19 @@ def thruster_column(position: Sequence[float], angles_deg: Sequence[float], rg: 
 
 
 def thruster_matrix(physics: Any) -> np.ndarray:
-    """T (6 × n): τ = T·u with u in N; rows Fx Fy Fz (N) Mx My Mz (N·m), columns T1..Tn (seed §4.14)."""
+    """T (6 × n): τ = T·u with u in N commanded; rows Fx Fy Fz (N) Mx My Mz (N·m), columns T1..Tn (seed §4.14),
+    each column times the thruster's ``physics.thrust_scale`` (force per newton commanded; none: 1)."""
     cols = [thruster_column(t.position, t.angles_deg, physics.rg) for t in physics.thrusters]
     if not cols:
         raise ModelError('physics.thrusters: no thruster')
-    return np.column_stack(cols)
+    T = np.column_stack(cols)
+    scale = getattr(physics, 'thrust_scale', None)
+    if scale is None:
+        return T
+    s = np.asarray(scale, dtype=float)
+    if s.shape != (T.shape[1],) or not np.all(np.isfinite(s)) or np.any(s <= 0):
+        raise ModelError(f'physics.thrust_scale: expected {T.shape[1]} finite positive scales, got {s.tolist()}')
+    return T * s
 
 
 class HotConstants(NamedTuple):
