@@ -47,6 +47,15 @@ class Disturbances:
     drift_period: float
     rng: np.random.Generator = field(repr=False)
     _drift: list[tuple[float, float]] = field(default_factory=list, repr=False)
+    _waves: tuple[tuple[float, float, float], ...] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # (a, 2π·f, φ) per DOF as plain floats for `tau_values`, called every plant tick: the arrays are frozen
+        # since the values are read once here
+        for a in (self.amplitude, self.frequency, self.phase, self.drift_low, self.drift_high):
+            a.flags.writeable = False
+        omega = (2 * math.pi * self.frequency).tolist()
+        self._waves = tuple(zip(self.amplitude.tolist(), omega, self.phase.tolist(), strict=True))
 
     @classmethod
     def random(cls, rng: np.random.Generator, **settings: float) -> Disturbances:
@@ -84,7 +93,11 @@ class Disturbances:
 
     def tau(self, t: float) -> np.ndarray:
         """τ_E at time t ≥ 0 (s): a new (6,) array, N and N·m in the body frame."""
-        out = self.amplitude * np.sin(2 * math.pi * self.frequency * t + self.phase)
+        return np.array(self.tau_values(t))
+
+    def tau_values(self, t: float) -> list[float]:
+        """τ_E at time t ≥ 0 (s) as 6 plain floats (N, N·m): a·sin((2π·f)·t + φ) per DOF, the drift added on X, Y."""
+        out = [a * math.sin(w * t + phi) for a, w, phi in self._waves]
         dx, dy = self._drift_sample(max(0, int(t // self.drift_period)))
         out[0] += dx
         out[1] += dy

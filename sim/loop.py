@@ -171,6 +171,6 @@ class PlantLoop:
         if k % self._truth_div == 0:
             self._truth.publish(truth_message(self._truth_cls, t, x))
             if self._disturbance is not None:
-                self._disturbance.publish(wrench_message(self.bus.types, t, self.plant.last_disturbance))
+                self._disturbance.publish(wrench_message(self._truth_cls, t, self.plant.last_disturbance))
         self.x_prev, self.x = x_prev, x
         return x

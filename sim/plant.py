@@ -2,8 +2,8 @@
 
     M·ν̇_r + C(ν_r)·ν_r + D(ν_r)·ν_r + g_b(q, z) = T·u + τ_E(t)      (seed §4.7, §4.15)
 
-integrated with `proc_control.model.rk4_step`. Never used by the controller: the controller's model keeps the
-volume constant and knows nothing of τ_E or the current.
+integrated with `proc_control.model.rk4_step` (its plain-float form `rk4_floats`). Never used by the controller:
+the controller's model keeps the volume constant and knows nothing of τ_E or the current.
 """
 
 from __future__ import annotations
@@ -14,8 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from proc_control.model import VehicleModel, rk4_step
-from proc_control.model.buoyancy import submerged_volume
+from proc_control.model import VehicleModel
+from proc_control.model.buoyancy import hull_buoyancy
+from proc_control.model.dynamics import rk4_floats
 from proc_control.model.state import N_STATES, QUATERNION
 from sim.disturbances import Disturbances
 
@@ -57,21 +58,20 @@ class Plant:
             if c.shape != (3,) or not np.all(np.isfinite(c)):
                 raise PlantError(f'current_ned: expected 3 finite values (m/s), got {np.shape(current_ned)}')
             self.current_ned = c if np.any(c) else None
+        self._current = None if self.current_ned is None else self.current_ned.tolist()
         self._buoyancy: Any = None
         if bounded_buoyancy:
-            rho_g, volume, height = (
-                float(physics.rho) * float(physics.g),
-                float(physics.volume),
-                float(physics.sub_height),
+            self._buoyancy = hull_buoyancy(
+                float(physics.rho) * float(physics.g), float(physics.volume), float(physics.sub_height)
             )
-
-            def buoyancy(z: float) -> float:
-                return rho_g * submerged_volume(z, volume, height)
-
-            self._buoyancy = buoyancy
         self._x = x
         self._t = float(t0)
-        self.last_disturbance = np.zeros(6)  # τ_E applied over the last step (N, N·m)
+        self._tau_e: list[float] | None = None
+
+    @property
+    def last_disturbance(self) -> np.ndarray:
+        """τ_E applied over the last step (N, N·m): a new (6,) array, zeros before the first step."""
+        return np.zeros(6) if self._tau_e is None else np.array(self._tau_e)
 
     @property
     def state(self) -> np.ndarray:
@@ -91,16 +91,16 @@ class Plant:
     def step(self, u: Sequence[float] | np.ndarray, dt: float) -> np.ndarray:
         """Advance by dt (s) with thrusts u (N, held); returns a copy of the new state."""
         ua = np.asarray(u, dtype=float)
-        if ua.shape != (self.model.n_thrusters,) or not np.all(np.isfinite(ua)):
+        if ua.shape != (self.model.n_thrusters,) or not np.isfinite(ua).all():
             raise PlantError(f'u: expected {self.model.n_thrusters} finite thrusts (N), got {np.asarray(u).tolist()}')
         if not (math.isfinite(dt) and dt > 0):
             raise PlantError(f'dt: expected a positive time step (s), got {dt}')
-        tau = None
+        # rk4_step's arithmetic on plain floats, without converting and checking the plant's own values again
+        tau = (self.model.T @ ua).tolist()  # generalized_force: τ = T·u + τ_E
         if self.disturbances is not None:
-            tau = self.disturbances.tau(self._t + 0.5 * dt)
-            self.last_disturbance = tau
-        self._x = rk4_step(
-            self.model, self._x, ua, dt, tau_ext=tau, buoyancy=self._buoyancy, current_ned=self.current_ned
-        )
+            tau_e = self._tau_e = self.disturbances.tau_values(self._t + 0.5 * dt)
+            tau = [a + b for a, b in zip(tau, tau_e, strict=True)]
+        xs = rk4_floats(self.model, self._x.tolist(), tau, dt, self._buoyancy, self._current)
+        self._x = np.array(xs)
         self._t += dt
         return self._x.copy()

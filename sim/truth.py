@@ -3,11 +3,11 @@ as SONIA's /proc_nav/auv_states: NED pose, body twist)."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
-from proc_control.messages import header
 from proc_control.messages.convert import ros_quat_fields
 from proc_control.model import VehicleModel
 from proc_control.model.buoyancy import floating_depth
@@ -37,17 +37,25 @@ def truth_classes(types: Any) -> dict[str, Any]:
         n.split('/')[-1]: types.cls(n)
         for n in ('nav_msgs/Odometry', 'std_msgs/Header', 'builtin_interfaces/Time', 'geometry_msgs/Pose',
                   'geometry_msgs/Point', 'geometry_msgs/Quaternion', 'geometry_msgs/Twist', 'geometry_msgs/Vector3',
-                  'geometry_msgs/PoseWithCovariance', 'geometry_msgs/TwistWithCovariance')
+                  'geometry_msgs/PoseWithCovariance', 'geometry_msgs/TwistWithCovariance',
+                  'geometry_msgs/WrenchStamped', 'geometry_msgs/Wrench')
     }  # fmt: skip
+
+
+def _stamp(c: dict[str, Any], t: float) -> Any:
+    """builtin_interfaces/Time of t (s), as `proc_control.messages.convert.sec_to_stamp` (which refuses t < 0)."""
+    if not math.isfinite(t) or t < 0:
+        raise ValueError(f'a ROS 1 time must be finite and non-negative, got {t!r}')
+    ns = round(t * 1e9)
+    return c['Time'](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def truth_message(classes: dict[str, Any], t: float, x: np.ndarray) -> Any:
     """nav_msgs/Odometry of the true state, as /proc_nav/auv_states: NED pose, body twist; ``classes`` from
     :func:`truth_classes`."""
     c = classes
-    ns = round(t * 1e9)
-    stamp = c['Time'](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-    v = [float(a) for a in x]
+    stamp = _stamp(c, t)
+    v = x.tolist()
     pose = c['Pose'](
         position=c['Point'](x=v[0], y=v[1], z=v[2]), orientation=c['Quaternion'](**ros_quat_fields(v[QUATERNION]))
     )
@@ -60,15 +68,12 @@ def truth_message(classes: dict[str, Any], t: float, x: np.ndarray) -> Any:
     )
 
 
-def wrench_message(types: Any, t: float, tau: np.ndarray) -> Any:
-    """geometry_msgs/WrenchStamped of a body-frame generalized force τ (X, Y, Z in N, K, M, N in N·m) at time t."""
-    v = [float(a) for a in tau]
-    return types.new(
-        'geometry_msgs/WrenchStamped',
-        header=header(types, t, TRUTH_CHILD_FRAME),
-        wrench=types.new(
-            'geometry_msgs/Wrench',
-            force=types.new('geometry_msgs/Vector3', x=v[0], y=v[1], z=v[2]),
-            torque=types.new('geometry_msgs/Vector3', x=v[3], y=v[4], z=v[5]),
-        ),
+def wrench_message(classes: dict[str, Any], t: float, tau: np.ndarray) -> Any:
+    """geometry_msgs/WrenchStamped of a body-frame generalized force τ (X, Y, Z in N, K, M, N in N·m) at time t;
+    ``classes`` from :func:`truth_classes` (it is built at the truth rate)."""
+    c = classes
+    v = tau.tolist()
+    return c['WrenchStamped'](
+        header=c['Header'](seq=0, stamp=_stamp(c, t), frame_id=TRUTH_CHILD_FRAME),
+        wrench=c['Wrench'](force=c['Vector3'](x=v[0], y=v[1], z=v[2]), torque=c['Vector3'](x=v[3], y=v[4], z=v[5])),
     )

@@ -22,7 +22,12 @@ def submerged_volume(z: float, volume: float, height: float) -> float:
 
 def bounded_buoyancy(model: VehicleModel) -> Callable[[float], float]:
     """z (m) -> ρ·g·∇(z) (N), to pass as `buoyancy=` to `f` / `rk4_step`."""
-    rho_g, volume, height = model.rho * model.gravity, model.volume, model.sub_height
+    return hull_buoyancy(model.rho * model.gravity, model.volume, model.sub_height)
+
+
+def hull_buoyancy(rho_g: float, volume: float, height: float) -> Callable[[float], float]:
+    """z (m) -> ρ·g·∇(z) (N) for a hull of volume ∇ (m³) and height H (m), ρ·g in N/m³ (`submerged_volume`
+    written out: it is evaluated at every RK4 stage of the plant)."""
 
     def buoyancy(z: float) -> float:
         return rho_g * (0.5 * volume * math.erf(4.0 / height * (z - 0.5 * height)) + 0.5 * volume)

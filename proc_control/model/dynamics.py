@@ -24,7 +24,7 @@ import numpy as np
 from proc_control.model.kinematics import skew
 from proc_control.model.quaternion import rotation_matrix
 from proc_control.model.state import N_STATES, QUATERNION
-from proc_control.model.vehicle import ModelError, VehicleModel
+from proc_control.model.vehicle import HotConstants, ModelError, VehicleModel
 
 Buoyancy = float | Callable[[float], float] | None
 
@@ -117,9 +117,27 @@ def nu_dot(model: VehicleModel, k: Sequence[float], nu: Sequence[float], tau: Se
 
     k = R(q)ᵀ·[0 0 1]ᵀ, the down direction in the body frame; then g = −[(W − B)·k; (W·rg − B·rb) × k].
     """
-    m, (xg, yg, zg), Ib, a, dl, dq, W, (wx, wy, wz), (bx, by, bz), Mi = model.consts  # HotConstants, in field order
-    u, v, w, p, q, r = nu
     k0, k1, k2 = k
+    u, v, w, p, q, r = nu
+    return _nu_dot(model.consts, k0, k1, k2, u, v, w, p, q, r, tau, B)
+
+
+def _nu_dot(
+    c: HotConstants,
+    k0: float,
+    k1: float,
+    k2: float,
+    u: float,
+    v: float,
+    w: float,
+    p: float,
+    q: float,
+    r: float,
+    tau: Sequence[float],
+    B: float,
+) -> list[float]:
+    """`nu_dot` on unpacked arguments (the per-stage call of `rk4_step`: no tuples built and unpacked again)."""
+    m, (xg, yg, zg), Ib, a, dl, dq, W, (wx, wy, wz), (bx, by, bz), Mi = c  # HotConstants, in field order
     # Newton–Euler rigid body, Fossen 2011 eq. 3.49–3.50: m(ω×v + ω×(ω×rg)), ω×(Iω) + m·rg×(ω×v)
     c0, c1, c2 = q * w - r * v, r * u - p * w, p * v - q * u
     d0, d1, d2 = q * zg - r * yg, r * xg - p * zg, p * yg - q * xg
@@ -173,21 +191,27 @@ def state_derivative(
     current: Sequence[float] | None = None,
 ) -> list[float]:
     """ẋ as 13 plain floats from a state `xs` (13 floats) and τ (6 floats, N and N·m)."""
-    _, _, z, qw, qx, qy, qz, u, v, w, p, q, r = xs
-    B = _buoyancy_value(model, buoyancy, z)
+    return _derivative(model.consts, xs, tau, _buoyancy_value(model, buoyancy, xs[2]), current)
+
+
+def _derivative(
+    c: HotConstants, xs: Sequence[float], tau: Sequence[float], B: float, current: Sequence[float] | None
+) -> list[float]:
+    """`state_derivative` with the buoyant force B (N) already evaluated."""
+    _, _, _, qw, qx, qy, qz, u, v, w, p, q, r = xs
     xx, yy, zz = qx * qx, qy * qy, qz * qz
     xy, xz, yz, wx, wy, wz = qx * qy, qx * qz, qy * qz, qw * qx, qw * qy, qw * qz
     R00, R01, R02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)
     R10, R11, R12 = 2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)
     R20, R21, R22 = 2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)
     if current is None:
-        acc = nu_dot(model, (R20, R21, R22), (u, v, w, p, q, r), tau, B)
+        acc = _nu_dot(c, R20, R21, R22, u, v, w, p, q, r, tau, B)
     else:
         n0, n1, n2 = current
         cu = R00 * n0 + R10 * n1 + R20 * n2  # ν_c1 = R(q)ᵀ·v_c
         cv = R01 * n0 + R11 * n1 + R21 * n2
         cw = R02 * n0 + R12 * n1 + R22 * n2
-        acc = nu_dot(model, (R20, R21, R22), (u - cu, v - cv, w - cw, p, q, r), tau, B)
+        acc = _nu_dot(c, R20, R21, R22, u - cu, v - cv, w - cw, p, q, r, tau, B)
         acc[0] += cv * r - cw * q  # −ω × ν_c1
         acc[1] += cw * p - cu * r
         acc[2] += cu * q - cv * p
@@ -245,12 +269,42 @@ def rk4_step(
     xs = _vector(x, N_STATES, 'x')
     tau = generalized_force(model, u, tau_ext)
     cur = None if current_ned is None else _vector(current_ned, 3, 'current_ned')
-    h = float(dt)
+    return np.array(rk4_floats(model, xs, tau, dt, buoyancy, cur))
+
+
+def rk4_floats(
+    model: VehicleModel,
+    xs: list[float],
+    tau: list[float],
+    dt: float,
+    buoyancy: Buoyancy = None,
+    current: list[float] | None = None,
+) -> list[float]:
+    """`rk4_step` on plain floats for a caller that checked its inputs (the simulation plant, every tick): xs the
+    13 state values, tau = T·u + τ_ext (6 values, N and N·m, `generalized_force`), current the NED current (3
+    values, m/s) or None. Returns the 13 new values, quaternion renormalised; the same arithmetic as `rk4_step`."""
+    return _renormalized(_rk4(model, xs, tau, float(dt), buoyancy, current))
+
+
+def _rk4(
+    model: VehicleModel, xs: list[float], tau: list[float], h: float, buoyancy: Buoyancy, cur: list[float] | None
+) -> list[float]:
+    """The four stages of `rk4_step` on plain floats (before the renormalisation)."""
+    c = model.consts
+    # a depth-dependent buoyancy is evaluated at each stage's depth; a constant one once
+    of_depth = buoyancy if callable(buoyancy) else None
+    fixed = 0.0 if of_depth is not None else _buoyancy_value(model, buoyancy, 0.0)
     h2 = 0.5 * h
-    k1 = state_derivative(model, xs, tau, buoyancy, cur)
-    k2 = state_derivative(model, [a + h2 * b for a, b in zip(xs, k1, strict=True)], tau, buoyancy, cur)
-    k3 = state_derivative(model, [a + h2 * b for a, b in zip(xs, k2, strict=True)], tau, buoyancy, cur)
-    k4 = state_derivative(model, [a + h * b for a, b in zip(xs, k3, strict=True)], tau, buoyancy, cur)
+    B = fixed if of_depth is None else float(of_depth(xs[2]))
+    k1 = _derivative(c, xs, tau, B, cur)
+    x2 = [a + h2 * b for a, b in zip(xs, k1, strict=True)]
+    B = fixed if of_depth is None else float(of_depth(x2[2]))
+    k2 = _derivative(c, x2, tau, B, cur)
+    x3 = [a + h2 * b for a, b in zip(xs, k2, strict=True)]
+    B = fixed if of_depth is None else float(of_depth(x3[2]))
+    k3 = _derivative(c, x3, tau, B, cur)
+    x4 = [a + h * b for a, b in zip(xs, k3, strict=True)]
+    B = fixed if of_depth is None else float(of_depth(x4[2]))
+    k4 = _derivative(c, x4, tau, B, cur)
     h6 = h / 6.0
-    out = [a + h6 * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(xs, k1, k2, k3, k4, strict=True)]
-    return np.array(_renormalized(out))
+    return [a + h6 * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(xs, k1, k2, k3, k4, strict=True)]
