@@ -19,8 +19,10 @@ from __future__ import annotations
 
 import binascii
 import math
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import MISSING, dataclass, field, fields
+from operator import attrgetter
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -128,6 +130,10 @@ def frozen_builder(cls: type[_T]) -> Callable[..., _T]:
     return build  # type: ignore[no-any-return]
 
 
+#: frames decoded in one go, the buffer index each one ends at, their kind when they are all of one (else '')
+Run = tuple[Sequence[Any], Sequence[int], str]
+
+
 class StreamDecoder:
     """Incremental decoder: ``feed(bytes)`` returns the frames and rejections completed by those bytes, in order."""
 
@@ -231,10 +237,26 @@ class StreamDecoder:
         n = len(buf)
         stats = self.stats
         lead = self._lead
+        run_at = self._run_at
         while pos < n:
             at = lead.get(buf[pos])
             if at is not None and (not at or any(buf.startswith(sync, pos) for sync in at)):
                 start = pos
+                frames, ends, one_kind = run_at(buf, pos)
+                if frames:  # what the loop below would do frame by frame
+                    k = len(frames)
+                    stats.candidates += k
+                    stats.frames += k
+                    by_type = stats.by_type
+                    for kind, count in ((one_kind, k),) if one_kind else Counter(map(_kind, frames)).items():
+                        by_type[kind] = by_type.get(kind, 0) + count
+                    if self.spans is not None:
+                        off = self._offset
+                        self.spans.extend((off + a, off + b) for a, b in zip((pos, *ends[:-1]), ends, strict=True))
+                    out += frames
+                    self._quiet_skip = False
+                    pos = ends[-1]
+                    continue
             else:
                 start = self._find_sync(buf, pos)
             if start < 0:
@@ -281,7 +303,43 @@ class StreamDecoder:
             self._offset += pos
         return out
 
+    def _run_at(self, buf: bytearray, start: int) -> Run:
+        """Back-to-back frames from ``start`` (a sync) that ``_decode_at`` would accept one after the other, each
+        starting with a sync, decoded in one go: (frames, the buffer index each one ends at, their kind if they
+        are all of one, else ''). A protocol overrides it for its common frames; stopping early is always right
+        (the general path takes over there)."""
+        return NO_RUN
+
     # -- text lines -------------------------------------------------------------------------------------------
+    def _line_run(self, buf: bytearray, start: int) -> Run:
+        """``_run_at`` for text lines: whole lines, each within ``max_len`` and before the next binary sync, that
+        parse, starting with the byte at ``start``. The searches are ``_line_at``'s (memoised): none is wasted."""
+        rules: LineRules = self.line_rules  # type: ignore[assignment]
+        max_len = rules.max_len
+        n = len(buf)
+        limit = n
+        for breaker in rules.breakers:  # the first binary sync: every line of the run ends before it
+            i = self._next(buf, breaker, start)
+            if 0 <= i < limit:
+                limit = i
+        sync = buf[start]
+        nxt = self._next
+        parse = self._parse_line
+        frames: list[Any] = []
+        ends: list[int] = []
+        s = start
+        while s < limit and buf[s] == sync:
+            nl = nxt(buf, b'\n', s)
+            if nl < 0 or nl - s >= max_len or nl >= limit:
+                break
+            try:
+                frames.append(parse(buf[s : nl + 1]))
+            except FrameError:
+                break  # _line_at rejects it
+            s = nl + 1
+            ends.append(s)
+        return frames, ends, ''
+
     def _parse_line(self, line: bytearray) -> Any:  # pragma: no cover
         """One whole line (end of line included) -> a frame; FrameError says what is wrong."""
         raise NotImplementedError
@@ -344,6 +402,11 @@ class StreamDecoder:
         return Rejected(kind, reason, self._offset + a, bytes(buf[a:b]))
 
 
+#: what ``StreamDecoder._run_at`` returns when no run starts there
+NO_RUN: Run = ((), (), '')
+_kind = attrgetter('kind')
+
+
 def decode_all(decoder: StreamDecoder, data: bytes) -> list[Any]:
     """Every frame and rejection in ``data`` (one call: feed + flush)."""
     return decoder.feed(data) + decoder.flush()
@@ -379,6 +442,34 @@ def sum16(data: bytes | bytearray | memoryview) -> int:
 
 
 _NUMPY_SUM = 256  # below this, the builtin is faster than numpy's call overhead
+
+
+def sum16_run(buf: bytearray, start: int, length: int, head: bytes) -> int:
+    """How many back-to-back frames of ``length`` bytes from ``start`` begin with ``head`` and end with the u16 LE
+    :func:`sum16` of their other bytes: the PD0/PD4/PD5 check of a run at once (numpy over a long run: 4x faster)."""
+    count = (len(buf) - start) // length
+    nbytes = length - 2
+    if count < _NUMPY_RUN:
+        k = 0
+        s = start
+        while (
+            k < count
+            and buf.startswith(head, s)
+            and sum(buf[s : s + nbytes]) & 0xFFFF == (buf[s + nbytes] | buf[s + nbytes + 1] << 8)
+        ):
+            k += 1
+            s += length
+        return k
+    with memoryview(buf) as view:  # every array on it is gone before it is released (the buffer may then resize)
+        rows = np.frombuffer(view, np.uint8, count * length, start).reshape(count, length)
+        ok = (rows[:, : len(head)] == np.frombuffer(head, np.uint8)).all(axis=1)
+        ok &= rows[:, :nbytes].sum(axis=1, dtype=np.uint16) == rows[:, nbytes:].copy().view('<u2')[:, 0]
+        bad = np.flatnonzero(~ok)
+        del rows, ok
+    return int(bad[0]) if len(bad) else count
+
+
+_NUMPY_RUN = 8  # frames: from here on numpy's per-call overhead is paid back
 
 
 def all_finite(values: Sequence[float]) -> bool:

@@ -24,7 +24,18 @@ from dataclasses import astuple, dataclass, fields
 from operator import itemgetter
 from typing import Any, ClassVar
 
-from drivers.framing import NEED, FrameError, LineRules, Need, StreamDecoder, frozen_builder, sum16
+from drivers.framing import (
+    NEED,
+    NO_RUN,
+    FrameError,
+    LineRules,
+    Need,
+    Run,
+    StreamDecoder,
+    frozen_builder,
+    sum16,
+    sum16_run,
+)
 
 INVALID = -32768
 PD0_SYNC = b'\x7f\x7f'
@@ -170,9 +181,30 @@ def parse_pd45(frame: bytes | bytearray | memoryview) -> Pd45:
     return unpack_pd45(frame, 0, sid)
 
 
+#: the headers of the two ensembles (sync, structure id, byte count) -> (structure id, byte count)
+PD45_HEADERS: Mapping[bytes, tuple[int, int]] = {
+    bytes([PD45_SYNC, sid]) + nbytes.to_bytes(2, 'little'): (sid, nbytes)
+    for sid, nbytes in ((PD4_ID, PD4_NBYTES), (PD5_ID, PD5_NBYTES))
+}
+# whole ensembles (checksum as padding), for unpacking a run of them at once
+_WHOLE = {
+    PD4_ID: struct.Struct(PD4_STRUCT.format + '2x'),
+    PD5_ID: struct.Struct(PD4_STRUCT.format + PD5_EXTRA_STRUCT.format[1:] + '2x'),
+}
 # struct values -> the dataclasses' fields (a scalar or a tuple each)
 _PD4_PICK = itemgetter(3, slice(4, 8), slice(8, 12), 12, slice(13, 17), 17, 18, 19, slice(20, 24), 24, 25, 26)
 _PD5_PICK = itemgetter(0, 1, 2, 3, 4, slice(5, 9), slice(9, 13))
+_PD4_VALUES = len(PD4_STRUCT.unpack(bytes(PD4_STRUCT.size)))  # values of the PD4 part (a PD5's extra follow)
+
+
+def _pd45_run(buf: bytearray, start: int, count: int, sid: int, length: int) -> list[Pd45]:
+    """``count`` back-to-back ensembles from ``start``, all checked: ``unpack_pd45`` of each, one unpacking pass."""
+    with memoryview(buf) as view:  # released before the decoder's buffer is resized
+        values = _WHOLE[sid].iter_unpack(view[start : start + count * length])
+        if sid == PD4_ID:
+            return [_pd45(*_PD4_PICK(v), None) for v in values]
+        n = _PD4_VALUES
+        return [_pd45(*_PD4_PICK(v), _pd5_extra(*_PD5_PICK(v[n:]))) for v in values]
 
 
 def unpack_pd45(buf: bytes | bytearray | memoryview, start: int, sid: int) -> Pd45:
@@ -404,8 +436,10 @@ def _pd0_header_check(buf: Any, start: int, nbytes: int) -> list[int]:
     return offsets
 
 
-def _unpack_pd0(buf: bytes, start: int, nbytes: int) -> Pd0:
-    offsets = _pd0_header_check(buf, start, nbytes)
+def _unpack_pd0(buf: bytes, start: int, nbytes: int, offsets: list[int] | None = None) -> Pd0:
+    """``offsets``: the header's, already checked (``_pd0_header_check``)."""
+    if offsets is None:
+        offsets = _pd0_header_check(buf, start, nbytes)
     bounds = [*offsets, nbytes]
     fixed = variable = bottom = None
     others = []
@@ -414,24 +448,30 @@ def _unpack_pd0(buf: bytes, start: int, nbytes: int) -> Pd0:
         a = start + off
         tid = buf[a] | buf[a + 1] << 8
         if tid == ID_FIXED and length >= _FIXED.size:
-            fixed = Pd0Fixed(_FIXED.unpack_from(buf, a)[1:])
+            fixed = _pd0_fixed(_FIXED.unpack_from(buf, a)[1:])
         elif tid == ID_VARIABLE and length >= _VARIABLE_HEAD.size:
-            v = _VARIABLE_HEAD.unpack_from(buf, a)
-            variable = Pd0Variable(
-                v[1], v[2:9], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16], v[17],
-                bytes(buf[a + _VARIABLE_HEAD.size : a + length]),
-            )  # fmt: skip
+            variable = _pd0_variable(
+                *_VARIABLE_PICK(_VARIABLE_HEAD.unpack_from(buf, a)), bytes(buf[a + _VARIABLE_HEAD.size : a + length])
+            )
         elif tid == ID_BOTTOM and length >= _BOTTOM.size:
-            b = _BOTTOM.unpack_from(buf, a)
-            bottom = Pd0Bottom(
-                b[1], b[2], b[3], b[4], b[5], b[6], b[7], b[8], b[9:13], b[13:17], b[17:21], b[21:25], b[25:29],
-                b[29], b[30], b[31], b[32:36], b[36:40], b[40:44], b[44:48], b[48], b[49:53], b[53], b[54:58],
-            )  # fmt: skip
+            bottom = _pd0_bottom(*_BOTTOM_PICK(_BOTTOM.unpack_from(buf, a)))
         elif tid in (ID_FIXED, ID_VARIABLE, ID_BOTTOM):
             raise FrameError(f'PD0 data type 0x{tid:04X} too short ({length} bytes)')
         else:
             others.append((tid, off, length))
-    return Pd0(fixed, variable, bottom, tuple(others))
+    return _pd0(fixed, variable, bottom, tuple(others))
+
+
+# struct values -> the dataclasses' fields (the data type's ID, value 0, left out)
+_VARIABLE_PICK = itemgetter(1, slice(2, 9), 9, 10, 11, 12, 13, 14, 15, 16, 17)
+_BOTTOM_PICK = itemgetter(
+    1, 2, 3, 4, 5, 6, 7, 8, slice(9, 13), slice(13, 17), slice(17, 21), slice(21, 25), slice(25, 29),
+    29, 30, 31, slice(32, 36), slice(36, 40), slice(40, 44), slice(44, 48), 48, slice(49, 53), 53, slice(54, 58),
+)  # fmt: skip
+_pd0 = frozen_builder(Pd0)
+_pd0_fixed = frozen_builder(Pd0Fixed)
+_pd0_variable = frozen_builder(Pd0Variable)
+_pd0_bottom = frozen_builder(Pd0Bottom)
 
 
 def encode_pd0(
@@ -621,6 +661,49 @@ class PathfinderDecoder(StreamDecoder):
         'frame cut short',
     )
 
+    def _run_at(self, buf: bytearray, start: int) -> Run:
+        b0 = buf[start]
+        if b0 == PD6_SYNC:
+            return self._line_run(buf, start)
+        if b0 == PD45_SYNC:
+            head = bytes(buf[start : start + 4])
+            got = PD45_HEADERS.get(head)
+            if got is None:
+                return NO_RUN
+            sid, nbytes = got
+            length = nbytes + 2
+            count = sum16_run(buf, start, length, head)
+            if not count:
+                return NO_RUN
+            ends = range(start + length, start + count * length + 1, length)
+            return _pd45_run(buf, start, count, sid, length), ends, f'PD{4 + sid}'
+        return self._pd0_run(buf, start)
+
+    def _pd0_run(self, buf: bytearray, start: int) -> Run:
+        """Ensembles with the same header as the one at ``start`` (so the same header checks) and good sums."""
+        if len(buf) - start < 6:
+            return NO_RUN
+        nbytes = buf[start + 2] | buf[start + 3] << 8
+        ntypes = buf[start + 5]
+        head_len = 6 + 2 * ntypes
+        if not 8 <= nbytes <= PD0_MAX or ntypes == 0 or head_len > nbytes or len(buf) - start < head_len:
+            return NO_RUN
+        try:
+            offsets = _pd0_header_check(buf, start, nbytes)
+        except FrameError:
+            return NO_RUN
+        length = nbytes + 2
+        count = sum16_run(buf, start, length, bytes(buf[start : start + head_len]))
+        frames = []
+        s = start
+        for _ in range(count):
+            try:
+                frames.append(_unpack_pd0(bytes(buf[s : s + length]), 0, nbytes, offsets))
+            except FrameError:
+                break  # _decode_at rejects it
+            s += length
+        return frames, range(start + length, s + 1, length), Pd0.kind
+
     def _decode_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
         b0 = buf[start]
         n = len(buf) - start
@@ -651,7 +734,7 @@ class PathfinderDecoder(StreamDecoder):
         if n < 6 + 2 * ntypes:
             return self._trunc(buf, start) if final else NEED
         try:
-            _pd0_header_check(buf, start, nbytes)
+            offsets = _pd0_header_check(buf, start, nbytes)
         except FrameError as exc:
             return self._reject('malformed', str(exc), buf, start, start + 6), start + 6
         end = start + nbytes + 2
@@ -660,7 +743,7 @@ class PathfinderDecoder(StreamDecoder):
         if sum16(memoryview(buf)[start : start + nbytes]) != (buf[end - 2] | buf[end - 1] << 8):
             return self._reject('checksum', 'PD0 checksum mismatch', buf, start, end), end
         try:
-            return _unpack_pd0(bytes(buf[start:end]), 0, nbytes), end
+            return _unpack_pd0(bytes(buf[start:end]), 0, nbytes, offsets), end
         except FrameError as exc:
             return self._reject('malformed', str(exc), buf, start, end), end
 

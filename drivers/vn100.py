@@ -16,17 +16,18 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from operator import itemgetter
 from typing import Any
 
 from drivers.framing import (
     NEED,
+    NO_RUN,
     FrameError,
     LineRules,
     Need,
     Rejected,
+    Run,
     StreamDecoder,
     all_finite,
     crc16_xmodem,
@@ -194,18 +195,33 @@ class BinaryLayout:
     header: int  # bytes before the payload (sync, groups, masks)
     masks: tuple[int, ...]
     payload: struct.Struct  # the payload's values, little-endian, in protocol order
+    whole: struct.Struct  # the whole frame: the same values, the header and the CRC as padding
     slices: tuple[tuple[str, int, int], ...]  # field name, first value index, value count (1 = scalar)
-    names: tuple[str, ...]  # the field names, in ``slices`` order
-    #: values tuple -> (field value, ...) in ``slices`` order (a scalar or a tuple each)
-    pick: Callable[[tuple[Any, ...]], tuple[Any, ...]] = field(repr=False, compare=False)
+    #: payload values tuples -> their frames
+    build: Callable[[Iterable[tuple[Any, ...]]], list[VnBinary]] = field(repr=False, compare=False)
 
     def __deepcopy__(self, memo: dict[int, Any]) -> BinaryLayout:
         return self  # immutable (a decoder copied with its layout cache shares them)
 
     def frame(self, buf: bytes | bytearray | memoryview, start: int) -> VnBinary:
         """The frame whose sync is at ``start`` in ``buf`` (its CRC already checked)."""
-        values = self.payload.unpack_from(buf, start + self.header)
-        return _vn_binary(self.groups, self.masks, dict(zip(self.names, self.pick(values), strict=True)))
+        return self.build((self.payload.unpack_from(buf, start + self.header),))[0]
+
+    def frames(self, buf: bytes | bytearray, start: int, count: int) -> list[VnBinary]:
+        """``count`` back-to-back frames from ``start`` (their CRCs already checked): one unpacking pass."""
+        with memoryview(buf) as view:  # released before the decoder's buffer is resized
+            return self.build(self.whole.iter_unpack(view[start : start + count * self.length]))
+
+
+def _frames_builder(
+    groups: int, masks: tuple[int, ...], slices: Sequence[tuple[str, int, int]]
+) -> Callable[[Iterable[tuple[Any, ...]]], list[VnBinary]]:
+    """The frames of one layout from their payload values: the fields dict written out as a display (generated
+    once per layout: 2.5x faster than a comprehension over the slices, which was most of a frame's decoding)."""
+    items = ', '.join(f'{name!r}: v[{i}]' if n == 1 else f'{name!r}: v[{i}:{i + n}]' for name, i, n in slices)
+    env: dict[str, Any] = {'_new': _vn_binary, '_groups': groups, '_masks': masks}
+    exec(f'def build(values):\n    return [_new(_groups, _masks, {{{items}}}) for v in values]\n', env)
+    return env['build']  # type: ignore[no-any-return]
 
 
 def binary_layout(groups: int, masks: Sequence[int]) -> BinaryLayout:
@@ -233,10 +249,10 @@ def binary_layout(groups: int, masks: Sequence[int]) -> BinaryLayout:
                 index += count
     header = 2 + 2 * len(present)
     s = struct.Struct(fmt)
-    keys = [i if count == 1 else slice(i, i + count) for _, i, count in slices]
-    pick = itemgetter(*keys) if len(keys) > 1 else lambda v, k=keys[0]: (v[k],)  # itemgetter(k) gives no tuple
-    names = tuple(name for name, _, _ in slices)
-    return BinaryLayout(groups, header + s.size + 2, header, tuple(masks), s, tuple(slices), names, pick)
+    whole = struct.Struct(f'<{header}x{fmt[1:]}2x')
+    masks = tuple(masks)
+    build = _frames_builder(groups, masks, slices)
+    return BinaryLayout(groups, header + s.size + 2, header, masks, s, whole, tuple(slices), build)
 
 
 class Vn100Decoder(StreamDecoder):
@@ -266,6 +282,24 @@ class Vn100Decoder(StreamDecoder):
         if buf[start] == BINARY_SYNC:
             return self._binary_at(buf, start, final)
         return self._line_at(buf, start, final)
+
+    def _run_at(self, buf: bytearray, start: int) -> Run:
+        if buf[start] != BINARY_SYNC:
+            return self._line_run(buf, start)
+        if self._last is None:
+            return NO_RUN
+        # Frames with the last good header and a good CRC, as _binary_at accepts them.
+        key, layout = self._last
+        length = layout.length
+        last = len(buf) - length
+        s = start
+        while s <= last and buf[s] == BINARY_SYNC and buf.startswith(key, s + 1):
+            if crc16_xmodem(buf[s + 1 : s + length]) != 0:
+                break
+            s += length
+        if s == start:
+            return NO_RUN
+        return layout.frames(buf, start, (s - start) // length), range(start + length, s + 1, length), 'binary'
 
     def _parse_line(self, line: bytearray) -> VnAscii | VnError | VnReply:
         return parse_ascii(bytes(line), self.accept_unchecked)
