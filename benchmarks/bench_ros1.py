@@ -6,8 +6,12 @@ message (median over REPEATS runs). Latency: receive time minus header.stamp (se
 clock) at a steady RATE; p50 and p99. Publisher and subscriber sides are compared against rospy's own:
 ours -> rospy vs rospy -> rospy measures our publisher, rospy -> ours vs rospy -> rospy our subscriber (bounded by
 rospy's publisher), ours -> ours vs ours -> rospy both subscribers behind our faster publisher (ours in a child
-process of this script). blast -> ours* is blast -> ours with the reader's duty cap (tcpros.MAX_DUTY, a flood
-defence of issue 19) lifted in the subscriber's process, to measure the receive path itself.
+process of this script). blast -> X: X's capacity on one pre-serialised stream (no publisher cost in the way).
+
+Our subscriber always runs with issue 19's reader defence as the control process has it (proc_control.ros1.duty):
+a ReadGuard following a 10 Hz loop beside the reader (a control step of LOOP_WORK s of CPU; its period's p50, p99
+and max are printed), so the reader is held to 10 % of the interpreter while that loop is late. blast -> ours/imu
+subscribes with the topic map's IMU budget (500 msg/s): the same stream is then a flood and is held.
 
     .venv/bin/python benchmarks/bench_ros1.py [--count 20000] [--repeats 5] [--rate 500] [--latency-count 1500]
 """
@@ -29,13 +33,16 @@ from typing import Any
 
 import numpy as np
 
-from proc_control.messages import default_types
-from proc_control.ros1 import Ros1Node, tcpros
+from proc_control.messages import TopicMap, default_types
+from proc_control.ros1 import ReadBudget, ReadGuard, Ros1Node, input_budget
 from proc_control.ros1.header import frame
+from proc_control.watchdog import PeriodWatchdog
 
 ROS_PYTHON = '/usr/bin/python3'
 TOPIC_A = '/bench/imu_a'
 TOPIC_B = '/bench/imu_b'
+LOOP_PERIOD = 0.1  # s: the control step's period (mpc/ts)
+LOOP_WORK = 0.002  # s of CPU per step: about an MPC step under load
 
 PUB = """
 import sys, time, rospy
@@ -217,10 +224,9 @@ def blast_to_ours(rig: Rig, count: int, rate: float) -> dict[str, Any]:
     return blast(rig, count, [sys.executable, __file__, '--subscriber'])
 
 
-def blast_to_ours_uncapped(rig: Rig, count: int, rate: float) -> dict[str, Any]:
-    """The same, with the reader's duty cap (tcpros.MAX_DUTY, issue 19) lifted in the subscriber's process: what
-    the receive path itself (framing + deserialisation + callback) can take."""
-    return blast(rig, count, [sys.executable, __file__, '--duty', '1.0', '--subscriber'])
+def blast_to_ours_imu(rig: Rig, count: int, rate: float) -> dict[str, Any]:
+    """The same with the IMU input's budget of the topic map: this stream is a flood for it, held to 10 %."""
+    return blast(rig, count, [sys.executable, __file__, '--budget', 'imu', '--subscriber'])
 
 
 def ours_to_ours(rig: Rig, count: int, rate: float) -> dict[str, Any]:
@@ -235,8 +241,41 @@ def rospy_to_ours(rig: Rig, count: int, rate: float) -> dict[str, Any]:
     return result
 
 
-def receive(env: dict[str, str], count: int, wait_sent: Any = None) -> dict[str, Any]:
-    """Our subscriber: ``count`` Imu messages on TOPIC_A, receive times and latencies."""
+class Loop:
+    """A 10 Hz loop beside the reader, as the control step: LOOP_WORK s of CPU per step, its periods recorded by the
+    node's PeriodWatchdog, which ``guard`` follows (the readers are held while it is late)."""
+
+    def __init__(self, guard: ReadGuard) -> None:
+        self.watchdog = PeriodWatchdog(2 * LOOP_PERIOD, 3600.0, time.monotonic)
+        guard.follow(self.watchdog.since_last, LOOP_PERIOD)
+        self.periods: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        a = np.ones((20, 20))
+        nxt = time.monotonic()
+        while not self._stop.is_set():
+            period = self.watchdog.tick()
+            if period is not None:
+                self.periods.append(period)
+            t = time.thread_time()
+            while time.thread_time() - t < LOOP_WORK:
+                a = a @ a / 20.0
+            nxt += LOOP_PERIOD
+            self._stop.wait(max(0.0, nxt - time.monotonic()))
+
+    def close(self) -> dict[str, float]:
+        self._stop.set()
+        self._thread.join(2.0)
+        p = np.array(self.periods or [0.0])
+        return {'p50': float(np.median(p)), 'p99': float(np.percentile(p, 99)), 'max': float(p.max())}
+
+
+def receive(env: dict[str, str], count: int, wait_sent: Any = None, budget: ReadBudget | None = None) -> dict[str, Any]:
+    """Our subscriber (with the guard and its loop, see Loop): ``count`` Imu messages on TOPIC_A, receive times and
+    latencies, the loop's period and how often the reader was held."""
     times: list[float] = []
     lat: list[float] = []
     done = threading.Event()
@@ -248,8 +287,10 @@ def receive(env: dict[str, str], count: int, wait_sent: Any = None) -> dict[str,
         if len(times) >= count:
             done.set()
 
-    with Ros1Node(f'bench_ours_sub_{os.getpid()}', default_types(), env=env) as node:
-        node.subscribe(TOPIC_A, 'sensor_msgs/Imu', cb, queue_size=max(count, 1))
+    guard = ReadGuard()
+    loop = Loop(guard)
+    with Ros1Node(f'bench_ours_sub_{os.getpid()}', default_types(), env=env, guard=guard) as node:
+        sub = node.subscribe(TOPIC_A, 'sensor_msgs/Imu', cb, queue_size=max(count, 1), budget=budget)
         if wait_sent is not None:
             wait_sent()
         else:
@@ -257,7 +298,15 @@ def receive(env: dict[str, str], count: int, wait_sent: Any = None) -> dict[str,
         last = -1
         while not done.wait(3.0) and last != len(times):  # stop early only if nothing arrives for 3 s
             last = len(times)
-    return {'n': len(times), 'elapsed': times[-1] - times[0] if len(times) > 1 else 0.0, 'lat': lat}
+        held = sum(c.throttled for c in sub.connections)
+    return {
+        'n': len(times),
+        'elapsed': times[-1] - times[0] if len(times) > 1 else 0.0,
+        'lat': lat,
+        'loop': loop.close(),
+        'held': held,
+        'late_seen': guard.late_seen,
+    }
 
 
 def main() -> int:
@@ -267,12 +316,11 @@ def main() -> int:
     parser.add_argument('--rate', type=float, default=500.0, help='Hz for the latency runs')
     parser.add_argument('--latency-count', type=int, default=1500, help='messages per latency run')
     parser.add_argument('--subscriber', type=int, metavar='COUNT', help=argparse.SUPPRESS)  # child of ours -> ours
-    parser.add_argument('--duty', type=float, help=argparse.SUPPRESS)  # child: tcpros.MAX_DUTY for this process
+    parser.add_argument('--budget', help=argparse.SUPPRESS)  # child: the topic map input whose budget it takes
     args = parser.parse_args()
-    if args.duty is not None:
-        tcpros.MAX_DUTY = args.duty
     if args.subscriber is not None:
-        print('RESULT', json.dumps(receive(dict(os.environ), args.subscriber)), flush=True)
+        budget = input_budget(TopicMap.default()[args.budget]) if args.budget else None
+        print('RESULT', json.dumps(receive(dict(os.environ), args.subscriber, budget=budget)), flush=True)
         return 0
     cases = {
         'ours -> rospy': ours_to_rospy,
@@ -281,11 +329,12 @@ def main() -> int:
         'ours -> ours': ours_to_ours,
         'blast -> rospy': blast_to_rospy,
         'blast -> ours': blast_to_ours,
-        'blast -> ours*': blast_to_ours_uncapped,
+        'blast -> ours/imu': blast_to_ours_imu,
     }
     latency_cases = ('ours -> rospy', 'rospy -> ours', 'rospy -> rospy', 'ours -> ours')
     thr: dict[str, list[float]] = {k: [] for k in cases}
     loss: dict[str, int] = {k: 0 for k in cases}
+    loops: dict[str, list[dict[str, Any]]] = {k: [] for k in cases}
     lat: dict[str, np.ndarray] = {}
     with tempfile.TemporaryDirectory() as tmp:
         rig = Rig(Path(tmp))
@@ -295,6 +344,8 @@ def main() -> int:
                     r = case(rig, args.count, 0.0)
                     thr[name].append((r['n'] - 1) / r['elapsed'] if r['elapsed'] else 0.0)
                     loss[name] += args.count - r['n']
+                    if 'loop' in r:
+                        loops[name].append({**r['loop'], 'held': r['held'], 'late_seen': r['late_seen']})
             for name in latency_cases:
                 r = cases[name](rig, args.latency_count, args.rate)
                 lat[name] = np.array(r['lat'][50:]) * 1e3  # skip the warm-up
@@ -325,13 +376,22 @@ def main() -> int:
     )
     print(
         f'  subscriber: blast->ours / blast->rospy = {ratio("blast -> ours", "blast -> rospy")}'
-        f' (same pre-serialised stream, capacity; reader duty cap MAX_DUTY = {tcpros.MAX_DUTY})'
+        ' (same pre-serialised stream, capacity; reader guard on, following the 10 Hz loop)'
     )
     print(
-        f'  subscriber: blast->ours* / blast->rospy = {ratio("blast -> ours*", "blast -> rospy")}'
-        ' (the same with the duty cap lifted: the receive path alone)'
+        f'  subscriber: blast->ours/imu / blast->rospy = {ratio("blast -> ours/imu", "blast -> rospy")}'
+        ' (the same with the IMU input budget, 500 msg/s: a flood for it, held to 10 %)'
     )
     print(f'  ours->ours / rospy->rospy = {ratio("ours -> ours", "rospy -> rospy")}')
+    print(f'the 10 Hz loop beside our reader ({LOOP_WORK * 1e3:g} ms CPU a step), per run: period p50 / p99 / max ms, '
+          'reader pauses (held), late steps the guard saw')  # fmt: skip
+    for name, runs in loops.items():
+        if runs:
+            text = '; '.join(
+                f'{r["p50"] * 1e3:.0f}/{r["p99"] * 1e3:.0f}/{r["max"] * 1e3:.0f} held {r["held"]} late {r["late_seen"]}'
+                for r in runs
+            )
+            print(f'  {name:<18}{text}')
     print(
         f'latency p50 ratios: ours->rospy / rospy->rospy = {lat_ratio("ours -> rospy", "rospy -> rospy")}, '
         f'rospy->ours / rospy->rospy = {lat_ratio("rospy -> ours", "rospy -> rospy")}'

@@ -179,6 +179,8 @@ def run(args: argparse.Namespace) -> int:
         closers.append(node.close)
         if args.transport == 'ros1':
             bridge.on_refused = node.input_refused  # a second publisher on a sensor topic: health says so
+            # while the control step is late, every ROS input is held to 10 % of the interpreter (ros1.duty)
+            bridge.guard.follow(node.watchdog.since_last, cfg.mpc.ts)
         if args.sim:
             closers.append(_attach_sim(cfg, bus, args.sim, args.seed))
         if server is not None:

@@ -77,6 +77,12 @@ class PeriodWatchdog:
             self._trim(t)
         return period
 
+    def since_last(self) -> float | None:
+        """s since the current step began (None before the first); cheap and lock-free, for other threads that
+        must see a late step at once (the ROS readers' guard, proc_control.ros1.duty)."""
+        last = self._last_tick
+        return None if last is None else self._now() - last
+
     def _trim(self, t: float) -> None:
         periods = self._periods
         while periods and periods[0][0] < t - self.window:

@@ -27,7 +27,8 @@ A node on its own::
         pub.publish(node.types.new('std_msgs/String', data='hello'))
 """
 
-from proc_control.ros1.bridge import Ros1Bridge, control_topics, split_directions
+from proc_control.ros1.bridge import Ros1Bridge, control_topics, input_budget, split_directions
+from proc_control.ros1.duty import ReadBudget, ReadGuard
 from proc_control.ros1.errors import (
     GraphNameError,
     HeaderError,
@@ -53,6 +54,8 @@ __all__ = [
     'NodeIdentity',
     'Publication',
     'Publisher',
+    'ReadBudget',
+    'ReadGuard',
     'Ros1Bridge',
     'Ros1Error',
     'Ros1Node',
@@ -62,6 +65,7 @@ __all__ = [
     'Subscription',
     'control_topics',
     'flatten',
+    'input_budget',
     'nest',
     'node_identity',
     'parse_ros_args',

@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 from proc_control.messages import Bus, Envelope, TopicMap, TopicSpec
+from proc_control.ros1.duty import ReadBudget, ReadGuard
 from proc_control.ros1.errors import MasterUnreachableError
 from proc_control.ros1.node import Publisher, Ros1Node
 from proc_control.ros1.params import read_parameters
@@ -38,6 +39,12 @@ def control_topics(topics: TopicMap | None = None) -> tuple[list[TopicSpec], lis
     return split_directions(topics or TopicMap.default())
 
 
+def input_budget(spec: TopicSpec) -> ReadBudget:
+    """What one connection of input ``spec`` may bring at full speed: its ``max_rate`` (a sensor's expected rate with
+    margin) with RATE_BURST s at once; an input without one (the commands) is always held to the reader's share."""
+    return ReadBudget(spec.max_rate or 0.0, RATE_BURST)
+
+
 class Ros1Bridge:
     """Join a ROS 1 graph as node ``node_name`` and bridge ``publish`` (bus -> ROS) and ``subscribe`` (ROS -> bus).
 
@@ -47,7 +54,9 @@ class Ros1Bridge:
     full); ``in_queue_size`` bounds incoming messages per socket read for every topic; None (default): each topic's
     ``TopicSpec.in_queue`` (None there: keep all, the bus's queues then decide). An input with
     ``TopicSpec.sole_release`` takes one publisher only; ``on_refused(key, reason, n)`` hears of the messages refused
-    from another (the node's ``input_refused``: health).
+    from another (the node's ``input_refused``: health). Each input's connections read at full speed within
+    ``input_budget`` and are held to 10 % of the interpreter beyond it, or while ``guard`` (one is made when None;
+    ``bridge.guard.follow`` it to the control loop) says the control loop is late: see proc_control.ros1.duty.
     """
 
     def __init__(
@@ -66,8 +75,11 @@ class Ros1Bridge:
         on_shutdown: Callable[[str], None] | None = None,
         on_param: Callable[[str, Any], None] | None = None,
         on_refused: Callable[[str, str, int], None] | None = None,
+        guard: ReadGuard | None = None,
     ) -> None:
         self.bus = bus
+        # the process's control loop tells it when it is late (guard.follow): every input is then held
+        self.guard = guard if guard is not None else ReadGuard()
         self.node = Ros1Node(
             node_name,
             bus.types,
@@ -77,6 +89,7 @@ class Ros1Bridge:
             master_poll=master_poll,
             on_shutdown=on_shutdown,
             on_param=on_param,
+            guard=self.guard,
         )
         self.publish_specs = tuple(publish)
         self.subscribe_specs = tuple(subscribe)
@@ -107,7 +120,13 @@ class Ros1Bridge:
             in_queue = spec.in_queue if self.in_queue_size is None else self.in_queue_size
             inbound = self._make_inbound(bus_pub.publish, spec)
             ros_sub = self.node.subscribe(
-                spec.name, spec.typename, inbound, in_queue, raw=True, sole_release=spec.sole_release
+                spec.name,
+                spec.typename,
+                inbound,
+                in_queue,
+                raw=True,
+                sole_release=spec.sole_release,
+                budget=input_budget(spec),
             )
             ros_sub.on_foreign = self._make_foreign(spec)
         self.bus.add_tap(self._tap)

@@ -17,6 +17,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from proc_control.messages import LEGACY_TYPENAMES, LegacyTypes, MessageTypes, default_types, ros1_name
+from proc_control.ros1.duty import ReadBudget, ReadGuard
 from proc_control.ros1.errors import LocalAddressError, MasterUnreachableError, Ros1Error
 from proc_control.ros1.master import MasterClient
 from proc_control.ros1.names import NodeIdentity, node_identity
@@ -57,7 +58,9 @@ class Ros1Node:
     ``name`` is the default node name (``__name:=`` in ``argv`` overrides it); ``argv`` may carry ROS remappings;
     ``env`` defaults to ``os.environ`` (ROS_MASTER_URI, ROS_IP / ROS_HOSTNAME, ROS_NAMESPACE); ``master_uri`` wins
     over both. ``on_shutdown(reason)`` is called when the master (or anyone) calls our slave ``shutdown``; without
-    it the node closes itself. ``on_param(key, value)`` receives ``paramUpdate`` calls.
+    it the node closes itself. ``on_param(key, value)`` receives ``paramUpdate`` calls. ``guard``: a ReadGuard the
+    process's control loop keeps informed (proc_control.ros1.duty); while the loop is late every incoming connection
+    is held to a share of the interpreter.
     """
 
     def __init__(
@@ -72,8 +75,10 @@ class Ros1Node:
         timeout: float = 5.0,
         on_shutdown: Callable[[str], None] | None = None,
         on_param: Callable[[str, Any], None] | None = None,
+        guard: ReadGuard | None = None,
     ) -> None:
         self.identity: NodeIdentity = node_identity(name, argv, env, master_uri)
+        self.guard = guard  # shared by every subscription's readers: held while the process's control loop is late
         self.name = self.identity.name
         self.types = types or default_types()
         self.master = MasterClient(self.identity.master_uri, self.name, timeout)
@@ -215,11 +220,14 @@ class Ros1Node:
         raw: bool = False,
         tcp_nodelay: bool = True,
         sole_release: float | None = None,
+        budget: ReadBudget | None = None,
     ) -> Subscription:
         """Subscribe to ``topic``; ``callback(msg)`` (``callback(bytes)`` with ``raw``) runs in a connection thread.
 
         ``queue_size`` as rospy's: None (the default) keeps every message; N drops the oldest beyond N per read.
         ``sole_release``: take one publisher only (see tcpros.Subscription._admit); None takes every publisher.
+        ``budget``: the traffic one connection may bring before its reader is held to a share of the interpreter
+        (proc_control.ros1.duty.ReadBudget); None: held only while the node's guard says the control loop is late.
         """
         name = self.identity.resolve(topic)
         typename = ros1_name(typename)
@@ -246,6 +254,8 @@ class Ros1Node:
                 own_uri=self._slave.uri if self._slave else '',
                 sole_release=sole_release,
                 alternates=alternates,
+                budget=budget,
+                guard=self.guard,
             )
             sub.on_peer = self.peers
             self._subs[name] = sub

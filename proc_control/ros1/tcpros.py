@@ -4,9 +4,10 @@ Queues and drop policy as rospy's: each outgoing connection has its own queue of
 own thread, and when it is full the OLDEST frame is dropped, so a slow subscriber never blocks the publisher or the
 other subscribers. On the receiving side, frames read from the socket in one go beyond ``queue_size`` are dropped
 oldest first before the callback runs, like rospy's receive loop; ``queue_size=None`` keeps them all (rospy's
-default for subscribers). One incoming connection may keep the interpreter busy (framing, decoding, the callbacks)
-at most MAX_DUTY of the time: past that its reader pauses and TCP holds the sender back, so a flood or a stream
-of huge messages on one topic cannot starve the process's other threads (the control step) of the GIL.
+default for subscribers). An incoming connection above its topic's budget, or any while the process's control loop
+is late, may keep the interpreter busy (framing, decoding, the callbacks) at most 10 % of the time: past that its
+reader pauses and TCP holds the sender back, so a flood on one topic cannot starve the control step of the GIL, and
+a legitimate fast stream is not slowed (see proc_control.ros1.duty).
 A subscription may take one publisher only (``sole_release``, the sensors': issue 19, a second publisher's flood of
 plausible values pinned the estimate): see Subscription.
 """
@@ -25,6 +26,7 @@ from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 from proc_control.ros1 import rpc
+from proc_control.ros1.duty import ReadBudget, ReadGuard, ReadMeter
 from proc_control.ros1.errors import HeaderError, Ros1Error
 from proc_control.ros1.header import encode_header, frame, read_header, split_frames
 from proc_control.ros1.peers import PeerEvent
@@ -35,7 +37,6 @@ ANY = '*'  # rospy's TOPIC_ANYTYPE: rostopic echo and rosbag record subscribe wi
 _RECV = 1 << 18
 MAX_FRAME = 1 << 28  # bytes; a longer length prefix is garbage: drop the connection instead of buffering forever
 PEER_CHECK_PERIOD = 0.5  # s: an idle outgoing connection checks this often whether its subscriber hung up
-MAX_DUTY = 0.1  # share of wall time one incoming connection's reader may spend working (issue 19)
 ERROR_LOG_PERIOD = 10.0  # s between repeated reports of failing callbacks on one topic
 # Bounds against a hostile or broken graph (issue 19: 2 000 bogus publisher URIs started 2 000 threads retrying
 # forever; 800 idle TCP connections held 800 threads). Each limit costs nothing in a sane graph.
@@ -271,7 +272,7 @@ class _InConnection:
         self.gave_up = False
         self.attempts = 0
         self.received = 0
-        self.throttled = 0  # pauses taken to keep within MAX_DUTY
+        self.throttled = 0  # pauses taken to keep within the duty of proc_control.ros1.duty
         self._sub = sub
         self.upgrade: Callable[[bytes], bytes] | None = None  # an older definition's bytes -> current bytes
         self._stop = threading.Event()
@@ -394,12 +395,14 @@ class _InConnection:
         sub._peer(self, True)
         sub._on_header(header)
         buf = bytearray()
-        done = time.perf_counter()
+        meter = ReadMeter(sub.budget, sub.guard)
+        clock = time.monotonic
+        done = clock()
         while not self._stop.is_set():
             chunk = sock.recv(_RECV)
             if not chunk:
                 raise HeaderError(f'publisher {self.peer} closed the connection')
-            start = time.perf_counter()
+            start = clock()
             buf += chunk
             frames, used = split_frames(buf)
             if used:
@@ -408,13 +411,14 @@ class _InConnection:
                 sub._deliver(frames, self)
             if len(buf) >= 4 and int.from_bytes(buf[:4], 'little') > MAX_FRAME:
                 raise HeaderError(f'publisher {self.peer} sent a {int.from_bytes(buf[:4], "little")}-byte frame')
-            # work / (work + rest) <= MAX_DUTY, the time spent waiting in recv counting as rest
-            end = time.perf_counter()
-            pause = (end - start) * (1.0 / MAX_DUTY - 1.0) - (start - done)
+            end = clock()
+            pause = meter.pause(len(frames), used, start, end, start - done)
             if pause > 0.001:
                 self.throttled += 1
                 self._stop.wait(pause)
-            done = time.perf_counter()
+                done = clock()
+            else:
+                done = end
 
     def stop(self) -> None:
         self._stop.set()
@@ -444,7 +448,11 @@ class _RefusedError(Ros1Error):
 
 
 class Subscription:
-    """A topic we subscribe to: one connection per publisher URI the master tells us about."""
+    """A topic we subscribe to: one connection per publisher URI the master tells us about.
+
+    ``budget`` and ``guard`` (proc_control.ros1.duty): when each connection's reader is held to a share of the
+    interpreter; neither (the default): never.
+    """
 
     def __init__(
         self,
@@ -459,6 +467,8 @@ class Subscription:
         own_uri: str = '',
         sole_release: float | None = None,
         alternates: Mapping[str, Callable[[bytes], bytes]] | None = None,
+        budget: ReadBudget | None = None,
+        guard: ReadGuard | None = None,
     ) -> None:
         if queue_size is not None and queue_size < 1:
             raise Ros1Error(f'{topic}: queue_size must be >= 1, got {queue_size}')
@@ -470,6 +480,10 @@ class Subscription:
         self.definition = definition
         self.caller_id = caller_id
         self.queue_size = queue_size
+        # when a connection's reader is held to a share of the interpreter (proc_control.ros1.duty): above its
+        # budget, or while the guard's control loop is late; neither: never
+        self.budget = budget
+        self.guard = guard
         self.tcp_nodelay = tcp_nodelay
         self.dropped = 0
         self.errors = 0
