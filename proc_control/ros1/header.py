@@ -70,13 +70,15 @@ def frame(payload: bytes) -> bytes:
 def split_frames(buf: bytearray) -> tuple[list[bytes], int]:
     """Complete frames at the start of ``buf`` and how many bytes they used (the caller trims)."""
     out: list[bytes] = []
+    append, unpack = out.append, _LEN.unpack_from  # bound once: this runs per frame on every subscription
     pos = 0
-    end = len(buf)
+    end = len(buf) - 4
     with memoryview(buf) as view:  # one copy per frame (a bytearray slice would be a second); released for del
-        while pos + 4 <= end:
-            (size,) = _LEN.unpack_from(buf, pos)
-            if pos + 4 + size > end:
+        while pos <= end:
+            start = pos + 4
+            stop = start + unpack(buf, pos)[0]
+            if stop > end + 4:
                 break
-            out.append(view[pos + 4 : pos + 4 + size].tobytes())
-            pos += 4 + size
+            append(view[start:stop].tobytes())
+            pos = stop
     return out, pos

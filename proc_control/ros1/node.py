@@ -236,8 +236,14 @@ class Ros1Node:
         # older definitions of the type (the seed's 2021 AddPose) are accepted too, upgraded on arrival
         alternates = self._legacy().upgraders(typename) if typename in LEGACY_TYPENAMES else {}
 
+        _, decode = types.decoder(typename)
+
         def deliver(payload: bytes) -> None:
-            callback(types.deserialize(payload, typename))
+            try:
+                msg = decode(payload)  # frames are bytes: the decoder itself, without deserialize's wrapping
+            except Exception:
+                msg = types.deserialize(payload, typename)  # raises the MessageError that names type and size
+            callback(msg)
 
         with self._lock:
             if name in self._subs:

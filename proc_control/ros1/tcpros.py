@@ -447,6 +447,13 @@ class _RefusedError(Ros1Error):
     """The peer's type or md5sum does not match ours (or it said so)."""
 
 
+def _upgraded(upgrade: Callable[[bytes], bytes], callback: Callable[[bytes], None]) -> Callable[[bytes], None]:
+    def call(payload: bytes) -> None:
+        callback(upgrade(payload))
+
+    return call
+
+
 class Subscription:
     """A topic we subscribe to: one connection per publisher URI the master tells us about.
 
@@ -594,18 +601,24 @@ class Subscription:
             self.dropped += excess
             frames = frames[excess:]
         upgrade = conn.upgrade if conn is not None else None  # a publisher of an older definition of the type
+        callback = self._callback
+        if upgrade is not None:
+            callback = _upgraded(upgrade, callback)
         for payload in frames:
             try:
-                self._callback(upgrade(payload) if upgrade is not None else payload)
+                callback(payload)
             except Exception as exc:  # a bad message or a failing callback must not kill the connection
-                self.errors += 1
-                now = time.monotonic()
-                if self.errors == 1:
-                    log.exception('%s: callback failed on a %d-byte message', self.topic, len(payload))
-                    self._error_logged = now
-                elif now - self._error_logged >= ERROR_LOG_PERIOD:  # one line per period, not one per message
-                    log.error('%s: %d callback failures so far, latest: %s', self.topic, self.errors, exc)
-                    self._error_logged = now
+                self._failed(payload, exc)
+
+    def _failed(self, payload: bytes, exc: Exception) -> None:
+        self.errors += 1
+        now = time.monotonic()
+        if self.errors == 1:
+            log.exception('%s: callback failed on a %d-byte message', self.topic, len(payload), exc_info=exc)
+            self._error_logged = now
+        elif now - self._error_logged >= ERROR_LOG_PERIOD:  # one line per period, not one per message
+            log.error('%s: %d callback failures so far, latest: %s', self.topic, self.errors, exc)
+            self._error_logged = now
 
     def close(self) -> None:
         with self._lock:
