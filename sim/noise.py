@@ -95,12 +95,13 @@ class SensorNoiseModel:
         self, q: Sequence[float] | np.ndarray, omega: Sequence[float] | np.ndarray, accel: Sequence[float] | np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Noisy (q [w x y z], ω rad/s, specific force m/s²) of one IMU sample."""
-        n = self.rng.normal(0.0, 1.0, 9)
+        # one draw of 12: the same numbers as the 9 of the sample then the 3 of the bias walk, drawn apart
+        n = self.rng.normal(0.0, 1.0, 12)
         # a small rotation in the body frame: η of the perturbation ≈ 1, so q keeps its sign
         q_noisy = quat_mul(np.asarray(q, dtype=float), quat_from_rotvec(n[:3] * self.attitude_std))
-        self.gyro_bias = self.gyro_bias + self.rng.normal(0.0, 1.0, 3) * self.gyro_bias_walk * math.sqrt(self.imu_dt)
+        self.gyro_bias = self.gyro_bias + n[9:] * self.gyro_bias_walk * math.sqrt(self.imu_dt)
         w = np.asarray(omega, dtype=float) + self.gyro_bias + n[3:6] * self.gyro_std
-        a = np.asarray(accel, dtype=float) + self.accel_bias + n[6:] * self.accel_std
+        a = np.asarray(accel, dtype=float) + self.accel_bias + n[6:9] * self.accel_std
         return q_noisy / np.linalg.norm(q_noisy), w, a
 
     def dvl(self, v: Sequence[float] | np.ndarray) -> np.ndarray:

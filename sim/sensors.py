@@ -46,7 +46,7 @@ class SensorNoise(Protocol):
 
 def imu_values(x: np.ndarray, x_prev: np.ndarray | None, dt: float, g: float) -> tuple[np.ndarray, ...]:
     """(q [w x y z], ω (rad/s), specific force (m/s²)) of the true state ``x``; ``x_prev`` one tick before."""
-    _, _, _, qw, qx, qy, qz, u, v, w, p, q, r = (float(a) for a in x)
+    _, _, _, qw, qx, qy, qz, u, v, w, p, q, r = np.asarray(x, dtype=float).tolist()  # plain floats
     if x_prev is None or dt <= 0:
         du = dv = dw = 0.0
     else:
@@ -64,8 +64,8 @@ def dvl_values(x: np.ndarray, r_dvl: np.ndarray) -> np.ndarray:
 
 def depth_value(x: np.ndarray, depth_pose: np.ndarray) -> float:
     """Depth (m, positive down) of the sensor at ``depth_pose`` (body frame) on the vehicle in state ``x``."""
-    _, _, z, qw, qx, qy, qz = (float(a) for a in x[POSE])
-    rx, ry, rz = (float(a) for a in depth_pose)
+    _, _, z, qw, qx, qy, qz = np.asarray(x[POSE], dtype=float).tolist()
+    rx, ry, rz = np.asarray(depth_pose, dtype=float).tolist()
     # z + (R(q)·r)_z with the third row of R(q)
     return z + 2.0 * (qx * qz - qw * qy) * rx + 2.0 * (qy * qz + qw * qx) * ry + (1.0 - 2.0 * (qx * qx + qy * qy)) * rz
 
