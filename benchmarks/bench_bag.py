@@ -83,9 +83,9 @@ def make_pool_bag(path: Path, minutes: float) -> int:
     return count
 
 
-def node_floor(bag: Path, cfg, topics: TopicMap) -> float:
+def node_floor(bag: Path, cfg, topics: TopicMap) -> tuple[float, float]:
     """The same node on the same inputs, decoded beforehand and published with the plain loop (run_until(t);
-    publish), no reader and no recorder: what the node and the bus cost by themselves."""
+    publish), no reader and no recorder: what the node and the bus cost by themselves; (wall s, CPU s)."""
     from proc_control.node import ControlNode, NodeOptions
 
     types = default_types()
@@ -103,14 +103,14 @@ def node_floor(bag: Path, cfg, topics: TopicMap) -> float:
             pubs[topic] = bus.advertise(topic, spec.typename, spec.latched)
     node = ControlNode(cfg, bus, topics, NodeOptions())
     ex = Executor(bus)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for t, topic, msg in inputs:
         ex.run_until(t)
         pubs[topic].publish(msg)
     ex.run_until(inputs[-1][0])
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     node.close()
-    return wall
+    return wall, cpu
 
 
 def _status_kb(field: str) -> int:
@@ -233,7 +233,7 @@ def main() -> int:
         t, c = time.perf_counter(), time.process_time()
         res = Replay(bag, out, cfg, types, topics, ReplayOptions()).run()
         replay_s, replay_cpu_s = time.perf_counter() - t, time.process_time() - c
-        floor_s = node_floor(bag, cfg, topics)
+        floor_s, floor_cpu_s = node_floor(bag, cfg, topics)
         solve = []
         with open_reader(out) as r:
             ids = {c for c, i in r.connections.items() if i.topic == topics['mpc_solve_time'].name}
@@ -255,6 +255,8 @@ def main() -> int:
             'node_mode_at_end': res.summary['node']['mode'],
             'node_floor_wall_s': floor_s,
             'node_floor_realtime_factor': duration / floor_s,
+            'node_floor_cpu_s': floor_cpu_s,
+            'node_floor_realtime_factor_cpu': duration / floor_cpu_s,
             'replay_overhead': replay_s / floor_s,
         }
         if args.memory:
@@ -282,7 +284,8 @@ def main() -> int:
     print(f'replay CPU time of this process: {rp["cpu_s"]:.1f} s = {rp["realtime_factor_cpu"]:.1f}x real time')
     floor, factor = rp['node_floor_wall_s'], rp['node_floor_realtime_factor']
     print(f'node + bus alone on the same inputs (pre-decoded, nothing recorded): {floor:.1f} s = {factor:.1f}x'
-          f' real time; replay / node alone = {rp["replay_overhead"]:.2f}')  # fmt: skip
+          f' real time ({rp["node_floor_realtime_factor_cpu"]:.1f}x from CPU time); replay / node alone ='
+          f' {rp["replay_overhead"]:.2f}')  # fmt: skip
     for name, mem in rp.get('memory', {}).items():
         print(f'memory, replay of a {name} bag: peak RSS {mem["peak_rss_kb"] / 1024:.0f} MB, grew'
               f' {mem["growth_during_replay_kb"] / 1024:.1f} MB during the replay')  # fmt: skip

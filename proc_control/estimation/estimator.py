@@ -200,11 +200,12 @@ class StateEstimator:
             return self._reject('dvl', jump)
         self.propagate(t)
         k, x = self._k_dvl, self.x
-        if not np.all(np.isfinite(x[LINEAR_VELOCITY])):
+        nu1 = x[LINEAR_VELOCITY].tolist()
+        if not all(map(math.isfinite, nu1)):
             self._recover()
+            nu1 = x[LINEAR_VELOCITY].tolist()
             k = 1.0  # nothing to weigh the sample against
-        for i in range(3):
-            x[7 + i] += k * (body[i] - x[7 + i])
+        x[LINEAR_VELOCITY] = [nu1[i] + k * (body[i] - nu1[i]) for i in range(3)]
         if late:
             self._replay_from(measured, x[LINEAR_VELOCITY].tolist())
         self._dvl_last, self._dvl_suspect = (measured, body), None

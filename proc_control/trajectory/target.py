@@ -53,7 +53,7 @@ class TargetReachedDetector:
         """Inside the sphere and the cone (no timing)."""
         p, pr = np.asarray(position, dtype=float), np.asarray(target_position, dtype=float)
         q, qr = np.asarray(quaternion, dtype=float), np.asarray(target_quaternion, dtype=float)
-        if not all(np.all(np.isfinite(v)) for v in (p, pr, q, qr)):
+        if not all(np.isfinite(v).all() for v in (p, pr, q, qr)):
             return False
         nq, nr = float(np.linalg.norm(q)), float(np.linalg.norm(qr))
         if nq < 1e-9 or nr < 1e-9:
