@@ -8,11 +8,13 @@ for its fixed-length frames, the stream decoder elsewhere; the same output); std
 from __future__ import annotations
 
 import argparse
+import functools
+import itertools
 import json
 import os
 import stat
 import sys
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any, BinaryIO
 
 from drivers import batch
@@ -60,13 +62,14 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _decode(decoder, stream: BinaryIO, args: argparse.Namespace) -> int:
+    dumps = line_encoder()
     try:
         while True:
             chunk = stream.read(CHUNK)
             if not chunk:
                 break
-            _emit(decoder.feed(chunk), args)
-        _emit(decoder.flush(), args)
+            _write(_lines(decoder.feed(chunk), args, dumps))  # a read's lines together, then flushed: still live
+        _write(_lines(decoder.flush(), args, dumps))
         if args.stats:
             print_json({'stats': decoder.stats.to_dict()})
     except BrokenPipeError:  # e.g. piped into head
@@ -75,45 +78,65 @@ def _decode(decoder, stream: BinaryIO, args: argparse.Namespace) -> int:
     return 0
 
 
-def _shown(item: Any, args: argparse.Namespace) -> dict[str, Any] | None:
-    if not isinstance(item, Rejected):
-        return None if args.no_frames else item.to_dict()
-    d = item.to_dict()
-    return None if args.no_garbage and d.get('kind') == 'garbage' else d
+def line_encoder() -> Callable[[dict[str, Any]], str]:
+    """``d`` -> the text ``print_json(jsonable(d))`` writes, without its newline: the C encoder made once (one
+    JSONEncoder.encode builds it again per call, and print_json's json.dump runs the pure-Python one)."""
+    make = json.encoder.c_make_encoder
+    if make is None:  # a Python without the _json accelerator
+        chunks = functools.partial(
+            json.JSONEncoder(separators=(',', ':'), allow_nan=False, default=jsonable).iterencode, _one_shot=True
+        )
+    else:
+        # markers None: no circular check (a decoded frame's dict holds no cycle); no indent, no key sorting.
+        encode = make(None, jsonable, json.encoder.encode_basestring_ascii, None, ':', ',', False, False, False)
+
+        def chunks(d: dict[str, Any]) -> Any:
+            return encode(d, 0)
+
+    def dumps(d: dict[str, Any]) -> str:
+        # The dict as is gives print_json's text (string keys, finite floats); a NaN or an infinity (refused here)
+        # goes through jsonable (-> null) as print_json does.
+        try:
+            return ''.join(chunks(d))
+        except ValueError:
+            return ''.join(chunks(jsonable(d)))
+
+    return dumps
 
 
-def _emit(items: Iterable[Any], args: argparse.Namespace) -> None:
+def _lines(items: Iterable[Any], args: argparse.Namespace, dumps: Callable[[dict[str, Any]], str]) -> list[str]:
+    """The JSON lines of ``items`` that the options show."""
+    no_frames, no_garbage = args.no_frames, args.no_garbage
+    out = []
     for item in items:
-        d = _shown(item, args)
-        if d is not None:
-            print_json(jsonable(d))
+        if isinstance(item, Rejected):
+            d = item.to_dict()
+            if no_garbage and d['kind'] == 'garbage':
+                continue
+        elif no_frames:
+            continue
+        else:
+            d = item.to_dict()
+        out.append(dumps(d))
+    return out
+
+
+def _write(lines: list[str]) -> None:
+    if lines:
+        sys.stdout.write('\n'.join(lines) + '\n')
+        sys.stdout.flush()
 
 
 def _decode_batch(result: batch.BatchResult, args: argparse.Namespace) -> int:
     """The same lines as print_json, written a block at a time (one write per line is the cost otherwise)."""
-    encode = json.JSONEncoder(separators=(',', ':'), allow_nan=False, default=jsonable).encode
-
-    def dumps(d: dict[str, Any]) -> str:
-        # The C encoder on the dict as is gives print_json's text (string keys, finite floats); a NaN or an infinity
-        # (refused) goes through jsonable (-> null) as print_json does.
-        try:
-            return encode(d)
-        except ValueError:
-            return encode(jsonable(d))
-
-    out = sys.stdout
-    lines: list[str] = []
+    dumps = line_encoder()
+    items = result.items(frames=not args.no_frames)
     try:
-        for item in result.items(frames=not args.no_frames):
-            d = _shown(item, args)
-            if d is not None:
-                lines.append(dumps(d))
-                if len(lines) >= _LINES:
-                    out.write('\n'.join(lines) + '\n')
-                    lines.clear()
-        if lines:
-            out.write('\n'.join(lines) + '\n')
-        out.flush()
+        while block := list(itertools.islice(items, _LINES)):
+            lines = _lines(block, args, dumps)
+            if lines:
+                sys.stdout.write('\n'.join(lines) + '\n')
+        sys.stdout.flush()
         if args.stats:
             print_json({'stats': result.stats.to_dict()})
     except BrokenPipeError:

@@ -418,15 +418,14 @@ def decode_all(decoder: StreamDecoder, data: bytes) -> list[Any]:
 def xor8(data: bytes | bytearray | memoryview) -> int:
     """XOR of all bytes (NMEA-style 8-bit checksum), folded on one big integer (fast in CPython)."""
     n = len(data)
-    if n == 0:
-        return 0
     x = int.from_bytes(data, 'little')
-    width = n
-    while width > 1:
-        half = (width + 1) // 2
-        x = (x & ((1 << (8 * half)) - 1)) ^ (x >> (8 * half))
-        width = half
-    return x
+    # Fold by halves of a power-of-two width >= n: byte 0 ends up as the XOR of bytes 0..width-1 (the bytes above
+    # it hold partial sums nobody reads; masking them off at each step cost more than it saved).
+    shift = 8 << (n - 1).bit_length() - 1 if n > 1 else 0  # bits: half the width
+    while shift >= 8:
+        x ^= x >> shift
+        shift >>= 1
+    return x & 0xFF
 
 
 def crc16_xmodem(data: bytes | bytearray | memoryview, crc: int = 0) -> int:

@@ -591,31 +591,44 @@ def parse_pd6_line(line: bytes | bytearray) -> Pd6Line:
         raise FrameError('PD6 line does not start with :XX')
     parts = [p.strip() for p in text[1:].split(',')]
     lid = parts[0]
-    names = PD6_LINES.get(lid)
-    if names is None:
+    kinds = _PD6_KINDS.get(lid)
+    if kinds is None:
         raise FrameError(f'unknown PD6/PD13 line :{lid}')
     args = parts[1:]
-    if len(args) != len(names):
-        raise FrameError(f':{lid} has {len(args)} fields, {len(names)} expected')
+    if len(args) != len(kinds):
+        raise FrameError(f':{lid} has {len(args)} fields, {len(kinds)} expected')
     values: list[Any] = []
-    for name, a in zip(names, args, strict=True):
-        if name == 'status':
-            if a not in ('A', 'V'):
-                raise FrameError(f':{lid} status {a!r} (A or V expected)')
-            values.append(a)
-        elif name == 'timestamp':
-            if len(a) != 14 or not a.isdigit():
-                raise FrameError(f':{lid} timestamp {a!r} (YYMMDDHHmmsshh expected)')
-            values.append(a)
-        elif lid in _PD6_VELOCITY or name == 'bit':
+    for (name, kind), a in zip(kinds, args, strict=True):
+        if kind is _INT:
             if not _is_int(a):
                 raise FrameError(f':{lid} {name} {a!r} is not an integer')
             values.append(int(a))
+        elif kind is _STATUS:
+            if a not in ('A', 'V'):
+                raise FrameError(f':{lid} status {a!r} (A or V expected)')
+            values.append(a)
+        elif kind is _TIMESTAMP:
+            if len(a) != 14 or not a.isdigit():
+                raise FrameError(f':{lid} timestamp {a!r} (YYMMDDHHmmsshh expected)')
+            values.append(a)
         else:
             if not _is_number(a):
                 raise FrameError(f':{lid} {name} {a!r} is not a number')
             values.append(float(a))
-    return Pd6Line(lid, tuple(values))
+    return _pd6_line(lid, tuple(values))
+
+
+_INT, _STATUS, _TIMESTAMP, _NUMBER = 'int', 'status', 'timestamp', 'number'
+#: line id -> (field name, how it is written) per field: velocities and the BIT as integers, status A/V
+_PD6_KINDS: Mapping[str, tuple[tuple[str, str], ...]] = {
+    lid: tuple(
+        (name, _STATUS if name == 'status' else _TIMESTAMP if name == 'timestamp'
+         else _INT if lid in _PD6_VELOCITY or name == 'bit' else _NUMBER)
+        for name in names
+    )
+    for lid, names in PD6_LINES.items()
+}  # fmt: skip
+_pd6_line = frozen_builder(Pd6Line)
 
 
 def _is_int(a: str) -> bool:

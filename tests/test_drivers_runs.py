@@ -1,0 +1,200 @@
+"""The stream decoders' fast paths give what the frame-by-frame path gives: runs of back-to-back frames decoded in
+one go (StreamDecoder._run_at), the sync at the drain position taken without a search, the frame dataclasses built
+by framing.frozen_builder; and the CLI's JSON lines are print_json's text."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import io
+import json
+import math
+import random
+from contextlib import redirect_stdout
+
+import pytest
+
+from drivers import cmd_decode, depth, pathfinder, rs485, vn100
+from drivers.framing import Rejected, StreamDecoder, frozen_builder, sum16_run, xor8
+from proc_control.cli_support import print_json
+from proc_control.output import jsonable
+
+
+def frame_by_frame(cls: type[StreamDecoder]) -> type[StreamDecoder]:
+    """``cls`` without its fast paths: no runs, and every sync found by the search (an overridden _find_sync)."""
+
+    class Plain(cls):  # type: ignore[valid-type, misc]
+        def _run_at(self, buf, start):
+            return StreamDecoder._run_at(self, buf, start)
+
+        def _find_sync(self, buf, pos):
+            return super()._find_sync(buf, pos)
+
+    assert not Plain._lead and cls._lead
+    return Plain
+
+
+def pools() -> dict[str, tuple[type[StreamDecoder], list[bytes]]]:
+    q = (0.1, -0.2, 0.3, 0.927362)
+    ext = pathfinder.Pd5Extra(35, 12, 100, -200, 9000, (1, 2, 3, 4), (5, 6, 7, 8))
+    ids = rs485.Rs485Ids.from_types()
+    return {
+        'vn100': (
+            vn100.Vn100Decoder,
+            [
+                *(vn100.encode_binary({'common.time_startup': i, 'common.quaternion': q}) for i in range(0, 600, 37)),
+                vn100.encode_binary({'attitude.ypr': (1, 2, 3), 'imu.temp': 21.0, 'time.time_startup': 0xFAFA}),
+                # two layouts of one length: only the header tells them apart (the CRC covers it, and passes)
+                vn100.encode_binary({'common.ypr': (1.0, 2.0, 3.0)}),
+                vn100.encode_binary({'common.angular_rate': (1.0, 2.0, 3.0)}),
+                *(vn100.encode_vnqmr(q, (1, 0, 0), (0, 0, -9.81), (0.01 * i, 0, 0)) for i in range(5)),
+                vn100.encode_ascii('VNYMR', range(12), checksum='crc'),
+                vn100.encode_error(3),
+            ],
+        ),
+        'pathfinder': (
+            pathfinder.PathfinderDecoder,
+            [
+                *(pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.001 * i, 0.125, -0.01))) for i in range(9)),
+                pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.5, 0.0, -0.1), (2, 2, 2, 2), pd5=ext)),
+                pathfinder.encode_pd0(bottom=pathfinder.bottom_from_velocity((0.3, 0.1, 0.0), (3, 3, 3, 3))),
+                *(pathfinder.encode_pd6_line('BI', [i, -6, -20, -4, 'A']) for i in range(3)),
+                pathfinder.encode_pd6_line('SA', [1.5, -2.25, 359.0]),
+            ],
+        ),
+        'depth': (depth.DepthDecoder, [depth.encode_isdpt(0.01 * i) for i in range(5)] + [b'$ISDPT,1,M,1,B,20\r\n']),
+        'rs485': (rs485.Rs485Decoder, [rs485.encode_pwm([1500 + i] * 8, ids) for i in range(4)]),
+    }
+
+
+def damaged(rng: random.Random, frame: bytes, syncs: tuple[bytes, ...]) -> bytes:
+    data = bytearray(frame)
+    i = rng.randrange(len(data))
+    op = rng.randrange(4)
+    if op == 0:
+        data[i] ^= 1 << rng.randrange(8)
+    elif op == 1:
+        del data[i:]
+    elif op == 2:
+        data[i:i] = rng.choice(syncs)
+    else:
+        data[i:i] = rng.randbytes(rng.randrange(1, 9))
+    return bytes(data)
+
+
+def decode(make, data: bytes, step: int) -> tuple[list[str], dict, list]:
+    dec = make()
+    dec.spans = []
+    out = []
+    for i in range(0, len(data), step):
+        out += dec.feed(data[i : i + step])
+    out += dec.flush()
+    stats = dec.stats.to_dict()
+    del stats['scanned']  # the work counter: the fast paths search less
+    return [repr(x) for x in out], stats, dec.spans
+
+
+@pytest.mark.parametrize('name', ['vn100', 'pathfinder', 'depth', 'rs485'])
+def test_runs_give_the_frame_by_frame_decoding(name):
+    cls, pool = pools()[name]
+    plain = frame_by_frame(cls)
+    rng = random.Random(17)
+    for case in range(60):
+        # Long stretches of one frame kind (runs of >= 8 frames take the vectorised check), mixed stretches, damage.
+        parts: list[bytes] = []
+        for _ in range(rng.randrange(1, 6)):
+            frame = rng.choice(pool)
+            for _ in range(rng.randrange(1, 120)):
+                parts.append(frame if rng.random() < 0.7 else rng.choice(pool))
+            if rng.random() < 0.6:
+                parts.append(damaged(rng, rng.choice(pool), cls.syncs))
+        data = b''.join(parts)
+        step = (1, 5, 64, 999, 4096, 65536)[case % 6]
+        got, want = decode(cls, data, step), decode(plain, data, step)
+        assert got == want, (name, case, step)
+        assert got[1]['frames'] > 0
+
+
+def test_frozen_builder_builds_the_same_frozen_objects():
+    build = frozen_builder(pathfinder.Pd45)
+    args = (64, (1, 2, 3, 4), (5, 6, 7, 8), 9, (10, 11, 12, 13), 14, 15, 16, (17, 18, 19, 20), 21, 22, 23)
+    a, b = build(*args), pathfinder.Pd45(*args)
+    assert a == b and hash(a) == hash(b) and repr(a) == repr(b) and a.pd5 is None  # the default kept
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.bit = 1  # type: ignore[misc]
+    assert frozen_builder(vn100.VnBinary)(1, (2,), {'x': 1}).kind == 'binary'
+
+    @dataclasses.dataclass(frozen=True)
+    class NoSlots:
+        x: int
+
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Checked:
+        x: int
+
+        def __post_init__(self) -> None:
+            assert self.x > 0
+
+    for cls in (NoSlots, Checked):
+        with pytest.raises(TypeError, match='slotted dataclass without __post_init__'):
+            frozen_builder(cls)
+
+
+def test_public_protocol_api_is_what_the_decoders_use():
+    fields = {'common.time_startup': 7, 'common.quaternion': (0.0, 0.0, 0.0, 1.0), 'imu.temp': 20.5}
+    raw = vn100.encode_binary(fields)
+    layout = vn100.binary_layout(raw[1], [raw[2] | raw[3] << 8, raw[4] | raw[5] << 8])
+    assert layout.length == len(raw) and layout.whole.size == len(raw)
+    frame = vn100.Vn100Decoder().feed(raw)[0]
+    assert layout.frame(raw, 0) == frame and dict(frame.fields) == fields
+    assert layout.frames(bytearray(raw * 3), 0, 3) == [frame] * 3
+    ext = pathfinder.Pd5Extra(35, 12, 100, -200, 9000, (1, 2, 3, 4), (5, 6, 7, 8))
+    for pd5 in (None, ext):
+        raw = pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.1, 0.2, 0.3), pd5=pd5))
+        sid, nbytes = pathfinder.PD45_HEADERS[raw[:4]]
+        assert nbytes == len(raw) - 2 and pathfinder.unpack_pd45(raw, 0, sid) == pathfinder.parse_pd45(raw)
+    assert pathfinder.PD4_STRUCT.size + pathfinder.PD5_EXTRA_STRUCT.size == pathfinder.PD5_NBYTES
+
+
+def test_sum16_run_numpy_and_loop_agree():
+    frames = [pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.001 * i, 0, 0))) for i in range(40)]
+    length, head = len(frames[0]), frames[0][:4]
+    for bad in (None, 0, 3, 7, 8, 25, 39):
+        data = bytearray(b''.join(frames))
+        if bad is not None:
+            data[bad * length + 10] ^= 0x40  # that ensemble's checksum fails
+        for first in (0, 30, 35):  # 40, 10 and 5 frames to check: numpy, numpy, the loop
+            want = 40 - first if bad is None or bad < first else bad - first
+            assert sum16_run(data, first * length, length, head) == want, (bad, first)
+            assert sum16_run(data + b'\x7d\x00', first * length, length, head) == want  # a cut frame is no frame
+        data += b'\x00'  # the buffer is still resizable: no export of it left behind
+    other = bytearray(frames[0] + frames[1][:3] + b'\x01' + frames[1][4:])  # the 2nd header differs
+    assert sum16_run(other, 0, length, head) == 1
+
+
+def test_xor8_is_the_xor_of_the_bytes():
+    rng = random.Random(3)
+    for n in (*range(0, 300), 511, 512, 513, 4096):
+        data = rng.randbytes(n)
+        assert xor8(data) == functools.reduce(lambda a, b: a ^ b, data, 0), n
+
+
+def test_cli_lines_are_print_json_text():
+    dumps = cmd_decode.line_encoder()
+    cases = [
+        item.to_dict()
+        for cls, pool in pools().values()
+        for item in cls().feed(b''.join(pool) + b'\x00junk\xfa\x7f\x7f')
+    ]
+    cases += [
+        Rejected('malformed', "unknown VN-100 sentence type 'VN\u00e9\u2603'", 3, b'x').to_dict(),
+        {'a': math.nan, 'b': [1.5, math.inf, -math.inf], 'c': (1, (2, 3)), 'd': b'\x01\xff', 'e': None, 'f': True},
+        {'x': 0.1, 'y': -0.0, 'z': 1e300, 'w': 2**70, 'v': 'tab\there "quoted" \\'},
+    ]
+    assert len(cases) > 30
+    for d in cases:
+        out = io.StringIO()
+        with redirect_stdout(out):
+            print_json(jsonable(d))  # what the CLI printed per line
+        assert dumps(d) + '\n' == out.getvalue(), d
+        json.loads(dumps(d))
