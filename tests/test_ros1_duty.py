@@ -41,7 +41,9 @@ def test_a_connection_within_its_budget_works_freely_and_above_it_is_held_to_its
     assert ReadMeter(None, ReadGuard()).pause(10**6, 10**8, t0, t0 + 1.0, 0.0) == 0.0  # a guard that follows no loop
 
 
-def test_the_guard_holds_every_reader_while_the_loop_is_late_and_while_the_flood_goes_on() -> None:
+def test_the_guard_holds_every_reader_while_the_loop_is_late_and_while_the_flood_goes_on(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
     now = [0.0]
     watchdog = PeriodWatchdog(0.2, 30.0, lambda: now[0])
     guard = ReadGuard()
@@ -56,6 +58,7 @@ def test_the_guard_holds_every_reader_while_the_loop_is_late_and_while_the_flood
     now[0] = 0.1 * (1 + LATE_FRACTION) + 0.001  # the step is late: held at once, for HOLD s
     assert meter.pause(10**5, 10**6, t, t + 0.05, 0.0) == pytest.approx(0.05 * (1 / MAX_DUTY - 1))
     assert guard.late_seen == 1
+    assert caplog.text.count('every ROS input held to 10 % of the time for 2 s') == 1  # why the inputs slow down
     watchdog.tick()  # the loop is back on time, but the held reader was over its share: held HOLD s from then
     assert guard.pressed(t + 0.05 + HOLD - 0.01) and not guard.pressed(t + 0.05 + HOLD + 0.01)
     assert guard.late_seen == 1

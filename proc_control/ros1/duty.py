@@ -16,11 +16,14 @@ nor a guard (a tool's, the benchmark's bare node) is never held.
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+
+log = logging.getLogger(__name__)
 
 MAX_DUTY = 0.1  # share of wall time one incoming connection's reader may spend working when held
 HOLD = 2.0  # s the readers stay held after the control loop was late, and after a held reader was last over its share
@@ -92,6 +95,9 @@ class ReadGuard:
         with self._lock:
             self._until = now + self.hold
             self.late_seen += 1
+        # at most one line per hold (>= HOLD s apart): says why the inputs slow down
+        log.warning('control step %.3f s late: every ROS input held to %g %% of the time for %g s', behind,
+                    100 * self.max_duty, self.hold)  # fmt: skip
         return True
 
     def over(self, now: float) -> None:
