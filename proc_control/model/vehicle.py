@@ -77,7 +77,8 @@ def thruster_matrix(physics: Any) -> np.ndarray:
     s = np.asarray(scale, dtype=float)
     if s.shape != (T.shape[1],) or not np.all(np.isfinite(s)) or np.any(s <= 0):
         raise ModelError(f'physics.thrust_scale: expected {T.shape[1]} finite positive scales, got {s.tolist()}')
-    return T * s
+    scaled: np.ndarray = T * s
+    return scaled
 
 
 class HotConstants(NamedTuple):
