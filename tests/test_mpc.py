@@ -302,3 +302,19 @@ def test_velocity_gains_c19_track_a_velocity_under_disturbance(cfg, model):
     x, _ = run_closed_loop(mpc, model, rest(z=1.0), ref, 25.0, tau_ext=[-5.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     assert x[7] == pytest.approx(0.3, abs=1e-3)
     assert np.abs(x[8:]).max() < 1e-3
+
+
+def test_a_reference_at_the_velocity_limit_leaves_room_to_recover_a_lag(cfg, model):
+    # simulation1's turn: the trajectory is planned at max_angular_velocity; 3° behind it the plan may turn up to
+    # 1.1 x the reference's rate to catch up (controller step 4), not faster (with a bound of 0.2 the vehicle lagged)
+    def state(yaw: float, r: float) -> np.ndarray:
+        x = rest(1.0, yaw)
+        x[12] = r
+        return x
+
+    w = cfg.mpc.max_angular_velocity
+    mpc = MpcController(cfg, model, gains=cfg.mpc.gains['c10'], disturbance_time_constant=None)
+    reference = np.array([state(np.radians(3.0) + w * cfg.mpc.ts * k, w) for k in range(1, cfg.mpc.p + 1)])
+    res = mpc.step(state(0.0, 0.95 * w), reference)
+    assert res.ok and res.predicted is not None
+    assert 1.05 * w < np.max(res.predicted[:, 12]) <= 1.1 * w + 1e-3

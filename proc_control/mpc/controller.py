@@ -31,7 +31,9 @@ Each `step(x, reference)`:
    disturbance it is zero, as MATLAB's default target.
 4. **Constraints**: thrust bounds [tmin, tmax] (hard), |u, v, w| ≤ max_linear_velocity and |p, q, r| ≤
    max_angular_velocity (soft, one slack per axis shared over the horizon, so the QP is always feasible); at
-   stage 1 the bound is never tighter than the free response (what one step of thrust cannot change).
+   stage 1 the bound is never tighter than the free response (what one step of thrust cannot change), and at
+   every stage never below 1.1 × the reference's own velocity (a reference planned at the limit keeps room for the
+   feedback to recover a lag).
 5. **Solve** one QP with OSQP, condensed over the predicted states (`qp`: 8·m + 6 variables, a sparse matrix
    with a pattern fixed at set-up), set up once; each step updates q, l, u and the values of P and A in place,
    warm-started from the previous solution (OSQP keeps it).
@@ -174,6 +176,7 @@ def _weights(gains: Any, n_u: int) -> _Weights:
 
 
 STAGE1_MARGIN = 1e-3  # m/s, rad/s: stage 1 keeps this room above its free response (module docstring, item 4)
+REFERENCE_HEADROOM = 0.1  # a stage's bound is never below (1 + this)·|its reference velocity| (docstring, item 4)
 
 
 class MpcController:
@@ -241,7 +244,6 @@ class MpcController:
         self._p_flat = self._p_pattern.rows * lay.n + self._p_pattern.cols
         self._a_flat = self._a_pattern.rows * lay.n + self._a_pattern.cols
         self._v_max_tiled = np.tile(self.v_max, self.p)
-        self._neg_v_max_tiled = -self._v_max_tiled
         self._P[lay.s, lay.s] = 2.0 * self.slack_quadratic * np.eye(NS)
         self._Ar = np.empty((NX, NX))
         self._Br = np.empty((NX, n_u))
@@ -531,12 +533,15 @@ class MpcController:
         A[lay.vel_upper, lay.U] = G_nu
         A[lay.vel_lower, lay.U] = G_nu
         free = (x0[VELOCITY] + xi[:, E_VELOCITY]).ravel()
-        upper, lower = self._v_max_tiled - free, self._neg_v_max_tiled - free
+        # A reference at the limit (trajectory.feasible_limits plans it there) would leave the feedback no room to
+        # recover a lag: with an exact model the vehicle fell behind simulation1's 90° turn, 1.7° on one seed.
+        bound = np.maximum(self._v_max_tiled, (1.0 + REFERENCE_HEADROOM) * np.abs(ref[:, VELOCITY]).ravel())
+        upper, lower = bound - free, -bound - free
         # Stage 1 is the current velocity's: one step of thrust cannot undo a free response already beyond the
         # limit, and the shared slack would then price that excess at any cost to the attitude (a vehicle coming
         # back from a large tilt faster than max_angular_velocity was braked into a limit cycle: issue 15's
         # plants v009/v024 held 60-70° of pitch). So stage 1's bound is never tighter than its free response.
-        stage1 = np.maximum(self.v_max, np.abs(free[:NS]) + STAGE1_MARGIN)
+        stage1 = np.maximum(bound[:NS], np.abs(free[:NS]) + STAGE1_MARGIN)
         upper[:NS] = stage1 - free[:NS]
         lower[:NS] = -stage1 - free[:NS]
         self._u[lay.vel_upper] = upper
