@@ -28,7 +28,7 @@ class BusError(MessageError):
     """A topic was used with a type other than its own."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)  # slots: one is made per message
 class Envelope:
     """A message as the bus carries it: topic, type, publish time (clock seconds) and sequence number."""
 
