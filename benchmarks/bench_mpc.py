@@ -13,7 +13,8 @@ Prints the LTV MPC step time (the whole `step`: estimate update + linearise + up
 clock and CPU time; the baseline of the same run: OSQP alone (update + solve) on the same sequence of QPs, and the
 ratio of the two medians (issue 17 target ≤ 3×, p99 ≤ 1 ms at bench_model's f ≈ 18 µs);
 the NMPC solve time, their ratio (target ≥ 20×), and the position tracking RMS of both and their ratio
-(target ≤ 1.15). Needs the optional 'bench' extra (casadi) unless --no-nmpc.
+(target ≤ 1.15). The NMPC reference needs the optional 'bench' extra (casadi); without it that part is skipped
+with a message (and "nmpc_skipped" in --json) and the rest runs.
 """
 
 from __future__ import annotations
@@ -96,38 +97,72 @@ def closed_loop(
     }
 
 
+def _percentiles(t: list[float]) -> dict[str, float]:
+    a = np.array(t) * 1e3
+    return {'p50': float(np.percentile(a, 50)), 'p99': float(np.percentile(a, 99)), 'max': float(a.max())}
+
+
 def bare_osqp(cfg, model: VehicleModel, x0: np.ndarray, reference: np.ndarray, duration: float) -> dict:
     """The baseline of the same run: OSQP alone on the same sequence of QPs (update of q, l, u and the values of
     P and A, then solve, warm-started as in the controller), timed per step. The QPs are recorded from a second,
-    identical closed loop (the recording is not inside the controller's timed loop), then replayed on a solver
-    set up exactly as the controller's."""
+    identical closed loop (the recording is not inside the controller's timed loop), then replayed on solvers
+    set up exactly as the controller's: once through the same calls as the controller (the compiled solver's
+    update and solve, `step_ms`), once through osqp's Python wrapper (`OSQP.update` + `OSQP.solve`,
+    `wrapper_step_ms`)."""
     mpc = MpcController(cfg, model)
-    solver = mpc.solver
-    update = solver.update
-    recorded: list[dict[str, np.ndarray]] = []
+    solve = mpc._osqp_solve
+    recorded: list[tuple[np.ndarray, ...]] = []
 
-    def record(**data: np.ndarray) -> None:
-        recorded.append({k: np.array(v, dtype=float) for k, v in data.items()})
-        update(**data)
+    def record(*data: np.ndarray) -> tuple[int, int, np.ndarray]:
+        recorded.append(tuple(np.array(v, dtype=float) for v in data))
+        return solve(*data)
 
-    solver.update = record  # type: ignore[method-assign]
+    mpc._osqp_solve = record
     closed_loop(lambda x, ref: mpc.step(x, ref).thrust, model, cfg, x0, reference, duration)
-    fresh = MpcController(cfg, model).solver  # set up as the controller's, nothing solved yet
-    times, cpu, iterations = [], [], []
-    for data in recorded:
+    direct = MpcController(cfg, model)._osqp_solve  # set up as the controller's, nothing solved yet
+    wrapper = MpcController(cfg, model).solver
+    times, cpu, iterations, w_times, w_cpu = [], [], [], [], []
+    for q, l, u, Px, Ax in recorded:  # noqa: E741
         t0, c0 = time.perf_counter(), time.process_time()
-        fresh.update(**data)
-        res = fresh.solve(raise_error=False)
+        _, it, _ = direct(q, l, u, Px, Ax)
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-        iterations.append(res.info.iter)
-    t, c = np.array(times), np.array(cpu)
+        iterations.append(it)
+        t0, c0 = time.perf_counter(), time.process_time()
+        wrapper.update(q=q, l=l, u=u, Px=Px, Ax=Ax)
+        wrapper.solve(raise_error=False)
+        w_times.append(time.perf_counter() - t0)
+        w_cpu.append(time.process_time() - c0)
     return {
-        'step_ms': {'p50': float(np.percentile(t, 50) * 1e3), 'p99': float(np.percentile(t, 99) * 1e3)},
-        'step_cpu_ms': {'p50': float(np.percentile(c, 50) * 1e3), 'p99': float(np.percentile(c, 99) * 1e3)},
-        'iterations_p50': float(np.median(iterations)),
-        'steps': len(t),
+        'step_ms': _percentiles(times),
+        'step_cpu_ms': _percentiles(cpu),
+        'wrapper_step_ms': _percentiles(w_times),
+        'wrapper_step_cpu_ms': _percentiles(w_cpu),
+        'iterations': {
+            'p50': float(np.median(iterations)),
+            'p99': float(np.percentile(iterations, 99)),
+            'max': int(max(iterations)),
+        },
+        'steps': len(times),
     }
+
+
+NMPC_NEEDS = (
+    "the NMPC reference (bench_nmpc_casadi) needs casadi, which is not installed: pip install -e '.[bench]', "
+    'or pass --no-nmpc'
+)
+
+
+def _nonlinear_mpc_class() -> type | None:
+    """bench_nmpc_casadi.NonlinearMpc, or None when casadi (the optional 'bench' extra) is not installed."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    try:
+        from bench_nmpc_casadi import NonlinearMpc
+    except ModuleNotFoundError as exc:
+        if exc.name != 'casadi':
+            raise
+        return None
+    return NonlinearMpc
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -135,7 +170,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--vehicle', default='auv8')
     parser.add_argument('--profile', default=None, help='e.g. seed2021')
     parser.add_argument('--duration', type=float, default=45.0, help='simulated seconds')
-    parser.add_argument('--no-nmpc', action='store_true', help='skip the CasADi + IPOPT reference')
+    parser.add_argument(
+        '--no-nmpc',
+        action='store_true',
+        help='skip the CasADi + IPOPT reference (skipped with a message when casadi is not installed)',
+    )
     parser.add_argument('--json', action='store_true')
     args = parser.parse_args(argv)
 
@@ -159,11 +198,12 @@ def main(argv: list[str] | None = None) -> int:
     ltv, bare = out['ltv'], out['osqp']
     out['ltv_over_osqp_p50'] = ltv['step_ms']['p50'] / bare['step_ms']['p50']
     out['ltv_over_osqp_cpu_p50'] = ltv['step_cpu_ms']['p50'] / bare['step_cpu_ms']['p50']
-    if not args.no_nmpc:
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
-        from bench_nmpc_casadi import NonlinearMpc
-
-        nmpc = NonlinearMpc(cfg, model, mpc)
+    nonlinear = None if args.no_nmpc else _nonlinear_mpc_class()
+    if nonlinear is None and not args.no_nmpc:
+        out['nmpc_skipped'] = NMPC_NEEDS
+        print(f'bench_mpc: {NMPC_NEEDS}; running the rest without it', file=sys.stderr)
+    if nonlinear is not None:
+        nmpc = nonlinear(cfg, model, mpc)
 
         out['nmpc'] = closed_loop(nmpc.step, model, cfg, x0, reference, args.duration)
         out['nmpc']['ipopt_failures'] = nmpc.failures
@@ -189,10 +229,13 @@ def main(argv: list[str] | None = None) -> int:
         c = r['step_cpu_ms']
         print(f'        cpu  p50 {c["p50"]:8.3f} ms  p99 {c["p99"]:8.3f} ms  max {c["max"]:8.3f} ms')
     b = out['osqp']
+    it, bc, w = b['iterations'], b['step_cpu_ms'], b['wrapper_step_ms']
     print(
         f'  osqp  update + solve of the same QPs: p50 {b["step_ms"]["p50"]:8.3f} ms  p99 {b["step_ms"]["p99"]:8.3f} ms'
-        f'  (cpu p50 {b["step_cpu_ms"]["p50"]:.3f} ms, {b["iterations_p50"]:.0f} iterations)'
+        f'  max {b["step_ms"]["max"]:8.3f} ms | iterations p50 {it["p50"]:.0f} p99 {it["p99"]:.0f} max {it["max"]}'
     )
+    print(f'        cpu  p50 {bc["p50"]:8.3f} ms  p99 {bc["p99"]:8.3f} ms  max {bc["max"]:8.3f} ms')
+    print(f"        through osqp's Python wrapper: p50 {w['p50']:8.3f} ms  p99 {w['p99']:8.3f} ms")
     print(
         f'  LTV step / bare OSQP: p50 wall {out["ltv_over_osqp_p50"]:.2f}×, cpu {out["ltv_over_osqp_cpu_p50"]:.2f}×'
         '   (target ≤ 3×)'

@@ -38,3 +38,30 @@ def attitude_weights(w_q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
     tq = T_q_batch(q_ref)
     weights: np.ndarray = np.einsum('nia,i,nib->nab', tq, w2, tq)
     return weights
+
+
+# L(q0*)ᵀ, transposed matrix of left multiplication by the conjugate: q0* ⊗ b = L(q0*)·b with, for q0 = [w, x, y, z],
+# L(q0*) = [[w, x, y, z], [−x, w, z, −y], [−y, −z, w, x], [−z, y, −x, w]]: entries q0[index]·sign
+_LEFT_T_INDEX = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
+_LEFT_T_SIGN = np.array([[1.0, -1.0, -1.0, -1.0], [1.0, 1.0, -1.0, 1.0], [1.0, 1.0, 1.0, -1.0], [1.0, -1.0, 1.0, 1.0]])
+_TINY = float(np.finfo(float).tiny)
+_LEFT_T_INDEX.flags.writeable = False
+_LEFT_T_SIGN.flags.writeable = False
+
+
+def shortest_rotations(q0: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+    """Rotation vectors (n, 3), rad, frame of q0, of the shortest rotations from the unit quaternion q0 (4,) to the
+    rows of q_ref (n, 4): rotvec(q_e) of the error quaternion q_e = q0* ⊗ q_ref taken with a non-negative scalar
+    part (q ≡ −q: an angle ≤ π, the module docstring's no-unwinding rule).
+
+    q0* ⊗ q_ref is one product by the 4 × 4 matrix of left multiplication by q0* (Fossen 2011 eq. 2.58), and
+    rotvec(q_e) = 2·atan2(‖ε‖, |η|)·sign(η)·ε/‖ε‖ does not depend on ‖q_e‖, so the rows are not renormalised.
+    """
+    left_t = q0.take(_LEFT_T_INDEX) * _LEFT_T_SIGN  # L(q0*)ᵀ
+    e = q_ref @ left_t
+    eta, eps = e[:, 0], e[:, 1:]
+    s = np.sqrt(np.add.reduce(eps * eps, axis=1))
+    # atan2(s, |η|)/s keeps its precision as s → 0 (→ 1/|η|); the floor only turns 0/0 into 0 (then ε = 0)
+    k = np.where(eta < 0.0, -2.0, 2.0) * np.arctan2(s, np.abs(eta)) / np.maximum(s, _TINY)
+    phi: np.ndarray = k[:, None] * eps
+    return phi

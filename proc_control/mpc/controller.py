@@ -56,7 +56,7 @@ import enum
 import math
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
@@ -66,17 +66,10 @@ import osqp
 
 from proc_control.model import ModelError, VehicleModel, f, jacobians, rk4_step
 from proc_control.model.kinematics import T_q
-from proc_control.model.quaternion import (
-    canonical_batch,
-    quat_conj,
-    quat_from_rotvec_batch,
-    quat_mul_batch,
-    rotvec_batch,
-    vector_norm,
-)
+from proc_control.model.quaternion import canonical_batch, quat_from_rotvec_batch, quat_mul_batch, vector_norm
 from proc_control.model.state import N_STATES, POSITION, QUATERNION, VELOCITY
-from proc_control.mpc.attitude import attitude_weights
-from proc_control.mpc.discretize import zoh
+from proc_control.mpc.attitude import attitude_weights, shortest_rotations
+from proc_control.mpc.discretize import expm_taylor, expm_workspace
 from proc_control.mpc.qp import E_ATTITUDE, E_POSITION, E_VELOCITY, NS, NX, QpLayout
 
 
@@ -121,6 +114,38 @@ DEFAULT_SOLVER_SETTINGS: Mapping[str, Any] = {
     'adaptive_rho': True,
     'scaling': 10,
 }
+
+
+OSQP_INFTY = 1e30  # OSQP's infinity: bounds beyond it are none (its wrapper clips ±inf to it)
+
+OsqpUpdateSolve = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[int, int, np.ndarray]]
+
+
+def _osqp_update_solve(solver: osqp.OSQP) -> OsqpUpdateSolve:
+    """update(q, l, u, Px, Ax) then solve on a set-up OSQP object -> (status value, iterations, x).
+
+    Calls the compiled solver below osqp's Python wrapper when it has one (osqp 1.x keeps it as `OSQP._solver`): per
+    step the wrapper spends ~15 µs clipping l and u to ±OSQP_INFTY, looking constants up, caching data for
+    derivatives and building a results namespace; the controller's bounds already lie within ±OSQP_INFTY and it
+    takes no derivatives. Falls back to the wrapper's update/solve otherwise (the same solver calls)."""
+    ext = getattr(solver, '_solver', None)
+    if ext is None or not all(hasattr(ext, a) for a in ('update_data_vec', 'update_data_mat', 'solve', 'info')):
+
+        def wrapped(q: np.ndarray, l: np.ndarray, u: np.ndarray, Px: np.ndarray, Ax: np.ndarray):  # noqa: E741
+            solver.update(q=q, l=l, u=u, Px=Px, Ax=Ax)
+            res = solver.solve(raise_error=False)
+            return int(res.info.status_val), int(res.info.iter), res.x
+
+        return wrapped
+
+    def direct(q: np.ndarray, l: np.ndarray, u: np.ndarray, Px: np.ndarray, Ax: np.ndarray):  # noqa: E741
+        ext.update_data_vec(q=q, l=l, u=u)
+        ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
+        ext.solve()
+        info = ext.info
+        return int(info.status_val), int(info.iter), ext.solution.x
+
+    return direct
 
 
 @dataclass(frozen=True)
@@ -217,6 +242,7 @@ class MpcController:
         self.slack_linear, self.slack_quadratic = (float(w) for w in slack_weights)
         self._zero_thrust = np.clip(np.zeros(n_u), self.tmin, self.tmax)
         self._T_pinv = np.linalg.pinv(model.T)
+        self._u_ss_gain = -(self._T_pinv @ model.M)  # u_ss = T⁺·(−M·ν̇) before the bounds (_steady_thrust)
         # bound of the disturbance estimate: what the thrusters can produce, with margin
         self._d_max = 2.0 * np.abs(model.T) @ np.full(n_u, max(abs(self.tmin), abs(self.tmax)))
         limits = getattr(cfg, 'limits', None)
@@ -233,8 +259,9 @@ class MpcController:
         self._p_pattern = lay.p_pattern()
         self._A = lay.a_fixed()
         self._P = np.zeros((lay.n, lay.n))
-        self._l = np.full(lay.n_rows, -np.inf)
-        self._u = np.full(lay.n_rows, np.inf)
+        # OSQP's infinity (its wrapper clips ±inf to it; the controller calls the solver below the wrapper)
+        self._l = np.full(lay.n_rows, -OSQP_INFTY)
+        self._u = np.full(lay.n_rows, OSQP_INFTY)
         self._l[lay.U], self._u[lay.U] = self.tmin, self.tmax
         self._lo: float | np.ndarray = self.tmin  # per-thruster bounds once a thruster is declared failed
         self._hi: float | np.ndarray = self.tmax
@@ -242,13 +269,37 @@ class MpcController:
         self._l[lay.r_slack : lay.r_vel] = 0.0
         # per-step workspace and index maps (the QP's values are written in place, in OSQP's CSC order)
         self._p_flat = self._p_pattern.rows * lay.n + self._p_pattern.cols
-        self._a_flat = self._a_pattern.rows * lay.n + self._a_pattern.cols
-        self._v_max_tiled = np.tile(self.v_max, self.p)
+        self._v_max_tiled = np.tile(self.v_max, self.p).reshape(self.p, NS)
         self._P[lay.s, lay.s] = 2.0 * self.slack_quadratic * np.eye(NS)
-        self._Ar = np.empty((NX, NX))
-        self._Br = np.empty((NX, n_u))
-        self._G: np.ndarray | None = None  # the last step's predictions (δx_k = G·U + ξ)
-        self._xi: np.ndarray | None = None
+        # the bounds of the velocity rows as (p, NS) views: row r_vel + 2·NS·k + i is stage k's upper bound of axis i
+        self._u_vel = self._u[lay.r_vel :].reshape(self.p, 2, NS)[:, 0, :]
+        self._l_vel = self._l[lay.r_vel :].reshape(self.p, 2, NS)[:, 1, :]
+        # error-state reduction of the 13-state Jacobians: rows by R (12 × 13), columns by C (13 × 12)
+        # (x = x0 ⊕ δ, ∂q/∂φ = T_q(q0), φ = 4·T_q(q0)ᵀ·δq); the quaternion blocks are written each step
+        self._rows13 = np.zeros((NX, N_STATES))
+        self._cols13 = np.zeros((N_STATES, NX))
+        for M, (a, b) in ((self._rows13, (E_POSITION, POSITION)), (self._rows13, (E_VELOCITY, VELOCITY))):
+            M[a, b] = np.eye(b.stop - b.start)
+        self._cols13[POSITION, E_POSITION] = np.eye(3)
+        self._cols13[VELOCITY, E_VELOCITY] = np.eye(NS)
+        # ts·[[A, B, c], [0, 0, 0]] of the zero-order hold (discretize.zoh; its last n_u + 1 rows stay zero)
+        self._aug = np.zeros((NX + n_u + 1, NX + n_u + 1))
+        self._expm_work = expm_workspace(NX + n_u + 1)
+        # per stage k (rows of δx_k): [G_k | ξ_k − target_k] (p, 12, n_U + 1); the cost is its weighted Gram matrix
+        nz = lay.n_U + 1
+        self._target = np.zeros((self.p, NX, nz))  # only the last column is written: the stage targets
+        self._Z = np.empty((self.p, NX, nz))
+        # A's values: constant entries, and the velocity rows' move entries taken from Z's G_ν
+        a_rows, a_cols = self._a_pattern.rows, self._a_pattern.cols
+        self._Ax = self._A[a_rows, a_cols]
+        self._ax_var = np.flatnonzero((a_rows >= lay.r_vel) & (a_cols < lay.n_U))
+        vr, vc = a_rows[self._ax_var] - lay.r_vel, a_cols[self._ax_var]
+        stage, axis = vr // (2 * NS), vr % NS
+        self._ax_src = (stage * NX + E_VELOCITY.start + axis) * nz + vc
+        self._q = np.empty(lay.n)
+        self._q[lay.s] = self.slack_linear
+        self._H = np.empty((self.p, NX, NX + n_u + 1)) if self.m == 1 else None  # top rows of E^k (_solve)
+        self._plan_Y: np.ndarray | None = None  # the last step's predictions [G_k | ξ_k] (δx_k = G_k·U + ξ_k)
 
         self.set_gains(mpc.gains['default'] if gains is None else gains)
         settings = {**DEFAULT_SOLVER_SETTINGS, 'time_limit': 0.5 * self.ts, **(solver_settings or {})}
@@ -262,6 +313,7 @@ class MpcController:
             u=self._u.copy(),
             **settings,
         )
+        self._osqp_solve = _osqp_update_solve(self._solver)
         self.reset()
 
     # --- public API ---------------------------------------------------------------------------------------------
@@ -280,6 +332,7 @@ class MpcController:
         self._l[lay.U] = np.tile(self._lo, self.m)
         self._u[lay.U] = np.tile(self._hi, self.m)
         self._T_pinv = np.linalg.pinv(self.model.T * ~f)
+        self._u_ss_gain = -(self._T_pinv @ self.model.M)
         plan = getattr(self, '_plan', None)
         if plan is not None:
             setattr(self, '_plan', np.clip(plan, self._lo, self._hi))  # noqa: B010  # declared in reset()
@@ -318,6 +371,10 @@ class MpcController:
         if self._isotropic:  # attitude_weights does not depend on the reference then
             Q[:, E_ATTITUDE, E_ATTITUDE] = attitude_weights(w.quat, np.tile([1.0, 0.0, 0.0, 0.0], (p, 1)))
         self._Q = Q
+        # a diagonal Q (every stage's, when the attitude weight is isotropic) weights the rows of Z as a column
+        self._q_diagonal: np.ndarray | None = (
+            np.diagonal(Q, axis1=1, axis2=2).reshape(p * NX, 1).copy() if self._isotropic else None
+        )
         # mv: Σ_i mv²·(u_b(i) − u_ss)²; mvr: mvr²·((u_0 − u_prev)² + Σ_j (u_j − u_{j−1})²)
         C = np.zeros((lay.n_U, lay.n_U))
         for j in range(self.m):
@@ -365,7 +422,7 @@ class MpcController:
             self._x_prev = None
             return self._fallback(MpcStatus.NON_FINITE, t0)
         x0 = x.copy()
-        x0[QUATERNION] = canonical_batch(x[QUATERNION])
+        x0[QUATERNION] = x[QUATERNION] / (-qn if x[3] < 0.0 else qn)  # canonical: unit, scalar part ≥ 0
         ref = ref.copy()
         ref[:, QUATERNION] = ref[:, QUATERNION] / ref_qn[:, None]
         try:
@@ -473,106 +530,96 @@ class MpcController:
     def _steady_thrust(self, x_ref: np.ndarray) -> np.ndarray:
         """Minimum-norm thrust holding x_ref (its velocity included) against restoring forces and d̂."""
         acc = f(self.model, x_ref, np.zeros(self.n_u), tau_ext=self._d)[VELOCITY]
-        u_ss: np.ndarray = np.clip(self._T_pinv @ (-(self.model.M @ acc)), self.tmin, self.tmax)
-        return u_ss
+        u_ss: np.ndarray = np.minimum(np.maximum(self._u_ss_gain @ acc, self.tmin), self.tmax)
+        return u_ss  # = np.clip
 
     def _solve(self, x0: np.ndarray, ref: np.ndarray) -> tuple[MpcStatus, int, np.ndarray | None]:
-        lay, w, p = self.layout, self._weights, self.p
+        lay, p, n_u, n_U = self.layout, self.p, self.n_u, self.layout.n_U
         u_prev = self._u_prev
         q0 = x0[QUATERNION]
         # linearisation, reduced to the error state [δp, φ, ν]: x = x0 ⊕ δ, ∂q/∂φ = T_q(q0), φ = 4·T_q(q0)ᵀ·δq
         A13, B13 = jacobians(self.model, x0, u_prev, tau_ext=self._d)
         f0 = f(self.model, x0, u_prev, tau_ext=self._d)
         tq = T_q(q0)
-        tq4 = 4.0 * tq.T
-        AQ = A13[:, QUATERNION] @ tq
-        Ar, Br = self._Ar, self._Br
-        for cols, M13 in ((E_POSITION, A13[:, POSITION]), (E_ATTITUDE, AQ), (E_VELOCITY, A13[:, VELOCITY])):
-            Ar[E_POSITION, cols] = M13[POSITION]
-            Ar[E_ATTITUDE, cols] = tq4 @ M13[QUATERNION]
-            Ar[E_VELOCITY, cols] = M13[VELOCITY]
-        Br[E_POSITION] = B13[POSITION]
-        Br[E_ATTITUDE] = tq4 @ B13[QUATERNION]
-        Br[E_VELOCITY] = B13[VELOCITY]
-        cr = np.empty(NX)
-        cr[E_POSITION] = f0[POSITION]
-        cr[E_ATTITUDE] = (tq4 @ f0[:, None][QUATERNION])[:, 0]
-        cr[E_VELOCITY] = f0[VELOCITY]
-        cr -= Br @ u_prev
-        Ad, Bd, cd = zoh(Ar, Br, cr, self.ts)
-        G, xi = lay.predictions(Ad, Bd, cd)
-        if not (np.isfinite(G).all() and np.isfinite(xi).all()):
-            return MpcStatus.NON_FINITE, 0, None
-        self._G, self._xi = G, xi
+        rows, cols, aug = self._rows13, self._cols13, self._aug
+        cols[QUATERNION, E_ATTITUDE] = tq
+        np.multiply(tq.T, 4.0, out=rows[E_ATTITUDE, QUATERNION])
+        np.matmul(rows @ A13, cols, out=aug[:NX, :NX])
+        Br = np.matmul(rows, B13, out=aug[:NX, NX : NX + n_u])
+        aug[:NX, -1] = rows @ f0 - Br @ u_prev
+        E = expm_taylor(self.ts * aug, self._expm_work)  # [[A_d, B_d, c_d], [0, I, 0], [0, 0, 1]] (discretize.zoh)
+        # predictions: rows of δx_k = G_k·U + ξ_k as Y[k − 1] = [G_k | ξ_k] (p, 12, n_U + 1)
+        if self.m == 1:  # [δx_k; u; 1] = E^k·[0; u; 1], and the top rows of E^k are those of E^(k−1) times E
+            H = self._H
+            H[0] = E[:NX]
+            for k in range(1, p):
+                np.matmul(H[k - 1], E, out=H[k])
+            Y = H[:, :, NX:]
+        else:
+            G, xi = lay.predictions(E[:NX, :NX], E[:NX, NX : NX + n_u], E[:NX, -1])
+            Y = np.concatenate((G, xi[:, :, None]), axis=2)
 
-        # stage targets in error coordinates and their weights
-        target = np.empty((p, NX))
-        target[:, E_POSITION] = ref[:, POSITION] - x0[POSITION]
-        # shortest rotation q0 -> q_ref
-        target[:, E_ATTITUDE] = rotvec_batch(canonical_batch(quat_mul_batch(quat_conj(q0), ref[:, QUATERNION])))
-        target[:, E_VELOCITY] = ref[:, VELOCITY] - x0[VELOCITY]
-        if self._isotropic:
-            Q = self._Q
+        # stage targets in error coordinates (the attitude: the shortest rotation q0 -> q_ref), and
+        # Z = [G_k | ξ_k − target_k]: the tracking cost Σ_k (δx_k − target_k)ᵀ·Q_k·(δx_k − target_k) is, up to a
+        # constant, Uᵀ·(Σ G_kᵀ·Q_k·G_k)·U + 2·Uᵀ·Σ G_kᵀ·Q_k·(ξ_k − target_k): blocks of Zᵀ·Q·Z
+        target = self._target[:, :, -1]
+        np.subtract(ref[:, POSITION], x0[POSITION], out=target[:, E_POSITION])
+        target[:, E_ATTITUDE] = shortest_rotations(q0, ref[:, QUATERNION])
+        np.subtract(ref[:, VELOCITY], x0[VELOCITY], out=target[:, E_VELOCITY])
+        Z = np.subtract(Y, self._target, out=self._Z)
+        Zf = Z.reshape(p * NX, n_U + 1)
+        if self._q_diagonal is not None:
+            QZ = Zf * self._q_diagonal
         else:
             Q = self._Q.copy()
-            Q[:, E_ATTITUDE, E_ATTITUDE] = attitude_weights(w.quat, ref[:, QUATERNION])
-        GtQ = np.transpose(G, (0, 2, 1)) @ Q  # (p, n_U, 12)
-        P, qv = self._P, np.empty(lay.n)
+            Q[:, E_ATTITUDE, E_ATTITUDE] = attitude_weights(self._weights.quat, ref[:, QUATERNION])
+            QZ = (Q @ Z).reshape(p * NX, n_U + 1)
+        ZQZ = Zf.T @ QZ
+        if not np.isfinite(ZQZ).all():  # its diagonal sums every entry of Z (Y = Z + the finite targets) squared
+            return MpcStatus.NON_FINITE, 0, None
+        self._plan_Y = Y
+        P, qv = self._P, self._q
         # the moves' block: tracking (from the predictions) + mv and mvr (constant, set_gains)
-        P[lay.U, lay.U] = 2.0 * np.einsum('kij,kjl->il', GtQ, G) + self._P_moves
-        qU = qv[lay.U]
-        qU[:] = 2.0 * np.einsum('kij,kj->i', GtQ, xi - target)
+        PU = np.multiply(ZQZ[:n_U, :n_U], 2.0, out=P[lay.U, lay.U])
+        PU += self._P_moves
+        qU = np.multiply(ZQZ[:n_U, n_U], 2.0, out=qv[lay.U])
         u_ss = self._steady_thrust(ref[-1])
         qU -= self._q_mv * (u_ss if self.m == 1 else np.tile(u_ss, self.m))
-        qU[: self.n_u] -= self._q_mvr * u_prev
-        qv[lay.s] = self.slack_linear
+        qU[:n_u] -= self._q_mvr * u_prev
 
         # soft velocity limits: ν0 + G_ν·U + ξ_ν ∓ s within ±v_max
-        A = self._A
-        G_nu = G[:, E_VELOCITY, :].reshape(p * NS, lay.n_U)
-        A[lay.vel_upper, lay.U] = G_nu
-        A[lay.vel_lower, lay.U] = G_nu
-        free = (x0[VELOCITY] + xi[:, E_VELOCITY]).ravel()
+        Ax = self._Ax
+        Ax[self._ax_var] = Z.ravel().take(self._ax_src)
+        free = x0[VELOCITY] + Y[:, E_VELOCITY, n_U]
         # A reference at the limit (trajectory.feasible_limits plans it there) would leave the feedback no room to
         # recover a lag: with an exact model the vehicle fell behind simulation1's 90° turn, 1.7° on one seed.
-        bound = np.maximum(self._v_max_tiled, (1.0 + REFERENCE_HEADROOM) * np.abs(ref[:, VELOCITY]).ravel())
-        upper, lower = bound - free, -bound - free
+        bound = np.maximum(self._v_max_tiled, (1.0 + REFERENCE_HEADROOM) * np.abs(ref[:, VELOCITY]))
+        np.subtract(bound, free, out=self._u_vel)
+        np.subtract(-bound, free, out=self._l_vel)
         # Stage 1 is the current velocity's: one step of thrust cannot undo a free response already beyond the
         # limit, and the shared slack would then price that excess at any cost to the attitude (a vehicle coming
         # back from a large tilt faster than max_angular_velocity was braked into a limit cycle: issue 15's
         # plants v009/v024 held 60-70° of pitch). So stage 1's bound is never tighter than its free response.
-        stage1 = np.maximum(bound[:NS], np.abs(free[:NS]) + STAGE1_MARGIN)
-        upper[:NS] = stage1 - free[:NS]
-        lower[:NS] = -stage1 - free[:NS]
-        self._u[lay.vel_upper] = upper
-        self._l[lay.vel_lower] = lower
+        stage1 = np.maximum(bound[0], np.abs(free[0]) + STAGE1_MARGIN)
+        np.subtract(stage1, free[0], out=self._u_vel[0])
+        np.subtract(-stage1, free[0], out=self._l_vel[0])
 
-        Px, Ax = P.take(self._p_flat), A.take(self._a_flat)
-        if not (np.isfinite(Px).all() and np.isfinite(Ax).all() and np.isfinite(qv).all()):
+        Px = P.take(self._p_flat)
+        if not (np.isfinite(Px).all() and np.isfinite(qv).all()):  # (Ax and the bounds are entries of Y: finite)
             return MpcStatus.NON_FINITE, 0, None
-        self._solver.update(q=qv, l=self._l, u=self._u, Px=Px, Ax=Ax)
-        res = self._solver.solve(raise_error=False)
-        status = _OSQP_STATUS.get(res.info.status_val, MpcStatus.SOLVER_ERROR)
-        iterations = int(res.info.iter)
+        status_val, iterations, x = self._osqp_solve(qv, self._l, self._u, Px, Ax)
+        status = _OSQP_STATUS.get(status_val, MpcStatus.SOLVER_ERROR)
         if status not in (MpcStatus.SOLVED, MpcStatus.SOLVED_INACCURATE):
             return status, iterations, None
-        z = np.asarray(res.x, dtype=float)
+        z = np.asarray(x, dtype=float)
         if z.shape != (lay.n,) or not np.isfinite(z).all():
             return MpcStatus.NON_FINITE, iterations, None
         return status, iterations, z
 
-    @staticmethod
-    def _reduce_rows(M13: np.ndarray, tq: np.ndarray) -> np.ndarray:
-        """Rows of a 13-row matrix mapped to the 12 error-state rows: the quaternion rows by 4·T_q(q0)ᵀ."""
-        out = np.empty((NX, M13.shape[1]))
-        out[E_POSITION] = M13[POSITION]
-        out[E_ATTITUDE] = 4.0 * tq.T @ M13[QUATERNION]
-        out[E_VELOCITY] = M13[VELOCITY]
-        return out
-
     def _plan_errors(self, x0: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        assert self._G is not None and self._xi is not None
-        return x0, self._G @ z[self.layout.U] + self._xi
+        Y, n_U = self._plan_Y, self.layout.n_U
+        assert Y is not None
+        return x0, Y[:, :, :n_U] @ z[:n_U] + Y[:, :, n_U]
 
     def _fallback(self, status: MpcStatus, t0: float, iterations: int = 0) -> MpcResult:
         """Failed step: the previous plan shifted by one stage, or zero thrust after max_failures failures."""

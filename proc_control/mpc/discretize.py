@@ -8,31 +8,45 @@ import numpy as np
 
 _TAYLOR_ORDER = 12  # with the scaled norm ≤ 1/2 the truncation error is below 1e-14
 _SCALED_NORM = 0.5
+# Paterson–Stockmeyer split of the degree-12 Taylor polynomial with s = 4: Σ_k X^k/k! =
+# B0 + X⁴·(B1 + X⁴·(B2 + X⁴/12!)), B_i = Σ_{j<4} X^j/(4i + j)!  (row i of this table holds the 1/(4i + j)!)
+_PS_COEFFICIENTS = np.array([[1.0 / math.factorial(4 * i + j) for j in range(4)] for i in range(3)])
+_PS_LAST = 1.0 / math.factorial(_TAYLOR_ORDER)
 
 
-def expm_taylor(M: np.ndarray) -> np.ndarray:
-    """exp(M) by scaling and squaring of a Taylor polynomial (Moler & Van Loan 2003, method 3).
+def expm_workspace(n: int) -> np.ndarray:
+    """A workspace for `expm_taylor` of n × n matrices (reused by a caller that exponentiates every step)."""
+    work = np.empty((4, n, n))
+    work[0] = np.eye(n)
+    return work
+
+
+def expm_taylor(M: np.ndarray, work: np.ndarray | None = None) -> np.ndarray:
+    """exp(M) by scaling and squaring of the degree-12 Taylor polynomial (Moler & Van Loan 2003, method 3).
 
     Only matrix products: scipy's Padé expm solves a linear system through LAPACK, whose thread pool made a 21 × 21
-    exponential cost milliseconds on a loaded 2-core machine; products of this size stay on one thread. The
-    products are written into two buffers (the per-step cost at this size is the number of numpy calls).
+    exponential cost milliseconds on a loaded 2-core machine; products of this size stay on one thread. At this size
+    the cost is the number of numpy calls, so the polynomial is evaluated by Paterson–Stockmeyer (Higham 2008,
+    §4.4.3): X², X³, X⁴, the three blocks B_i in one product with the coefficient table, then two products by X⁴
+    (6 matrix products instead of Horner's 12; the same polynomial, rounded differently). `work` is an
+    `expm_workspace(n)` to reuse, else one is allocated.
     """
-    norm = float(np.max(np.sum(np.abs(M), axis=0)))  # 1-norm
+    norm = float(np.abs(M).sum(axis=0).max())  # 1-norm
     if not math.isfinite(norm):
         return np.full_like(M, np.nan)
     squarings = max(0, math.ceil(math.log2(norm / _SCALED_NORM))) if norm > _SCALED_NORM else 0
-    X = M / (2.0**squarings)
     n = M.shape[0]
-    eye = np.eye(n)
-    E = np.eye(n)
-    T = np.empty_like(E)
-    for k in range(_TAYLOR_ORDER, 0, -1):  # Horner: I + X/1·(I + X/2·(I + …))
-        np.matmul(X, E, out=T)
-        np.divide(T, k, out=T)
-        np.add(eye, T, out=E)
+    powers = expm_workspace(n) if work is None else work  # I, X, X², X³
+    np.multiply(M, 2.0**-squarings, out=powers[1])  # exact: a power of two
+    np.matmul(powers[1], powers[1], out=powers[2])
+    np.matmul(powers[1], powers[2], out=powers[3])
+    X4 = powers[2] @ powers[2]
+    B = (_PS_COEFFICIENTS @ powers.reshape(4, n * n)).reshape(3, n, n)
+    E = B[2] + _PS_LAST * X4
+    E = B[1] + X4 @ E
+    E = B[0] + X4 @ E
     for _ in range(squarings):
-        np.matmul(E, E, out=T)
-        E, T = T, E
+        E = E @ E
     return E
 
 
