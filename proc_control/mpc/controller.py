@@ -131,14 +131,26 @@ def _osqp_update_solve(solver: osqp.OSQP) -> OsqpUpdateSolve:
     ext = getattr(solver, '_solver', None)
     if ext is None or not all(hasattr(ext, a) for a in ('update_data_vec', 'update_data_mat', 'solve', 'info')):
 
-        def wrapped(q: np.ndarray, l: np.ndarray, u: np.ndarray, Px: np.ndarray, Ax: np.ndarray):  # noqa: E741
+        def wrapped(
+            q: np.ndarray,
+            l: np.ndarray,  # noqa: E741
+            u: np.ndarray,
+            Px: np.ndarray,
+            Ax: np.ndarray,
+        ) -> tuple[int, int, np.ndarray]:
             solver.update(q=q, l=l, u=u, Px=Px, Ax=Ax)
             res = solver.solve(raise_error=False)
             return int(res.info.status_val), int(res.info.iter), res.x
 
         return wrapped
 
-    def direct(q: np.ndarray, l: np.ndarray, u: np.ndarray, Px: np.ndarray, Ax: np.ndarray):  # noqa: E741
+    def direct(
+        q: np.ndarray,
+        l: np.ndarray,  # noqa: E741
+        u: np.ndarray,
+        Px: np.ndarray,
+        Ax: np.ndarray,
+    ) -> tuple[int, int, np.ndarray]:
         ext.update_data_vec(q=q, l=l, u=u)
         ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
         ext.solve()
@@ -549,7 +561,7 @@ class MpcController:
         aug[:NX, -1] = rows @ f0 - Br @ u_prev
         E = expm_taylor(self.ts * aug, self._expm_work)  # [[A_d, B_d, c_d], [0, I, 0], [0, 0, 1]] (discretize.zoh)
         # predictions: rows of δx_k = G_k·U + ξ_k as Y[k − 1] = [G_k | ξ_k] (p, 12, n_U + 1)
-        if self.m == 1:  # [δx_k; u; 1] = E^k·[0; u; 1], and the top rows of E^k are those of E^(k−1) times E
+        if self._H is not None:  # m = 1: [δx_k; u; 1] = E^k·[0; u; 1], the top rows of E^k are E^(k−1)'s times E
             H = self._H
             H[0] = E[:NX]
             for k in range(1, p):

@@ -42,7 +42,7 @@ def expm_taylor(M: np.ndarray, work: np.ndarray | None = None) -> np.ndarray:
     np.matmul(powers[1], powers[2], out=powers[3])
     X4 = powers[2] @ powers[2]
     B = (_PS_COEFFICIENTS @ powers.reshape(4, n * n)).reshape(3, n, n)
-    E = B[2] + _PS_LAST * X4
+    E: np.ndarray = B[2] + _PS_LAST * X4
     E = B[1] + X4 @ E
     E = B[0] + X4 @ E
     for _ in range(squarings):
