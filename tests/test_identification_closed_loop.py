@@ -26,9 +26,11 @@ def test_simulation1_with_the_identified_file_flies_as_well_as_the_file_and_the_
             assert row['final_position_error_m'] <= 0.05 and row['rms_position_error_m'] <= 0.10
             assert row['final_attitude_error_deg'] <= 2.0 and row['max_thrust_violation_n'] == 0.0
             assert row['target_reached'] is True
-        # position: the identified file as good as the file (measured: -0.1 % and +1.7 % rms; 5 % allowed)
-        assert ident['rms_position_error_m'] <= 1.05 * file['rms_position_error_m']
-        assert ident['final_position_error_m'] <= 1.05 * file['final_position_error_m'] + 1e-3
+        # the acceptance: at least as good as the unmodified file in rms position and attitude (measured on seeds
+        # 1-5: position -2 to -8 %, attitude -13 to -37 %); the final position within 1 mm (seed 3: +0.3 mm)
+        assert ident['rms_position_error_m'] <= file['rms_position_error_m']
+        assert ident['rms_attitude_error_deg'] <= file['rms_attitude_error_deg']
+        assert ident['final_position_error_m'] <= file['final_position_error_m'] + 1e-3
         # every metric within 5 % of what the true constants give: the identified model is as good as a model gets
         for key in ('rms_position_error_m', 'final_position_error_m', 'rms_attitude_error_deg'):
             assert ident[key] == pytest.approx(best[key], rel=0.05, abs=1e-3), key
