@@ -2,11 +2,13 @@
 
     .venv/bin/python benchmarks/bench_drivers.py [--frames 20000] [--repeat 7] [--latency 1000] [--json]
 
-Throughput: a stream of ``--frames`` frames, fed in 4 KiB chunks as serial reads deliver them; frames/s median
-over ``--repeat`` runs and the slowest run as the tail. The per-frame cost (one frame per ``feed``) gives median
-and p99 in µs. Baseline in the same run: the least work a decoder must do (struct unpack or split + float, plus
-the checksum, no framing, no resynchronisation): "ratio" = baseline time / ours (1.0 = as fast as the minimum).
-Targets (issue #7): >= 100 k frames/s for VN-100 binary and PD4, >= 50 k/s for ASCII.
+Throughput: a stream of ``--frames`` frames, fed in 4 KiB chunks as serial reads deliver them; frames/s from CPU
+time (the machine is shared), median over ``--repeat`` runs and the slowest run as the tail. The per-frame cost
+(one frame per ``feed``, wall clock) gives median and p99 in µs. Baseline in the same run, each of its runs right
+after one of ours: the least work a decoder must do (struct unpack of the values, or split + number conversion,
+plus the checksum; no framing, no resynchronisation, no frame object): "ratio" = baseline time / ours (1.0 = as
+fast as the minimum). Targets (issue #7): >= 100 k frames/s for VN-100 binary and PD4, >= 50 k/s for ASCII;
+(issue #17) ratio >= 0.5 streaming.
 
 Adversarial (``--adversarial``): every worst-case pattern of drivers/adversarial.py decoded at 10 KB and 1 MB
 (median of ``--repeat`` runs, CPU time): µs per byte at each size and their ratio (1.0 = linear; the quadratic
@@ -14,9 +16,9 @@ PathFinder decoder of issue 19 spent 5.25 s on one 64 KB datagram of ':', a rati
 
 Batch (``--batch``): ``drivers decode DEVICE FILE``'s path over a whole capture (drivers/batch.py) on a clean capture
 of ``--frames`` frames per format, in the same run as the stream decoder (fed in the CLI's 64 KiB reads) and the
-minimal-decode baseline (per frame, as above): frames/s medians over ``--repeat`` runs and their ratios. "batch"
-= frames found, checked and counted (what ``--no-frames --stats`` costs); "batch+values" adds the structured array
-of every value; "cli" = the whole CLI run in-process (JSON lines written to /dev/null), batch and ``--streaming``.
+minimal-decode baseline (per frame, as above): frames/s (CPU time) medians over ``--repeat`` runs and their ratios.
+"batch" = frames found, checked and counted (what ``--no-frames --stats`` costs); "batch+values" adds the structured
+array of every value; "cli" = the whole CLI run in-process (JSON lines written to /dev/null), batch and ``--streaming``.
 Target (issue #17): batch >= 1 M frames/s for VN-100 binary and PD4.
 
 Latency: a writer thread writes one VN-100 frame at a time into the master side of a pty (every 2 ms); the
@@ -74,6 +76,8 @@ def frames(n: int) -> dict[str, tuple[list[bytes], Callable[[], object], Callabl
     r485 = [rs485.encode_pwm([1100 + (i + k) % 800 for k in range(8)], ids) for i in range(n)]
 
     pd4s = struct.Struct('<BBHB4h4HB4h2HB4BHHh')
+    pd5s = struct.Struct('<BBHB4h4HB4h2HB4BHHhBHhhH4i4i')
+    bottom = struct.Struct('<HHHBBBBH4s4H4h4B4B4BHHH4h4B4B4BH4BB4B')
     vnbs = struct.Struct('<Q4f3f3f')
 
     def base_vnb(f: bytes) -> object:
@@ -89,11 +93,18 @@ def frames(n: int) -> dict[str, tuple[list[bytes], Callable[[], object], Callabl
         assert sum16(f[:-2]) == f[-2] | f[-1] << 8
         return pd4s.unpack_from(f)
 
-    def base_sum(f: bytes) -> object:
-        return sum16(f[:-2]) == f[-2] | f[-1] << 8
+    def base_pd5(f: bytes) -> object:
+        assert sum16(f[:-2]) == f[-2] | f[-1] << 8
+        return pd5s.unpack_from(f)
+
+    def base_pd0(f: bytes) -> object:
+        assert sum16(f[:-2]) == f[-2] | f[-1] << 8
+        offsets = struct.unpack_from(f'<{f[5]}H', f, 6)
+        return [bottom.unpack_from(f, off) for off in offsets]  # these ensembles hold the bottom track only
 
     def base_pd6(f: bytes) -> object:
-        return [x.strip() for x in f[4:-2].split(b',')]
+        fields = [x.strip() for x in f[4:-2].split(b',')]
+        return [int(x) for x in fields[:4]], fields[4] in (b'A', b'V')
 
     def base_isd(f: bytes) -> object:
         star = f.rindex(b'*')
@@ -108,8 +119,8 @@ def frames(n: int) -> dict[str, tuple[list[bytes], Callable[[], object], Callabl
         'vn100-binary': (vnb, vn100.Vn100Decoder, base_vnb),
         'vn100-ascii': (vna, vn100.Vn100Decoder, base_ascii),
         'pd4': (pd4, pathfinder.PathfinderDecoder, base_pd4),
-        'pd5': (pd5, pathfinder.PathfinderDecoder, base_sum),
-        'pd0': (pd0, pathfinder.PathfinderDecoder, base_sum),
+        'pd5': (pd5, pathfinder.PathfinderDecoder, base_pd5),
+        'pd0': (pd0, pathfinder.PathfinderDecoder, base_pd0),
         'pd6': (pd6, pathfinder.PathfinderDecoder, base_pd6),
         'isdpt': (isd, depth.DepthDecoder, base_isd),
         'rs485': (r485, rs485.Rs485Decoder, base_rs),
@@ -125,28 +136,27 @@ def bench_decode(n: int, repeat: int) -> dict[str, dict]:
     for name, (fs, make, baseline) in frames(n).items():
         stream = b''.join(fs)
         rates = []
+        base_rates = []
         for _ in range(repeat):
             dec = make()
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             count = 0
             for i in range(0, len(stream), 4096):
                 count += len(dec.feed(stream[i : i + 4096]))
             count += len(dec.flush())
-            dt = time.perf_counter() - t0
+            dt = time.process_time() - t0
             assert count == n and dec.stats.frames == n, (name, count, dec.stats)
             rates.append(n / dt)
+            t0 = time.process_time()
+            for f in fs:
+                baseline(f)
+            base_rates.append(n / (time.process_time() - t0))
         per_frame = []
         dec = make()
         for f in fs[: min(n, 5000)]:
             t0 = time.perf_counter_ns()
             dec.feed(f)
             per_frame.append((time.perf_counter_ns() - t0) / 1000)
-        base_rates = []
-        for _ in range(repeat):
-            t0 = time.perf_counter()
-            for f in fs:
-                baseline(f)
-            base_rates.append(n / (time.perf_counter() - t0))
         med = statistics.median(rates)
         results[name] = {
             'frames_per_s_median': med,
@@ -268,9 +278,9 @@ BATCH_FORMATS = {'vn100-binary': 'vn100', 'pd4': 'pathfinder', 'pd5': 'pathfinde
 def _median_rate(n: int, repeat: int, fn: Callable[[], object]) -> float:
     rates = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        rates.append(n / (time.perf_counter() - t0))
+        rates.append(n / (time.process_time() - t0))
     return statistics.median(rates)
 
 
@@ -395,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
-    print(f'decode throughput ({args.frames} frames, {args.repeat} runs; per-frame µs on one feed per frame)')
+    print(f'decode throughput, CPU time ({args.frames} frames, {args.repeat} runs; per-frame µs on one feed per frame)')
     print(f'{"format":14s} {"B":>4s} {"median f/s":>12s} {"slowest":>10s} {"µs med":>7s} {"µs p99":>7s} '
           f'{"baseline f/s":>13s} {"ratio":>6s}  target')  # fmt: skip
     for name, r in decode.items():
