@@ -381,21 +381,9 @@ def parse_ascii(line: bytes, accept_unchecked: bool = True) -> VnAscii | VnError
         raise FrameError('non-ASCII byte in sentence') from None
     kind = fields[0]
     args = fields[1:]
-    if kind == 'VNERR':
-        if len(args) != 1 or not args[0].isdigit():
-            raise FrameError('VNERR without a numeric error code')
-        return VnError(int(args[0]), how)
-    if kind in REPLY_TYPES:
-        register = None
-        if kind in ('VNRRG', 'VNWRG'):
-            if not args or not args[0].isdigit():
-                raise FrameError(f'{kind} without a register number')
-            register = int(args[0])
-            args = args[1:]
-        return VnReply(kind, register, tuple(args), how)
-    names = ASCII_FIELDS.get(kind)
+    names = ASCII_FIELDS.get(kind)  # the outputs first: the common case (no output type is VNERR or a reply)
     if names is None:
-        raise FrameError(f'unknown VN-100 sentence type {kind!r}')
+        return _reply(kind, args, how)
     count = None
     if args and args[-1][:1] == 'T':
         tail = args[-1][1:]
@@ -413,6 +401,23 @@ def parse_ascii(line: bytes, accept_unchecked: bool = True) -> VnAscii | VnError
     if not all_finite(values) or b'_' in body:
         raise FrameError(f'{kind}: non-finite or malformed number')
     return _vn_ascii(kind, values, how, count)
+
+
+def _reply(kind: str, args: list[str], how: str) -> VnError | VnReply:
+    """``$VNERR`` or the answer to a command (parse_ascii's sentences that are not outputs)."""
+    if kind == 'VNERR':
+        if len(args) != 1 or not args[0].isdigit():
+            raise FrameError('VNERR without a numeric error code')
+        return VnError(int(args[0]), how)
+    if kind in REPLY_TYPES:
+        register = None
+        if kind in ('VNRRG', 'VNWRG'):
+            if not args or not args[0].isdigit():
+                raise FrameError(f'{kind} without a register number')
+            register = int(args[0])
+            args = args[1:]
+        return VnReply(kind, register, tuple(args), how)
+    raise FrameError(f'unknown VN-100 sentence type {kind!r}')
 
 
 # -- encoders -------------------------------------------------------------------------------------------------
