@@ -169,7 +169,7 @@ class MessageTypes:
         name = store_name(typename)
         cls = self.cls(name)
         _, fielddefs = self.store.fielddefs[name]
-        defaults = []
+        defaults: list[tuple[str, Any, Callable[[], Any] | None]] = []
         for fname, desc in fielddefs:
             kind = int(desc[0])
             if kind == 1:  # BASE: an immutable value, shared
