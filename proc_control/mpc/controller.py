@@ -70,7 +70,7 @@ from proc_control.model.quaternion import canonical_batch, quat_from_rotvec_batc
 from proc_control.model.state import N_STATES, POSITION, QUATERNION, VELOCITY
 from proc_control.mpc.attitude import attitude_weights, shortest_rotations
 from proc_control.mpc.discretize import expm_taylor, expm_workspace
-from proc_control.mpc.qp import E_ATTITUDE, E_POSITION, E_VELOCITY, NS, NX, QpLayout
+from proc_control.mpc.qp import E_ATTITUDE, E_POSITION, E_VELOCITY, NS, NX, SLACK_UNIT, QpLayout
 
 
 class MpcError(ValueError):
@@ -282,7 +282,7 @@ class MpcController:
         # per-step workspace and index maps (the QP's values are written in place, in OSQP's CSC order)
         self._p_flat = self._p_pattern.rows * lay.n + self._p_pattern.cols
         self._v_max_tiled = np.tile(self.v_max, self.p).reshape(self.p, NS)
-        self._P[lay.s, lay.s] = 2.0 * self.slack_quadratic * np.eye(NS)
+        self._P[lay.s, lay.s] = 2.0 * self.slack_quadratic * SLACK_UNIT**2 * np.eye(NS)  # (qp: the slack's unit)
         # the bounds of the velocity rows as (p, NS) views: row r_vel + 2·NS·k + i is stage k's upper bound of axis i
         self._u_vel = self._u[lay.r_vel :].reshape(self.p, 2, NS)[:, 0, :]
         self._l_vel = self._l[lay.r_vel :].reshape(self.p, 2, NS)[:, 1, :]
@@ -309,7 +309,7 @@ class MpcController:
         stage, axis = vr // (2 * NS), vr % NS
         self._ax_src = (stage * NX + E_VELOCITY.start + axis) * nz + vc
         self._q = np.empty(lay.n)
-        self._q[lay.s] = self.slack_linear
+        self._q[lay.s] = self.slack_linear * SLACK_UNIT
         self._H = np.empty((self.p, NX, NX + n_u + 1)) if self.m == 1 else None  # top rows of E^k (_solve)
         self._plan_Y: np.ndarray | None = None  # the last step's predictions [G_k | ξ_k] (δx_k = G_k·U + ξ_k)
 

@@ -3,7 +3,13 @@
 The predicted error states are eliminated with the discretised model (δx_0 = 0, δx_{k+1} = A_d·δx_k +
 B_d·u_{b(k)} + c_d), so δx_k = G_k·U + ξ_k with U the m free moves (move blocking: stage i uses move
 b(i) = min(i, m − 1), as MATLAB's control horizon). Variables z = [u_0 … u_{m−1} | s]: thrusts (N) and one slack per
-velocity axis shared by the horizon (m/s, rad/s).
+velocity axis shared by the horizon, in units of SLACK_UNIT (mm/s, mrad/s).
+
+Why that unit: the slack's penalty (SONIA's 1e5 per m/s, 1e7 per (m/s)²) is 10⁵–10⁷ times the moves' Hessian
+(eigenvalues ~1–100 on simulation1), and OSQP's own scaling (Ruiz, 10 passes) leaves enough of that spread for the
+ADMM to need 150–500 iterations on the steps where a velocity bound becomes active. In mm/s the slack's weights are
+100 and 20 and those solves are closer to the exact optimum (bench_mpc, report of issue 17); the optimum itself is
+the same.
 
 Why condensed: with the stage states as variables (the sparse form, 12·p + 8·m + 6 variables and the dynamics
 as equality rows) OSQP needed a median of 300–1400 and up to 4700 ADMM iterations per step in the closed loop of
@@ -14,7 +20,8 @@ fixed at set-up (dense blocks stored explicitly), updated in place.
 Constraints l ≤ A·z ≤ u, in row blocks:
     thrust     tmin ≤ u_j ≤ tmax                                    (hard)
     slack      s ≥ 0
-    velocity   ν_k,i − s_i ≤ v_max,i   and   ν_k,i + s_i ≥ −v_max,i   k = 1..p   (soft: never infeasible)
+    velocity   ν_k,i − c·s_i ≤ v_max,i   and   ν_k,i + c·s_i ≥ −v_max,i   k = 1..p, c = SLACK_UNIT   (soft: never
+               infeasible)
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ E_POSITION = slice(0, 3)  # δp
 E_ATTITUDE = slice(3, 6)  # φ
 E_VELOCITY = slice(6, 12)  # ν
 NS = 6  # one slack per velocity axis
+SLACK_UNIT = 1e-3  # m/s (rad/s) per unit of a slack variable (module docstring)
 
 
 @dataclass(frozen=True)
@@ -107,8 +115,8 @@ class QpLayout:
         A[self.r_slack : self.r_vel, self.s] = np.eye(NS)
         for k in range(self.p):
             r = self.r_vel + 2 * NS * k
-            A[r : r + NS, self.s] = -np.eye(NS)
-            A[r + NS : r + 2 * NS, self.s] = np.eye(NS)
+            A[r : r + NS, self.s] = -SLACK_UNIT * np.eye(NS)
+            A[r + NS : r + 2 * NS, self.s] = SLACK_UNIT * np.eye(NS)
         return A
 
     def predictions(
