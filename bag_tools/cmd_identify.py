@@ -33,6 +33,7 @@ from bag_tools.identify import (
 )
 from bag_tools.identify_data import IdentifyError, Segment, held_average, read_usable, segments_of
 from bag_tools.identify_oe import refine
+from bag_tools.identify_static import choose, static_estimates
 from proc_control.cli_support import CommandError, print_json
 from proc_control.config import ConfigError, VehicleConfig, load_vehicle
 from proc_control.config.loader import SHIPPED_VEHICLES
@@ -130,7 +131,8 @@ def overlay_text(cfg: VehicleConfig, base: str, result: Identification, sources:
     ]
     for e in result.estimates:
         if e.identified:
-            lines.append(f'#   {e.name:<24} {e.value:.6g} ({e.se:.2g})   file: {e.prior:.6g}')
+            how = '   static (at rest / holding)' if e.source == 'static' else ''
+            lines.append(f'#   {e.name:<24} {e.value:.6g} ({e.se:.2g})   file: {e.prior:.6g}{how}')
         else:
             lines.append(f'#   {e.name:<24} KEPT {e.prior:.6g}: {e.note}')
     body = {'base': base, 'name': f'{cfg.name}-identified', 'physics': physics}
@@ -202,6 +204,10 @@ def run(args: argparse.Namespace) -> int:
             )  # fmt: skip
         except ValueError as exc:
             raise CommandError(f'{", ".join(args.bags)}: output error: {exc}') from None
+    # the static estimates (seed §5.4) beside the fit's, from the fitted part; the smaller error goes in the file
+    dynamic = {e.name: e.to_dict() for e in result.estimates}
+    static = static_estimates(model, cfg.physics, fit, result)
+    chosen = choose(result, static, cfg.physics)
     # scored as the controller will use the file: the thrust at its recorded time for both models
     held = split_holdout(segments_of(usable, cfg, args.rate, 0.0), args.holdout)[1]
     out = Path(args.out)
@@ -215,6 +221,14 @@ def run(args: argparse.Namespace) -> int:
     summary['thrust_delay_se_s'] = None if delay_se is None else round(delay_se, 4)
     summary['method'] = result.extra.get('method', 'equation error')
     summary['thrust_delay_search'] = [{'delay_s': round(d, 3), 'misfit': c} for d, c in curve]
+    summary['static'] = [
+        {**st.to_dict(), 'dynamic': {k: dynamic[st.name][k] for k in ('value', 'se', 'identified')},
+         'in_overlay': chosen.get(st.name, 'dynamic')}
+        for st in static
+    ]  # fmt: skip
+    for key in ('disturbance_sd', 'consistency'):
+        if key in result.extra:
+            summary[key] = result.extra[key]
     if args.report:
         from bag_tools.identify_report import write_identify_report
 
@@ -282,6 +296,13 @@ def format_summary(s: dict[str, Any]) -> str:
     if s['correlations']:
         lines.append(
             'correlated estimates: ' + ', '.join(f'{c["a"]}~{c["b"]} ({c["r"]:+.2f})' for c in s['correlations'])
+        )
+    for st in s.get('static', []):
+        d = st['dynamic']
+        fit = f'{d["value"]:.6g} ({d["se"]:.2g})' if d['identified'] else 'not identifiable'
+        lines.append(
+            f'static {st["name"]}: {st["value"]:.6g} ({st["se"]:.2g}) from the {st["how"]}, {st["seconds"]:.0f} s; '
+            f'fit {fit}; in the overlay: {st["in_overlay"]}'
         )
     fq = s['fit_quality']
     if fq['vehicle_file'] is not None:

@@ -79,6 +79,7 @@ class Estimate:
     se: float | None
     identified: bool
     note: str = ''
+    source: str = 'fit'  # or 'static' (bag_tools.identify_static: at rest, holding a depth)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -88,6 +89,7 @@ class Estimate:
             'se': self.se,
             'identified': self.identified,
             'note': self.note,
+            'source': self.source,
         }
 
 
@@ -462,7 +464,7 @@ def _condition(Phi: np.ndarray, weight: np.ndarray, free: list[int]) -> float:
     return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
 
 
-def _vehicle_value(p: Param, v: float, volume: float) -> float:
+def vehicle_value(p: Param, v: float, volume: float) -> float:
     """Regression units -> the vehicle file's: SNAME sign for added mass, rb = ψ / V."""
     if p.group == 'added_mass':
         return -v
@@ -472,7 +474,7 @@ def _vehicle_value(p: Param, v: float, volume: float) -> float:
 
 
 def show(p: Param, v: float, physics: Any) -> str:
-    return f'{_vehicle_value(p, v, float(physics.volume)):.6g}'
+    return f'{vehicle_value(p, v, float(physics.volume)):.6g}'
 
 
 def show_se(p: Param, e: float, physics: Any) -> str:
@@ -492,11 +494,11 @@ def estimates_of(
     volume = float(theta[vi]) if vi is not None and vi in free else float(physics.volume)
     out = []
     for i, p in enumerate(params):
-        prior_v = _vehicle_value(p, p.prior, float(physics.volume))
+        prior_v = vehicle_value(p, p.prior, float(physics.volume))
         if i not in free:
             out.append(Estimate(p.name, p.group, p.index, prior_v, None, None, False, notes.get(i, '')))
             continue
-        value = _vehicle_value(p, float(theta[i]), volume)
+        value = vehicle_value(p, float(theta[i]), volume)
         err = float(se[i])
         if p.group == 'rb':  # delta method on ψ / V
             if vi is not None and vi in free:

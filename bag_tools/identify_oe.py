@@ -43,6 +43,7 @@ from bag_tools.identify import (
     show_se,
     submerged_fraction,
     tolerance,
+    vehicle_value,
 )
 from bag_tools.identify_data import Segment, down_in_body
 from proc_control.model import VehicleModel
@@ -150,8 +151,16 @@ class Simulator:
         out: np.ndarray = rhs @ c['Minv_T']
         return out
 
-    def run(self, thetas: np.ndarray, win: Windows, u: np.ndarray, nu0: np.ndarray | None = None) -> np.ndarray:
-        """ν (P, w, L+1, 6) from the windows' starts; ``u`` (P or 1, w, L, n) the thrust averaged over each step."""
+    def run(
+        self,
+        thetas: np.ndarray,
+        win: Windows,
+        u: np.ndarray,
+        nu0: np.ndarray | None = None,
+        force: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """ν (P, w, L+1, 6) from the windows' starts; ``u`` (P or 1, w, L, n) the thrust averaged over each step;
+        ``force`` (P or 1, w, L, 6) an extra body force (N, N·m) over each step (the disturbance basis)."""
         c = self.constants(thetas)
         h = win.h
         P = thetas.shape[0]
@@ -159,6 +168,8 @@ class Simulator:
         out = np.empty((P, *win.nu.shape))
         out[:, :, 0] = nu
         tau_all = np.einsum('pwln,pnj->pwlj', np.broadcast_to(u, (P, *u.shape[1:])), c['T_T'])
+        if force is not None:
+            tau_all = tau_all + force
         g_next = self.restoring(c, win.k[:, 0], win.s[:, 0])
         for j in range(win.nu.shape[1] - 1):
             g0 = g_next
@@ -227,23 +238,197 @@ def consider_covariance(
     return out
 
 
-def start_basis(sim: Simulator, theta: np.ndarray, win: Windows, u: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """Per window, an orthonormal basis (w, 6·L, 6) of the weighted misfit an error of its start state causes
-    (the six sensitivities of the simulated ν to ν(0), by finite differences at ``theta``).
+DISTURBANCE_SHAPES = 2  # per window and DOF, the unmodelled force's shapes: a constant and a ramp (Legendre)
+FORCE_STEP = 0.1  # N or N·m, finite-difference step of the force sensitivities
+FORCE_SD_FLOOR = 1e-6  # N: a disturbance estimated below this is none (its force is then held at 0)
 
-    The windows start from the measured ν, whose noise the controller has already answered: an error of the start
-    is then correlated with the thrust that follows, and fitting it with the constants biased them (measured:
-    every quadratic damping driven to 0 and the linear ones up by 1-3 %, which noise-free data did not show).
-    Projecting it out of the residual is the variable-projection solution of the start states as free unknowns
-    (Golub & Pereyra 1973), linearised: exact here to first order, as the start's effect is nearly linear."""
+
+@dataclass(frozen=True)
+class Projection:
+    """What is taken out of each window's weighted residual before it is minimised (variable projection, Golub &
+    Pereyra 1973, linearised at the parameters it was built at).
+
+    The start state: the windows start from the measured ν, whose noise the controller has already answered, so an
+    error of the start is correlated with the thrust that follows; fitting it with the constants biased them
+    (measured: every quadratic damping driven to 0 and the linear ones up by 1-3 %). Its six sensitivities ``Q``
+    (orthonormal, w × n × 6) are projected out: the start states as free unknowns (a fixed effect).
+
+    The unmodelled force (currents, waves, a tether: the simulator's τ_E): per window and DOF a body force of
+    ``DISTURBANCE_SHAPES`` shapes over the window (constant, ramp), a random effect b ~ N(0, diag(sd²))
+    (Harville 1977; the random-effects form of a panel regression). Minimising |r − S·b|² + |b / sd|² over b
+    for each window is the generalised least squares of the constants with the covariance I + S·diag(sd²)·Sᵀ of
+    what the force adds; ``S`` (w × n × m) are the force sensitivities with the start part removed, ``K`` the
+    per-window solution b = K·r. A force common to every window (the net buoyancy in heave, the rb moments) stays
+    the constants': for the random effect it costs w·c²/sd², and the constants none. Without it, the seed's
+    disturbances (the controller answering them) moved the surge added mass by +49 % and the heave damping by
+    −18 % at 13 standard errors. ``sd`` (m,) comes from the data (``force_sd``); with calm data it is ~0 and the
+    force is held at 0."""
+
+    Q: np.ndarray  # (w, n, 6)
+    S: np.ndarray  # (w, n, m)
+    K: np.ndarray | None  # (w, m, n), None: no disturbance force
+    sd: np.ndarray | None  # (m,) N or N·m
+
+    @property
+    def rows(self) -> int:
+        """Residual rows per window."""
+        return self.Q.shape[1] + (0 if self.K is None else self.K.shape[1])
+
+    def starts_out(self, r: np.ndarray) -> np.ndarray:
+        """(P, w, n) weighted residuals (P, w·n) without the part a start error explains."""
+        w, n, _ = self.Q.shape
+        r = r.reshape(r.shape[0], w, n)
+        out: np.ndarray = r - np.einsum('wkj,pwj->pwk', self.Q, np.einsum('wkj,pwk->pwj', self.Q, r))
+        return out
+
+    def __call__(self, r: np.ndarray) -> np.ndarray:
+        """(P, w·rows): per window the residual left by its start and its force, then the force / sd."""
+        r = self.starts_out(r)
+        if self.K is None or self.sd is None:
+            return r.reshape(r.shape[0], -1)
+        b = np.einsum('wmn,pwn->pwm', self.K, r)
+        r = r - np.einsum('wnm,pwm->pwn', self.S, b)
+        return np.concatenate([r, b / self.sd], axis=-1).reshape(r.shape[0], -1)
+
+    def forces(self, r: np.ndarray) -> np.ndarray:
+        """(w, m): the disturbance force of each window (N, N·m) for unprojected residuals r (1, w·n)."""
+        if self.K is None:
+            return np.zeros((self.Q.shape[0], 0))
+        out: np.ndarray = np.einsum('wmn,wn->wm', self.K, self.starts_out(r)[0])
+        return out
+
+
+def force_sd(S: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Per shape and DOF (m,), the spread of the unmodelled force across windows (empirical Bayes, the method of
+    moments: the mean square of each window's free least-squares force less its mean noise variance; FORCE_SD_FLOOR,
+    no force, where that is not significant); ``r``
+    (w, n) weighted residuals with the start part removed, whose unit variance is the measurement noise."""
+    H = np.einsum('wnm,wnk->wmk', S, S)
+    H_inv = np.linalg.pinv(H)
+    b = np.einsum('wmk,wnk,wn->wm', H_inv, S, r)
+    mean_square = np.mean(b**2, axis=0)
+    var = mean_square - np.mean(np.diagonal(H_inv, axis1=1, axis2=2), axis=0)
+    # kept only where the data show it: above twice its own sampling error (mean of w squares: √(2/w) of it);
+    # a force where there is none costs information (calm data: the surge added mass's error doubled)
+    shown = var > 2.0 * math.sqrt(2.0 / b.shape[0]) * mean_square
+    out: np.ndarray = np.sqrt(np.where(shown, np.maximum(var, FORCE_SD_FLOOR**2), FORCE_SD_FLOOR**2))
+    return out
+
+
+def window_projection(
+    sim: Simulator,
+    theta: np.ndarray,
+    win: Windows,
+    u: np.ndarray,
+    sigma: np.ndarray,
+    shapes: int,
+    residual: np.ndarray | None = None,
+) -> Projection:
+    """The ``Projection`` at ``theta``: sensitivities of the simulated ν to each window's start (finite steps of
+    1e-3) and to a force of each shape on each DOF (steps of FORCE_STEP), one batched run; the force's spread from
+    ``residual``, the weighted residuals (1, w·n) at the current estimate (None: no force yet, sd at the floor)."""
+    w, L1, _ = win.nu.shape
+    L = L1 - 1
+    m = 6 * shapes
     step = 1e-3
-    starts = win.nu0[None] + step * np.eye(6)[:, None, :]  # (6, w, 6)
-    starts = np.concatenate([win.nu0[None], starts])
-    pred = sim.run(np.repeat(theta[None], 7, axis=0), win, u[None], starts)  # (7, w, L+1, 6)
-    sens = (pred[1:, :, 1:] - pred[0][None, :, 1:]) / step / sigma  # (6, w, L, 6)
-    S = np.transpose(sens.reshape(6, win.nu.shape[0], -1), (1, 2, 0))  # (w, 6L, 6)
-    q, _ = np.linalg.qr(S)
-    out: np.ndarray = q
+    P = 7 + m
+    starts = np.repeat(win.nu0[None], P, axis=0)
+    starts[1:7] += step * np.eye(6)[:, None, :]
+    force = np.zeros((P, 1, L, 6))
+    x = 2.0 * (np.arange(L) + 0.5) / L - 1.0  # step midpoints on [−1, 1]
+    legendre = [np.ones(L), x, 1.5 * x**2 - 0.5][:shapes]
+    for k, shape in enumerate(legendre):
+        for j in range(6):
+            force[7 + 6 * k + j, 0, :, j] = FORCE_STEP * shape
+    pred = sim.run(np.repeat(theta[None], P, axis=0), win, u[None], starts, force)  # (P, w, L+1, 6)
+    d = (pred[1:, :, 1:] - pred[0][None, :, 1:]) / sigma  # (P − 1, w, L, 6)
+    sens = np.transpose(d.reshape(P - 1, w, -1), (1, 2, 0))  # (w, n, P − 1)
+    q, _ = np.linalg.qr(sens[:, :, :6] / step)
+    if shapes == 0:
+        return Projection(q, np.zeros((w, q.shape[1], 0)), None, None)
+    S = sens[:, :, 6:] / FORCE_STEP
+    S = S - np.einsum('wnj,wjm->wnm', q, np.einsum('wnj,wnm->wjm', q, S))
+    r = Projection(q, S, None, None).starts_out(residual)[0] if residual is not None else np.zeros((w, q.shape[1]))
+    sd = force_sd(S, r)
+    H = np.einsum('wnm,wnk->wmk', S, S) + np.diag(1.0 / sd**2)[None]
+    K = np.linalg.solve(H, np.transpose(S, (0, 2, 1)))
+    return Projection(q, S, K, sd)
+
+
+SPLIT_BLOCK_S = 20.0  # s: the consistency check's halves alternate blocks of windows this long
+CDQ_SEPARATION = 0.95  # |correlation| of cdq with its axis' cdl beyond which the two are not told apart
+
+
+def _normal_inverse(J: np.ndarray) -> np.ndarray:
+    """(JᵀJ)⁻¹ by the pseudo-inverse in column-normalised coordinates (the columns span ~10 decades)."""
+    scale = np.maximum(np.linalg.norm(J, axis=0), 1e-300)
+    Jn = J / scale
+    out: np.ndarray = np.linalg.pinv(Jn.T @ Jn) / np.outer(scale, scale)
+    return out
+
+
+def sandwich(Jw: np.ndarray, rw: np.ndarray, steps: int, lags: int) -> tuple[np.ndarray, np.ndarray]:
+    """((JᵀJ)⁻¹, its sandwich (JᵀJ)⁻¹·S·(JᵀJ)⁻¹) for windows Jw (w, rows, p), rw (w, rows): S the Newey–West
+    estimate over ``lags`` steps of the per-step scores J_tᵀ·r_t (the six DOFs of a step summed; a window's
+    disturbance rows after its last step), within each window (Newey & West 1987). The smoothing and the
+    projection correlate neighbouring residuals; what correlates windows (a slow disturbance) is the split-half
+    check's (``split_half``)."""
+    w, rows, p = Jw.shape
+    J = Jw.reshape(-1, p)
+    H_inv = _normal_inverse(J)
+    n = 6 * steps
+    per_step = np.einsum('wlip,wli->wlp', Jw[:, :n].reshape(w, steps, 6, p), rw[:, :n].reshape(w, steps, 6))
+    if rows > n:
+        extra = np.einsum('wip,wi->wp', Jw[:, n:], rw[:, n:])[:, None]
+        per_step = np.concatenate([per_step, extra], axis=1)
+    S = hac(list(per_step), lags)
+    return H_inv, H_inv @ S @ H_inv
+
+
+def halves(n_windows: int, block: int) -> np.ndarray:
+    """0 or 1 per window: alternate blocks of ``block`` consecutive windows (each half then sees every part of a
+    session: its steps, PRBS and holds)."""
+    out: np.ndarray = (np.arange(n_windows) // block) % 2
+    return out
+
+
+def split_half(
+    Jw: np.ndarray, rw: np.ndarray, half: np.ndarray, steps: int, lags: int
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """([δ_A, δ_B], [var_A, var_B]): each half's estimate as one Gauss–Newton step from the full fit
+    (δ = −(J_hᵀJ_h)⁻¹·J_hᵀ·r_h, exact for a model linear in its unknowns near the solution, and free: no new
+    simulation) and the variance of each unknown from that half's own sandwich. Two halves of consistent data
+    differ by no more than their errors; a force the model lacks that changes over the session (a current, the
+    controller answering a disturbance) makes them differ (a split-sample test, Chow 1960; Ljung 1999 §16.6)."""
+    deltas, variances = [], []
+    for h in (0, 1):
+        sel = half == h
+        if not sel.any():
+            p = Jw.shape[-1]
+            deltas.append(np.zeros(p))
+            variances.append(np.full(p, np.inf))
+            continue
+        J = Jw[sel].reshape(-1, Jw.shape[-1])
+        r = rw[sel].reshape(-1)
+        H_inv, c = sandwich(Jw[sel], rw[sel], steps, lags)
+        deltas.append(-H_inv @ (J.T @ r))
+        variances.append(np.maximum(np.diag(c), 0.0))
+    return deltas, variances
+
+
+def _quadratic_not_separated(params: Sequence[Param], free: list[int], cov: np.ndarray) -> dict[int, float]:
+    """{cdq index: correlation} for each solved cdq whose estimate correlates with its axis' cdl beyond
+    CDQ_SEPARATION: two speeds close together cannot tell D_l·ν from D_q·|ν|·ν (the plan's two-speed steps
+    still gave cdq heave 1.63 against a true 0.60, at 60 standard errors: its error was the cdl's)."""
+    out: dict[int, float] = {}
+    where = {(params[i].group, params[i].index): i for i in free}
+    for i in free:
+        if params[i].group != 'cdq' or ('cdl', params[i].index) not in where:
+            continue
+        j = where[('cdl', params[i].index)]
+        r = cov[i, j] / math.sqrt(max(cov[i, i] * cov[j, j], 1e-300))
+        if abs(r) > CDQ_SEPARATION:
+            out[i] = float(r)
     return out
 
 
@@ -258,6 +443,8 @@ def refine(
     horizon: float = 4.0,
     lags: int = 20,
     fit_delay: bool = True,
+    disturbance: int = DISTURBANCE_SHAPES,
+    split_block: float = SPLIT_BLOCK_S,
 ) -> tuple[Identification, float, float | None]:
     """(refined identification, thrust delay (s), its standard error or None when fixed).
 
@@ -287,14 +474,11 @@ def refine(
     delay_se: float | None = None
     bias = np.zeros(6)
     bias_se = np.zeros(6)
-    basis = start_basis(sim, theta, win, stacked_u(delay), sigma)
+    proj: list[Projection] = []  # the current one (rebuilt at each fit's start, at the estimate so far)
 
     def project(r: np.ndarray) -> np.ndarray:
-        """(P, N) weighted residuals without the part an error of each window's start explains."""
-        r = r.reshape(r.shape[0], win.nu.shape[0], -1)
-        r = r - np.einsum('wkj,pwj->pwk', basis, np.einsum('wkj,pwk->pwj', basis, r))
-        out: np.ndarray = r.reshape(r.shape[0], -1)
-        return out
+        """(P, w·rows) weighted residuals less what each window's start error and disturbance force explain."""
+        return proj[0](r)
 
     def residuals_at(ths: np.ndarray) -> np.ndarray:
         """Weighted residuals (P, N) for parameter vectors ths (P, p) at the current biases and delay."""
@@ -350,20 +534,31 @@ def refine(
         th, b, d = unpack(res.x)
         return th, b, d, res, x_scale
 
-    for _ in range(len(params) + 1):
+    nw = win.nu.shape[0]
+    half = halves(nw, max(1, round(split_block / (L * win.h))))
+    consistency: dict[int, tuple[float, float, float]] = {}
+    inflate = np.ones(len(params))
+    for _ in range(len(params) + 2):
+        proj[:] = [window_projection(sim, theta, win, stacked_u(delay), sigma, disturbance,
+                                     residuals_at(theta[None]))]  # fmt: skip
         th, b, d, res, x_scale = fit(theta, free, bias, delay)
         J = res.jac / x_scale[None, :]
-        r = res.fun
         npar = J.shape[1]
-        # per-sample scores, summed over the six DOFs of a step, per window
-        Jw = J.reshape(win.nu.shape[0], L, 6, npar)
-        rw = r.reshape(win.nu.shape[0], L, 6)
-        scores = [np.einsum('lip,li->lp', Jw[w], rw[w]) for w in range(Jw.shape[0])]
-        H_inv = np.linalg.pinv(J.T @ J)
-        S = hac(scores, lags)
-        c = H_inv @ S @ H_inv
+        Jw = J.reshape(nw, proj[0].rows, npar)
+        rw = res.fun.reshape(nw, proj[0].rows)
+        H_inv, c = sandwich(Jw, rw, L, lags)
         se = np.sqrt(np.maximum(np.diag(c), 0.0))
-        ratio = {i: se[j] / tolerance(params[i], th[i]) for j, i in enumerate(free)}
+        # two independent halves (alternate blocks of windows), each one Gauss-Newton step from the full fit
+        delta, var = split_half(Jw, rw, half, L, lags)
+        consistency = {}
+        inflate = np.ones(len(params))
+        for j, i in enumerate(free):
+            z = abs(delta[0][j] - delta[1][j]) / math.sqrt(max(var[0][j] + var[1][j], 1e-300))
+            consistency[i] = (float(th[i] + delta[0][j]), float(th[i] + delta[1][j]), float(z))
+            # the halves differ z times what their own errors allow: the full estimate's error is that much larger
+            # than its own (the Birge ratio of the two, Birge 1932)
+            inflate[i] = max(1.0, float(z))
+        ratio = {i: inflate[i] * se[j] / tolerance(params[i], th[i]) for j, i in enumerate(free)}
         theta, bias, delay = th, b, d
         bias_se = se[len(free) : len(free) + 6]
         cov = np.zeros((len(params), len(params)))
@@ -383,12 +578,30 @@ def refine(
                 theta[i] = params[i].prior
                 free.remove(i)
             continue
+        confounded = _quadratic_not_separated(params, free, cov)
+        if confounded:
+            for i, r in confounded.items():
+                notes[i] = (
+                    f'not identifiable from these data (output error): estimate {show(params[i], th[i], physics)} '
+                    f'is not separated from the linear damping of its axis (correlation {r:+.3f}: the speeds '
+                    'recorded on this axis do not tell linear from quadratic damping); the vehicle file value is '
+                    'kept'
+                )
+                theta[i] = params[i].prior
+                free.remove(i)
+            continue
         worst = max(free, key=lambda i: ratio[i], default=None)
         if worst is None or ratio[worst] <= 1.0:
             break
+        j = free.index(worst)
+        why = 'above the tolerance'
+        if inflate[worst] > 1.0:
+            a_, b_, z = consistency[worst]
+            why = (f'above the tolerance (the two halves of the data give {show(params[worst], a_, physics)} and '
+                   f'{show(params[worst], b_, physics)}, {z:.1f} standard errors apart)')  # fmt: skip
         notes[worst] = (
             f'not identifiable from these data (output error): estimate {show(params[worst], th[worst], physics)} '
-            f'with standard error {show_se(params[worst], se[free.index(worst)], physics)} above the tolerance; '
+            f'with standard error {show_se(params[worst], inflate[worst] * se[j], physics)} {why}; '
             'the vehicle file value is kept'
         )
         theta[worst] = params[worst].prior
@@ -398,9 +611,20 @@ def refine(
         cov = cov + consider_covariance(
             held, free, J, H_inv, params, theta, lambda ths: project(residuals_at(ths)), float(physics.volume)
         )
+    # the halves' spread where it exceeds the model's error: the covariance scaled, its correlations kept
+    cov = cov * np.outer(inflate, inflate)
+    for i in free:
+        if inflate[i] > 1.0:
+            a_, b_, z = consistency[i]
+            notes[i] = (
+                f'standard error inflated x{inflate[i]:.2g} to the spread of two independent halves of the data '
+                f'({show(params[i], a_, physics)} and {show(params[i], b_, physics)}, {z:.1f} standard errors '
+                'apart)'
+            )
     se_full = np.sqrt(np.maximum(np.diag(cov), 0.0))
     fitted = sim.run(theta[None], win, stacked_u(delay)[None], win.nu0[None] - bias)[0] + bias
     resid = (fitted[:, 1:] - win.nu[:, 1:]).reshape(-1, 6)
+    forces = proj[0].forces(((fitted[:, 1:] - win.nu[:, 1:]) / sigma).reshape(1, -1))
     out = Identification(
         estimates=estimates_of(params, theta, cov, se_full, free, notes, physics),
         condition_number=first.condition_number,
@@ -415,6 +639,19 @@ def refine(
             'noise_std': [float(x) for x in sigma],
             'sensor_bias': [float(x) for x in bias],  # DVL u v w (m/s), gyro p q r (rad/s): nuisance unknowns
             'sensor_bias_se': [float(x) for x in bias_se],
+            # the unmodelled force per window: its spread (prior sd) and the windows' RMS, per shape and DOF
+            'disturbance_sd': [float(x) for x in (proj[0].sd if proj[0].sd is not None else [])],
+            'disturbance_rms': [float(x) for x in np.sqrt(np.mean(forces**2, axis=0))] if forces.size else [],
+            'consistency': {
+                params[i].name: {
+                    'half_a': vehicle_value(params[i], a_, float(physics.volume)),
+                    'half_b': vehicle_value(params[i], b_, float(physics.volume)),
+                    'z': round(z, 2),
+                    'se_inflation': round(float(inflate[i]), 3),
+                }
+                for i, (a_, b_, z) in consistency.items()
+                if i in free
+            },
             'equation_error': [e.to_dict() for e in first.estimates],
         },
         params=params,

@@ -202,7 +202,11 @@ def test_identify_recovers_the_hidden_plant_within_the_issue_bounds(identified: 
         else:
             assert abs(e['value'] - true) <= rel * abs(true), (name, e['value'], true)
         assert abs(e['value'] - true) <= 3 * e['se'], (name, e['value'], true, e['se'])  # truth inside 3 SE
-        assert abs(e['prior'] - true) > 3 * e['se']  # and the vehicle file is not: the data decided
+        # and the vehicle file is not: the data decided. Not the surge added mass in these 105 s fitted once the
+        # fit models a force per window (it finds 0.1-0.3 N here): -1.69 ± 0.24 against the file's -1.46 and a true
+        # -1.90; the shipped plan decides it (the slow test below)
+        if name != 'added_mass[surge]':
+            assert abs(e['prior'] - true) > 3 * e['se'], (name, e['prior'], true, e['se'])
     # what the data cannot separate is said, not returned: the quadratic damping here
     for i in range(6):
         e = _estimate(summary, f'cdq[{dof[i]}]')
