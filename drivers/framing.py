@@ -323,21 +323,27 @@ class StreamDecoder:
             if 0 <= i < limit:
                 limit = i
         sync = buf[start]
-        nxt = self._next
         parse = self._parse_line
         frames: list[Any] = []
         ends: list[int] = []
+        nl = self._next(buf, b'\n', start)
         s = start
-        while s < limit and buf[s] == sync:
-            nl = nxt(buf, b'\n', s)
-            if nl < 0 or nl - s >= max_len or nl >= limit:
-                break
+        scanned = 0
+        while 0 <= nl < limit and nl - s < max_len:
             try:
                 frames.append(parse(buf[s : nl + 1]))
             except FrameError:
                 break  # _line_at rejects it
             s = nl + 1
             ends.append(s)
+            if s >= limit or buf[s] != sync:
+                break
+            # The next end of line within reach, searched directly: if there is none, _line_at's search from s
+            # covers these bytes again (once per run).
+            bound = min(s + max_len, limit)
+            nl = buf.find(b'\n', s, bound)
+            scanned += (nl + 1 if nl >= 0 else bound) - s
+        self.stats.scanned += scanned
         return frames, ends, ''
 
     def _parse_line(self, line: bytearray) -> Any:  # pragma: no cover
