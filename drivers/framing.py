@@ -163,6 +163,9 @@ class StreamDecoder:
         self._buf = bytearray()
         self._offset = 0  # stream offset of _buf[0]
         self._quiet_skip = False  # the bytes after a rejected candidate are not reported again as garbage
+        #: the last candidate was a frame: a run may follow (after a rejection, trying one at every sync would
+        #: decode the failing candidate twice: once in the run, once to reject it)
+        self._after_frame = True
         #: per searched string: (from, hit, to) in stream offsets: its first occurrence starting in [from, to) is
         #: at hit, or there is none there (hit = -1)
         self._seen: dict[bytes, tuple[int, int, int]] = {}
@@ -242,7 +245,7 @@ class StreamDecoder:
             at = lead.get(buf[pos])
             if at is not None and (not at or any(buf.startswith(sync, pos) for sync in at)):
                 start = pos
-                frames, ends, one_kind = run_at(buf, pos)
+                frames, ends, one_kind = run_at(buf, pos) if self._after_frame else NO_RUN
                 if frames:  # what the loop below would do frame by frame
                     k = len(frames)
                     stats.candidates += k
@@ -285,6 +288,7 @@ class StreamDecoder:
                     stats.truncated += item.kind == 'truncated'
                 out.append(item)
                 self._quiet_skip = True
+                self._after_frame = False
                 # Resynchronise just after the false sync, or further when the protocol knows no frame starts
                 # before (a run of sync bytes none of which can complete: one rejection, not one per byte).
                 pos = self._resume if self._resume > start else start + 1
@@ -297,6 +301,7 @@ class StreamDecoder:
                     self.spans.append((self._offset + start, self._offset + end))
                 out.append(item)
                 self._quiet_skip = False
+                self._after_frame = True
                 pos = end
         if pos:
             del buf[:pos]
