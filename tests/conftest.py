@@ -236,3 +236,19 @@ def rosmaster(ros1: str, tmp_path: Path) -> Iterator[RosMaster]:
 def python() -> str:
     """The interpreter running the tests (the project's venv), for running our CLIs as subprocesses."""
     return sys.executable
+
+
+@pytest.fixture(scope='module')
+def cfg():
+    """The shipped auv8 vehicle file (a module's own `cfg` fixture takes precedence)."""
+    from proc_control.config import load_vehicle
+
+    return load_vehicle('auv8')
+
+
+@pytest.fixture(scope='module')
+def model(cfg):
+    """The model of `cfg`."""
+    from proc_control.model import VehicleModel
+
+    return VehicleModel.from_physics(cfg.physics)

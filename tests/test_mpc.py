@@ -9,18 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from proc_control.config import Gains, load_vehicle
-from proc_control.model import VehicleModel, attitude_error_angle, euler_from_quat, quat_from_euler, rk4_step
+from proc_control.model import attitude_error_angle, euler_from_quat, quat_from_euler, rk4_step
 from proc_control.mpc import MpcController, MpcError, MpcResult, MpcStatus
-
-
-@pytest.fixture(scope='module')
-def cfg():
-    return load_vehicle('auv8')
-
-
-@pytest.fixture(scope='module')
-def model(cfg):
-    return VehicleModel.from_physics(cfg.physics)
 
 
 def rest(z: float = 0.0, yaw: float = 0.0) -> np.ndarray:

@@ -8,22 +8,11 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from proc_control.config import load_vehicle
-from proc_control.model import VehicleModel, quat_from_euler
+from proc_control.model import quat_from_euler
 from proc_control.model.quaternion import canonical_batch, quat_conj, quat_mul_batch, rotvec_batch
 from proc_control.mpc import MpcController, controller, qp
 from proc_control.mpc.attitude import shortest_rotations
 from proc_control.mpc.discretize import expm_taylor, expm_workspace, zoh
-
-
-@pytest.fixture(scope='module')
-def cfg():
-    return load_vehicle('auv8')
-
-
-@pytest.fixture(scope='module')
-def model(cfg):
-    return VehicleModel.from_physics(cfg.physics)
 
 
 def quaternion_path(q0: np.ndarray, rows: np.ndarray) -> np.ndarray:

@@ -9,22 +9,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from proc_control.config import load_vehicle
 from proc_control.model import VehicleModel, attitude_error_angle, quat_from_euler, quat_state_to_euler
 from proc_control.model.analysis import floating_equilibrium
 from sim.disturbances import DEFAULTS, DisturbanceError, Disturbances, disturbances_from_settings
 from sim.noise import NoiseError, SensorNoiseModel, noise_from_settings
 from sim.plant import Plant, PlantError
-
-
-@pytest.fixture(scope='module')
-def cfg():
-    return load_vehicle('auv8')
-
-
-@pytest.fixture(scope='module')
-def model(cfg):
-    return VehicleModel.from_physics(cfg.physics)
 
 
 def at_rest(z, roll=0.0, pitch=0.0, yaw=0.0):
