@@ -33,6 +33,8 @@ from scipy.optimize import least_squares
 from scipy.signal import savgol_filter
 
 from bag_tools.identify import (
+    TOLERANCE,
+    Estimate,
     Identification,
     Param,
     correlations_of,
@@ -239,6 +241,10 @@ def consider_covariance(
 
 
 DISTURBANCE_SHAPES = 2  # per window and DOF, the unmodelled force's shapes: a constant and a ramp (Legendre)
+FORCE_SHAPES: tuple[Callable[[np.ndarray], np.ndarray], ...] = (
+    np.ones_like, lambda x: x, lambda x: 1.5 * x**2 - 0.5,
+)  # fmt: skip  # Legendre polynomials on the window mapped to [−1, 1]
+SHIFT_STEPS = 4  # evaluations of the refit with one more force shape (it starts at the solution)
 FORCE_STEP = 0.1  # N or N·m, finite-difference step of the force sensitivities
 FORCE_SD_FLOOR = 1e-6  # N: a disturbance estimated below this is none (its force is then held at 0)
 
@@ -336,7 +342,7 @@ def window_projection(
     starts[1:7] += step * np.eye(6)[:, None, :]
     force = np.zeros((P, 1, L, 6))
     x = 2.0 * (np.arange(L) + 0.5) / L - 1.0  # step midpoints on [−1, 1]
-    legendre = [np.ones(L), x, 1.5 * x**2 - 0.5][:shapes]
+    legendre = [shape(x) for shape in FORCE_SHAPES[:shapes]]
     for k, shape in enumerate(legendre):
         for j in range(6):
             force[7 + 6 * k + j, 0, :, j] = FORCE_STEP * shape
@@ -489,7 +495,7 @@ def refine(
     cov = np.zeros((len(params) + 1, len(params) + 1))
 
     def fit(
-        theta: np.ndarray, free: list[int], bias: np.ndarray, delay: float
+        theta: np.ndarray, free: list[int], bias: np.ndarray, delay: float, max_nfev: int = 60
     ) -> tuple[np.ndarray, np.ndarray, float, Any, np.ndarray]:
         """least_squares over the ``free`` parameters, the sensor biases (and the delay): (θ, biases, delay,
         result, x_scale)."""
@@ -530,7 +536,9 @@ def refine(
         lo = np.array([0.0 if params[i].group in ('added_mass', 'cdl', 'cdq') else -np.inf for i in free]
                       + [-np.inf] * 6 + [DELAY_BOUNDS[0]] * fit_delay) / x_scale  # fmt: skip
         hi = np.array([np.inf] * (nf + 6) + [DELAY_BOUNDS[1]] * fit_delay) / x_scale
-        res = least_squares(residuals, np.clip(x0, lo, hi), jac=jacobian, bounds=(lo, hi), method='trf', max_nfev=60)
+        res = least_squares(
+            residuals, np.clip(x0, lo, hi), jac=jacobian, bounds=(lo, hi), method='trf', max_nfev=max_nfev
+        )
         th, b, d = unpack(res.x)
         return th, b, d, res, x_scale
 
@@ -538,7 +546,9 @@ def refine(
     half = halves(nw, max(1, round(split_block / (L * win.h))))
     consistency: dict[int, tuple[float, float, float]] = {}
     inflate = np.ones(len(params))
+    shift: dict[int, float] = {}
     for _ in range(len(params) + 2):
+        shift = {}
         proj[:] = [window_projection(sim, theta, win, stacked_u(delay), sigma, disturbance,
                                      residuals_at(theta[None]))]  # fmt: skip
         th, b, d, res, x_scale = fit(theta, free, bias, delay)
@@ -591,11 +601,27 @@ def refine(
                 free.remove(i)
             continue
         worst = max(free, key=lambda i: ratio[i], default=None)
+        if (worst is None or ratio[worst] <= 1.0) and 0 < disturbance < len(FORCE_SHAPES) and free:
+            # the same fit with one more shape of the window force (a few steps from here): an estimate that moves
+            # by more than its error depends on how the unmodelled force is modelled, and its error says so
+            kept = proj[0]
+            proj[:] = [window_projection(sim, theta, win, stacked_u(delay), sigma, disturbance + 1,
+                                         residuals_at(theta[None]))]  # fmt: skip
+            th_alt = fit(theta, free, bias, delay, max_nfev=SHIFT_STEPS)[0]
+            proj[:] = [kept]
+            shift = {i: float(th_alt[i] - theta[i]) for i in free}
+            for j, i in enumerate(free):
+                inflate[i] = math.hypot(inflate[i], shift[i] / max(se[j], 1e-300))
+            ratio = {i: inflate[i] * se[j] / tolerance(params[i], theta[i]) for j, i in enumerate(free)}
+            worst = max(free, key=lambda i: ratio[i], default=None)
         if worst is None or ratio[worst] <= 1.0:
             break
         j = free.index(worst)
         why = 'above the tolerance'
-        if inflate[worst] > 1.0:
+        if worst in shift and abs(shift[worst]) > se[j]:
+            why = (f'above the tolerance (a window force of {disturbance + 1} shapes instead of {disturbance} moves '
+                   f'it to {show(params[worst], theta[worst] + shift[worst], physics)})')  # fmt: skip
+        elif inflate[worst] > 1.0:
             a_, b_, z = consistency[worst]
             why = (f'above the tolerance (the two halves of the data give {show(params[worst], a_, physics)} and '
                    f'{show(params[worst], b_, physics)}, {z:.1f} standard errors apart)')  # fmt: skip
@@ -616,17 +642,34 @@ def refine(
     for i in free:
         if inflate[i] > 1.0:
             a_, b_, z = consistency[i]
+            moved = shift.get(i, 0.0)
             notes[i] = (
-                f'standard error inflated x{inflate[i]:.2g} to the spread of two independent halves of the data '
-                f'({show(params[i], a_, physics)} and {show(params[i], b_, physics)}, {z:.1f} standard errors '
-                'apart)'
-            )
+                f'standard error inflated x{inflate[i]:.2g}: two independent halves of the data give '
+                f'{show(params[i], a_, physics)} and {show(params[i], b_, physics)} ({z:.1f} standard errors apart)'
+                + (f'; one more shape of the window force moves it to {show(params[i], theta[i] + moved, physics)}'
+                   if moved else '')
+            )  # fmt: skip
     se_full = np.sqrt(np.maximum(np.diag(cov), 0.0))
     fitted = sim.run(theta[None], win, stacked_u(delay)[None], win.nu0[None] - bias)[0] + bias
     resid = (fitted[:, 1:] - win.nu[:, 1:]).reshape(-1, 6)
     forces = proj[0].forces(((fitted[:, 1:] - win.nu[:, 1:]) / sigma).reshape(1, -1))
+    estimates = estimates_of(params, theta, cov, se_full, free, notes, physics)
+    for k, e in enumerate(estimates):
+        # the final error (with the held parameters' share and the inflations) above the tolerance: said, and the
+        # file's value kept for it (the others are not solved again: their errors already count this one's)
+        p = params[k]
+        limit = TOLERANCE['rb'] if p.group == 'rb' else tolerance(p, p.prior if e.value is None else -e.value
+                                                                  if p.group == 'added_mass' else e.value)  # fmt: skip
+        if e.identified and e.se is not None and e.se > limit:
+            estimates[k] = Estimate(
+                e.name, e.group, e.index, e.prior, None, None, False,
+                f'not identifiable from these data (output error): estimate {e.value:.6g} with standard error '
+                f'{e.se:.3g} above the tolerance once the held parameters and the inflations are counted'
+                + (f' ({e.note})' if e.note else '') + '; the vehicle file value is kept',
+            )  # fmt: skip
+            free.remove(k)
     out = Identification(
-        estimates=estimates_of(params, theta, cov, se_full, free, notes, physics),
+        estimates=estimates,
         condition_number=first.condition_number,
         correlations=correlations_of(params, cov, free),
         residual_std=[float(x) for x in resid.std(axis=0)],
@@ -648,6 +691,13 @@ def refine(
                     'half_b': vehicle_value(params[i], b_, float(physics.volume)),
                     'z': round(z, 2),
                     'se_inflation': round(float(inflate[i]), 3),
+                    # its move with one more shape of the window force (vehicle units; None: not tried)
+                    'force_model_shift': (
+                        vehicle_value(params[i], theta[i] + shift[i], float(physics.volume))
+                        - vehicle_value(params[i], theta[i], float(physics.volume))
+                    )
+                    if i in shift
+                    else None,
                 }
                 for i, (a_, b_, z) in consistency.items()
                 if i in free
