@@ -47,8 +47,8 @@ from proc_control.model.quaternion import rotation_matrix
 DOF = ('surge', 'sway', 'heave', 'roll', 'pitch', 'yaw')
 GROUPS = ('added_mass', 'cdl', 'cdq', 'volume', 'rb', 'thrust_scale')
 DEFAULT_GROUPS = ('added_mass', 'cdl', 'cdq', 'volume', 'rb')
-# a parameter is identified when its standard error is at most: this fraction of its magnitude (max of estimate and
-# vehicle file), or for rb this many metres, or for the volume this fraction of it
+# a parameter is identified when its standard error is at most: this fraction of its magnitude (the smaller of the
+# estimate's and the vehicle file's), or for rb this many metres, or for the volume this fraction of it
 TOLERANCE = {'added_mass': 0.25, 'cdl': 0.15, 'cdq': 0.3, 'volume': 0.005, 'rb': 0.002, 'thrust_scale': 0.05}
 CORRELATION_REPORTED = 0.9
 
@@ -290,7 +290,9 @@ def tolerance(p: Param, value: float) -> float:
         return TOLERANCE['rb']
     if p.group == 'volume':
         return TOLERANCE['volume'] * abs(p.prior)
-    return TOLERANCE[p.group] * max(abs(p.prior), abs(value), 1e-9)
+    # of the smaller magnitude: an estimate far from the file (3 × its sway added mass under disturbances) must be
+    # known to within the tolerance of the file's value, not of its own
+    return TOLERANCE[p.group] * max(min(abs(p.prior), abs(value)), 1e-9)
 
 
 def _design(
