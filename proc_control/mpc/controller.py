@@ -129,35 +129,27 @@ def _osqp_update_solve(solver: osqp.OSQP) -> OsqpUpdateSolve:
     derivatives and building a results namespace; the controller's bounds already lie within ±OSQP_INFTY and it
     takes no derivatives. Falls back to the wrapper's update/solve otherwise (the same solver calls)."""
     ext = getattr(solver, '_solver', None)
-    if ext is None or not all(hasattr(ext, a) for a in ('update_data_vec', 'update_data_mat', 'solve', 'info')):
+    if ext is not None and not all(hasattr(ext, a) for a in ('update_data_vec', 'update_data_mat', 'solve', 'info')):
+        ext = None
 
-        def wrapped(
-            q: np.ndarray,
-            l: np.ndarray,  # noqa: E741
-            u: np.ndarray,
-            Px: np.ndarray,
-            Ax: np.ndarray,
-        ) -> tuple[int, int, np.ndarray]:
-            solver.update(q=q, l=l, u=u, Px=Px, Ax=Ax)
-            res = solver.solve(raise_error=False)
-            return int(res.info.status_val), int(res.info.iter), res.x
-
-        return wrapped
-
-    def direct(
+    def update_solve(
         q: np.ndarray,
         l: np.ndarray,  # noqa: E741
         u: np.ndarray,
         Px: np.ndarray,
         Ax: np.ndarray,
     ) -> tuple[int, int, np.ndarray]:
+        if ext is None:
+            solver.update(q=q, l=l, u=u, Px=Px, Ax=Ax)
+            res = solver.solve(raise_error=False)
+            return int(res.info.status_val), int(res.info.iter), res.x
         ext.update_data_vec(q=q, l=l, u=u)
         ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
         ext.solve()
         info = ext.info
         return int(info.status_val), int(info.iter), ext.solution.x
 
-    return direct
+    return update_solve
 
 
 @dataclass(frozen=True)
