@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from conftest import RosMaster, free_port, wait_for
+from identification_checks import assert_issue_bounds
 from proc_control.config import load_vehicle
 from proc_control.messages import TopicMap
 from sim.scenario import apply_overlay, read_overlay
@@ -43,18 +44,17 @@ RATES = {  # Hz, what the scenario's sensors and the node publish (sim.scenario.
 }  # fmt: skip
 
 
-@pytest.fixture(scope='module')
-def recording(ros1: str, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
-    """The real rosbag record of the live run, and the plan's record line for it."""
+def record_live(tmp: Path, session: dict, duration: float) -> tuple[Path, dict]:
+    """A live ``proc_control run --transport ros1 --sim`` of ``session`` on the hidden plant for ``duration`` s,
+    recorded by the real rosbag record with the plan's topic list: (the closed bag, {'topics': that list})."""
     import sys
 
     from sim.cmd_plan import record_topics
 
-    tmp = tmp_path_factory.mktemp('ident_ros')
     master = RosMaster(tmp)
     master.start()
     scenario = tmp / 'session.yaml'
-    scenario.write_text(yaml.safe_dump(apply_overlay(SESSION, read_overlay('identification_truth'))))
+    scenario.write_text(yaml.safe_dump(apply_overlay(session, read_overlay('identification_truth'))))
     bag = tmp / 'session.bag'
     topics = record_topics(load_vehicle('auv8'), simulation=True)
     record = subprocess.Popen(
@@ -64,11 +64,11 @@ def recording(ros1: str, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path
     env = {**master.env, 'PROC_CONTROL_HEALTH_PORT': str(free_port())}
     node = subprocess.Popen(
         [sys.executable, '-m', 'proc_control', 'run', '--vehicle', 'auv8', '--transport', 'ros1', '--sim',
-         str(scenario), '--duration', '12'],
+         str(scenario), '--duration', str(duration)],
         env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
     )  # fmt: skip
     try:
-        out, _ = node.communicate(timeout=90)
+        out, _ = node.communicate(timeout=duration + 80)
     finally:
         if node.poll() is None:
             node.kill()
@@ -80,6 +80,12 @@ def recording(ros1: str, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path
     assert node.returncode == 0, out
     assert wait_for(bag.exists, 10), 'rosbag record left no closed bag'
     return bag, {'topics': topics}
+
+
+@pytest.fixture(scope='module')
+def recording(ros1: str, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    """The real rosbag record of the live 12 s session, and the plan's record line for it."""
+    return record_live(tmp_path_factory.mktemp('ident_ros'), SESSION, 12.0)
 
 
 def test_the_real_rosbag_holds_every_topic_identify_reads_at_its_rate(recording: tuple[Path, dict]):
@@ -139,3 +145,17 @@ def test_identify_turns_the_ros_recording_into_a_vehicle_overlay(recording: tupl
     # what the 12 s could not separate is kept from the file, and said
     for name in summary['not_identifiable']:
         assert est[name]['value'] is None and 'not identifiable' in est[name]['note']
+
+
+@pytest.mark.slow
+def test_the_shipped_plan_flown_live_over_ros_meets_the_offline_acceptance(ros1: str, tmp_path: Path):
+    """The whole shipped plan (``sim run identification``'s 6.6 minutes, sensor noise on, disturbances off) flown
+    live by ``proc_control run --transport ros1 --sim`` and recorded by the real rosbag record: identify meets the
+    issue's bounds as on the offline recording (tests/test_identify.py)."""
+    from sim.identification import identify
+    from sim.scenario import load_scenario, scenario_mapping
+
+    plan, _ = scenario_mapping('identification')
+    assert plan['disturbances'] == {'enabled': False}  # a calm pool, as the offline acceptance
+    bag, _ = record_live(tmp_path, plan, load_scenario('identification').duration + 2.0)
+    assert_issue_bounds(identify([bag], tmp_path / 'identified.yaml'))

@@ -21,12 +21,10 @@ from bag_tools.decoding import Decoder
 from bag_tools.reader import open_reader
 from bag_tools.writer import BagWriter
 from conftest import LEGACY_BAG
+from identification_checks import DOF, TRUTH, TRUTH_OVERLAY, assert_issue_bounds, estimate, issue_checks
 from proc_control.config import ConfigError, load_vehicle
 from proc_control.messages import default_types
 
-# the hidden plant (scale, or offset for rb, against auv8.yaml): the one definition of the acceptance's truth
-TRUTH_OVERLAY = Path(__file__).resolve().parents[1] / 'sim' / 'overlays' / 'identification_truth.yaml'
-TRUTH = yaml.safe_load(TRUTH_OVERLAY.read_text())['plant']['physics']
 # one axis at a time between holds at 1.5 m (test-local until the shipped `identification` scenario is used);
 # the first 8 s float at rest at the surface with zero thrust (seed §5.4)
 SCENARIO = {
@@ -52,15 +50,6 @@ SCENARIO = {
 
 def _cli(pkg: str, *args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, '-m', pkg, *args], capture_output=True, text=True, timeout=300)
-
-
-def _truth() -> dict[str, np.ndarray]:
-    ph = load_vehicle('auv8').physics
-    out = {k: np.asarray(getattr(ph, k), dtype=float) * np.asarray(TRUTH[k]['scale']) for k in ('cdl', 'cdq')}
-    out['added_mass'] = np.asarray(ph.added_mass) * np.asarray(TRUTH['added_mass']['scale'])
-    out['volume'] = np.array([ph.volume * TRUTH['volume']['scale']])
-    out['rb'] = np.asarray(ph.rb) + np.asarray(TRUTH['rb']['offset'])
-    return out
 
 
 @pytest.fixture(scope='module')
@@ -181,27 +170,11 @@ def test_gap_kill_and_saturation_are_dropped_and_said(session: Path, tmp_path: P
 # --- acceptance (issue 16) ------------------------------------------------------------------------------------------
 
 
-def _estimate(summary: dict, name: str) -> dict:
-    return next(e for e in summary['estimates'] if e['name'] == name)
-
-
 def test_identify_recovers_the_hidden_plant_within_the_issue_bounds(identified: tuple[Path, dict, Path]) -> None:
     out, summary, _ = identified
-    truth = _truth()
-    dof = ('surge', 'sway', 'heave', 'roll', 'pitch', 'yaw')
-    checks = [('volume', 'volume', 0, 0.01)]
-    checks += [(f'rb[{a}]', 'rb', i, None) for i, a in enumerate('xy')]
-    checks += [(f'cdl[{dof[i]}]', 'cdl', i, 0.15) for i in (0, 1, 2, 5)]
-    checks += [(f'added_mass[{dof[i]}]', 'added_mass', i, 0.30) for i in (0, 1, 2)]
-    for name, group, i, rel in checks:
-        e = _estimate(summary, name)
-        true = float(truth[group][i])
-        assert e['identified'], (name, e['note'])
-        if rel is None:  # rb: within 2 mm
-            assert abs(e['value'] - true) <= 0.002, (name, e['value'], true)
-        else:
-            assert abs(e['value'] - true) <= rel * abs(true), (name, e['value'], true)
-        assert abs(e['value'] - true) <= 3 * e['se'], (name, e['value'], true, e['se'])  # truth inside 3 SE
+    assert_issue_bounds(summary, nrmse=False)  # the held-out prediction: its own test below
+    for name, true, _ in issue_checks():
+        e = estimate(summary, name)
         # and the vehicle file is not: the data decided. Not the surge added mass in these 105 s fitted once the
         # fit models a force per window (it finds 0.1-0.3 N here): -1.69 ± 0.24 against the file's -1.46 and a true
         # -1.90; the shipped plan decides it (the slow test below)
@@ -209,14 +182,14 @@ def test_identify_recovers_the_hidden_plant_within_the_issue_bounds(identified: 
             assert abs(e['prior'] - true) > 3 * e['se'], (name, e['prior'], true, e['se'])
     # what the data cannot separate is said, not returned: the quadratic damping here
     for i in range(6):
-        e = _estimate(summary, f'cdq[{dof[i]}]')
+        e = estimate(summary, f'cdq[{DOF[i]}]')
         assert not e['identified'] and e['value'] is None and 'not identifiable' in e['note']
         assert e['name'] in summary['not_identifiable']
     # the overlay holds the identified values and the base's where not identified
     cfg = load_vehicle(out)
-    assert cfg.physics.volume == pytest.approx(_estimate(summary, 'volume')['value'])
+    assert cfg.physics.volume == pytest.approx(estimate(summary, 'volume')['value'])
     assert cfg.physics.cdq.tolist() == load_vehicle('auv8').physics.cdq.tolist()
-    assert cfg.physics.cdl[5] == pytest.approx(_estimate(summary, 'cdl[yaw]')['value'])
+    assert cfg.physics.cdl[5] == pytest.approx(estimate(summary, 'cdl[yaw]')['value'])
     assert yaml.safe_load(out.read_text())['base'] == 'auv8'
 
 
@@ -256,27 +229,12 @@ def test_the_identified_overlay_is_accepted_by_every_command(identified: tuple[P
 def test_the_shipped_identification_plan_recovers_the_hidden_plant(tmp_path: Path) -> None:
     """``sim run identification`` (ident-plan's 6-minute pool plan) on the hidden truth, sensor noise on and the
     disturbances off (with the scenario's random disturbance forces on, the added mass and the heave damping are not
-    recovered: docs/identification.md). Measured: every bound met; the volume 0.005 % off at 3.3 standard errors,
-    so it is held to 4 here and the rest to 3."""
+    recovered: docs/identification.md). The same check on the plan flown live over ROS 1:
+    tests/test_identification_ros.py."""
     proc = _cli('sim', 'run', 'identification', '--overlay', str(TRUTH_OVERLAY), '--set', 'disturbances.enabled=false',
                 '--vehicle', 'auv8', '--out', str(tmp_path / 'run'), '--json')  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     bag = json.loads(proc.stdout)['bag']
     proc = _cli('bag_tools', 'identify', bag, '--vehicle', 'auv8', '--out', str(tmp_path / 'id.yaml'), '--json')
     assert proc.returncode == 0, proc.stderr
-    summary = json.loads(proc.stdout)
-    truth = _truth()
-    dof = ('surge', 'sway', 'heave', 'roll', 'pitch', 'yaw')
-    checks = [('volume', 'volume', 0, 0.01, 4.0)]
-    checks += [(f'rb[{a}]', 'rb', i, None, 3.0) for i, a in enumerate('xy')]
-    checks += [(f'cdl[{dof[i]}]', 'cdl', i, 0.15, 3.0) for i in (0, 1, 2, 5)]
-    checks += [(f'added_mass[{dof[i]}]', 'added_mass', i, 0.30, 3.0) for i in (0, 1, 2)]
-    for name, group, i, rel, k in checks:
-        e = _estimate(summary, name)
-        true = float(truth[group][i])
-        assert e['identified'], (name, e['note'])
-        bound = 0.002 if rel is None else rel * abs(true)
-        assert abs(e['value'] - true) <= bound and abs(e['value'] - true) <= k * e['se'], (name, e, true)
-    fq = summary['fit_quality']
-    for d in ('surge', 'sway', 'heave', 'yaw'):
-        assert fq['identified']['open_loop_nrmse'][d] <= 0.5 * fq['vehicle_file']['open_loop_nrmse'][d], d
+    assert_issue_bounds(json.loads(proc.stdout))
