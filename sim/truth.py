@@ -3,12 +3,11 @@ as SONIA's /proc_nav/auv_states: NED pose, body twist)."""
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
-from proc_control.messages.convert import ros_quat_fields
+from proc_control.messages.convert import ros_quat_fields, stamp_fields
 from proc_control.model import VehicleModel
 from proc_control.model.buoyancy import floating_depth
 from proc_control.model.quaternion import quat_from_euler
@@ -43,11 +42,8 @@ def truth_classes(types: Any) -> dict[str, Any]:
 
 
 def _stamp(c: dict[str, Any], t: float) -> Any:
-    """builtin_interfaces/Time of t (s), as `proc_control.messages.convert.sec_to_stamp` (which refuses t < 0)."""
-    if not math.isfinite(t) or t < 0:
-        raise ValueError(f'a ROS 1 time must be finite and non-negative, got {t!r}')
-    ns = round(t * 1e9)
-    return c['Time'](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    """builtin_interfaces/Time of t (s) from the cached class (`stamp_fields` refuses t < 0)."""
+    return c['Time'](**stamp_fields(t))
 
 
 def truth_message(classes: dict[str, Any], t: float, x: np.ndarray) -> Any:

@@ -65,12 +65,17 @@ def stamp_to_sec(stamp: Any) -> float:
     return t
 
 
-def sec_to_stamp(types: MessageTypes, t: float) -> Any:
-    """Seconds -> builtin time; negative or non-finite times are refused."""
+def stamp_fields(t: float) -> dict[str, int]:
+    """Seconds -> the fields of a builtin time (sec, nanosec); negative or non-finite times are refused."""
     if not math.isfinite(t) or t < 0:
         raise ValueError(f'a ROS 1 time must be finite and non-negative, got {t!r}')
     ns = round(t * 1e9)
-    return types.new('builtin_interfaces/Time', sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    return {'sec': ns // 1_000_000_000, 'nanosec': ns % 1_000_000_000}
+
+
+def sec_to_stamp(types: MessageTypes, t: float) -> Any:
+    """Seconds -> builtin time; negative or non-finite times are refused."""
+    return types.new('builtin_interfaces/Time', **stamp_fields(t))
 
 
 def sec_to_ns(t: float) -> int:
