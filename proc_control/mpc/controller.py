@@ -245,8 +245,7 @@ class MpcController:
         )
         self.slack_linear, self.slack_quadratic = (float(w) for w in slack_weights)
         self._zero_thrust = np.clip(np.zeros(n_u), self.tmin, self.tmax)
-        self._T_pinv = np.linalg.pinv(model.T)
-        self._u_ss_gain = -(self._T_pinv @ model.M)  # u_ss = T⁺·(−M·ν̇) before the bounds (_steady_thrust)
+        self._u_ss_gain = -(np.linalg.pinv(model.T) @ model.M)  # u_ss = T⁺·(−M·ν̇) before the bounds (_steady_thrust)
         # bound of the disturbance estimate: what the thrusters can produce, with margin
         self._d_max = 2.0 * np.abs(model.T) @ np.full(n_u, max(abs(self.tmin), abs(self.tmax)))
         limits = getattr(cfg, 'limits', None)
@@ -335,8 +334,7 @@ class MpcController:
         lay = self.layout
         self._l[lay.U] = np.tile(self._lo, self.m)
         self._u[lay.U] = np.tile(self._hi, self.m)
-        self._T_pinv = np.linalg.pinv(self.model.T * ~f)
-        self._u_ss_gain = -(self._T_pinv @ self.model.M)
+        self._u_ss_gain = -(np.linalg.pinv(self.model.T * ~f) @ self.model.M)  # the others' allocation only
         plan = getattr(self, '_plan', None)
         if plan is not None:
             setattr(self, '_plan', np.clip(plan, self._lo, self._hi))  # noqa: B010  # declared in reset()
