@@ -465,7 +465,7 @@ def sum16_run(buf: bytearray, start: int, length: int, head: bytes) -> int:
         while (
             k < count
             and buf.startswith(head, s)
-            and sum(buf[s : s + nbytes]) & 0xFFFF == (buf[s + nbytes] | buf[s + nbytes + 1] << 8)
+            and sum16(buf[s : s + nbytes]) == (buf[s + nbytes] | buf[s + nbytes + 1] << 8)
         ):
             k += 1
             s += length
