@@ -27,6 +27,8 @@ from proc_control.model import (
     rotation_matrix,
     thruster_matrix,
 )
+from proc_control.model.jacobians import ErrorStateJacobian
+from proc_control.model.kinematics import T_q
 
 
 @pytest.fixture(scope='module')
@@ -321,6 +323,39 @@ def test_jacobians_with_constant_buoyancy(model):
     A_fd = central_differences(lambda xx: f(model, xx, u, buoyancy=300.0), x)
     assert max_relative_error(A, A_fd) <= 1e-5
     assert not np.allclose(A, jacobians(model, x, u)[0])
+
+
+def error_state_reduction(model, x, u, tau_ext=None, buoyancy=None):
+    """R·A·C, R·B and R·f − R·B·u of the 13-state `jacobians` in the error state [δp, φ, ν]: ∂q/∂φ = T_q(q0) (C),
+    φ = 4·T_q(q0)ᵀ·δq (R): what `ErrorStateJacobian` writes directly."""
+    A13, B13 = jacobians(model, x, u, tau_ext=tau_ext, buoyancy=buoyancy)
+    f0 = f(model, x, u, tau_ext=tau_ext, buoyancy=buoyancy)
+    tq = T_q(x[3:7])
+    rows, cols = np.zeros((12, 13)), np.zeros((13, 12))
+    rows[:3, :3], rows[3:6, 3:7], rows[6:, 7:] = np.eye(3), 4.0 * tq.T, np.eye(6)
+    cols[:3, :3], cols[3:7, 3:6], cols[7:, 6:] = np.eye(3), tq, np.eye(6)
+    Br = rows @ B13
+    return rows @ A13 @ cols, Br, rows @ f0 - Br @ u
+
+
+@pytest.mark.parametrize('buoyancy', [None, 300.0])
+def test_error_state_jacobian_is_the_reduced_13_state_one(model, buoyancy):
+    linearization = ErrorStateJacobian(model, buoyancy=buoyancy)
+    rng = np.random.default_rng(23)
+    for _ in range(50):
+        x, u, d = random_state(rng, 2.0), rng.uniform(-25, 30, 8), rng.normal(size=6) * 5.0
+        A, c = linearization(x, d)
+        A_ref, B_ref, c_ref = error_state_reduction(model, x, u, d, buoyancy)
+        assert A.shape == (12, 12) and c.shape == (12,)
+        assert np.abs(A - A_ref).max() <= 1e-13 * np.abs(A_ref).max()
+        assert np.abs(c - c_ref).max() <= 1e-13 * np.abs(c_ref).max()
+        assert np.array_equal(linearization.B, B_ref)
+        assert linearization.acceleration(x, d) == c.tolist()[6:]
+    assert np.array_equal(linearization(x)[1], linearization(x, np.zeros(6))[1])
+    with pytest.raises(ModelError):
+        ErrorStateJacobian(model, buoyancy=lambda z: 300.0)
+    with pytest.raises(ModelError):
+        linearization(x[:12])
 
 
 def test_coriolis_matrices_match_the_seed_expansion(model):

@@ -11,23 +11,31 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from proc_control.model.dynamics import _vector
+from proc_control.model.dynamics import _nu_dot, _vector
 from proc_control.model.state import N_STATES, POSE, QUATERNION, VELOCITY
 from proc_control.model.vehicle import ModelError, VehicleModel
 
 
 def coriolis_damping_jacobian(model: VehicleModel, nu: Sequence[float]) -> list[list[float]]:
-    """∂/∂ν of C(ν)·ν + D(ν)·ν (6 × 6 nested lists), with
+    """∂/∂ν of C(ν)·ν + D(ν)·ν (6 × 6 nested lists): `coriolis_jacobian` plus the damping's diag(cdl + 2·cdq·|ν|)."""
+    rows = coriolis_jacobian(model, nu)
+    c = model.consts
+    for i, x in enumerate(nu):
+        rows[i][i] += c.cdl[i] + 2.0 * c.cdq[i] * abs(x)
+    return rows
+
+
+def coriolis_jacobian(model: VehicleModel, nu: Sequence[float]) -> list[list[float]]:
+    """∂/∂ν of C(ν)·ν (6 × 6 nested lists; linear in ν, since C(ν)·ν is quadratic), with
 
     rigid body   ∂F1/∂ν1 = m·S(ω)        ∂F1/∂ω = m·(−S(ν1) + ω·rgᵀ + (ω·rg)·I − 2·rg·ωᵀ)
                  ∂F2/∂ν1 = m·S(rg)·S(ω)  ∂F2/∂ω = S(ω)·I − S(I·ω) − m·S(rg)·S(ν1)
     added mass   ∂/∂ν1 [ω×A1ν1; ν1×A1ν1] = [S(ω)·A1; S(ν1)·A1 − S(A1ν1)]
                  ∂/∂ω  [ω×A1ν1; ω×A2ω]   = [−S(A1ν1); S(ω)·A2 − S(A2ω)]
-    damping      diag(cdl + 2·cdq·|ν|)
     using S(a)·S(b) = b·aᵀ − (a·b)·I.
     """
     c = model.consts
-    m, rg, Ib, a, dl, dq = c.m, c.rg, c.I_b, c.added, c.cdl, c.cdq
+    m, rg, Ib, a = c.m, c.rg, c.I_b, c.added
     u, v, w, p, q, r = nu
     lin, om = (u, v, w), (p, q, r)
     S_om = ((0.0, -r, q), (r, 0.0, -p), (-q, p, 0.0))
@@ -61,8 +69,6 @@ def coriolis_damping_jacobian(model: VehicleModel, nu: Sequence[float]) -> list[
         ]
         bottom_right[i] += m * vg
         rows.append(bottom_left + bottom_right)
-    for i, x in enumerate(nu):
-        rows[i][i] += dl[i] + 2.0 * dq[i] * abs(x)
     return rows
 
 
@@ -149,3 +155,93 @@ def jacobians(
     Bm = np.zeros((N_STATES, model.n_thrusters))
     Bm[VELOCITY] = model.M_inv_T
     return A, Bm
+
+
+N_ERROR = 12  # error state [δp, φ, ν] (below)
+
+
+class ErrorStateJacobian:
+    """δ̇ = A·δ + B·u + c, the linearisation of `dynamics.f` in the 12 error coordinates δ = [δp, φ, ν] about a
+    state x0 with a unit quaternion q0: x = x0 ⊕ δ is p0 + δp, q0 ⊗ exp(φ/2) (φ in rad, body frame of q0), ν0 + δν
+    (the MPC's error state, `proc_control.mpc.attitude`). The same matrices as R·[∂f/∂x]·C of `jacobians` with
+    ∂q/∂φ = T_q(q0) and φ = 4·T_q(q0)ᵀ·δq, written directly (no 13 × 13 products, exact for a unit q0):
+
+        ∂ṗ/∂φ = −R(q0)·S(ν1)   ∂ṗ/∂ν1 = R(q0)   ∂φ̇/∂φ = −½·S(ω)   ∂φ̇/∂ω = I   (Fossen 2011 eq. 2.84)
+        ∂ν̇/∂φ = −M⁻¹·∂g/∂φ with ∂k/∂φ = S(k0), k = R(q)ᵀ·[0 0 1]ᵀ   ∂ν̇/∂ν = −M⁻¹·∂(C(ν)·ν + D(ν)·ν)/∂ν
+
+    B = [0; 0; M⁻¹·T] (f is affine in u) and c = δ̇ at δ = 0, u = 0: [R(q0)·ν1; ω; ν̇(u = 0)] (with τ_ext).
+    ∂ν̇/∂[φ, ν] is linear in [k0, ν, |ν|, 1] (the Coriolis Jacobian is linear in ν, the damping's in |ν|, the
+    restoring one in k0): it is one product of that 16-vector with a table built here from `coriolis_jacobian` and
+    `restoring_jacobian_rows` at unit vectors. `buoyancy` (N) is the constant B of `jacobians`.
+    """
+
+    def __init__(self, model: VehicleModel, buoyancy: float | None = None) -> None:
+        if callable(buoyancy):
+            raise ModelError('buoyancy: jacobians take a constant buoyant force (N)')
+        self.model = model
+        self.buoyancy = model.B if buoyancy is None else float(buoyancy)
+        c = model.consts
+        table = np.zeros((16, 6, 9))  # rows: k0 (3), ν (6), |ν| (6), 1; each a 6 × 9 block of ∂ν̇/∂[φ, ν]
+        unit = np.eye(6).tolist()
+        for i in range(3):
+            k = unit[i][:3]
+            dk = ((0.0, -k[2], k[1]), (k[2], 0.0, -k[0]), (-k[1], k[0], 0.0))  # S(k)
+            table[i, :, :3] = model.M_inv @ np.array(restoring_jacobian_rows(model, dk, self.buoyancy))
+        for j in range(6):
+            table[3 + j, :, 3:] = -(model.M_inv @ np.array(coriolis_jacobian(model, unit[j])))
+            table[9 + j, :, 3 + j] = -2.0 * c.cdq[j] * model.M_inv[:, j]
+        table[15, :, 3:] = -(model.M_inv * np.array(c.cdl))
+        self._table = table.reshape(16, 54)
+        self.B = np.zeros((N_ERROR, model.n_thrusters))
+        self.B[6:] = model.M_inv_T
+        self.B.flags.writeable = False
+
+    def __call__(
+        self, x: Sequence[float] | np.ndarray, tau_ext: Sequence[float] | np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(A (12 × 12), c (12,)) about the state x (13,), whose quaternion is taken as unit; new arrays."""
+        xs = _vector(x, N_STATES, 'x')
+        tau = [0.0] * 6 if tau_ext is None else _vector(tau_ext, 6, 'tau_ext')
+        _, _, _, qw, qx, qy, qz, u, v, w, p, q, r = xs
+        R00, R01, R02, R10, R11, R12, R20, R21, R22 = _rotation(qw, qx, qy, qz)
+        hp, hq, hr = 0.5 * p, 0.5 * q, 0.5 * r
+        out = np.empty((N_ERROR, N_ERROR + 1))  # [A | c]
+        # rows δṗ and φ̇ (position columns zero): ∂ṗ/∂φ row i = ν1 × R_i, ∂φ̇/∂φ = −½·S(ω)
+        out[:6] = [
+            [0.0, 0.0, 0.0, v * R02 - w * R01, w * R00 - u * R02, u * R01 - v * R00, R00, R01, R02, 0.0, 0.0, 0.0,
+             R00 * u + R01 * v + R02 * w],
+            [0.0, 0.0, 0.0, v * R12 - w * R11, w * R10 - u * R12, u * R11 - v * R10, R10, R11, R12, 0.0, 0.0, 0.0,
+             R10 * u + R11 * v + R12 * w],
+            [0.0, 0.0, 0.0, v * R22 - w * R21, w * R20 - u * R22, u * R21 - v * R20, R20, R21, R22, 0.0, 0.0, 0.0,
+             R20 * u + R21 * v + R22 * w],
+            [0.0, 0.0, 0.0, 0.0, hr, -hq, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, p],
+            [0.0, 0.0, 0.0, -hr, 0.0, hp, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, q],
+            [0.0, 0.0, 0.0, hq, -hp, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, r],
+        ]  # fmt: skip
+        basis = [R20, R21, R22, u, v, w, p, q, r, abs(u), abs(v), abs(w), abs(p), abs(q), abs(r), 1.0]
+        out[6:, :3] = 0.0
+        out[6:, 3:12] = (np.array(basis) @ self._table).reshape(6, 9)
+        out[6:, 12] = _nu_dot(self.model.consts, R20, R21, R22, u, v, w, p, q, r, tau, self.buoyancy)
+        return out[:, :N_ERROR], out[:, N_ERROR]
+
+    def acceleration(
+        self, x: Sequence[float] | np.ndarray, tau_ext: Sequence[float] | np.ndarray | None = None
+    ) -> list[float]:
+        """ν̇ (6 floats, m/s², rad/s²) of `dynamics.f` at the state x (13,) with no thrust (u = 0), τ_ext applied:
+        the last six entries of c."""
+        xs = _vector(x, N_STATES, 'x')
+        tau = [0.0] * 6 if tau_ext is None else _vector(tau_ext, 6, 'tau_ext')
+        _, _, _, qw, qx, qy, qz, u, v, w, p, q, r = xs
+        k0, k1, k2 = _rotation(qw, qx, qy, qz)[6:]
+        return _nu_dot(self.model.consts, k0, k1, k2, u, v, w, p, q, r, tau, self.buoyancy)
+
+
+def _rotation(qw: float, qx: float, qy: float, qz: float) -> tuple[float, ...]:
+    """R(q) row-major (9 floats) of a unit quaternion, in the operations of `dynamics.f` (seed §4.5.2)."""
+    xx, yy, zz = qx * qx, qy * qy, qz * qz
+    xy, xz, yz, wx, wy, wz = qx * qy, qx * qz, qy * qz, qw * qx, qw * qy, qw * qz
+    return (
+        1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
+        2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
+        2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy),
+    )  # fmt: skip

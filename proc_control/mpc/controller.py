@@ -64,8 +64,8 @@ from typing import Any
 import numpy as np
 import osqp
 
-from proc_control.model import ModelError, VehicleModel, f, jacobians, rk4_step
-from proc_control.model.kinematics import T_q
+from proc_control.model import ModelError, VehicleModel, rk4_step
+from proc_control.model.jacobians import ErrorStateJacobian
 from proc_control.model.quaternion import canonical_batch, quat_from_rotvec_batch, quat_mul_batch, vector_norm
 from proc_control.model.state import N_STATES, POSITION, QUATERNION, VELOCITY
 from proc_control.mpc.attitude import attitude_weights, shortest_rotations
@@ -277,16 +277,11 @@ class MpcController:
         # the bounds of the velocity rows as (p, NS) views: row r_vel + 2·NS·k + i is stage k's upper bound of axis i
         self._u_vel = self._u[lay.r_vel :].reshape(self.p, 2, NS)[:, 0, :]
         self._l_vel = self._l[lay.r_vel :].reshape(self.p, 2, NS)[:, 1, :]
-        # error-state reduction of the 13-state Jacobians: rows by R (12 × 13), columns by C (13 × 12)
-        # (x = x0 ⊕ δ, ∂q/∂φ = T_q(q0), φ = 4·T_q(q0)ᵀ·δq); the quaternion blocks are written each step
-        self._rows13 = np.zeros((NX, N_STATES))
-        self._cols13 = np.zeros((N_STATES, NX))
-        for M, (a, b) in ((self._rows13, (E_POSITION, POSITION)), (self._rows13, (E_VELOCITY, VELOCITY))):
-            M[a, b] = np.eye(b.stop - b.start)
-        self._cols13[POSITION, E_POSITION] = np.eye(3)
-        self._cols13[VELOCITY, E_VELOCITY] = np.eye(NS)
-        # ts·[[A, B, c], [0, 0, 0]] of the zero-order hold (discretize.zoh; its last n_u + 1 rows stay zero)
+        # the linearisation in the error state [δp, φ, ν] (x = x0 ⊕ δ, model.jacobians.ErrorStateJacobian)
+        self._linearization = ErrorStateJacobian(model)
+        # [[A, B, c], [0, 0, 0]] of the zero-order hold (discretize.zoh; B is constant, the last n_u + 1 rows zero)
         self._aug = np.zeros((NX + n_u + 1, NX + n_u + 1))
+        self._aug[:NX, NX : NX + n_u] = self._linearization.B
         self._expm_work = expm_workspace(NX + n_u + 1)
         # per stage k (rows of δx_k): [G_k | ξ_k − target_k] (p, 12, n_U + 1); the cost is its weighted Gram matrix
         nz = lay.n_U + 1
@@ -531,7 +526,7 @@ class MpcController:
 
     def _steady_thrust(self, x_ref: np.ndarray) -> np.ndarray:
         """Minimum-norm thrust holding x_ref (its velocity included) against restoring forces and d̂."""
-        acc = f(self.model, x_ref, np.zeros(self.n_u), tau_ext=self._d)[VELOCITY]
+        acc = self._linearization.acceleration(x_ref, self._d)
         u_ss: np.ndarray = np.minimum(np.maximum(self._u_ss_gain @ acc, self.tmin), self.tmax)
         return u_ss  # = np.clip
 
@@ -539,16 +534,9 @@ class MpcController:
         lay, p, n_u, n_U = self.layout, self.p, self.n_u, self.layout.n_U
         u_prev = self._u_prev
         q0 = x0[QUATERNION]
-        # linearisation, reduced to the error state [δp, φ, ν]: x = x0 ⊕ δ, ∂q/∂φ = T_q(q0), φ = 4·T_q(q0)ᵀ·δq
-        A13, B13 = jacobians(self.model, x0, u_prev, tau_ext=self._d)
-        f0 = f(self.model, x0, u_prev, tau_ext=self._d)
-        tq = T_q(q0)
-        rows, cols, aug = self._rows13, self._cols13, self._aug
-        cols[QUATERNION, E_ATTITUDE] = tq
-        np.multiply(tq.T, 4.0, out=rows[E_ATTITUDE, QUATERNION])
-        np.matmul(rows @ A13, cols, out=aug[:NX, :NX])
-        Br = np.matmul(rows, B13, out=aug[:NX, NX : NX + n_u])
-        aug[:NX, -1] = rows @ f0 - Br @ u_prev
+        # linearisation in the error state [δp, φ, ν] (x = x0 ⊕ δ): δ̇ = A·δ + B·u + c, B constant (set up once)
+        aug = self._aug
+        aug[:NX, :NX], aug[:NX, -1] = self._linearization(x0, self._d)
         E = expm_taylor(self.ts * aug, self._expm_work)  # [[A_d, B_d, c_d], [0, I, 0], [0, 0, 1]] (discretize.zoh)
         # predictions: rows of δx_k = G_k·U + ξ_k as Y[k − 1] = [G_k | ξ_k] (p, 12, n_U + 1)
         if self._H is not None:  # m = 1: [δx_k; u; 1] = E^k·[0; u; 1], the top rows of E^k are E^(k−1)'s times E
