@@ -1,6 +1,7 @@
 """MPC step time and tracking on simulation1, against a full nonlinear MPC (CasADi + IPOPT) in the same run.
 
     .venv/bin/python benchmarks/bench_mpc.py [--profile seed2021] [--duration 45] [--no-nmpc] [--json]
+        [--osqp KEY=VALUE[,VALUE...] ...]
 
 Both controllers see the exact state of the same plant (the model's RK4 with 10 sub-steps per sample, no
 disturbance, so that the comparison measures the controllers and not the estimate) and follow the same reference
@@ -15,15 +16,21 @@ ratio of the two medians (issue 17 target ≤ 3×, p99 ≤ 1 ms at bench_model's
 the NMPC solve time, their ratio (target ≥ 20×), and the position tracking RMS of both and their ratio
 (target ≤ 1.15). The NMPC reference needs the optional 'bench' extra (casadi); without it that part is skipped
 with a message (and "nmpc_skipped" in --json) and the rest runs.
+
+`--osqp KEY=VALUE` overrides an OSQP setting of the controller (and of the bare OSQP baseline) over
+`DEFAULT_SOLVER_SETTINGS`; with several values (`--osqp scaling=2,10 --osqp adaptive_rho_interval=20,50`) it sweeps
+their combinations instead: one line each with OSQP's iterations p50/p99/max, the CPU time of the step and of the
+bare OSQP p50/p99, and the tracking RMS against the first combination's (no NMPC).
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +38,7 @@ import numpy as np
 from proc_control.config import load_vehicle
 from proc_control.model import VehicleModel, attitude_error_angle, quat_from_euler, rk4_step
 from proc_control.mpc import MpcController
+from proc_control.mpc.controller import DEFAULT_SOLVER_SETTINGS
 from proc_control.trajectory import generate
 from sim.scenario import load_scenario
 
@@ -102,14 +110,21 @@ def _percentiles(t: list[float]) -> dict[str, float]:
     return {'p50': float(np.percentile(a, 50)), 'p99': float(np.percentile(a, 99)), 'max': float(a.max())}
 
 
-def bare_osqp(cfg, model: VehicleModel, x0: np.ndarray, reference: np.ndarray, duration: float) -> dict:
+def bare_osqp(
+    cfg,
+    model: VehicleModel,
+    x0: np.ndarray,
+    reference: np.ndarray,
+    duration: float,
+    settings: Mapping[str, object] | None = None,
+) -> dict:
     """The baseline of the same run: OSQP alone on the same sequence of QPs (update of q, l, u and the values of
     P and A, then solve, warm-started as in the controller), timed per step. The QPs are recorded from a second,
     identical closed loop (the recording is not inside the controller's timed loop), then replayed on solvers
-    set up exactly as the controller's: once through the same calls as the controller (the compiled solver's
-    update and solve, `step_ms`), once through osqp's Python wrapper (`OSQP.update` + `OSQP.solve`,
-    `wrapper_step_ms`)."""
-    mpc = MpcController(cfg, model)
+    set up exactly as the controller's (with `settings` over its defaults): once through the same calls as the
+    controller (the compiled solver's update and solve, `step_ms`), once through osqp's Python wrapper
+    (`OSQP.update` + `OSQP.solve`, `wrapper_step_ms`)."""
+    mpc = MpcController(cfg, model, solver_settings=settings)
     solve = mpc._osqp_solve
     recorded: list[tuple[np.ndarray, ...]] = []
 
@@ -119,8 +134,9 @@ def bare_osqp(cfg, model: VehicleModel, x0: np.ndarray, reference: np.ndarray, d
 
     mpc._osqp_solve = record
     closed_loop(lambda x, ref: mpc.step(x, ref).thrust, model, cfg, x0, reference, duration)
-    direct = MpcController(cfg, model)._osqp_solve  # set up as the controller's, nothing solved yet
-    wrapper = MpcController(cfg, model).solver
+    direct_mpc = MpcController(cfg, model, solver_settings=settings)  # set up as the controller's, nothing solved yet
+    wrapper_mpc = MpcController(cfg, model, solver_settings=settings)
+    direct, wrapper = direct_mpc._osqp_solve, wrapper_mpc.solver
     times, cpu, iterations, w_times, w_cpu = [], [], [], [], []
     for q, l, u, Px, Ax in recorded:  # noqa: E741
         t0, c0 = time.perf_counter(), time.process_time()
@@ -145,6 +161,68 @@ def bare_osqp(cfg, model: VehicleModel, x0: np.ndarray, reference: np.ndarray, d
         },
         'steps': len(times),
     }
+
+
+def _setting_value(text: str) -> object:
+    """An OSQP setting's value from the command line: int, float, true/false, else the text."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return {'true': True, 'false': False}.get(text.lower(), text)
+
+
+def osqp_grid(items: list[str]) -> list[dict[str, object]]:
+    """--osqp KEY=V1,V2 items -> the settings of each combination (one empty one without items)."""
+    keys, values = [], []
+    for item in items:
+        key, sep, text = item.partition('=')
+        if not sep or not key or not text:
+            raise ValueError(f'--osqp {item!r}: expected KEY=VALUE[,VALUE...]')
+        keys.append(key.strip())
+        values.append([_setting_value(v.strip()) for v in text.split(',')])
+    return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*values)]
+
+
+def _settings_text(settings: Mapping[str, object]) -> str:
+    return ' '.join(f'{k}={v}' for k, v in settings.items()) or '(defaults)'
+
+
+def sweep(
+    cfg,
+    model: VehicleModel,
+    x0: np.ndarray,
+    reference: np.ndarray,
+    duration: float,
+    grid: list[dict[str, object]],
+    as_json: bool,
+) -> int:
+    """One closed loop and one bare OSQP replay per combination of settings (over DEFAULT_SOLVER_SETTINGS): a
+    line each with OSQP's iterations, CPU times and the tracking RMS against the first combination's."""
+    rows = []
+    for settings in grid:
+        step = MpcController(cfg, model, solver_settings=settings).step
+        ltv = closed_loop(lambda x, ref, step=step: step(x, ref).thrust, model, cfg, x0, reference, duration)
+        rows.append(
+            {'settings': settings, 'ltv': ltv, 'osqp': bare_osqp(cfg, model, x0, reference, duration, settings)}
+        )
+    rms0 = rows[0]['ltv']['rms_position_error_m']
+    for row in rows:
+        row['rms_change'] = row['ltv']['rms_position_error_m'] / rms0 - 1.0
+    if as_json:
+        print(json.dumps({'defaults': dict(DEFAULT_SOLVER_SETTINGS), 'sweep': rows}, indent=2))
+        return 0
+    print(f"simulation1, {cfg.name}: OSQP settings over the controller's ({_settings_text(DEFAULT_SOLVER_SETTINGS)})")
+    print('  iterations p50 p99 max | step cpu ms p50 p99 | bare OSQP cpu ms p50 p99 | rms pos cm (change) | settings')
+    for row in rows:
+        it, sc, bc = row['osqp']['iterations'], row['ltv']['step_cpu_ms'], row['osqp']['step_cpu_ms']
+        print(
+            f'  {it["p50"]:5.0f} {it["p99"]:5.0f} {it["max"]:5d} | {sc["p50"]:6.3f} {sc["p99"]:6.3f} | '
+            f'{bc["p50"]:6.3f} {bc["p99"]:6.3f} | {row["ltv"]["rms_position_error_m"] * 100:7.4f} '
+            f'({row["rms_change"] * 100:+.2f} %) | {_settings_text(row["settings"])}'
+        )
+    return 0
 
 
 NMPC_NEEDS = (
@@ -175,13 +253,27 @@ def main(argv: list[str] | None = None) -> int:
         action='store_true',
         help='skip the CasADi + IPOPT reference (skipped with a message when casadi is not installed)',
     )
+    parser.add_argument(
+        '--osqp',
+        action='append',
+        default=[],
+        metavar='KEY=VALUE[,VALUE...]',
+        help="an OSQP setting over the controller's (repeatable); several values sweep the combinations",
+    )
     parser.add_argument('--json', action='store_true')
     args = parser.parse_args(argv)
+    try:
+        grid = osqp_grid(args.osqp)
+    except ValueError as exc:
+        parser.error(str(exc))
 
     cfg = load_vehicle(args.vehicle, profile=args.profile)
     model = VehicleModel.from_physics(cfg.physics)
     x0, reference = simulation1_reference(cfg)
-    mpc = MpcController(cfg, model)
+    if len(grid) > 1:
+        return sweep(cfg, model, x0, reference, args.duration, grid, args.json)
+    settings = grid[0]
+    mpc = MpcController(cfg, model, solver_settings=settings)
 
     def ltv_step(x: np.ndarray, ref: np.ndarray) -> np.ndarray:
         return mpc.step(x, ref).thrust
@@ -192,8 +284,9 @@ def main(argv: list[str] | None = None) -> int:
         'p': cfg.mpc.p,
         'm': cfg.mpc.m,
         'ts': cfg.mpc.ts,
+        'osqp_settings': settings,
         'ltv': closed_loop(ltv_step, model, cfg, x0, reference, args.duration),
-        'osqp': bare_osqp(cfg, model, x0, reference, args.duration),
+        'osqp': bare_osqp(cfg, model, x0, reference, args.duration, settings),
     }
     ltv, bare = out['ltv'], out['osqp']
     out['ltv_over_osqp_p50'] = ltv['step_ms']['p50'] / bare['step_ms']['p50']
@@ -216,6 +309,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(out, indent=2))
         return 0
     print(f'simulation1, {out["vehicle"]} profile {out["profile"]}: p={out["p"]} m={out["m"]} Ts={out["ts"]} s')
+    if settings:
+        print(f"  OSQP settings over the controller's: {_settings_text(settings)}")
     for name in ('ltv', 'nmpc'):
         if name not in out:
             continue
