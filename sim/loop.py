@@ -12,6 +12,7 @@ seed gives the same sea in every world.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import numpy as np
@@ -159,10 +160,11 @@ class PlantLoop:
             command = self.u if u is None else u
             if self.actuators is not None:  # the run's own time: (k - 1) ticks since the start
                 command = self.actuators.step(command, (k - 1) * self.dt)
-            self.plant.step(command, self.dt)
-        x = self.plant.state
-        if not np.all(np.isfinite(x)):
-            raise SimulationError(f't={t:.3f} s: the plant state is not finite: {x.tolist()}')
+            self.plant.advance(command, self.dt)
+        xs = self.plant.values()
+        if not all(map(math.isfinite, xs)):  # plain floats: cheaper than numpy's isfinite on 13 values
+            raise SimulationError(f't={t:.3f} s: the plant state is not finite: {xs}')
+        x = np.array(xs)
         x_prev = self.x if k > 0 else None
         if self.sensors is not None:
             self.sensors.tick(k, t, x, x_prev)

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from proc_control.model.quaternion import quat_from_rotvec, quat_mul
+from proc_control.model.quaternion import quat_mul_floats, rotvec_quat
 
 
 class NoiseError(ValueError):
@@ -49,9 +49,19 @@ def _sigma(name: str, value: Any, length: int) -> np.ndarray:
     return a
 
 
+#: Standard normals drawn from the generator at a time. The generator's stream is the same whatever the block size
+#: (numpy fills arrays one sample after the other), so a seed gives the same noise as one draw per call.
+_BLOCK = 1024
+
+
 @dataclass(eq=False)
 class SensorNoiseModel:
-    """Implements sim.sensors.SensorNoise. `imu_dt` (s) is the IMU sample period for the gyro bias walk."""
+    """Implements sim.sensors.SensorNoise. `imu_dt` (s) is the IMU sample period for the gyro bias walk.
+
+    The σ, `imu_dt` and the fixed biases are read once, at construction (the per-sample paths keep them as plain
+    floats); `gyro_bias` is the walking bias, a new array after each IMU sample. The normals come from `rng` in
+    blocks (`_BLOCK`): the model is the generator's only user after construction, one thread at a time.
+    """
 
     rng: np.random.Generator = field(repr=False)
     attitude_std: np.ndarray
@@ -65,6 +75,16 @@ class SensorNoiseModel:
     accel_bias: np.ndarray
     dvl_bias: np.ndarray
     depth_bias: float
+    _normals: list[float] = field(default_factory=list, init=False, repr=False)
+    _next: int = field(default=0, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # plain floats for the per-sample paths: numpy's per-call cost is larger than the arithmetic of a 3-vector
+        self._sigmas = (self.attitude_std.tolist(), self.gyro_std.tolist(), self.accel_std.tolist())
+        self._walk_std = self.gyro_bias_walk.tolist()
+        self._walk_scale = math.sqrt(self.imu_dt)
+        self._accel_bias = self.accel_bias.tolist()
+        self._dvl = (self.dvl_bias.tolist(), self.dvl_std.tolist())
 
     @classmethod
     def random(cls, rng: np.random.Generator, imu_rate: float = 100.0, **settings: Any) -> SensorNoiseModel:
@@ -91,26 +111,54 @@ class SensorNoiseModel:
             depth_bias=float(rng.normal(0.0, 1.0) * v['depth_bias_std'][0]),
         )
 
+    def _draw(self, n: int) -> list[float]:
+        """The next ``n`` standard normals of the generator's stream."""
+        i, j = self._next, self._next + n
+        if j > len(self._normals):
+            self._normals = self._normals[i:] + self.rng.normal(0.0, 1.0, _BLOCK).tolist()
+            i, j = 0, n
+        self._next = j
+        return self._normals[i:j]
+
     def imu(
         self, q: Sequence[float] | np.ndarray, omega: Sequence[float] | np.ndarray, accel: Sequence[float] | np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Noisy (q [w x y z], ω rad/s, specific force m/s²) of one IMU sample."""
-        # one draw of 12: the same numbers as the 9 of the sample then the 3 of the bias walk, drawn apart
-        n = self.rng.normal(0.0, 1.0, 12)
+        q_noisy, w, a = self.imu_floats(q, omega, accel)
+        return np.array(q_noisy), np.array(w), np.array(a)
+
+    def imu_floats(
+        self, q: Sequence[float], omega: Sequence[float], accel: Sequence[float]
+    ) -> tuple[list[float], list[float], list[float]]:
+        """`imu` on plain floats (4, 3 and 3 values in, the same out), for the per-sample path."""
+        # 12 normals: the 9 of the sample then the 3 of the bias walk (the order of the draws before they were blocks)
+        n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11 = self._draw(12)
+        sq, sw, sa = self._sigmas
         # a small rotation in the body frame: η of the perturbation ≈ 1, so q keeps its sign
-        q_noisy = quat_mul(np.asarray(q, dtype=float), quat_from_rotvec(n[:3] * self.attitude_std))
-        self.gyro_bias = self.gyro_bias + n[9:] * self.gyro_bias_walk * math.sqrt(self.imu_dt)
-        w = np.asarray(omega, dtype=float) + self.gyro_bias + n[3:6] * self.gyro_std
-        a = np.asarray(accel, dtype=float) + self.accel_bias + n[6:9] * self.accel_std
-        return q_noisy / np.linalg.norm(q_noisy), w, a
+        qw, qx, qy, qz = quat_mul_floats(q, rotvec_quat(n0 * sq[0], n1 * sq[1], n2 * sq[2]))
+        walk, k = self._walk_std, self._walk_scale
+        b0, b1, b2 = self.gyro_bias.tolist()
+        bias = [b0 + n9 * walk[0] * k, b1 + n10 * walk[1] * k, b2 + n11 * walk[2] * k]
+        self.gyro_bias = np.array(bias)
+        w = [o + b + n * s for o, b, n, s in zip(omega, bias, (n3, n4, n5), sw, strict=True)]
+        ab = self._accel_bias
+        a = [f + b + n * s for f, b, n, s in zip(accel, ab, (n6, n7, n8), sa, strict=True)]
+        # ‖q‖ summed left to right, as numpy's dot of four values (np.linalg.norm)
+        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        return [qw / norm, qx / norm, qy / norm, qz / norm], w, a
 
     def dvl(self, v: Sequence[float] | np.ndarray) -> np.ndarray:
         """Noisy DVL velocity (m/s)."""
-        return np.asarray(v, dtype=float) + self.dvl_bias + self.rng.normal(0.0, 1.0, 3) * self.dvl_std
+        return np.array(self.dvl_floats(np.asarray(v, dtype=float).tolist()))
+
+    def dvl_floats(self, v: Sequence[float]) -> list[float]:
+        """`dvl` on plain floats (3 values)."""
+        bias, std = self._dvl
+        return [x + b + n * s for x, b, n, s in zip(v, bias, self._draw(3), std, strict=True)]
 
     def depth(self, d: float) -> float:
         """Noisy depth (m)."""
-        return float(d) + self.depth_bias + float(self.rng.normal(0.0, 1.0)) * self.depth_std
+        return float(d) + self.depth_bias + self._draw(1)[0] * self.depth_std
 
 
 def noise_from_settings(

@@ -64,9 +64,13 @@ class Plant:
             self._buoyancy = hull_buoyancy(
                 float(physics.rho) * float(physics.g), float(physics.volume), float(physics.sub_height)
             )
-        self._x = x
+        self._xs: list[float] = x.tolist()  # the state as plain floats: what rk4_floats reads and returns
         self._t = float(t0)
         self._tau_e: list[float] | None = None
+        # T·u of the last thrust vector, keyed by its shape and bytes: the node's command changes at the control
+        # rate, the plant steps at its own (10 ticks per command at 100 Hz), so most steps reuse it
+        self._u_key: tuple[tuple[int, ...], bytes] | None = None
+        self._tau_u: list[float] = []
 
     @property
     def last_disturbance(self) -> np.ndarray:
@@ -76,7 +80,11 @@ class Plant:
     @property
     def state(self) -> np.ndarray:
         """A copy of the true state."""
-        return self._x.copy()
+        return np.array(self._xs)
+
+    def values(self) -> list[float]:
+        """A copy of the true state as 13 plain floats."""
+        return self._xs.copy()
 
     @property
     def t(self) -> float:
@@ -86,21 +94,29 @@ class Plant:
         """Buoyant force (N) at depth z (default: the current depth)."""
         if self._buoyancy is None:
             return self.model.B
-        return self._buoyancy(self._x[2] if z is None else z)
+        return self._buoyancy(self._xs[2] if z is None else z)
 
     def step(self, u: Sequence[float] | np.ndarray, dt: float) -> np.ndarray:
         """Advance by dt (s) with thrusts u (N, held); returns a copy of the new state."""
+        self.advance(u, dt)
+        return self.state
+
+    def advance(self, u: Sequence[float] | np.ndarray, dt: float) -> None:
+        """`step` without building the returned copy (the plant loop reads the state once, after its checks)."""
         ua = np.asarray(u, dtype=float)
-        if ua.shape != (self.model.n_thrusters,) or not np.isfinite(ua).all():
-            raise PlantError(f'u: expected {self.model.n_thrusters} finite thrusts (N), got {np.asarray(u).tolist()}')
+        key = (ua.shape, ua.tobytes())
+        if key != self._u_key:
+            if ua.shape != (self.model.n_thrusters,) or not np.isfinite(ua).all():
+                raise PlantError(
+                    f'u: expected {self.model.n_thrusters} finite thrusts (N), got {np.asarray(u).tolist()}'
+                )
+            self._u_key, self._tau_u = key, (self.model.T @ ua).tolist()  # generalized_force: τ = T·u + τ_E
         if not (math.isfinite(dt) and dt > 0):
             raise PlantError(f'dt: expected a positive time step (s), got {dt}')
         # rk4_step's arithmetic on plain floats, without converting and checking the plant's own values again
-        tau = (self.model.T @ ua).tolist()  # generalized_force: τ = T·u + τ_E
+        tau = self._tau_u
         if self.disturbances is not None:
             tau_e = self._tau_e = self.disturbances.tau_values(self._t + 0.5 * dt)
             tau = [a + b for a, b in zip(tau, tau_e, strict=True)]
-        xs = rk4_floats(self.model, self._x.tolist(), tau, dt, self._buoyancy, self._current)
-        self._x = np.array(xs)
+        self._xs = rk4_floats(self.model, self._xs, tau, dt, self._buoyancy, self._current)
         self._t += dt
-        return self._x.copy()

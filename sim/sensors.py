@@ -17,8 +17,9 @@ messages carry the exact values. Emission times are plant ticks (``Rates.divider
 from __future__ import annotations
 
 import heapq
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -44,17 +45,59 @@ class SensorNoise(Protocol):
     def depth(self, d: float) -> float: ...
 
 
+@runtime_checkable
+class FloatSensorNoise(Protocol):
+    """A noise model's plain-float forms of ``imu`` and ``dvl`` (sim.noise.SensorNoiseModel has them), used by the
+    per-sample path; a SensorNoise without them is adapted (:class:`_ArrayNoise`)."""
+
+    def imu_floats(
+        self, q: Sequence[float], omega: Sequence[float], accel: Sequence[float]
+    ) -> tuple[Sequence[float], Sequence[float], Sequence[float]]: ...
+
+    def dvl_floats(self, v: Sequence[float]) -> Sequence[float]: ...
+
+    def depth(self, d: float) -> float: ...
+
+
+class _ArrayNoise:
+    """A SensorNoise of array methods seen through FloatSensorNoise."""
+
+    def __init__(self, noise: SensorNoise) -> None:
+        self.noise = noise
+
+    def imu_floats(
+        self, q: Sequence[float], omega: Sequence[float], accel: Sequence[float]
+    ) -> tuple[Sequence[float], Sequence[float], Sequence[float]]:
+        qn, w, a = self.noise.imu(np.array(q), np.array(omega), np.array(accel))
+        return np.asarray(qn, dtype=float).tolist(), np.asarray(w, dtype=float).tolist(), np.asarray(a).tolist()
+
+    def dvl_floats(self, v: Sequence[float]) -> Sequence[float]:
+        return np.asarray(self.noise.dvl(np.array(v)), dtype=float).tolist()
+
+    def depth(self, d: float) -> float:
+        return self.noise.depth(d)
+
+
 def imu_values(x: np.ndarray, x_prev: np.ndarray | None, dt: float, g: float) -> tuple[np.ndarray, ...]:
     """(q [w x y z], ω (rad/s), specific force (m/s²)) of the true state ``x``; ``x_prev`` one tick before."""
-    _, _, _, qw, qx, qy, qz, u, v, w, p, q, r = np.asarray(x, dtype=float).tolist()  # plain floats
-    if x_prev is None or dt <= 0:
+    prev = None if x_prev is None else np.asarray(x_prev, dtype=float).tolist()
+    q, omega, accel = imu_floats(np.asarray(x, dtype=float).tolist(), prev, dt, g)
+    return np.array(q), np.array(omega), np.array(accel)
+
+
+def imu_floats(
+    xs: Sequence[float], prev: Sequence[float] | None, dt: float, g: float
+) -> tuple[list[float], list[float], list[float]]:
+    """`imu_values` of the state's 13 plain floats ``xs`` (``prev``: one tick before, or None), as plain floats."""
+    _, _, _, qw, qx, qy, qz, u, v, w, p, q, r = xs
+    if prev is None or dt <= 0:
         du = dv = dw = 0.0
     else:
-        du, dv, dw = (u - float(x_prev[7])) / dt, (v - float(x_prev[8])) / dt, (w - float(x_prev[9])) / dt
+        du, dv, dw = (u - prev[7]) / dt, (v - prev[8]) / dt, (w - prev[9]) / dt
     # R(q)ᵀ·[0, 0, g] is g times the third row of R(q) (plain floats: this runs at the IMU rate)
     gx, gy, gz = g * 2.0 * (qx * qz - qw * qy), g * 2.0 * (qy * qz + qw * qx), g * (1.0 - 2.0 * (qx * qx + qy * qy))
-    accel = np.array([du + q * w - r * v - gx, dv + r * u - p * w - gy, dw + p * v - q * u - gz])
-    return np.array([qw, qx, qy, qz]), np.array([p, q, r]), accel
+    accel = [du + q * w - r * v - gx, dv + r * u - p * w - gy, dw + p * v - q * u - gz]
+    return [qw, qx, qy, qz], [p, q, r], accel
 
 
 def dvl_values(x: np.ndarray, r_dvl: np.ndarray) -> np.ndarray:
@@ -149,7 +192,9 @@ class EmulatedSensors:
         self._depth_pose = np.array(cfg.physics.depth_pose, dtype=float)
         self._div_imu, self._div_dvl, self._div_depth = dividers
         self._dt = float(plant_dt)
-        self._noise = noise
+        self._noise: FloatSensorNoise | None = (
+            None if noise is None else noise if isinstance(noise, FloatSensorNoise) else _ArrayNoise(noise)
+        )
         self._imu = bus.advertise(topics.name('imu'), topics['imu'].typename)
         self._dvl = bus.advertise(topics.name('dvl'), topics['dvl'].typename)
         self._depth = bus.advertise(topics.name('depth'), topics['depth'].typename)
@@ -218,9 +263,9 @@ class EmulatedSensors:
         )
 
     def imu_message(self, t: float, x: np.ndarray, x_prev: np.ndarray | None) -> Any:
-        q, omega, accel = imu_values(x, x_prev, self._dt, self._g)
+        q, omega, accel = imu_floats(x.tolist(), None if x_prev is None else x_prev.tolist(), self._dt, self._g)
         if self._noise is not None:
-            q, omega, accel = self._noise.imu(q, omega, accel)
+            q, omega, accel = self._noise.imu_floats(q, omega, accel)
         if self._fx is not None:
             omega = self._fx.gyro(omega, self._dt * self._div_imu)
         self._seq += 1
@@ -236,9 +281,9 @@ class EmulatedSensors:
         )
 
     def dvl_message(self, t: float, x: np.ndarray) -> Any:
-        v = dvl_values(x, self._r_dvl)
+        v: Any = dvl_values(x, self._r_dvl)
         if self._noise is not None:
-            v = self._noise.dvl(v)
+            v = self._noise.dvl_floats(v.tolist())
         if self._fx is not None:
             v = self._fx.dvl(v)
         return self._Dvl(

@@ -111,6 +111,11 @@ def quat_mul(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     return np.array(_hamilton(*_vec(a, 4, 'a').tolist(), *_vec(b, 4, 'b').tolist()))
 
 
+def quat_mul_floats(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
+    """`quat_mul` of two plain-float quaternions (4 values each, not checked), for per-sample paths."""
+    return _hamilton(*a, *b)
+
+
 def rotation_matrix(q: ArrayLike) -> np.ndarray:
     """R(q) = E1(q), body -> NED (seed §4.5.2 "E1", Fossen 2011 eq. 2.72). Assumes ‖q‖ = 1."""
     return np.array(_rotation(*_vec(q, 4, 'q').tolist())).reshape(3, 3)
@@ -192,12 +197,17 @@ def euler_from_quat(q: ArrayLike) -> np.ndarray:
 
 def quat_from_rotvec(phi: ArrayLike) -> np.ndarray:
     """Exact quaternion exponential exp(φ/2) of a rotation vector φ (rad): [cos(|φ|/2), sin(|φ|/2)·φ/|φ|]."""
-    a = _vec(phi, 3, 'phi')
-    angle = math.sqrt(float(a @ a))
+    return np.array(rotvec_quat(*_vec(phi, 3, 'phi').tolist()))
+
+
+def rotvec_quat(x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    """`quat_from_rotvec` of φ = (x, y, z) (rad) as plain floats, for per-sample paths. |φ|² is summed left to right,
+    as numpy's dot of three values (OpenBLAS's ddot below its block size)."""
+    angle = math.sqrt(x * x + y * y + z * z)
     if angle < 1e-12:
-        return np.array([1.0, *(0.5 * a).tolist()])
+        return (1.0, 0.5 * x, 0.5 * y, 0.5 * z)
     s = math.sin(0.5 * angle) / angle
-    return np.array([math.cos(0.5 * angle), *(s * a).tolist()])
+    return (math.cos(0.5 * angle), s * x, s * y, s * z)
 
 
 def quat_log(q: ArrayLike) -> np.ndarray:
