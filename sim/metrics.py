@@ -109,6 +109,25 @@ class RunLog:
     disturbance: np.ndarray = field(default_factory=lambda: _empty(6))  # τ_E, body frame (N, N·m)
 
 
+def _odometry_row(msg: Any, t: float) -> tuple[float, np.ndarray]:
+    """Stamped: the header stamp, the 13-state of a nav_msgs/Odometry."""
+    return stamp_to_sec(msg.header.stamp), odometry_state(msg)
+
+
+def _wrench_row(msg: Any, t: float) -> tuple[float, np.ndarray]:
+    """Stamped: the header stamp, τ of a geometry_msgs/WrenchStamped (N, N·m)."""
+    f, m = msg.wrench.force, msg.wrench.torque
+    return stamp_to_sec(msg.header.stamp), np.array([f.x, f.y, f.z, m.x, m.y, m.z])
+
+
+def _array_row(msg: Any, t: float) -> tuple[float, np.ndarray]:
+    return t, np.array(msg.data, dtype=float)
+
+
+def _data_row(msg: Any, t: float) -> tuple[float, Any]:
+    return t, msg.data
+
+
 class LogCollector:
     """Builds a RunLog from bus Envelopes (``bus.add_tap(collector.add)``) or from a bag's messages.
 
@@ -117,29 +136,22 @@ class LogCollector:
 
     def __init__(self, topics: TopicMap | None = None) -> None:
         topics = topics or TopicMap.default()
-        self._keys = {
-            topics.name(k): k
-            for k in ('sim_truth', 'reference', 'auv_states', 'thrust_command', 'thruster_pwm', 'mpc_solve_time',
-                      'target_reached', 'sim_disturbance')
-        }  # fmt: skip
-        self._rows: dict[str, list[tuple[float, Any]]] = {k: [] for k in self._keys.values()}
+        row = {'sim_truth': _odometry_row, 'reference': _odometry_row, 'auv_states': _odometry_row,
+               'thrust_command': _array_row, 'thruster_pwm': _array_row, 'mpc_solve_time': _data_row,
+               'target_reached': _data_row, 'sim_disturbance': _wrench_row}  # fmt: skip
+        self._rows: dict[str, list[tuple[float, Any]]] = {k: [] for k in row}
+        # topic name -> (append to its key's rows, the row of a message): one lookup per bus message
+        self._routes = {topics.name(k): (self._rows[k].append, f) for k, f in row.items()}
 
     def add(self, env: Envelope) -> None:
-        self.add_message(env.topic, env.msg, env.t)
+        route = self._routes.get(env.topic)
+        if route is not None:  # most of the bus's messages are not logged (the sensor inputs, most node outputs)
+            route[0](route[1](env.msg, env.t))
 
     def add_message(self, topic: str, msg: Any, t: float) -> None:
-        key = self._keys.get(topic)
-        if key is None:
-            return
-        if key in ('sim_truth', 'reference', 'auv_states'):
-            self._rows[key].append((stamp_to_sec(msg.header.stamp), odometry_state(msg)))
-        elif key == 'sim_disturbance':
-            f, m = msg.wrench.force, msg.wrench.torque
-            self._rows[key].append((stamp_to_sec(msg.header.stamp), np.array([f.x, f.y, f.z, m.x, m.y, m.z])))
-        elif key in ('thrust_command', 'thruster_pwm'):
-            self._rows[key].append((t, np.array(msg.data, dtype=float)))
-        else:
-            self._rows[key].append((t, msg.data))
+        route = self._routes.get(topic)
+        if route is not None:
+            route[0](route[1](msg, t))
 
     def log(self) -> RunLog:
         def series(key: str, width: int | None) -> tuple[np.ndarray, np.ndarray]:
