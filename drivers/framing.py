@@ -110,21 +110,25 @@ _T = TypeVar('_T')
 
 
 def frozen_builder(cls: type[_T]) -> Callable[..., _T]:
-    """A constructor of the frozen, slotted dataclass ``cls`` (its fields in order, defaults kept), 2x faster than its
-    ``__init__`` (which goes through ``object.__setattr__`` once per field): it sets the slots through their
-    descriptors. Same object (no ``__post_init__`` exists to skip: refused if the class has one)."""
+    """A constructor of the frozen, slotted dataclass ``cls`` (its fields in order, defaults kept), 2-3x faster than
+    its ``__init__`` (which goes through ``object.__setattr__`` once per field). Same object (no ``__post_init__``
+    exists to skip: refused if the class has one).
+
+    How: the object is made as an instance of a plain twin class with the same slots, whose attribute stores are
+    the interpreter's fast slot stores, then given its class (``__class__`` assignment: the layouts are the same,
+    so CPython allows it and the object is exactly one made by ``cls``)."""
     if hasattr(cls, '__post_init__') or not getattr(cls, '__slots__', None):
         raise TypeError(f'{cls.__name__}: frozen_builder needs a slotted dataclass without __post_init__')
     fs = fields(cls)  # type: ignore[arg-type]
-    names = [f.name for f in fs]
-    env: dict[str, Any] = {'_new': object.__new__, '_cls': cls}
-    env.update({f'_set_{n}': cls.__dict__[n].__set__ for n in names})
-    env.update({f'_default_{f.name}': f.default for f in fs if f.default is not MISSING})
     if any(f.default_factory is not MISSING for f in fs):
         raise TypeError(f'{cls.__name__}: frozen_builder does not support default factories')
+    names = [f.name for f in fs]
+    twin = type(f'_{cls.__name__}Twin', cls.__bases__, {'__slots__': cls.__slots__})  # type: ignore[attr-defined]
+    env: dict[str, Any] = {'_new': object.__new__, '_cls': cls, '_twin': twin}
+    env.update({f'_default_{f.name}': f.default for f in fs if f.default is not MISSING})
     args = ', '.join(n if f.default is MISSING else f'{n}=_default_{n}' for n, f in zip(names, fs, strict=True))
-    body = ''.join(f'    _set_{n}(obj, {n})\n' for n in names)
-    exec(f'def build({args}):\n    obj = _new(_cls)\n{body}    return obj\n', env)  # generated once per class
+    body = ''.join(f'    obj.{n} = {n}\n' for n in names)
+    exec(f'def build({args}):\n    obj = _new(_twin)\n{body}    obj.__class__ = _cls\n    return obj\n', env)
     build = env['build']
     build.__doc__ = f'A {cls.__name__} from every field, in order (the dataclass __init__ without its per-field cost).'
     return build  # type: ignore[no-any-return]

@@ -120,6 +120,8 @@ def test_frozen_builder_builds_the_same_frozen_objects():
     args = (64, (1, 2, 3, 4), (5, 6, 7, 8), 9, (10, 11, 12, 13), 14, 15, 16, (17, 18, 19, 20), 21, 22, 23)
     a, b = build(*args), pathfinder.Pd45(*args)
     assert a == b and hash(a) == hash(b) and repr(a) == repr(b) and a.pd5 is None  # the default kept
+    assert type(a) is pathfinder.Pd45 and dataclasses.astuple(a) == dataclasses.astuple(b)
+    assert dataclasses.replace(a, bit=2) == dataclasses.replace(b, bit=2)
     with pytest.raises(dataclasses.FrozenInstanceError):
         a.bit = 1  # type: ignore[misc]
     assert frozen_builder(vn100.VnBinary)(1, (2,), {'x': 1}).kind == 'binary'
@@ -198,3 +200,4 @@ def test_cli_lines_are_print_json_text():
             print_json(jsonable(d))  # what the CLI printed per line
         assert dumps(d) + '\n' == out.getvalue(), d
         json.loads(dumps(d))
+
