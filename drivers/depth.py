@@ -12,7 +12,17 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from drivers.framing import FrameError, LineRules, Need, StreamDecoder, all_finite, frozen_builder, hex_checksum, xor8
+from drivers.framing import (
+    FrameError,
+    LineRules,
+    Need,
+    Run,
+    StreamDecoder,
+    all_finite,
+    frozen_builder,
+    hex_checksum,
+    xor8,
+)
 
 SYNC = b'$'
 TALKER = 'ISDPT'
@@ -111,6 +121,9 @@ class DepthDecoder(StreamDecoder):
 
     def _decode_at(self, buf: bytearray, start: int, final: bool) -> tuple[Any, int] | Need:
         return self._line_at(buf, start, final)
+
+    def _run_at(self, buf: bytearray, start: int) -> Run:
+        return self._line_run(buf, start)
 
     def _parse_line(self, line: bytearray) -> IsdDepth:
         require = self._seen_checksum if self.require_checksum is None else self.require_checksum

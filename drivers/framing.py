@@ -336,23 +336,33 @@ class StreamDecoder:
         frames: list[Any] = []
         ends: list[int] = []
         nl = self._next(buf, b'\n', start)
+        if not (0 <= nl < limit and nl - start < max_len):
+            return NO_RUN
+        add_frame = frames.append
+        add_end = ends.append
         s = start
-        scanned = 0
-        while 0 <= nl < limit and nl - s < max_len:
+        top = -1  # the end of the bytes searched below (none yet)
+        while True:
             try:
-                frames.append(parse(buf[s : nl + 1]))
+                add_frame(parse(buf[s : nl + 1]))
             except FrameError:
                 break  # _line_at rejects it
             s = nl + 1
-            ends.append(s)
+            add_end(s)
             if s >= limit or buf[s] != sync:
                 break
             # The next end of line within reach, searched directly: if there is none, _line_at's search from s
             # covers these bytes again (once per run).
-            bound = min(s + max_len, limit)
+            bound = s + max_len
+            if bound > limit:
+                bound = limit
             nl = buf.find(b'\n', s, bound)
-            scanned += (nl + 1 if nl >= 0 else bound) - s
-        self.stats.scanned += scanned
+            if nl < 0:
+                top = bound
+                break
+            top = nl + 1
+        if top >= 0:  # the searches ran contiguously from the end of the first line
+            self.stats.scanned += top - ends[0]
         return frames, ends, ''
 
     def _parse_line(self, line: bytearray) -> Any:  # pragma: no cover

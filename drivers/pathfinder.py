@@ -584,27 +584,38 @@ class Pd6Line:
 def parse_pd6_line(line: bytes | bytearray) -> Pd6Line:
     """``:XX,f1,...\\r\\n`` (end of line optional); FrameError says what is wrong."""
     try:
-        text = bytes(line).decode('ascii').strip('\r\n')
+        text = str(line, 'ascii').strip('\r\n')
     except UnicodeDecodeError:
         raise FrameError('non-ASCII byte in a PD6 line') from None
+    args = text[1:].split(',')
+    lid = args[0].strip()
+    ints = _PD6_INTS.get(lid)
+    if ints is not None and len(args) == ints + 2 and text[:1] == ':' and '_' not in text:
+        # A velocity line: integers then the status. int() strips the whitespace str.strip() strips and takes what
+        # _is_int takes but '_' (none here); what it refuses goes through the field by field check, which says why.
+        status = args[-1].strip()
+        if status in _STATUSES:
+            try:
+                return _pd6_line(lid, (*map(int, args[1:-1]), status))
+            except ValueError:
+                pass
     if not text.startswith(':') or len(text) < 3:
         raise FrameError('PD6 line does not start with :XX')
-    parts = [p.strip() for p in text[1:].split(',')]
-    lid = parts[0]
+    del args[0]
     kinds = _PD6_KINDS.get(lid)
     if kinds is None:
         raise FrameError(f'unknown PD6/PD13 line :{lid}')
-    args = parts[1:]
     if len(args) != len(kinds):
         raise FrameError(f':{lid} has {len(args)} fields, {len(kinds)} expected')
     values: list[Any] = []
     for (name, kind), a in zip(kinds, args, strict=True):
+        a = a.strip()
         if kind is _INT:
             if not _is_int(a):
                 raise FrameError(f':{lid} {name} {a!r} is not an integer')
             values.append(int(a))
         elif kind is _STATUS:
-            if a not in ('A', 'V'):
+            if a not in _STATUSES:
                 raise FrameError(f':{lid} status {a!r} (A or V expected)')
             values.append(a)
         elif kind is _TIMESTAMP:
@@ -618,6 +629,9 @@ def parse_pd6_line(line: bytes | bytearray) -> Pd6Line:
     return _pd6_line(lid, tuple(values))
 
 
+_STATUSES = ('A', 'V')
+#: velocity line id -> the number of integers before its status
+_PD6_INTS = {lid: len(PD6_LINES[lid]) - 1 for lid in _PD6_VELOCITY}
 _INT, _STATUS, _TIMESTAMP, _NUMBER = 'int', 'status', 'timestamp', 'number'
 #: line id -> (field name, how it is written) per field: velocities and the BIT as integers, status A/V
 _PD6_KINDS: Mapping[str, tuple[tuple[str, str], ...]] = {
@@ -763,5 +777,4 @@ class PathfinderDecoder(StreamDecoder):
     def _trunc(self, buf: bytearray, start: int) -> tuple[Any, int]:
         return self._reject('truncated', 'frame cut short', buf, start, len(buf)), len(buf)
 
-    def _parse_line(self, line: bytearray) -> Pd6Line:
-        return parse_pd6_line(line)
+    _parse_line = staticmethod(parse_pd6_line)

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from drivers.framing import NEED, FrameError, Need, StreamDecoder
+from drivers.framing import NEED, FrameError, Need, Run, StreamDecoder, frozen_builder
 from proc_control.messages import MessageTypes, default_types
 
 START = 0x3A
@@ -68,6 +68,9 @@ class Rs485Frame:
         return out
 
 
+_rs485_frame = frozen_builder(Rs485Frame)
+
+
 def checksum(slave: int, cmd: int, data: bytes | bytearray | memoryview) -> int:
     return (START + slave + cmd + len(data) + END + sum(data)) & 0xFFFF
 
@@ -99,18 +102,20 @@ def encode_pwm(pwm: Sequence[int], ids: Rs485Ids, slave: int | None = None) -> b
 
 def parse_frame(frame: bytes | bytearray) -> Rs485Frame:
     """Exactly one frame; FrameError says what is wrong."""
-    frame = bytes(frame)
-    if len(frame) < 7 or frame[0] != START:
+    size = len(frame)
+    if size < 7 or frame[0] != START:
         raise FrameError('RS-485 frame does not start with 0x3A or is shorter than 7 bytes')
     n = frame[3]
-    if len(frame) != 7 + n:
-        raise FrameError(f'RS-485 frame of {len(frame)} bytes, {7 + n} expected', 'truncated')
+    if size != 7 + n:
+        raise FrameError(f'RS-485 frame of {size} bytes, {7 + n} expected', 'truncated')
     if frame[-1] != END:
         raise FrameError('RS-485 frame does not end with 0x0D')
-    data = frame[4 : 4 + n]
-    if checksum(frame[1], frame[2], data) != (frame[4 + n] << 8 | frame[5 + n]):
+    data = bytes(frame[4 : 4 + n])
+    slave = frame[1]
+    cmd = frame[2]
+    if checksum(slave, cmd, data) != (frame[4 + n] << 8 | frame[5 + n]):
         raise FrameError('RS-485 checksum mismatch', 'checksum')
-    return Rs485Frame(frame[1], frame[2], data)
+    return _rs485_frame(slave, cmd, data)
 
 
 class Rs485Decoder(StreamDecoder):
@@ -129,6 +134,24 @@ class Rs485Decoder(StreamDecoder):
             return parse_frame(buf[start:end]), end
         except FrameError as exc:
             return self._reject(exc.kind, str(exc), buf, start, end), end
+
+    def _run_at(self, buf: bytearray, start: int) -> Run:
+        """Back-to-back complete frames that ``parse_frame`` accepts (each starting with the start byte)."""
+        frames: list[Rs485Frame] = []
+        ends: list[int] = []
+        size = len(buf)
+        s = start
+        while s + 4 <= size and buf[s] == START:
+            end = s + 7 + buf[s + 3]
+            if end > size:
+                break
+            try:
+                frames.append(parse_frame(buf[s:end]))
+            except FrameError:
+                break  # _decode_at rejects it
+            ends.append(end)
+            s = end
+        return frames, ends, 'RS485'
 
     def _trunc(self, buf: bytearray, start: int) -> tuple[Any, int]:
         return self._reject('truncated', 'RS-485 frame cut short', buf, start, len(buf)), len(buf)

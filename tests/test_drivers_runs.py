@@ -15,7 +15,7 @@ from contextlib import redirect_stdout
 import pytest
 
 from drivers import cmd_decode, depth, pathfinder, rs485, vn100
-from drivers.framing import Rejected, StreamDecoder, frozen_builder, sum16_run, xor8
+from drivers.framing import FrameError, Rejected, StreamDecoder, frozen_builder, sum16_run, xor8
 from proc_control.cli_support import print_json
 from proc_control.output import jsonable
 
@@ -201,3 +201,31 @@ def test_cli_lines_are_print_json_text():
         assert dumps(d) + '\n' == out.getvalue(), d
         json.loads(dumps(d))
 
+
+def test_pd6_velocity_fast_path_gives_the_field_by_field_parse(monkeypatch):
+    """parse_pd6_line's velocity lines through map(int) give what the field by field check gives, error included."""
+    rng = random.Random(5)
+    pieces = ['+24', '-6', '0', '007', ' 12 ', '\x1c3', '1_0', '+-1', '', ' ', '1.5', '\u00e9', 'A', 'V', ' A', 'a']
+    lines = [pathfinder.encode_pd6_line(lid, [i, -6, -20, -4, 'A'][5 - len(pathfinder.PD6_LINES[lid]) :])
+             for lid in ('BI', 'WI', 'BS', 'WS', 'BE', 'WE') for i in (0, 1, -32768)]  # fmt: skip
+    for _ in range(3000):
+        parts = rng.choice(lines).decode('utf-8').rstrip('\r\n').split(',')
+        for _ in range(rng.randrange(3)):
+            parts[rng.randrange(len(parts))] = rng.choice(pieces)
+        if rng.random() < 0.1:
+            parts.insert(rng.randrange(len(parts) + 1), rng.choice(pieces))
+        lines.append((','.join(parts) + rng.choice(['\r\n', '\n', ''])).encode('utf-8'))
+
+    def outcomes() -> list[object]:
+        out: list[object] = []
+        for line in lines:
+            try:
+                out.append(repr(pathfinder.parse_pd6_line(bytearray(line))))
+            except FrameError as exc:
+                out.append((exc.kind, str(exc)))
+        return out
+
+    fast = outcomes()
+    monkeypatch.setattr(pathfinder, '_PD6_INTS', {})
+    assert fast == outcomes()
+    assert sum(isinstance(x, str) for x in fast) > 150 and sum(isinstance(x, tuple) for x in fast) > 1000
