@@ -106,6 +106,11 @@ def spacenav_velocity(cfg: VehicleConfig, twist: np.ndarray) -> np.ndarray:
     return np.asarray(twist, dtype=float) * np.array([1, 1, 1, -1, -1, -1]) * scale
 
 
+def _clip(v: float, lo: float, hi: float) -> float:
+    """np.clip of one float (the value itself when it equals a bound, as np.clip keeps it)."""
+    return lo if v < lo else (hi if v > hi else v)
+
+
 def _pose_row(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
     row = np.zeros(N_STATES)
     row[POSITION] = position
@@ -627,24 +632,28 @@ class ControlNode:
 
     def _output(self, thrust: np.ndarray, status: int, closed_loop: bool = False) -> None:
         """The one place thrust leaves the node: sanitised, bounded, budgeted, converted. ``closed_loop``: the
-        thrust is the MPC's."""
+        thrust is the MPC's. Plain floats where numpy's per-call cost exceeds the arithmetic of n thrusters (the
+        same values as the array operations: _clip is np.clip, round() np.rint)."""
         mpc = self.cfg.mpc
-        thrust = np.asarray(thrust, dtype=float)
-        if thrust.shape != (self.cfg.n_thrusters,) or not np.isfinite(thrust).all():
-            thrust = np.zeros(self.cfg.n_thrusters)
+        n = self.cfg.n_thrusters
+        array = np.asarray(thrust, dtype=float)
+        values = array.tolist() if array.shape == (n,) else None
+        if values is None or not all(map(math.isfinite, values)):
+            values = [0.0] * n
             status = int(NodeStatus.CONTROLLER_ERROR)
             closed_loop = False
         self.closed_loop = closed_loop
-        limited, pwm = self.t200.limit_current_pwm(np.clip(thrust, mpc.tmin, mpc.tmax))
-        thrust = np.clip(limited, mpc.tmin, mpc.tmax)
-        if pwm is not None and not np.array_equal(thrust, limited):
-            pwm = None  # the PWM computed with the current estimate is not the final thrust's
+        lo, hi = mpc.tmin, mpc.tmax
+        limited, pwm = self.t200.limit_current_pwm([_clip(v, lo, hi) for v in values])
+        # unscaled, the budgeted thrusts are the clipped ones (clipping again changes nothing); a scaled set is
+        # clipped again and its PWM computed from the final thrust
+        thrust = limited if pwm is not None else np.clip(limited, lo, hi)
         self.thrust = thrust
         self.status = status
         t = self.types
         self._publish('thrust_command', t.new('std_msgs/Float64MultiArray', data=thrust.astype(np.float64)))
-        rounded = np.clip(np.rint(thrust), -128, 127).astype(np.int8)
-        self._publish('thruster_newton', t.new('std_msgs/Int8MultiArray', data=rounded))
+        rounded = [min(max(round(v), -128), 127) for v in thrust.tolist()]
+        self._publish('thruster_newton', t.new('std_msgs/Int8MultiArray', data=np.array(rounded, dtype=np.int8)))
         if not math.isnan(self.last_solve_ms):  # once per solve: idle and killed outputs solve nothing
             self._publish('mpc_solve_time', t.new('std_msgs/Float32', data=float(self.last_solve_ms)))
             self.last_solve_ms = math.nan

@@ -191,3 +191,31 @@ def test_errors(power, tmp_path):
         parse_table('pwm_us,force_kgf\n1100,1\n', 16, 'bad.csv')
     with pytest.raises(T200Error, match='current_limit'):
         T200.from_power(replace(power, current_limit=0.0))
+
+
+def test_float_path_is_bit_identical_to_the_arrays(power):
+    # up to actuation.t200.SMALL values the conversions run on Python floats: the same bits as the array path
+    from proc_control.actuation.t200 import SMALL
+
+    rng = np.random.default_rng(7)
+    for v in (10.0, 13.4, 16.0, 20.0):
+        t = T200.from_power(power, voltage=v)
+        knots = np.concatenate([t.table.force, t.table.force / 2, [t.max_thrust, t.min_thrust]])
+        thrust = np.concatenate([
+            knots, np.nextafter(knots, np.inf), np.nextafter(knots, -np.inf), rng.uniform(-60, 60, 4000),
+            [0.0, -0.0, np.inf, -np.inf, np.nan, 1e-300, -1e-300, 1e300],
+        ])  # fmt: skip
+        pwm = np.concatenate([np.arange(1000.0, 2001.0), rng.uniform(1000, 2000, 2000), [np.nan, np.inf, -np.inf]])
+        assert thrust.size > SMALL and pwm.size > SMALL  # the array path
+        whole_f, whole_p, whole_c = t.thrust_to_pwm_float(thrust), t.thrust_to_pwm(thrust), t.current_at_pwm(pwm)
+        for i in range(0, thrust.size, 8):
+            part = thrust[i : i + 8]
+            assert t.thrust_to_pwm_float(part).tobytes() == whole_f[i : i + 8].tobytes()
+            assert t.thrust_to_pwm(part).tobytes() == whole_p[i : i + 8].tobytes()
+            limited, p = t.limit_current_pwm(part)
+            if p is not None:  # within the budget: the finite thrusts unscaled and their PWM
+                assert limited.tobytes() == np.where(np.isfinite(part), part, 0.0).tobytes()
+                assert p.tobytes() == whole_p[i : i + 8].tobytes()
+        for i in range(0, pwm.size, 8):
+            assert t.current_at_pwm(pwm[i : i + 8]).tobytes() == whole_c[i : i + 8].tobytes()
+    assert t.thrust_to_pwm(3.0).shape == () and t.thrust_to_pwm([[1.0, -4.0]]).shape == (1, 2)

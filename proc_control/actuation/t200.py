@@ -19,6 +19,7 @@ Construction of the conversion at voltage V (done once, in the constructor):
 
 from __future__ import annotations
 
+import bisect
 import csv
 import io
 import math
@@ -33,6 +34,9 @@ from numpy.typing import ArrayLike, NDArray
 G0 = 9.80665  # m/s², the kgf of Blue Robotics' tables
 TABLE_VOLTAGES = (10, 12, 16, 18, 20)
 _COLUMNS = ('pwm_us', 'current_a', 'force_kgf')
+# Up to this many values a conversion runs on Python floats (a vehicle's thrusters, every control step and every
+# plant tick): numpy's per-call cost (about 1 µs, a dozen calls) exceeds the arithmetic. Bit-identical to the arrays.
+SMALL = 16
 
 
 class T200Error(ValueError):
@@ -170,6 +174,11 @@ class T200:
         self._fwd_max, self._rev_max = float(self._fwd_f[-1]), float(self._rev_f[-1])
         self._fwd_half, self._rev_half = 0.5 * float(self._fwd_f[0]), 0.5 * float(self._rev_f[0])
         self._pwm_lo, self._pwm_hi = float(self.pwm_min), float(self.pwm_max)
+        self._neutral = float(self.pwm_neutral)
+        # the tables as lists, for the float path (_interp)
+        self._fwd_fl, self._fwd_pl = self._fwd_f.tolist(), self._fwd_p.tolist()
+        self._rev_fl, self._rev_pl = self._rev_f.tolist(), self._rev_p.tolist()
+        self._pwm_l, self._current_l = self._pwm.tolist(), self._current.tolist()
 
     @classmethod
     def from_power(cls, power: PowerSettings, voltage: float | None = None) -> T200:
@@ -207,6 +216,8 @@ class T200:
     def thrust_to_pwm_float(self, thrust: ArrayLike) -> NDArray[np.float64]:
         """Unrounded PWM (µs) for thrust (N); non-finite -> neutral; clipped to [pwm_min, pwm_max]."""
         f = np.asarray(thrust, dtype=np.float64)
+        if f.size <= SMALL:
+            return np.array([self._pwm_of(v) for v in f.ravel().tolist()], dtype=np.float64).reshape(f.shape)
         finite = np.isfinite(f)
         f = np.where(finite, f, 0.0)
         mag = np.abs(f)
@@ -220,9 +231,27 @@ class T200:
         out = np.where(small | ~finite, neutral, out)
         return np.minimum(np.maximum(out, self._pwm_lo), self._pwm_hi)  # np.clip: out is finite
 
+    def _pwm_of(self, f: float) -> float:
+        """thrust_to_pwm_float of one thrust on Python floats: the array form's operations, in its order."""
+        if f > 0.0 and f != math.inf:
+            if f < self._fwd_half:
+                return _clip_pwm(self._neutral, self._pwm_lo, self._pwm_hi)
+            p = self._fwd_end if f >= self._fwd_max else _interp(f, self._fwd_fl, self._fwd_pl)
+        elif f < 0.0 and f != -math.inf:
+            mag = -f
+            if mag < self._rev_half:
+                return _clip_pwm(self._neutral, self._pwm_lo, self._pwm_hi)
+            p = self._rev_end if mag >= self._rev_max else _interp(mag, self._rev_fl, self._rev_pl)
+        else:  # zero, NaN, ±inf
+            p = self._neutral
+        return _clip_pwm(p, self._pwm_lo, self._pwm_hi)
+
     def thrust_to_pwm(self, thrust: ArrayLike) -> NDArray[np.int64]:
         """PWM (whole µs) for thrust (N), elementwise; never NaN: non-finite input -> pwm_neutral."""
-        return np.rint(self.thrust_to_pwm_float(thrust)).astype(np.int64)
+        f = np.asarray(thrust, dtype=np.float64)
+        if f.size <= SMALL:  # round() is np.rint's half-to-even
+            return np.array([round(self._pwm_of(v)) for v in f.ravel().tolist()], dtype=np.int64).reshape(f.shape)
+        return np.rint(self.thrust_to_pwm_float(f)).astype(np.int64)
 
     def pwm_to_thrust(self, pwm: ArrayLike) -> NDArray[np.float64]:
         """Thrust (N) of a PWM command (µs), from the monotonic table; clipped to [pwm_min, pwm_max]; NaN -> 0 N."""
@@ -233,8 +262,15 @@ class T200:
     def current_at_pwm(self, pwm: ArrayLike) -> NDArray[np.float64]:
         """Estimated current (A) drawn by one thruster at a PWM command (µs)."""
         p = np.asarray(pwm, dtype=np.float64)
+        if p.size <= SMALL:
+            return np.array([self._current_of(v) for v in p.ravel().tolist()], dtype=np.float64).reshape(p.shape)
         p = np.where(np.isfinite(p), np.clip(p, self.pwm_min, self.pwm_max), self.pwm_neutral)
         return np.interp(p, self._pwm, self._current)
+
+    def _current_of(self, pwm: float) -> float:
+        """current_at_pwm of one PWM on Python floats, with the array form's operations."""
+        p = _clip_pwm(pwm, self._pwm_lo, self._pwm_hi) if math.isfinite(pwm) else self._neutral
+        return _interp(p, self._pwm_l, self._current_l)
 
     def current(self, thrust: ArrayLike) -> NDArray[np.float64]:
         """Estimated current (A) per thruster for thrust (N): the current of the PWM actually sent."""
@@ -255,10 +291,17 @@ class T200:
         (``thrust_to_pwm``), already computed for the current estimate; None when they were scaled."""
         limit = self.current_limit if current_limit is None else float(current_limit)
         f = np.asarray(thrust, dtype=np.float64)
-        f = np.where(np.isfinite(f), f, 0.0)
-        pwm = self.thrust_to_pwm(f)
-        if float(np.sum(self.current_at_pwm(pwm))) <= limit:
-            return f, pwm
+        if f.size <= SMALL:  # the float path of the same steps (np.sum of the same array: the same total)
+            values = [v if math.isfinite(v) else 0.0 for v in f.ravel().tolist()]
+            whole = [round(self._pwm_of(v)) for v in values]
+            f = np.array(values, dtype=np.float64).reshape(f.shape)
+            if float(np.sum(np.array([self._current_of(p) for p in whole], dtype=np.float64))) <= limit:
+                return f, np.array(whole, dtype=np.int64).reshape(f.shape)
+        else:
+            f = np.where(np.isfinite(f), f, 0.0)
+            pwm = self.thrust_to_pwm(f)
+            if float(np.sum(self.current_at_pwm(pwm))) <= limit:
+                return f, pwm
         lo, hi = 0.0, 1.0
         for _ in range(40):  # current(s·f) is non-decreasing in s: bisection on the step function
             mid = 0.5 * (lo + hi)
@@ -277,6 +320,27 @@ class T200:
         # Thrust beyond the branch maximum ``top`` (fs[-1]) saturates at the branch's extreme PWM (full throttle).
         p = np.interp(mag, fs, ps)
         return np.where(mag >= top, end, p)
+
+
+def _clip_pwm(p: float, lo: float, hi: float) -> float:
+    """np.minimum(np.maximum(p, lo), hi) of one float (np.clip's operation on finite values)."""
+    p = p if p > lo else lo
+    return p if p < hi else hi
+
+
+def _interp(x: float, xp: list[float], fp: list[float]) -> float:
+    """np.interp of one float x on a strictly increasing ``xp``, with numpy's arithmetic: bit-identical."""
+    if x > xp[-1]:
+        return fp[-1]
+    if x < xp[0]:
+        return fp[0]
+    if x != x:
+        return x
+    j = bisect.bisect_right(xp, x) - 1
+    if j >= len(xp) - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    return slope * (x - xp[j]) + fp[j]
 
 
 def _strict_branch(force: NDArray[np.float64], pwm: NDArray[np.float64]):
