@@ -196,3 +196,47 @@ def test_noise_settings_errors():
         noise_from_settings({'dvl_std': -0.1}, RATES, 1)
     with pytest.raises(NoiseError, match='attitude_std'):
         noise_from_settings({'attitude_std': [0.1, 0.2]}, RATES, 1)
+
+
+def test_noise_in_blocks_is_the_generator_stream_drawn_per_call():
+    """The normals drawn in blocks are those of one draw per sample (12 per IMU sample, 3 per DVL, 1 per depth),
+    and the float path's arithmetic is the array algebra's (quat_mul, quat_from_rotvec, np.linalg.norm)."""
+    from proc_control.model.quaternion import quat_from_rotvec, quat_mul
+
+    n = noise_from_settings({'enabled': True}, RATES, np.random.SeedSequence(5))
+    rng = np.random.default_rng(np.random.SeedSequence(5))
+    ref = SensorNoiseModel.random(rng, imu_rate=RATES.imu)  # the same biases; rng then drawn per call below
+    q0, omega, accel = quat_from_euler(0.3, -0.1, 2.0), np.array([0.01, -0.02, 0.3]), np.array([0.1, 0.0, -9.8])
+    bias = ref.gyro_bias
+    for k in range(3000):  # 1.5 × the block size in IMU samples alone, with DVL and depth in between
+        q, w, a = n.imu(q0, omega, accel)
+        z = rng.normal(0.0, 1.0, 12)
+        qe = quat_mul(q0, quat_from_rotvec(z[:3] * ref.attitude_std))
+        bias = bias + z[9:] * ref.gyro_bias_walk * math.sqrt(ref.imu_dt)
+        assert q.tolist() == (qe / np.linalg.norm(qe)).tolist()
+        assert w.tolist() == (omega + bias + z[3:6] * ref.gyro_std).tolist()
+        assert a.tolist() == (accel + ref.accel_bias + z[6:9] * ref.accel_std).tolist()
+        assert n.gyro_bias.tolist() == bias.tolist()
+        if k % 5 == 0:
+            v = np.array([0.5, -0.1, 0.02])
+            assert n.dvl(v).tolist() == (v + ref.dvl_bias + rng.normal(0.0, 1.0, 3) * ref.dvl_std).tolist()
+            assert n.depth(1.5) == 1.5 + ref.depth_bias + float(rng.normal(0.0, 1.0)) * ref.depth_std
+
+
+def test_plant_reuses_thrust_only_while_it_is_the_same(cfg, model):
+    """T·u is kept between steps for the same thrust values: a vector changed in place, or another shape, is seen."""
+    from proc_control.model.dynamics import rk4_step
+
+    u = np.zeros(8)
+    plant, x = Plant(model, cfg.physics, at_rest(1.0), bounded_buoyancy=False), at_rest(1.0)
+    for k in range(6):
+        if k == 3:
+            u[2] = 20.0  # the same array, new values
+        plant.step(u, 0.01)
+        x = rk4_step(model, x, u, 0.01)  # τ = T·u computed at every step
+    assert plant.state.tolist() == x.tolist()
+    with pytest.raises(PlantError, match='finite thrusts'):
+        plant.step(np.zeros(7), 0.01)
+    u[0] = np.nan
+    with pytest.raises(PlantError, match='finite thrusts'):
+        plant.step(u, 0.01)
