@@ -140,9 +140,9 @@ class SensorNoiseModel:
         b0, b1, b2 = self.gyro_bias.tolist()
         bias = [b0 + n9 * walk[0] * k, b1 + n10 * walk[1] * k, b2 + n11 * walk[2] * k]
         self.gyro_bias = np.array(bias)
-        w = [o + b + n * s for o, b, n, s in zip(omega, bias, (n3, n4, n5), sw, strict=True)]
-        ab = self._accel_bias
-        a = [f + b + n * s for f, b, n, s in zip(accel, ab, (n6, n7, n8), sa, strict=True)]
+        (w0, w1, w2), (f0, f1, f2), (a0, a1, a2) = omega, accel, self._accel_bias
+        w = [w0 + bias[0] + n3 * sw[0], w1 + bias[1] + n4 * sw[1], w2 + bias[2] + n5 * sw[2]]
+        a = [f0 + a0 + n6 * sa[0], f1 + a1 + n7 * sa[1], f2 + a2 + n8 * sa[2]]
         # ‖q‖ summed left to right, as numpy's dot of four values (np.linalg.norm)
         norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         return [qw / norm, qx / norm, qy / norm, qz / norm], w, a
