@@ -4,6 +4,8 @@ reused exponential workspace, the condensed predictions and cost, OSQP below its
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -86,6 +88,22 @@ def test_condensed_predictions_and_cost_match_the_stage_recursion(cfg, model):
     # q's moves block: 2·Σ G_kᵀ·Q_k·(ξ_k − target_k) − mv²-term·u_ss − mvr²-term·u_prev (u_prev = 0 at the first step)
     q_moves = captured['q'][lay.U] + mpc._q_mv * mpc._steady_thrust(ref)
     assert np.allclose(q_moves, 2.0 * q_track, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize('p', [1, 2, 3, 5, 9, 10, 17])
+def test_single_move_predictions_match_the_recursion(cfg, model, p):
+    """m = 1: [G_k | ξ_k] (the top rows of E^k) for several horizons against `QpLayout.predictions` (δx_k =
+    A_d·δx_{k−1} + B_d·u + c_d)."""
+    cfg_p = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, p=p, m=1))
+    mpc = MpcController(cfg_p, model)
+    x = np.zeros(13)
+    x[2], x[3:7], x[7:] = 1.0, quat_from_euler(0.1, -0.05, 0.4), [0.2, -0.1, 0.05, 0.02, -0.03, 0.1]
+    assert mpc.step(x, np.r_[2.0, 0.5, 1.5, quat_from_euler(0.0, 0.0, 1.2), np.zeros(6)]).ok
+    E = expm_taylor(mpc.ts * mpc._aug)
+    G, xi = mpc.layout.predictions(E[:12, :12], E[:12, 12:20], E[:12, 20])
+    Y = mpc._plan_Y
+    assert Y.shape == (p, 12, 9)
+    assert np.allclose(Y[:, :, :8], G, rtol=1e-12, atol=1e-15) and np.allclose(Y[:, :, 8], xi, rtol=1e-12, atol=1e-15)
 
 
 class _WrapperOnly:

@@ -64,7 +64,8 @@ from typing import Any
 import numpy as np
 import osqp
 
-from proc_control.model import ModelError, VehicleModel, rk4_step
+from proc_control.model import ModelError, VehicleModel, generalized_force
+from proc_control.model.dynamics import rk4_floats
 from proc_control.model.jacobians import ErrorStateJacobian
 from proc_control.model.quaternion import canonical_batch, quat_from_rotvec_batch, quat_mul_batch, vector_norm
 from proc_control.model.state import N_STATES, POSITION, QUATERNION, VELOCITY
@@ -250,6 +251,7 @@ class MpcController:
         self._d_max = 2.0 * np.abs(model.T) @ np.full(n_u, max(abs(self.tmin), abs(self.tmax)))
         limits = getattr(cfg, 'limits', None)
         self._gate = self._d_max * float(getattr(limits, 'innovation_gate', 0.25))
+        self._gate_floats, self._d_max_floats = self._gate.tolist(), self._d_max.tolist()  # (per-step float paths)
         self.gated = 0  # steps whose innovation was too large to be a disturbance
         self._gate_steps = max(1, math.ceil(float(getattr(limits, 'fault_hold', 1.0)) / self.ts))
         self._gate_hold = 0
@@ -369,8 +371,9 @@ class MpcController:
             Q[:, E_ATTITUDE, E_ATTITUDE] = attitude_weights(w.quat, np.tile([1.0, 0.0, 0.0, 0.0], (p, 1)))
         self._Q = Q
         # a diagonal Q (every stage's, when the attitude weight is isotropic) weights the rows of Z as a column
-        self._q_diagonal: np.ndarray | None = (
-            np.diagonal(Q, axis1=1, axis2=2).reshape(p * NX, 1).copy() if self._isotropic else None
+        # (times 2: the factor of P and q in _solve)
+        self._q2_diagonal: np.ndarray | None = (
+            2.0 * np.diagonal(Q, axis1=1, axis2=2).reshape(p * NX, 1) if self._isotropic else None
         )
         # mv: Σ_i mv²·(u_b(i) − u_ss)²; mvr: mvr²·((u_0 − u_prev)² + Σ_j (u_j − u_{j−1})²)
         C = np.zeros((lay.n_U, lay.n_U))
@@ -452,36 +455,53 @@ class MpcController:
             ref = np.vstack([ref, np.repeat(ref[-1:], self.p - ref.shape[0], axis=0)])
         return ref[: self.p]
 
-    def _screen_velocity(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        """The one-step prediction of the state and its innovation force M·(ν_measured − ν_predicted)/Ts (None
-        without a previous step). A measured velocity that jumped beyond what any force explains (the innovation
-        gate) is replaced in ``x0`` by the prediction, for at most ``limits.velocity_screen`` s in a row: a spoofed
-        rate within the gyro's range does not steer the plan, and a real change of velocity is taken after that
-        time."""
+    def _screen_velocity(self, x0: np.ndarray) -> tuple[np.ndarray, bool] | None:
+        """The innovation force M·(ν_measured − ν_predicted)/Ts of the one-step prediction and whether it exceeds the
+        innovation gate (None without a previous step). A measured velocity that jumped beyond what any force
+        explains (the gate) is replaced in ``x0`` by the prediction, for at most ``limits.velocity_screen`` s in a
+        row: a spoofed rate within the gyro's range does not steer the plan, and a real change of velocity is taken
+        after that time."""
         if self._x_prev is None:
             self._screened = 0
             return None
-        predicted: np.ndarray = rk4_step(self.model, self._x_prev, self._u_prev, self.ts, tau_ext=self._d)
-        force = (self.model.M @ (x0[VELOCITY] - predicted[VELOCITY])) / self.ts
-        jumped = not np.isfinite(force).all() or bool((np.abs(force) > self._gate).any())
+        predicted = self._predicted_velocity(self._d)
+        force = self._innovation(x0, predicted)
+        jumped = self._exceeds_gate(force)
         if jumped and self._gate_hold == 0 and self._d_history:
             # explained by the estimate of fault_hold s ago? Then the recent updates were wrong (fed by a spoofed
             # rate under the gate), not this measurement (the vehicle's real reaction to them): take it, roll back
             d_old = self._d_history[0]
-            again: np.ndarray = rk4_step(self.model, self._x_prev, self._u_prev, self.ts, tau_ext=d_old)
-            force_old = (self.model.M @ (x0[VELOCITY] - again[VELOCITY])) / self.ts
-            if np.isfinite(force_old).all() and not (np.abs(force_old) > self._gate).any():
+            force_old = self._innovation(x0, self._predicted_velocity(d_old))
+            if not self._exceeds_gate(force_old):
                 self._d = d_old
                 self._d_history.clear()
                 self._screened = 0
-                return again, force_old
+                return force_old, False
         if jumped and self._screened < self._screen_steps:
             self._trip_gate()
             self._screened += 1
-            x0[VELOCITY] = predicted[VELOCITY]
-            return predicted, (self.model.M @ (x0[VELOCITY] - predicted[VELOCITY])) / self.ts
+            x0[VELOCITY] = predicted
+            force = self._innovation(x0, predicted)
+            return force, self._exceeds_gate(force)
         self._screened = 0
-        return predicted, force
+        return force, jumped
+
+    def _predicted_velocity(self, d: np.ndarray) -> list[float]:
+        """ν (6 floats) one RK4 step of Ts after the previous state under the previous command and the disturbance
+        d (the model's `rk4_floats`, the arithmetic of `rk4_step`, without its arrays)."""
+        assert self._x_prev is not None
+        tau = generalized_force(self.model, self._u_prev, d)
+        return rk4_floats(self.model, self._x_prev.tolist(), tau, self.ts)[VELOCITY]
+
+    def _innovation(self, x0: np.ndarray, predicted_velocity: list[float]) -> np.ndarray:
+        """M·(ν_measured − ν_predicted)/Ts (6,), N and N·m."""
+        force: np.ndarray = (self.model.M @ np.subtract(x0[VELOCITY], predicted_velocity)) / self.ts
+        return force
+
+    def _exceeds_gate(self, force: np.ndarray) -> bool:
+        """True when the innovation force is non-finite or beyond the gate on an axis (no disturbance is that large:
+        a bad measurement is). abs(nan) <= gate is False, so one comparison per axis covers both."""
+        return not all(abs(a) <= g for a, g in zip(force.tolist(), self._gate_floats, strict=True))
 
     def _trip_gate(self) -> None:
         """A velocity jump no force explains: count it, freeze the estimate for fault_hold s and, on a new fault,
@@ -496,7 +516,7 @@ class MpcController:
         self._frozen = True
 
     def _update_disturbance(
-        self, x0: np.ndarray, freeze: bool = False, innovation: tuple[np.ndarray, np.ndarray] | None = None
+        self, x0: np.ndarray, freeze: bool = False, innovation: tuple[np.ndarray, bool] | None = None
     ) -> None:
         if self._gate_hold > 0:
             self._gate_hold -= 1
@@ -512,17 +532,19 @@ class MpcController:
         if self._x_prev is None or self.disturbance_gain == 0.0:
             return
         if innovation is None:
-            predicted = rk4_step(self.model, self._x_prev, self._u_prev, self.ts, tau_ext=self._d)
-            force = (self.model.M @ (x0[VELOCITY] - predicted[VELOCITY])) / self.ts
+            force = self._innovation(x0, self._predicted_velocity(self._d))
+            exceeds = self._exceeds_gate(force)
         else:
-            force = innovation[1]
-        if not np.isfinite(force).all() or (np.abs(force) > self._gate).any():
+            force, exceeds = innovation
+        if exceeds:
             self._trip_gate()  # no disturbance is that large: a bad measurement is
             return
         self._d_history.append(self._d)
-        d = self._d + self.disturbance_gain * force
-        if np.isfinite(d).all():
-            self._d = np.minimum(np.maximum(d, -self._d_max), self._d_max)  # = np.clip
+        # d̂ + L·force clipped to ±d_max, elementwise on floats (numpy's add, multiply and clip give the same values)
+        gain = self.disturbance_gain
+        d = [a + gain * b for a, b in zip(self._d.tolist(), force.tolist(), strict=True)]
+        if all(math.isfinite(a) for a in d):
+            self._d = np.array([min(max(a, -m), m) for a, m in zip(d, self._d_max_floats, strict=True)])
 
     def _steady_thrust(self, x_ref: np.ndarray) -> np.ndarray:
         """Minimum-norm thrust holding x_ref (its velocity included) against restoring forces and d̂."""
@@ -558,23 +580,21 @@ class MpcController:
         np.subtract(ref[:, VELOCITY], x0[VELOCITY], out=target[:, E_VELOCITY])
         Z = np.subtract(Y, self._target, out=self._Z)
         Zf = Z.reshape(p * NX, n_U + 1)
-        if self._q_diagonal is not None:
-            QZ = Zf * self._q_diagonal
+        if self._q2_diagonal is not None:
+            QZ = Zf * self._q2_diagonal
         else:
-            Q = self._Q.copy()
-            Q[:, E_ATTITUDE, E_ATTITUDE] = attitude_weights(self._weights.quat, ref[:, QUATERNION])
-            QZ = (Q @ Z).reshape(p * NX, n_U + 1)
-        ZQZ = Zf.T @ QZ
-        if not np.isfinite(ZQZ).all():  # its diagonal sums every entry of Z (Y = Z + the finite targets) squared
+            Q2 = 2.0 * self._Q
+            Q2[:, E_ATTITUDE, E_ATTITUDE] = 2.0 * attitude_weights(self._weights.quat, ref[:, QUATERNION])
+            QZ = (Q2 @ Z).reshape(p * NX, n_U + 1)
+        ZQZ2 = Zf.T @ QZ  # 2·Zᵀ·Q·Z (the factor 2 of P and q, exact: a power of two)
+        if not np.isfinite(ZQZ2).all():  # its diagonal sums every entry of Z (Y = Z + the finite targets) squared
             return MpcStatus.NON_FINITE, 0, None
         self._plan_Y = Y
         P, qv = self._P, self._q
         # the moves' block: tracking (from the predictions) + mv and mvr (constant, set_gains)
-        PU = np.multiply(ZQZ[:n_U, :n_U], 2.0, out=P[lay.U, lay.U])
-        PU += self._P_moves
-        qU = np.multiply(ZQZ[:n_U, n_U], 2.0, out=qv[lay.U])
+        np.add(ZQZ2[:n_U, :n_U], self._P_moves, out=P[lay.U, lay.U])
         u_ss = self._steady_thrust(ref[-1])
-        qU -= self._q_mv * (u_ss if self.m == 1 else np.tile(u_ss, self.m))
+        qU = np.subtract(ZQZ2[:n_U, n_U], self._q_mv * (u_ss if self.m == 1 else np.tile(u_ss, self.m)), out=qv[lay.U])
         qU[:n_u] -= self._q_mvr * u_prev
 
         # soft velocity limits: ν0 + G_ν·U + ξ_ν ∓ s within ±v_max
@@ -584,18 +604,17 @@ class MpcController:
         # A reference at the limit (trajectory.feasible_limits plans it there) would leave the feedback no room to
         # recover a lag: with an exact model the vehicle fell behind simulation1's 90° turn, 1.7° on one seed.
         bound = np.maximum(self._v_max_tiled, (1.0 + REFERENCE_HEADROOM) * np.abs(ref[:, VELOCITY]))
-        np.subtract(bound, free, out=self._u_vel)
-        np.subtract(-bound, free, out=self._l_vel)
         # Stage 1 is the current velocity's: one step of thrust cannot undo a free response already beyond the
         # limit, and the shared slack would then price that excess at any cost to the attitude (a vehicle coming
         # back from a large tilt faster than max_angular_velocity was braked into a limit cycle: issue 15's
         # plants v009/v024 held 60-70° of pitch). So stage 1's bound is never tighter than its free response.
-        stage1 = np.maximum(bound[0], np.abs(free[0]) + STAGE1_MARGIN)
-        np.subtract(stage1, free[0], out=self._u_vel[0])
-        np.subtract(-stage1, free[0], out=self._l_vel[0])
+        np.maximum(bound[0], np.abs(free[0]) + STAGE1_MARGIN, out=bound[0])
+        np.subtract(bound, free, out=self._u_vel)
+        np.subtract(-bound, free, out=self._l_vel)
 
         Px = P.take(self._p_flat)
-        if not (np.isfinite(Px).all() and np.isfinite(qv).all()):  # (Ax and the bounds are entries of Y: finite)
+        # (Ax and the bounds are entries of Y: finite); a sum is non-finite when any term is (or at ~1e308)
+        if not math.isfinite(float(Px.sum()) + float(qv.sum())):
             return MpcStatus.NON_FINITE, 0, None
         status_val, iterations, x = self._osqp_solve(qv, self._l, self._u, Px, Ax)
         status = _OSQP_STATUS.get(status_val, MpcStatus.SOLVER_ERROR)
