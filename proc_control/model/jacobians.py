@@ -158,6 +158,11 @@ def jacobians(
 
 
 N_ERROR = 12  # error state [δp, φ, ν] (below)
+# flat indices in [A | c] (12 × 13) of the entries `ErrorStateJacobian` writes from products: rows 0-2 columns 3-8
+# and 12, then column 12 of rows 6-11
+_PRODUCTS = np.array(
+    [13 * i + j for i in range(3) for j in (3, 4, 5, 6, 7, 8, 12)] + [13 * i + 12 for i in range(6, 12)]
+)
 
 
 class ErrorStateJacobian:
@@ -181,17 +186,25 @@ class ErrorStateJacobian:
         self.model = model
         self.buoyancy = model.B if buoyancy is None else float(buoyancy)
         c = model.consts
-        table = np.zeros((16, 6, 9))  # rows: k0 (3), ν (6), |ν| (6), 1; each a 6 × 9 block of ∂ν̇/∂[φ, ν]
+        # [A | c] (12 × 13) is [k0, ν, |ν|, 1]·table (16 × 12 × 13) except the entries that are products of the
+        # state's values (ṗ's rows and ν̇(u = 0), written at _PRODUCTS in __call__)
+        table = np.zeros((16, N_ERROR, N_ERROR + 1))
+        nu_rows = table[:, 6:, 3:12]  # ∂ν̇/∂[φ, ν]
         unit = np.eye(6).tolist()
         for i in range(3):
             k = unit[i][:3]
             dk = ((0.0, -k[2], k[1]), (k[2], 0.0, -k[0]), (-k[1], k[0], 0.0))  # S(k)
-            table[i, :, :3] = model.M_inv @ np.array(restoring_jacobian_rows(model, dk, self.buoyancy))
+            nu_rows[i, :, :3] = model.M_inv @ np.array(restoring_jacobian_rows(model, dk, self.buoyancy))
         for j in range(6):
-            table[3 + j, :, 3:] = -(model.M_inv @ np.array(coriolis_jacobian(model, unit[j])))
-            table[9 + j, :, 3 + j] = -2.0 * c.cdq[j] * model.M_inv[:, j]
-        table[15, :, 3:] = -(model.M_inv * np.array(c.cdl))
-        self._table = table.reshape(16, 54)
+            nu_rows[3 + j, :, 3:] = -(model.M_inv @ np.array(coriolis_jacobian(model, unit[j])))
+            nu_rows[9 + j, :, 3 + j] = -2.0 * c.cdq[j] * model.M_inv[:, j]
+        nu_rows[15, :, 3:] = -(model.M_inv * np.array(c.cdl))
+        # φ̇ = ω − ½·ω × φ: ∂φ̇/∂φ = −½·S(ω) (rows of p, q, r), ∂φ̇/∂ω = I and c_φ = ω
+        for j, (row, col) in enumerate(((4, 5), (5, 3), (3, 4))):
+            table[6 + j, row, col], table[6 + j, col, row] = 0.5, -0.5
+            table[6 + j, 3 + j, N_ERROR] = 1.0
+        table[15, 3:6, 9:12] = np.eye(3)
+        self._table = table.reshape(16, N_ERROR * (N_ERROR + 1))
         self.B = np.zeros((N_ERROR, model.n_thrusters))
         self.B[6:] = model.M_inv_T
         self.B.flags.writeable = False
@@ -204,24 +217,15 @@ class ErrorStateJacobian:
         tau = [0.0] * 6 if tau_ext is None else _vector(tau_ext, 6, 'tau_ext')
         _, _, _, qw, qx, qy, qz, u, v, w, p, q, r = xs
         R00, R01, R02, R10, R11, R12, R20, R21, R22 = _rotation(qw, qx, qy, qz)
-        hp, hq, hr = 0.5 * p, 0.5 * q, 0.5 * r
-        out = np.empty((N_ERROR, N_ERROR + 1))  # [A | c]
-        # rows δṗ and φ̇ (position columns zero): ∂ṗ/∂φ row i = ν1 × R_i, ∂φ̇/∂φ = −½·S(ω)
-        out[:6] = [
-            [0.0, 0.0, 0.0, v * R02 - w * R01, w * R00 - u * R02, u * R01 - v * R00, R00, R01, R02, 0.0, 0.0, 0.0,
-             R00 * u + R01 * v + R02 * w],
-            [0.0, 0.0, 0.0, v * R12 - w * R11, w * R10 - u * R12, u * R11 - v * R10, R10, R11, R12, 0.0, 0.0, 0.0,
-             R10 * u + R11 * v + R12 * w],
-            [0.0, 0.0, 0.0, v * R22 - w * R21, w * R20 - u * R22, u * R21 - v * R20, R20, R21, R22, 0.0, 0.0, 0.0,
-             R20 * u + R21 * v + R22 * w],
-            [0.0, 0.0, 0.0, 0.0, hr, -hq, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, p],
-            [0.0, 0.0, 0.0, -hr, 0.0, hp, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, q],
-            [0.0, 0.0, 0.0, hq, -hp, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, r],
-        ]  # fmt: skip
         basis = [R20, R21, R22, u, v, w, p, q, r, abs(u), abs(v), abs(w), abs(p), abs(q), abs(r), 1.0]
-        out[6:, :3] = 0.0
-        out[6:, 3:12] = (np.array(basis) @ self._table).reshape(6, 9)
-        out[6:, 12] = _nu_dot(self.model.consts, R20, R21, R22, u, v, w, p, q, r, tau, self.buoyancy)
+        out = (np.array(basis) @ self._table).reshape(N_ERROR, N_ERROR + 1)  # [A | c]
+        # rows of δṗ: ∂ṗ/∂φ row i = ν1 × R_i, ∂ṗ/∂ν1 = R, c = R·ν1; then ν̇(u = 0)
+        out.reshape(-1)[_PRODUCTS] = [
+            v * R02 - w * R01, w * R00 - u * R02, u * R01 - v * R00, R00, R01, R02, R00 * u + R01 * v + R02 * w,
+            v * R12 - w * R11, w * R10 - u * R12, u * R11 - v * R10, R10, R11, R12, R10 * u + R11 * v + R12 * w,
+            v * R22 - w * R21, w * R20 - u * R22, u * R21 - v * R20, R20, R21, R22, R20 * u + R21 * v + R22 * w,
+            *_nu_dot(self.model.consts, R20, R21, R22, u, v, w, p, q, r, tau, self.buoyancy),
+        ]  # fmt: skip
         return out[:, :N_ERROR], out[:, N_ERROR]
 
     def acceleration(

@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import enum
 import math
+import operator
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -159,7 +160,7 @@ class MpcResult:
     this step's QP was solved; failures the count of consecutive failed steps; solve_time_s the wall time of the
     whole step (estimate update, linearisation, update and solve); iterations OSQP's count (0 when not solved);
     `predicted` (p, 13) the predicted states of the solved plan (unit quaternions), None when the plan was not
-    solved (computed on first access from `plan_errors`: the control loop does not pay for it)."""
+    solved (computed on first access from `plan`, as `plan_errors`: the control loop does not pay for them)."""
 
     thrust: np.ndarray
     status: int
@@ -167,8 +168,18 @@ class MpcResult:
     failures: int
     solve_time_s: float
     iterations: int
-    plan_errors: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
-    """(x0 (13,), δx (p, 12)): the linearisation state and the plan's predicted error states, or None."""
+    plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
+    """(x0 (13,), Y (p, 12, n_U + 1), z): the linearisation state, the predictions [G_k | ξ_k] (δx_k = G_k·U + ξ_k)
+    and the QP's solution (its first n_U entries are U), or None."""
+
+    @cached_property
+    def plan_errors(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(x0 (13,), δx (p, 12)): the linearisation state and the plan's predicted error states, or None."""
+        if self.plan is None:
+            return None
+        x0, Y, z = self.plan
+        n_U = Y.shape[2] - 1
+        return x0, Y[:, :, :n_U] @ z[:n_U] + Y[:, :, n_U]
 
     @cached_property
     def predicted(self) -> np.ndarray | None:
@@ -416,9 +427,9 @@ class MpcController:
         if x.shape != (N_STATES,):
             raise MpcError(f'x: expected shape ({N_STATES},), got {x.shape}')
         ref = self._reference(reference)
-        qn = math.sqrt(float(x[QUATERNION] @ x[QUATERNION])) if np.isfinite(x).all() else math.nan
+        qn = math.sqrt(float(x[QUATERNION] @ x[QUATERNION])) if all(map(math.isfinite, x.tolist())) else math.nan
         ref_qn = vector_norm(ref[:, QUATERNION], axis=1) if np.isfinite(ref).all() else np.array([math.nan])
-        if not (qn > 1e-9 and (ref_qn > 1e-9).all()):
+        if not (qn > 1e-9 and ref_qn.min() > 1e-9):
             self._x_prev = None
             return self._fallback(MpcStatus.NON_FINITE, t0)
         x0 = x.copy()
@@ -440,7 +451,8 @@ class MpcController:
         self._failures = 0
         thrust = self._plan[0].copy()
         self._u_prev = thrust
-        plan = self._plan_errors(x0, z)
+        assert self._plan_Y is not None
+        plan = (x0, self._plan_Y.copy(), z)  # (the predictions' buffer is the next step's)
         return MpcResult(thrust, int(status), True, 0, time.perf_counter() - t0, iterations, plan)
 
     # --- internals ----------------------------------------------------------------------------------------------
@@ -501,7 +513,7 @@ class MpcController:
     def _exceeds_gate(self, force: np.ndarray) -> bool:
         """True when the innovation force is non-finite or beyond the gate on an axis (no disturbance is that large:
         a bad measurement is). abs(nan) <= gate is False, so one comparison per axis covers both."""
-        return not all(abs(a) <= g for a, g in zip(force.tolist(), self._gate_floats, strict=True))
+        return not all(map(operator.le, map(abs, force.tolist()), self._gate_floats))
 
     def _trip_gate(self) -> None:
         """A velocity jump no force explains: count it, freeze the estimate for fault_hold s and, on a new fault,
@@ -543,7 +555,7 @@ class MpcController:
         # d̂ + L·force clipped to ±d_max, elementwise on floats (numpy's add, multiply and clip give the same values)
         gain = self.disturbance_gain
         d = [a + gain * b for a, b in zip(self._d.tolist(), force.tolist(), strict=True)]
-        if all(math.isfinite(a) for a in d):
+        if all(map(math.isfinite, d)):
             self._d = np.array([min(max(a, -m), m) for a, m in zip(d, self._d_max_floats, strict=True)])
 
     def _steady_thrust(self, x_ref: np.ndarray) -> np.ndarray:
@@ -624,11 +636,6 @@ class MpcController:
         if z.shape != (lay.n,) or not np.isfinite(z).all():
             return MpcStatus.NON_FINITE, iterations, None
         return status, iterations, z
-
-    def _plan_errors(self, x0: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        Y, n_U = self._plan_Y, self.layout.n_U
-        assert Y is not None
-        return x0, Y[:, :, :n_U] @ z[:n_U] + Y[:, :, n_U]
 
     def _fallback(self, status: MpcStatus, t0: float, iterations: int = 0) -> MpcResult:
         """Failed step: the previous plan shifted by one stage, or zero thrust after max_failures failures."""
