@@ -216,6 +216,50 @@ def _weights(gains: Any, n_u: int) -> _Weights:
     return _Weights(ov[POSITION] ** 2, ov[QUATERNION].copy(), ov[VELOCITY] ** 2, arrays['mv'] ** 2, arrays['mvr'] ** 2)
 
 
+@dataclass(frozen=True)
+class _StepViews:
+    """Views into the controller's per-step buffers, made once (each slice of a numpy array costs a call per step)."""
+
+    aug_A: np.ndarray  # the linearisation's A and c in [[A, B, c], [0, 0, 0]]
+    aug_c: np.ndarray
+    aug_ts: np.ndarray  # ts·aug (a buffer)
+    H0: np.ndarray  # m = 1: the first stage's top rows of E, the pairs (E^(k−1), E^k) and their [G_k | ξ_k]
+    H_steps: list[tuple[np.ndarray, np.ndarray]] | None
+    Y: np.ndarray  # (empty when m > 1)
+    xi_velocity: np.ndarray  # ξ_k's velocity rows (p, 6) (empty when m > 1)
+    target_position: np.ndarray  # the stage targets' blocks (p, 3), (p, 3), (p, 6)
+    target_attitude: np.ndarray
+    target_velocity: np.ndarray
+    Z_rows: np.ndarray  # Z as (p·12, n_U + 1) and flat
+    Z_flat: np.ndarray
+    P_moves: np.ndarray  # P's and q's blocks of the moves, q's of the first move
+    q_moves: np.ndarray
+    q_first: np.ndarray
+
+    @classmethod
+    def of(cls, mpc: MpcController) -> _StepViews:
+        lay, H = mpc.layout, mpc._H
+        target = mpc._target[:, :, -1]
+        Y = np.empty(0) if H is None else H[:, :, NX:]
+        return cls(
+            mpc._aug[:NX, :NX],
+            mpc._aug[:NX, -1],
+            np.empty_like(mpc._aug),
+            np.empty(0) if H is None else H[0],
+            None if H is None else [(H[k - 1], H[k]) for k in range(1, mpc.p)],
+            Y,
+            np.empty(0) if H is None else Y[:, E_VELOCITY, lay.n_U],
+            target[:, E_POSITION],
+            target[:, E_ATTITUDE],
+            target[:, E_VELOCITY],
+            mpc._Z.reshape(mpc.p * NX, lay.n_U + 1),
+            mpc._Z.reshape(-1),
+            mpc._P[lay.U, lay.U],
+            mpc._q[lay.U],
+            mpc._q[: mpc.n_u],
+        )
+
+
 STAGE1_MARGIN = 1e-3  # m/s, rad/s: stage 1 keeps this room above its free response (module docstring, item 4)
 REFERENCE_HEADROOM = 0.1  # a stage's bound is never below (1 + this)·|its reference velocity| (docstring, item 4)
 
@@ -310,6 +354,7 @@ class MpcController:
         self._q = np.empty(lay.n)
         self._q[lay.s] = self.slack_linear * SLACK_UNIT
         self._H = np.empty((self.p, NX, NX + n_u + 1)) if self.m == 1 else None  # top rows of E^k (_solve)
+        self._views = _StepViews.of(self)
         self._plan_Y: np.ndarray | None = None  # the last step's predictions [G_k | ξ_k] (δx_k = G_k·U + ξ_k)
 
         self.set_gains(mpc.gains['default'] if gains is None else gains)
@@ -565,20 +610,20 @@ class MpcController:
         return u_ss  # = np.clip
 
     def _solve(self, x0: np.ndarray, ref: np.ndarray) -> tuple[MpcStatus, int, np.ndarray | None]:
-        lay, p, n_u, n_U = self.layout, self.p, self.n_u, self.layout.n_U
+        lay, n_u, n_U = self.layout, self.n_u, self.layout.n_U
         u_prev = self._u_prev
         q0 = x0[QUATERNION]
         # linearisation in the error state [δp, φ, ν] (x = x0 ⊕ δ): δ̇ = A·δ + B·u + c, B constant (set up once)
-        aug = self._aug
-        aug[:NX, :NX], aug[:NX, -1] = self._linearization(x0, self._d)
-        E = expm_taylor(self.ts * aug, self._expm_work)  # [[A_d, B_d, c_d], [0, I, 0], [0, 0, 1]] (discretize.zoh)
+        v = self._views
+        v.aug_A[...], v.aug_c[...] = self._linearization(x0, self._d)
+        # [[A_d, B_d, c_d], [0, I, 0], [0, 0, 1]] (discretize.zoh)
+        E = expm_taylor(np.multiply(self._aug, self.ts, out=v.aug_ts), self._expm_work)
         # predictions: rows of δx_k = G_k·U + ξ_k as Y[k − 1] = [G_k | ξ_k] (p, 12, n_U + 1)
-        if self._H is not None:  # m = 1: [δx_k; u; 1] = E^k·[0; u; 1], the top rows of E^k are E^(k−1)'s times E
-            H = self._H
-            H[0] = E[:NX]
-            for k in range(1, p):
-                np.matmul(H[k - 1], E, out=H[k])
-            Y = H[:, :, NX:]
+        if v.H_steps is not None:  # m = 1: [δx_k; u; 1] = E^k·[0; u; 1], the top rows of E^k are E^(k−1)'s times E
+            v.H0[...] = E[:NX]
+            for previous, current in v.H_steps:
+                np.matmul(previous, E, out=current)
+            Y = v.Y
         else:
             G, xi = lay.predictions(E[:NX, :NX], E[:NX, NX : NX + n_u], E[:NX, -1])
             Y = np.concatenate((G, xi[:, :, None]), axis=2)
@@ -586,33 +631,32 @@ class MpcController:
         # stage targets in error coordinates (the attitude: the shortest rotation q0 -> q_ref), and
         # Z = [G_k | ξ_k − target_k]: the tracking cost Σ_k (δx_k − target_k)ᵀ·Q_k·(δx_k − target_k) is, up to a
         # constant, Uᵀ·(Σ G_kᵀ·Q_k·G_k)·U + 2·Uᵀ·Σ G_kᵀ·Q_k·(ξ_k − target_k): blocks of Zᵀ·Q·Z
-        target = self._target[:, :, -1]
-        np.subtract(ref[:, POSITION], x0[POSITION], out=target[:, E_POSITION])
-        target[:, E_ATTITUDE] = shortest_rotations(q0, ref[:, QUATERNION])
-        np.subtract(ref[:, VELOCITY], x0[VELOCITY], out=target[:, E_VELOCITY])
+        np.subtract(ref[:, POSITION], x0[POSITION], out=v.target_position)
+        v.target_attitude[...] = shortest_rotations(q0, ref[:, QUATERNION])
+        np.subtract(ref[:, VELOCITY], x0[VELOCITY], out=v.target_velocity)
         Z = np.subtract(Y, self._target, out=self._Z)
-        Zf = Z.reshape(p * NX, n_U + 1)
+        Zf = v.Z_rows
         if self._q2_diagonal is not None:
             QZ = Zf * self._q2_diagonal
         else:
             Q2 = 2.0 * self._Q
             Q2[:, E_ATTITUDE, E_ATTITUDE] = 2.0 * attitude_weights(self._weights.quat, ref[:, QUATERNION])
-            QZ = (Q2 @ Z).reshape(p * NX, n_U + 1)
+            QZ = (Q2 @ Z).reshape(self.p * NX, n_U + 1)
         ZQZ2 = Zf.T @ QZ  # 2·Zᵀ·Q·Z (the factor 2 of P and q, exact: a power of two)
         if not np.isfinite(ZQZ2).all():  # its diagonal sums every entry of Z (Y = Z + the finite targets) squared
             return MpcStatus.NON_FINITE, 0, None
         self._plan_Y = Y
         P, qv = self._P, self._q
         # the moves' block: tracking (from the predictions) + mv and mvr (constant, set_gains)
-        np.add(ZQZ2[:n_U, :n_U], self._P_moves, out=P[lay.U, lay.U])
+        np.add(ZQZ2[:n_U, :n_U], self._P_moves, out=v.P_moves)
         u_ss = self._steady_thrust(ref[-1])
-        qU = np.subtract(ZQZ2[:n_U, n_U], self._q_mv * (u_ss if self.m == 1 else np.tile(u_ss, self.m)), out=qv[lay.U])
-        qU[:n_u] -= self._q_mvr * u_prev
+        np.subtract(ZQZ2[:n_U, n_U], self._q_mv * (u_ss if self.m == 1 else np.tile(u_ss, self.m)), out=v.q_moves)
+        np.subtract(v.q_first, self._q_mvr * u_prev, out=v.q_first)
 
         # soft velocity limits: ν0 + G_ν·U + ξ_ν ∓ s within ±v_max
         Ax = self._Ax
-        Ax[self._ax_var] = Z.ravel().take(self._ax_src)
-        free = x0[VELOCITY] + Y[:, E_VELOCITY, n_U]
+        Ax[self._ax_var] = v.Z_flat.take(self._ax_src)
+        free = x0[VELOCITY] + (Y[:, E_VELOCITY, n_U] if v.H_steps is None else v.xi_velocity)
         # A reference at the limit (trajectory.feasible_limits plans it there) would leave the feedback no room to
         # recover a lag: with an exact model the vehicle fell behind simulation1's 90° turn, 1.7° on one seed.
         bound = np.maximum(self._v_max_tiled, (1.0 + REFERENCE_HEADROOM) * np.abs(ref[:, VELOCITY]))
