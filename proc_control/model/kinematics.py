@@ -32,13 +32,15 @@ def _e2_rows(w: _T, x: _T, y: _T, z: _T) -> tuple[tuple[_T, _T, _T], ...]:
 
 def T_q(q: ArrayLike) -> np.ndarray:
     """E2(q) (4 × 3): ė = E2(q)·ν2 with ν2 = [p q r] in rad/s (seed §4.5.2, Fossen 2011 eq. 2.84)."""
-    return 0.5 * np.array(_e2_rows(*_vec(q, 4, 'q').tolist()))
+    out: np.ndarray = 0.5 * np.array(_e2_rows(*_vec(q, 4, 'q').tolist()))
+    return out
 
 
 def T_q_batch(q: np.ndarray) -> np.ndarray:
     """T_q(q) (n, 4, 3) for rows of quaternions (n, 4): ė = T_q(q)·ω (seed §4.5.2, Fossen 2011 eq. 2.84)."""
     rows = _e2_rows(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
-    return 0.5 * np.stack([np.stack(row, axis=1) for row in rows], axis=1)
+    out: np.ndarray = 0.5 * np.stack([np.stack(row, axis=1) for row in rows], axis=1)
+    return out
 
 
 def E(q: ArrayLike) -> np.ndarray:

@@ -97,7 +97,8 @@ def quat_normalize(q: ArrayLike) -> np.ndarray:
     n = math.sqrt(float(a @ a))
     if not math.isfinite(n) or n < 1e-12:
         raise KinematicsError(f'q: cannot normalise {a.tolist()}')
-    return a / n
+    out: np.ndarray = a / n
+    return out
 
 
 def quat_conj(q: ArrayLike) -> np.ndarray:

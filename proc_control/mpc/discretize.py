@@ -47,7 +47,8 @@ def expm_taylor(M: np.ndarray, work: np.ndarray | None = None) -> np.ndarray:
     E = B[0] + X4 @ E
     for _ in range(squarings):
         E = E @ E
-    return E
+    out: np.ndarray = E  # (numpy ≥ 2.4's stubs type a product of ndarrays as Any)
+    return out
 
 
 def zoh(A: np.ndarray, B: np.ndarray, c: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
