@@ -6,12 +6,14 @@ import math
 
 import numpy as np
 
-_TAYLOR_ORDER = 12  # with the scaled norm ≤ 1/2 the truncation error is below 1e-14
-_SCALED_NORM = 0.5
-# Paterson–Stockmeyer split of the degree-12 Taylor polynomial with s = 4: Σ_k X^k/k! =
-# B0 + X⁴·(B1 + X⁴·(B2 + X⁴/12!)), B_i = Σ_{j<4} X^j/(4i + j)!  (row i of this table holds the 1/(4i + j)!)
-_PS_COEFFICIENTS = np.array([[1.0 / math.factorial(4 * i + j) for j in range(4)] for i in range(3)])
-_PS_LAST = 1.0 / math.factorial(_TAYLOR_ORDER)
+_TAYLOR_ORDER = 14  # with the scaled 1-norm θ ≤ 3/4 the truncation error is below θ¹⁵/15! ≈ 1e-14
+_SCALED_NORM = 0.75  # (the MPC's ts·[[A, B, c], [0, 0, 0]] has a 1-norm of 0.65–0.69 on simulation1: no squaring)
+# Paterson–Stockmeyer split of the degree-14 Taylor polynomial with s = 4: Σ_k X^k/k! =
+# B0 + X⁴·(B1 + X⁴·(B2 + X⁴·B3)), B_i = Σ_{j<4} X^j/(4i + j)!  (row i of this table holds the 1/(4i + j)!, zero
+# beyond the degree)
+_PS_COEFFICIENTS = np.array(
+    [[1.0 / math.factorial(4 * i + j) if 4 * i + j <= _TAYLOR_ORDER else 0.0 for j in range(4)] for i in range(4)]
+)
 
 
 def expm_workspace(n: int) -> np.ndarray:
@@ -22,14 +24,15 @@ def expm_workspace(n: int) -> np.ndarray:
 
 
 def expm_taylor(M: np.ndarray, work: np.ndarray | None = None) -> np.ndarray:
-    """exp(M) by scaling and squaring of the degree-12 Taylor polynomial (Moler & Van Loan 2003, method 3).
+    """exp(M) by scaling and squaring of the degree-14 Taylor polynomial (Moler & Van Loan 2003, method 3).
 
     Only matrix products: scipy's Padé expm solves a linear system through LAPACK, whose thread pool made a 21 × 21
     exponential cost milliseconds on a loaded 2-core machine; products of this size stay on one thread. At this size
     the cost is the number of numpy calls, so the polynomial is evaluated by Paterson–Stockmeyer (Higham 2008,
-    §4.4.3): X², X³, X⁴, the three blocks B_i in one product with the coefficient table, then two products by X⁴
-    (6 matrix products instead of Horner's 12; the same polynomial, rounded differently). `work` is an
-    `expm_workspace(n)` to reuse, else one is allocated.
+    §4.4.3): X², X³, X⁴, the four blocks B_i in one product with the coefficient table, then three products by X⁴
+    (6 matrix products instead of Horner's 14; the same polynomial, rounded differently). Degree 14 rather than 12:
+    a norm up to 3/4 needs no squaring (the MPC's matrices: one product and two calls fewer than degree 12 with one
+    squaring, for a smaller truncation bound). `work` is an `expm_workspace(n)` to reuse, else one is allocated.
     """
     norm = float(np.abs(M).sum(axis=0).max())  # 1-norm
     if not math.isfinite(norm):
@@ -41,8 +44,8 @@ def expm_taylor(M: np.ndarray, work: np.ndarray | None = None) -> np.ndarray:
     np.matmul(powers[1], powers[1], out=powers[2])
     np.matmul(powers[1], powers[2], out=powers[3])
     X4 = powers[2] @ powers[2]
-    B = (_PS_COEFFICIENTS @ powers.reshape(4, n * n)).reshape(3, n, n)
-    E: np.ndarray = B[2] + _PS_LAST * X4
+    B = (_PS_COEFFICIENTS @ powers.reshape(4, n * n)).reshape(4, n, n)
+    E: np.ndarray = B[2] + X4 @ B[3]
     E = B[1] + X4 @ E
     E = B[0] + X4 @ E
     for _ in range(squarings):
