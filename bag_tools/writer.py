@@ -20,7 +20,6 @@ block checksum, no content size, a content checksum, 1 MB block size.
 from __future__ import annotations
 
 import bz2
-import io
 import os
 import struct
 from collections.abc import Callable, Iterable
@@ -99,6 +98,8 @@ _NO_START = 2**63 - 1
 # A message data record: header (op=0x02, conn, time) then the data length, in the field order rosbag writes.
 _MSG_RECORD = struct.Struct('<II4sI5sII5sIII')
 _MSG_HEADER_LEN = (4 + 4) + (4 + 9) + (4 + 13)
+# An index data entry: the message's time (sec, nsec) and its offset in the uncompressed chunk.
+_INDEX_ENTRY = struct.Struct('<III')
 
 
 def _header(fields: list[tuple[str, bytes]], op: int | None = None) -> bytes:
@@ -125,16 +126,22 @@ class _Connection:
 
 
 class _Chunk:
-    """The chunk being filled: its records, time span and, per connection (in first-message order), the
-    (time, offset) of each message. Once written, only the per-connection counts are kept."""
+    """The chunk being filled: its records (as a list of byte strings, joined once when written), its size, time
+    span and, per connection (in first-message order), its index data: (sec, nsec, offset) of each message packed
+    as the index record stores it. Once written, only the per-connection counts are kept."""
 
     def __init__(self) -> None:
-        self.data = io.BytesIO()
+        self.parts: list[bytes] = []
+        self.size = 0
         self.pos = -1  # file offset once written
         self.start = _NO_START
         self.end = 0
-        self.index: dict[int, list[tuple[int, int]]] = {}
+        self.index: dict[int, bytearray] = {}
         self.counts: dict[int, int] = {}
+
+    def write(self, data: bytes) -> None:
+        self.parts.append(data)
+        self.size += len(data)
 
 
 class _Ros1Writer:
@@ -177,12 +184,12 @@ class _Ros1Writer:
             for c in self.connections
         ):
             raise RecordingError(f'connection {info.topic} ({typename}) added twice')
-        self._write_connection(conn, self.chunk.data)
+        self._write_connection(conn, self.chunk)
         self.connections.append(conn)
         return conn
 
     @staticmethod
-    def _write_connection(conn: _Connection, out: IO[bytes]) -> None:
+    def _write_connection(conn: _Connection, out: _Chunk | IO[bytes]) -> None:
         out.write(_header([('conn', _U32.pack(conn.id)), ('topic', conn.topic.encode())], OP_CONNECTION))
         fields = [
             ('topic', conn.topic.encode()),
@@ -199,43 +206,46 @@ class _Ros1Writer:
     def write(self, conn: _Connection, t_ns: int, data: bytes | memoryview) -> None:
         """One message data record, packed in one call: this is the per-message cost of every recording."""
         chunk = self.chunk
-        buf = chunk.data
-        entries = chunk.index.get(conn.id)
-        if entries is None:
-            entries = chunk.index[conn.id] = []
-        entries.append((t_ns, buf.tell()))
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        index = chunk.index.get(conn.id)
+        if index is None:
+            index = chunk.index[conn.id] = bytearray()
+        index += _INDEX_ENTRY.pack(sec, nsec, chunk.size)
         if t_ns < chunk.start:
             chunk.start = t_ns
         if t_ns > chunk.end:
             chunk.end = t_ns
-        sec, nsec = divmod(t_ns, 1_000_000_000)
-        buf.write(
-            _MSG_RECORD.pack(_MSG_HEADER_LEN, 4, b'op=\x02', 9, b'conn=', conn.id, 13, b'time=', sec, nsec, len(data))
+        if type(data) is not bytes:  # a view: copy now, its buffer may change before the chunk is written
+            data = bytes(data)
+        size = len(data)
+        parts = chunk.parts
+        parts.append(
+            _MSG_RECORD.pack(_MSG_HEADER_LEN, 4, b'op=\x02', 9, b'conn=', conn.id, 13, b'time=', sec, nsec, size)
         )
-        buf.write(data)
-        if buf.tell() > self.chunk_threshold:
+        parts.append(data)
+        chunk.size += _MSG_RECORD.size + size
+        if chunk.size > self.chunk_threshold:
             self._write_chunk()
 
     def _write_chunk(self) -> None:
         chunk = self.chunk
-        size = chunk.data.tell()
+        size = chunk.size
         if size == 0:
             return
         bio = self.bio
         chunk.pos = bio.tell()
         bio.write(_header([('compression', self.compression.encode()), ('size', _U32.pack(size))], OP_CHUNK))
-        data = self.compress(chunk.data.getvalue())
+        data = self.compress(b''.join(chunk.parts))
         bio.write(_U32.pack(len(data)) + data)
-        for cid, entries in chunk.index.items():
-            bio.write(
-                _header([('ver', _U32.pack(1)), ('conn', _U32.pack(cid)), ('count', _U32.pack(len(entries)))], OP_INDEX)
-            )
-            bio.write(_U32.pack(len(entries) * 12) + b''.join(_time(t) + _U32.pack(off) for t, off in entries))
+        for cid, index in chunk.index.items():
+            count = len(index) // _INDEX_ENTRY.size
+            bio.write(_header([('ver', _U32.pack(1)), ('conn', _U32.pack(cid)), ('count', _U32.pack(count))], OP_INDEX))
+            bio.write(_U32.pack(len(index)) + index)
         # The per-message index is on disk now: keep only the counts the chunk-info records need, so memory does
         # not grow with the length of a recording.
-        chunk.counts = {cid: len(entries) for cid, entries in chunk.index.items()}
+        chunk.counts = {cid: len(index) // _INDEX_ENTRY.size for cid, index in chunk.index.items()}
         chunk.index = {}
-        chunk.data.close()
+        chunk.parts = []
         self.chunks.append(chunk)
         self.chunk = _Chunk()
 
@@ -401,6 +411,9 @@ class BagWriter(_Output):
             raise RecordingError(f'{self.path}: writer already closed')
 
 
+_UNSEEN = ('', -1)  # BagRecorder's route of a topic not met yet: no message type is named ''
+
+
 class BagRecorder(_Output):
     """Records bus Envelopes: ``bus.add_tap(recorder.record)``; ``env.t`` (clock seconds) is the record time.
 
@@ -422,6 +435,9 @@ class BagRecorder(_Output):
         self.latched = frozenset(latched)
         self.writer = BagWriter(path, compression, chunk_size)
         self._conn: dict[tuple[str, str], int] = {}
+        # topic -> (type, connection id) of its last message, or None when the topic is not recorded: one lookup
+        # per message instead of the filter, the key tuple and the connection lookup
+        self._routes: dict[str, tuple[str, int] | None] = {}
 
     @property
     def path(self) -> Path:
@@ -432,8 +448,20 @@ class BagRecorder(_Output):
         return self.writer.count
 
     def record(self, env: Envelope) -> None:
-        if self.topics is not None and env.topic not in self.topics:
+        route = self._routes.get(env.topic, _UNSEEN)
+        if route is None:
             return
+        if route[0] != env.typename:  # a topic not met yet (_UNSEEN), or another type on it
+            route = self._route(env)
+            if route is None:
+                return
+        self.writer.write(route[1], round(env.t * 1e9), self.types.serialize(env.msg, env.typename), env.seq)
+
+    def _route(self, env: Envelope) -> tuple[str, int] | None:
+        """The route of ``env``'s topic (a connection added on its first message of a type), None when filtered."""
+        if self.topics is not None and env.topic not in self.topics:
+            self._routes[env.topic] = None
+            return None
         key = (env.topic, env.typename)
         conn = self._conn.get(key)
         if conn is None:
@@ -446,7 +474,8 @@ class BagRecorder(_Output):
                     latching=env.topic in self.latched,
                 )
             )
-        self.writer.write(conn, round(env.t * 1e9), self.types.serialize(env.msg, env.typename), env.seq)
+        route = self._routes[env.topic] = (env.typename, conn)
+        return route
 
     def close(self) -> Path:
         return self.writer.close()
