@@ -14,7 +14,7 @@ Per connection, compared with the project's typestore by md5sum:
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -126,6 +126,15 @@ class Decoder:
 
     def can_decode(self, cid: int) -> bool:
         return cid in self._ok
+
+    def fast(self, cid: int) -> Callable[[bytes], Any] | None:
+        """``bytes -> message`` of a connection decoded as it is (current or file-definition type), for a loop
+        that decodes every message of it; None otherwise. It raises whatever the generated decoder raises on bad
+        bytes: call :meth:`decode` again then, for the MessageError that says why."""
+        name = self._names.get(cid)
+        if name is None or cid in self._older:
+            return None
+        return self._decoder(name)[1]
 
     def decode(self, cid: int, data: bytes | memoryview) -> Any:
         """The message, or raise MessageError (undecodable type or bytes that do not match the definition)."""

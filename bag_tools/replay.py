@@ -122,6 +122,35 @@ class Decimated:
         self._n += 1
 
 
+class _Rows:
+    """Samples (tuples of 1-D arrays, each of one shape) gathered into blocks and handed to ``fold`` ``ROWS`` at a
+    time: numpy's cost per call (a few µs) is paid once a block instead of once a control step. Published
+    messages are not modified afterwards (the bus hands the same object to every subscriber), so a sample may
+    wait for its block."""
+
+    def __init__(self, fold: Callable[[list[tuple[np.ndarray, ...]]], None]) -> None:
+        self.fold = fold
+        self.rows: list[tuple[np.ndarray, ...]] = []
+        self._shapes: tuple[tuple[int, ...], ...] = ()
+
+    def add(self, *row: np.ndarray) -> None:
+        shapes = tuple(a.shape for a in row)
+        if shapes != self._shapes:
+            self.flush()
+            self._shapes = shapes
+        self.rows.append(row)
+        if len(self.rows) >= ROWS:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.rows:
+            rows, self.rows = self.rows, []
+            self.fold(rows)
+
+
+ROWS = 512  # samples per block of _Rows
+
+
 @dataclass
 class Comparison:
     """Recorded vs new commands of one topic, element by element."""
@@ -132,18 +161,26 @@ class Comparison:
     max_abs: np.ndarray | None = None
     missing: int = 0  # recorded samples with no new command yet
 
+    def __post_init__(self) -> None:
+        self._rows = _Rows(self._fold)
+
     def add(self, recorded: np.ndarray, new: np.ndarray | None) -> None:
         if new is None or new.shape != recorded.shape:
             self.missing += 1
             return
-        d = new.astype(float) - recorded.astype(float)
-        if self.sum_sq is None:
-            self.sum_sq, self.max_abs = np.zeros_like(d), np.zeros_like(d)
-        self.sum_sq += d * d
-        self.max_abs = np.maximum(self.max_abs, np.abs(d))
+        self._rows.add(recorded, new)
         self.n += 1
 
+    def _fold(self, rows: list[tuple[np.ndarray, ...]]) -> None:
+        d = np.array([new for _, new in rows], dtype=float) - np.array([rec for rec, _ in rows], dtype=float)
+        if self.sum_sq is None or self.max_abs is None:
+            self.sum_sq, self.max_abs = np.zeros_like(d[0]), np.zeros_like(d[0])
+        # accumulate adds in sample order, as one += per sample did: the same sums to the last bit
+        self.sum_sq = np.add.accumulate(np.vstack([self.sum_sq[None], d * d]), axis=0)[-1]
+        self.max_abs = np.maximum(self.max_abs, np.abs(d).max(axis=0))
+
     def to_dict(self) -> dict[str, Any]:
+        self._rows.flush()
         if self.n == 0 or self.sum_sq is None or self.max_abs is None:
             return {'unit': self.unit, 'samples': 0, 'missing': self.missing}
         rms = np.sqrt(self.sum_sq / self.n)
@@ -480,13 +517,22 @@ class Saturation:
     any_limit: int = 0  # samples with at least one thruster at a limit
     samples: int = 0
 
+    def __post_init__(self) -> None:
+        self._rows = _Rows(self._fold)
+
     def add(self, v: np.ndarray) -> None:
-        hit = (v <= self.low + self.tol) | (v >= self.high - self.tol)
-        self.at_limit = hit.astype(int) if self.at_limit is None else self.at_limit + hit
-        self.any_limit += bool(hit.any())
+        self._rows.add(v)
         self.samples += 1
 
+    def _fold(self, rows: list[tuple[np.ndarray, ...]]) -> None:
+        block = np.array([v for (v,) in rows])
+        hit = (block <= self.low + self.tol) | (block >= self.high - self.tol)
+        counts = hit.sum(axis=0)
+        self.at_limit = counts if self.at_limit is None else self.at_limit + counts
+        self.any_limit += int(hit.any(axis=1).sum())
+
     def to_json(self, unit: str) -> dict[str, Any]:
+        self._rows.flush()
         at = self.at_limit if self.at_limit is not None else np.zeros(0, dtype=int)
         return {
             'unit': unit,
@@ -504,7 +550,7 @@ class _Outputs:
 
     def __init__(self, topics: TopicMap, recorder: BagRecorder, plot_points: int, cfg: VehicleConfig) -> None:
         self.recorder = recorder
-        self.out_names = {s.name for s in topics if s.direction == 'out'}
+        out_names = {s.name for s in topics if s.direction == 'out'}
         self.counts: dict[str, int] = {}
         self.new_cmd: dict[str, np.ndarray | None] = {'thruster_pwm': None, 'thrust_command': None}
         self.series = {
@@ -515,31 +561,42 @@ class _Outputs:
             'reference': Decimated(plot_points),
             'recorded_thrust': Decimated(plot_points),
         }
-        self._watch = {topics['thruster_pwm'].name: 'thruster_pwm', topics['thrust_command'].name: 'thrust_command'}
-        self._state_topic = topics['auv_states'].name
-        self._reference_topic = topics['reference'].name
         # a thrust within 1 mN of its bound is at it (the QP's solution lands on the bound up to its tolerance)
         mpc, power = cfg.mpc, cfg.power
         self.saturation = {
             'thrust_command': Saturation(mpc.tmin, mpc.tmax, mpc.ts, tol=1e-3),
             'thruster_pwm': Saturation(power.pwm_min, power.pwm_max, mpc.ts),
         }
+        # topic -> (counted as a node output, what else is kept of it: a command key, 'state', 'reference' or
+        # None); a topic not in it (an input fed) is only recorded: one lookup for each message on the bus
+        roles: dict[str, tuple[bool, str | None]] = {name: (True, None) for name in out_names}
+        for key, name in (('thruster_pwm', topics['thruster_pwm'].name),
+                          ('thrust_command', topics['thrust_command'].name),
+                          ('state', topics['auv_states'].name), ('reference', topics['reference'].name)):  # fmt: skip
+            if roles.get(name, (False, None))[1] is None:  # the first role listed wins
+                roles[name] = (name in out_names, key)
+        self._roles = roles
 
     def __call__(self, env: Envelope) -> None:
         self.recorder.record(env)
-        if env.topic in self.out_names:
+        role = self._roles.get(env.topic)
+        if role is None:
+            return
+        counted, key = role
+        if counted:
             self.counts[env.topic] = self.counts.get(env.topic, 0) + 1
-        key = self._watch.get(env.topic)
-        if key is not None:
+        if key is None:
+            return
+        if key == 'thruster_pwm' or key == 'thrust_command':
             cmd = self.new_cmd[key] = _array(env.msg)
             self.series['new_pwm' if key == 'thruster_pwm' else 'new_thrust'].add(env.t, cmd)
             self.saturation[key].add(cmd)
-        elif env.topic == self._state_topic or env.topic == self._reference_topic:
-            series = self.series['state' if env.topic == self._state_topic else 'reference']
-            if series.wants():
-                series.add(env.t, odometry_state(env.msg)[POSE])
-            else:
-                series.skip()
+            return
+        series = self.series[key]
+        if series.wants():
+            series.add(env.t, odometry_state(env.msg)[POSE])
+        else:
+            series.skip()
 
 
 class _Loop:
@@ -551,11 +608,13 @@ class _Loop:
 
         self.replay, self.s = replay, session
         tm, bus, plan = replay.topics, session.bus, session.plan
-        self.pubs = {k: bus.advertise(tm[k].name, tm[k].typename, tm[k].latched) for k in set(plan.feed.values())}
+        # dict.fromkeys, not set: the keys in the plan's order, so that the summary's order is the same every run
+        fed_keys, compared = dict.fromkeys(plan.feed.values()), dict.fromkeys(plan.compare.values())
+        self.pubs = {k: bus.advertise(tm[k].name, tm[k].typename, tm[k].latched) for k in fed_keys}
         self.outputs = _Outputs(tm, session.recorder, replay.options.plot_points, replay.cfg)
         bus.add_tap(self.outputs)
         self.node = ControlNode(replay.cfg, bus, tm, NodeOptions(state_from=plan.state_from))
-        self.comparisons = {k: Comparison('us' if k == 'thruster_pwm' else 'N') for k in set(plan.compare.values())}
+        self.comparisons = {k: Comparison('us' if k == 'thruster_pwm' else 'N') for k in compared}
         self.fed: dict[str, int] = {}
         self.dropped: dict[str, str] = {}
         self.reference = _ReferenceInjector(replay, plan.reference, bus, plan.modes)
@@ -565,12 +624,7 @@ class _Loop:
     def run(self) -> ReplayResult:
         s = self.s
         try:
-            for t_ns, cid, data in s.reader.messages():
-                t = t_ns * 1e-9
-                if cid in s.plan.markers:
-                    self._marker(t, cid, data)
-                elif cid in s.plan.feed:
-                    self._input(t, cid, data)
+            self._pass()
             end = max(self.t_last, s.clock.now(), self.last_marker if math.isfinite(self.last_marker) else self.t_last)
             s.executor.run_until(end)
             health = self.node.health()
@@ -603,10 +657,65 @@ class _Loop:
         self.comparisons[key].add(recorded, self.outputs.new_cmd[key])
         self.outputs.series['recorded_pwm' if key == 'thruster_pwm' else 'recorded_thrust'].add(t, recorded)
 
-    def _input(self, t: float, cid: int, data: bytes) -> None:
+    def _routes(self) -> dict[int, tuple[str, Callable[[bytes], Any] | None, str, str]]:
+        """Per fed connection: its topic key, its generated decoder (None: decoded by ``_decode``), the topic and
+        type it is published under."""
         s = self.s
-        key = s.plan.feed[cid]
-        Replay._advance(s.executor, s.clock, t, self.last_marker, bool(s.plan.markers))
+        routes = {}
+        for cid, key in s.plan.feed.items():
+            adapted = s.plan.adapter is not None and key == 'odometry_in'
+            pub = self.pubs[key]
+            routes[cid] = (key, None if adapted else s.decoder.fast(cid), pub.topic, pub.typename)
+        return routes
+
+    def _pass(self) -> None:
+        """One pass over the recording (see the module doc). An input's work (the clock, its decoding, publishing
+        it, the counts) is written here with what it reads bound to locals: besides the node, this loop is the
+        replay's cost per message."""
+        s = self.s
+        clock, bus, executor, reference, progress = s.clock, s.bus, s.executor, self.reference, s.progress
+        next_due, now, set_clock, spin_once, publish = clock.next_due, clock.now, clock.set, bus.spin_once, bus.publish
+        markers, has_markers, routes, fed = s.plan.markers, bool(s.plan.markers), self._routes(), self.fed
+        inject = reference.wants_input()
+        t_last = self.t_last
+        for t_ns, cid, data in s.reader.messages():
+            route = routes.get(cid)
+            if route is None:
+                if cid in markers:
+                    self._marker(t_ns * 1e-9, cid, data)
+                continue
+            t = t_ns * 1e-9
+            key, fast, topic, typename = route
+            due = next_due()
+            if due is not None and due <= t + EPS:
+                Replay._advance(executor, clock, t, self.last_marker, has_markers)
+            else:  # no timer before t: what Replay._advance ends with
+                spin_once()
+                if t > now():
+                    set_clock(t)
+            if fast is None:
+                msg = self._decode(t, cid, key, data)
+            else:
+                try:
+                    msg = fast(data)
+                except Exception:  # _decode decodes it again and says why it cannot
+                    msg = self._decode(t, cid, key, data)
+            if msg is None:
+                continue
+            publish(topic, msg, typename)
+            fed[key] = fed.get(key, 0) + 1
+            if inject:
+                inject = reference.after_input(t)
+            if t > t_last:
+                t_last = t
+            if progress is not None and t - self.t_report >= 1.0:
+                progress(t - self.t_report)
+                self.t_report = t
+        self.t_last = t_last
+
+    def _decode(self, t: float, cid: int, key: str, data: bytes) -> Any:
+        """The recorded input (adapted when the plan says so), or None when it cannot be decoded (counted)."""
+        s = self.s
         try:
             msg = s.decoder.decode(cid, data)
             if s.plan.adapter is not None and key == 'odometry_in':
@@ -615,14 +724,8 @@ class _Loop:
             topic = s.reader.connections[cid].topic
             if topic not in self.dropped:
                 self.dropped[topic] = f't={t:.3f}: {exc}'
-            return
-        self.pubs[key].publish(msg)
-        self.fed[key] = self.fed.get(key, 0) + 1
-        self.reference.after_input(t)
-        self.t_last = max(self.t_last, t)
-        if s.progress is not None and t - self.t_report >= 1.0:
-            s.progress(t - self.t_report)
-            self.t_report = t
+            return None
+        return msg
 
     def _summary(self, end: float, health: dict[str, Any]) -> dict[str, Any]:
         replay, plan = self.replay, self.s.plan
@@ -692,13 +795,18 @@ class _ReferenceInjector:
         self._mode = bus.advertise(tm['set_mode'].name, tm['set_mode'].typename)
         self._multi = bus.advertise(tm['multi_addpose'].name, tm['multi_addpose'].typename)
 
-    def after_input(self, t: float) -> None:
+    def wants_input(self) -> bool:
+        """Whether ``after_input`` has anything left to do (the replay stops calling it once it has not)."""
+        return bool(self.pending) if self.reference == 'recorded' else self.sent_at is None
+
+    def after_input(self, t: float) -> bool:
+        """Called after each input fed at ``t``; returns ``wants_input()``."""
         if self.reference == 'recorded':
             if self.pending:
                 self._send_recorded_modes(t)
-            return
+            return self.wants_input()
         if self.sent_at is not None:
-            return
+            return False
         self.bus.spin_once()
         if any(env.msg.data for env in self._sensor_on.take()):
             self._sensor_on.close()
@@ -709,6 +817,7 @@ class _ReferenceInjector:
                 self._multi.publish(self.waypoints)
                 self.bus.spin_once()
             self.sent_at = t
+        return self.wants_input()
 
     def _send_recorded_modes(self, t: float) -> None:
         if self.sensor_on is None:
