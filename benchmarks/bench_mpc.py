@@ -38,7 +38,7 @@ import numpy as np
 from proc_control.config import load_vehicle
 from proc_control.model import VehicleModel, attitude_error_angle, quat_from_euler, rk4_step
 from proc_control.mpc import MpcController
-from proc_control.mpc.controller import DEFAULT_SOLVER_SETTINGS
+from proc_control.mpc.controller import _OSQP_STATUS, DEFAULT_SOLVER_SETTINGS, MpcStatus
 from proc_control.trajectory import generate
 from sim.scenario import load_scenario
 
@@ -123,7 +123,8 @@ def bare_osqp(
     identical closed loop (the recording is not inside the controller's timed loop), then replayed on solvers
     set up exactly as the controller's (with `settings` over its defaults): once through the same calls as the
     controller (the compiled solver's update and solve, `step_ms`), once through osqp's Python wrapper
-    (`OSQP.update` + `OSQP.solve`, `wrapper_step_ms`)."""
+    (`OSQP.update` + `OSQP.solve`, `wrapper_step_ms`). The controller's warm start after each solve (its solution
+    shifted by one stage) is made on both, untimed: the baseline times the update and the solve."""
     mpc = MpcController(cfg, model, solver_settings=settings)
     solve = mpc._osqp_solve
     recorded: list[tuple[np.ndarray, ...]] = []
@@ -140,15 +141,17 @@ def bare_osqp(
     times, cpu, iterations, w_times, w_cpu = [], [], [], [], []
     for q, l, u, Px, Ax in recorded:  # noqa: E741
         t0, c0 = time.perf_counter(), time.process_time()
-        _, it, _ = direct(q, l, u, Px, Ax)
+        status, it, _ = direct(q, l, u, Px, Ax)
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
         iterations.append(it)
         t0, c0 = time.perf_counter(), time.process_time()
         wrapper.update(q=q, l=l, u=u, Px=Px, Ax=Ax)
-        wrapper.solve(raise_error=False)
+        res = wrapper.solve(raise_error=False)
         w_times.append(time.perf_counter() - t0)
         w_cpu.append(time.process_time() - c0)
+        _warm_start_as_the_controller(direct_mpc, status)
+        _warm_start_as_the_controller(wrapper_mpc, res.info.status_val)
     return {
         'step_ms': _percentiles(times),
         'step_cpu_ms': _percentiles(cpu),
@@ -161,6 +164,15 @@ def bare_osqp(
         },
         'steps': len(times),
     }
+
+
+def _warm_start_as_the_controller(mpc: MpcController, status_val: int) -> None:
+    """The controller's warm start after a solve of OSQP status `status_val`: its solution shifted by one stage
+    when solved (`MpcController.step`), zero after a failure (`_fallback`; `reset` makes the same)."""
+    if _OSQP_STATUS.get(status_val) in (MpcStatus.SOLVED, MpcStatus.SOLVED_INACCURATE):
+        mpc._warm_start_shifted()
+    else:
+        mpc.reset()
 
 
 def _setting_value(text: str) -> object:

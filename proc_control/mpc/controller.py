@@ -36,7 +36,7 @@ Each `step(x, reference)`:
    feedback to recover a lag).
 5. **Solve** one QP with OSQP, condensed over the predicted states (`qp`: 8·m + 6 variables, a sparse matrix
    with a pattern fixed at set-up), set up once; each step updates q, l, u and the values of P and A in place,
-   warm-started from the previous solution (OSQP keeps it).
+   warm-started from the previous solution shifted by one stage (primal and dual, `_warm_start_shifted`).
 
 Failure handling: if the data are not finite or OSQP does not return a usable solution (infeasible, iteration or
 time limit, non-finite), the previous plan shifted by one stage is applied; after `cfg.mpc.max_failures`
@@ -104,7 +104,11 @@ _OSQP_STATUS = {
 }
 
 # Measured on simulation1 (benchmarks/bench_mpc.py): eps 1e-4 keeps the command within a few 0.01 N of the
-# optimum; the warm start brings the median to ~10–30 iterations; max_iter bounds the cold first steps.
+# optimum; the warm start brings the median to ~5–10 iterations; max_iter bounds the cold first steps.
+# osqp 1.x recomputes its Ruiz scaling at every matrix update: 2 passes instead of 10 save ~20 µs a step for the same
+# iterations. rho adapts every 20 iterations (osqp's default 50 left the slow solves at their rho, often its
+# minimum 1e-6 after steps with no bound active); termination is checked every 5 (bench_mpc --osqp, report of
+# issue 17: OSQP p99 175 → 45 iterations with the shifted warm start, tracking within 0.2 %).
 DEFAULT_SOLVER_SETTINGS: Mapping[str, Any] = {
     'verbose': False,
     'warm_starting': True,
@@ -112,10 +116,26 @@ DEFAULT_SOLVER_SETTINGS: Mapping[str, Any] = {
     'eps_abs': 1e-4,
     'eps_rel': 1e-4,
     'max_iter': 4000,
-    'check_termination': 10,
+    'check_termination': 5,
     'adaptive_rho': True,
-    'scaling': 10,
+    'adaptive_rho_interval': 20,
+    'scaling': 2,
 }
+
+
+def _shift_indices(lay: QpLayout) -> tuple[np.ndarray, np.ndarray]:
+    """(x (n,), y (n_rows,)) index maps of a plan shifted by one stage: move block j takes block min(j + 1, m − 1)
+    (the move of stage j + 1, move blocking), velocity rows of stage k ≥ 2 those of stage min(k + 1, p), slack
+    variables and rows unchanged. Stage 1 keeps its own rows: its bound is the free response's (never tighter,
+    `_solve`), not the limit the later stages share: stage 2's duals there cost OSQP 47 000 iterations in the 200
+    steps of tests/test_mpc.py's 2 m, 90° set-point step, against 39 000 with its own (26 000 unshifted)."""
+    blocks = np.minimum(np.arange(lay.m) + 1, lay.m - 1)
+    moves = (blocks[:, None] * lay.n_u + np.arange(lay.n_u)).ravel()
+    x = np.concatenate((moves, np.arange(lay.n_U, lay.n)))
+    stages = np.minimum(np.arange(lay.p) + 1, lay.p - 1)
+    stages[0] = 0
+    vel = (lay.r_vel + stages[:, None] * 2 * NS + np.arange(2 * NS)).ravel()
+    return x, np.concatenate((moves, np.arange(lay.r_slack, lay.r_vel), vel))
 
 
 OSQP_INFTY = 1e30  # OSQP's infinity: bounds beyond it are none (its wrapper clips ±inf to it)
@@ -370,6 +390,7 @@ class MpcController:
             **settings,
         )
         self._osqp_solve = _osqp_update_solve(self._solver)
+        self._shift_x, self._shift_y = _shift_indices(lay)
         self.reset()
 
     # --- public API ---------------------------------------------------------------------------------------------
@@ -494,6 +515,7 @@ class MpcController:
         moves = np.minimum(np.maximum(z[lay.U].reshape(self.m, self.n_u), self._lo), self._hi)  # = np.clip
         self._plan = moves[lay.block_of]
         self._failures = 0
+        self._warm_start_shifted()
         thrust = self._plan[0].copy()
         self._u_prev = thrust
         assert self._plan_Y is not None
@@ -696,3 +718,16 @@ class MpcController:
         self._solver.warm_start(x=np.zeros(self.layout.n), y=np.zeros(self.layout.n_rows))
         self._u_prev = thrust
         return MpcResult(thrust, int(status), False, self._failures, time.perf_counter() - t0, iterations)
+
+    def _warm_start_shifted(self) -> None:
+        """Warm start of the next solve: this solution shifted by one stage (moves and duals of the thrust rows by
+        move block, the velocity rows' duals by stage, the last repeated; slacks kept). A velocity bound that becomes
+        active at stage k is active at stage k − 1 one step later: unshifted, the dual of the wrong stage cost OSQP
+        up to 270 iterations (bench_mpc's OSQP p99 175 → 80 iterations, report of issue 17). Needs the compiled
+        solver's solution (osqp 1.x); without it OSQP keeps its own iterates, unshifted. With one move (m = 1) the
+        primal is its own shift: only the duals are written (OSQP keeps x and z)."""
+        ext = getattr(self._solver, '_solver', None)
+        if ext is None:
+            return
+        sol = ext.solution
+        ext.warm_start(None if self.m == 1 else sol.x.take(self._shift_x), sol.y.take(self._shift_y))
