@@ -2,7 +2,8 @@
 
 Random bytes rarely hit the expensive paths; these patterns do: every byte a sync byte, a header repeated so
 that every position claims the longest frame, a valid frame's prefix repeated (a candidate that never completes),
-lines of sync bytes ending just within or beyond the longest line. Used by the tests (work counted), the fuzz soak
+lines of sync bytes ending just within or beyond the longest line, a few good frames then a bad one (a run checked
+from every good frame must not check all the buffer each time). Used by the tests (work counted), the fuzz soak
 (tests/test_drivers_fuzz.py) and benchmarks/bench_drivers.py (time per byte, small vs large input).
 """
 
@@ -40,6 +41,7 @@ def patterns() -> dict[str, dict[str, bytes]]:
     pd4 = pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.1, -0.2, 0.03, 0.0), (1.2, 1.3, 1.25, None)))
     pd0_max_claim = pathfinder.PD0_SYNC + struct.pack('<HBBH', pathfinder.PD0_MAX, 0, 1, 8)
     isdpt = depth.encode_isdpt(1.234)
+    vnq = vn100.encode_binary({'common.time_startup': 1, 'common.quaternion': (0.0, 0.0, 0.0, 1.0)})
     pwm = rs485.encode_pwm((1500,) * 8, rs485.Rs485Ids.from_types())
     return {
         'vn100': {
@@ -51,6 +53,7 @@ def patterns() -> dict[str, dict[str, bytes]]:
             'dollars-line-511': b'$' * (vn100.MAX_ASCII - 1) + b'\n',
             'dollars-line-512': b'$' * vn100.MAX_ASCII + b'\n',
             'sentence-then-fa': vn100.encode_vnqmr((0, 0, 0, 1), (1, 0, 0), (0, 0, -9.8), (0, 0, 0))[:-2] + b'\xfa',
+            'goods-bad-binary': vnq * 3 + _flipped(vnq, 10),
         },
         'pathfinder': {
             'all-colon': b':',
@@ -64,6 +67,7 @@ def patterns() -> dict[str, dict[str, bytes]]:
             'colons-line-127': b':' * (pathfinder.MAX_PD6 - 1) + b'\n',
             'colons-line-128': b':' * pathfinder.MAX_PD6 + b'\n',
             'colon-7d': b':\x7d',
+            'goods-bad-pd4': pd4 * 3 + _flipped(pd4, 10),
         },
         'depth': {
             'all-dollar': b'$',
@@ -79,6 +83,11 @@ def patterns() -> dict[str, dict[str, bytes]]:
             'colon-end': bytes([rs485.START, rs485.END]),
         },
     }
+
+
+def _flipped(frame: bytes, i: int) -> bytes:
+    """``frame`` with one bit of byte ``i`` flipped (its checksum fails)."""
+    return frame[:i] + bytes([frame[i] ^ 1]) + frame[i + 1 :]
 
 
 def repeat(unit: bytes, size: int) -> bytes:

@@ -12,10 +12,11 @@ import math
 import random
 from contextlib import redirect_stdout
 
+import numpy as np
 import pytest
 
-from drivers import cmd_decode, depth, pathfinder, rs485, vn100
-from drivers.framing import FrameError, Rejected, StreamDecoder, frozen_builder, sum16_run, xor8
+from drivers import adversarial, cmd_decode, depth, framing, pathfinder, rs485, vn100
+from drivers.framing import FrameError, Rejected, StreamDecoder, decode_all, frozen_builder, sum16_run, xor8
 from proc_control.cli_support import print_json
 from proc_control.output import jsonable
 
@@ -174,6 +175,24 @@ def test_sum16_run_numpy_and_loop_agree():
     assert sum16_run(other, 0, length, head) == 1
 
 
+def test_sum16_run_over_windows_that_double():
+    # 1000 ensembles: the first two one by one, then numpy windows of 174, 348 and 696 frames (clipped at the end of
+    # the buffer); a failure at each window's edges.
+    frames = [pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.001 * (i % 300), 0, 0))) for i in range(1000)]
+    length, head = len(frames[0]), frames[0][:4]
+    window = framing._FIRST_WINDOW // length
+    edges = [0, 1, 2, 3, 2 + window - 1, 2 + window, 2 + 3 * window - 1, 2 + 3 * window, 999]
+    assert 2 + 3 * window < 1000 < 2 + 7 * window
+    for bad in (None, *edges):
+        data = bytearray(b''.join(frames))
+        if bad is not None:
+            data[bad * length + 4] ^= 0x01  # that ensemble's checksum fails
+        for first in (0, 1, 2 + window):
+            want = 1000 - first if bad is None or bad < first else bad - first
+            assert sum16_run(data, first * length, length, head) == want, (bad, first)
+        data += b'\x00'  # the buffer is still resizable: no export of it left behind
+
+
 def test_xor8_is_the_xor_of_the_bytes():
     rng = random.Random(3)
     for n in (*range(0, 300), 511, 512, 513, 4096):
@@ -229,3 +248,68 @@ def test_pd6_velocity_fast_path_gives_the_field_by_field_parse(monkeypatch):
     monkeypatch.setattr(pathfinder, '_PD6_INTS', {})
     assert fast == outcomes()
     assert sum(isinstance(x, str) for x in fast) > 150 and sum(isinstance(x, tuple) for x in fast) > 1000
+
+
+# -- the run check's work: linear in the input whatever follows a run -----------------------------------------
+
+
+class _ViewCounter:
+    """``numpy`` for drivers.framing, counting the bytes of the decoder's buffer that ``frombuffer`` views (what the
+    vectorised run checks read); everything else is numpy's."""
+
+    def __init__(self) -> None:
+        self.viewed = 0
+
+    def frombuffer(self, data, *args, **kwargs):
+        out = np.frombuffer(data, *args, **kwargs)
+        if isinstance(data, memoryview):  # the buffer, not a header's bytes
+            self.viewed += out.nbytes
+        return out
+
+    def __getattr__(self, name):
+        return getattr(np, name)
+
+
+def _pd4_goods_bad(goods: int) -> bytes:
+    pd4 = pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.1, -0.2, 0.03, 0.0), (1.2, 1.3, 1.25, None)))
+    bad = bytearray(pd4)
+    bad[10] ^= 1  # its checksum fails
+    return pd4 * goods + bytes(bad)
+
+
+@pytest.mark.parametrize('goods', [3, 9])
+def test_run_check_work_is_linear_for_good_frames_then_a_bad_one(goods, monkeypatch):
+    # Issue 17: sum16_run checked all the rest of the buffer at every run, so (9 good + 1 bad) * n in one feed was
+    # quadratic (0.15 s at n = 400, 1.84 s at n = 1600). Now each run reads at most a first window plus twice
+    # what it consumed.
+    unit = _pd4_goods_bad(goods)
+    per_byte = []
+    for n in (400, 3200):
+        counter = _ViewCounter()
+        monkeypatch.setattr(framing, 'np', counter)
+        items = decode_all(pathfinder.PathfinderDecoder(), unit * n)
+        monkeypatch.undo()
+        assert sum(x.kind == 'PD4' for x in items) == goods * n  # every good frame, all decoded in runs
+        per_byte.append(counter.viewed / (len(unit) * n))
+    # one run per unit: its first window, the frames it consumed twice over, a window clipped at the end
+    assert max(per_byte) <= framing._FIRST_WINDOW / len(unit) + 2, per_byte
+    small, large = per_byte
+    assert large <= 1.25 * small + 0.5, per_byte  # 8 times the input: a quadratic check reads ~8 times more per byte
+
+
+def _plain_maker(name: str):
+    """adversarial.DECODERS[name] without its fast paths (same constructor arguments)."""
+    if name == 'depth':
+        return functools.partial(frame_by_frame(depth.DepthDecoder), require_checksum=True)
+    return frame_by_frame(type(adversarial.DECODERS[name]()))
+
+
+ADVERSARIAL = [(name, label) for name, pats in adversarial.patterns().items() for label in pats]
+
+
+@pytest.mark.parametrize(('name', 'label'), ADVERSARIAL)
+def test_runs_give_the_frame_by_frame_decoding_on_adversarial_input(name, label):
+    unit = adversarial.patterns()[name][label]
+    data = adversarial.repeat(unit, 12_000) + b''.join(pools()[name][1])  # then valid frames of every kind
+    for step in (len(data), 4096, 7):
+        assert decode(adversarial.DECODERS[name], data, step) == decode(_plain_maker(name), data, step), step
