@@ -6,7 +6,8 @@ b(i) = min(i, m − 1), as MATLAB's control horizon). Variables z = [u_0 … u_{
 velocity axis shared by the horizon, in units of SLACK_UNIT (mm/s, mrad/s).
 
 Why that unit: the slack's penalty (SONIA's 1e5 per m/s, 1e7 per (m/s)²) is 10⁵–10⁷ times the moves' Hessian
-(eigenvalues ~1–100 on simulation1), and OSQP's own scaling (Ruiz, 10 passes) leaves enough of that spread for the
+(eigenvalues ~1–100 on simulation1), and OSQP's own scaling (Ruiz, 10 passes when this was measured; the controller
+now asks for 2, `DEFAULT_SOLVER_SETTINGS`) leaves enough of that spread for the
 ADMM to need 150–500 iterations on the steps where a velocity bound becomes active. In mm/s the slack's weights are
 100 and 20 and those solves are closer to the exact optimum (bench_mpc, report of issue 17); the optimum itself is
 the same.
