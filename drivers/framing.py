@@ -20,7 +20,7 @@ from __future__ import annotations
 import binascii
 import math
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import MISSING, dataclass, field, fields
 from operator import attrgetter
 from typing import Any, ClassVar, TypeVar
@@ -109,29 +109,88 @@ class LineRules:
 _T = TypeVar('_T')
 
 
-def frozen_builder(cls: type[_T]) -> Callable[..., _T]:
-    """A constructor of the frozen, slotted dataclass ``cls`` (its fields in order, defaults kept), 2-3x faster than
-    its ``__init__`` (which goes through ``object.__setattr__`` once per field). Same object (no ``__post_init__``
-    exists to skip: refused if the class has one).
+#: a field's value in generated construction code: Python source, or a nested construction (class, its values)
+Source = str | tuple[type, Mapping[str, Any]]
 
-    How: the object is made as an instance of a plain twin class with the same slots, whose attribute stores are
-    the interpreter's fast slot stores, then given its class (``__class__`` assignment: the layouts are the same,
-    so CPython allows it and the object is exactly one made by ``cls``)."""
+
+def _construction(cls: type, values: Mapping[str, Source], env: dict[str, Any], target: str, pad: str) -> list[str]:
+    """Statements that leave in ``target`` the frozen, slotted dataclass ``cls`` with each field ``f`` set to
+    ``values[f]`` (the others to their defaults), and put the names they use in ``env``.
+
+    The object is made as an instance of a plain twin class with the same slots, whose attribute stores are the
+    interpreter's fast slot stores (the dataclass ``__init__`` goes through ``object.__setattr__`` once per field),
+    then given its class: ``__class__`` assignment, which CPython allows between classes of the same layout. Same
+    object as ``cls(...)`` (no ``__post_init__`` exists to skip: refused if the class has one)."""
     if hasattr(cls, '__post_init__') or not getattr(cls, '__slots__', None):
         raise TypeError(f'{cls.__name__}: frozen_builder needs a slotted dataclass without __post_init__')
-    fs = fields(cls)  # type: ignore[arg-type]
+    fs = fields(cls)
     if any(f.default_factory is not MISSING for f in fs):
         raise TypeError(f'{cls.__name__}: frozen_builder does not support default factories')
-    names = [f.name for f in fs]
-    twin = type(f'_{cls.__name__}Twin', cls.__bases__, {'__slots__': cls.__slots__})  # type: ignore[attr-defined]
-    env: dict[str, Any] = {'_new': object.__new__, '_cls': cls, '_twin': twin}
-    env.update({f'_default_{f.name}': f.default for f in fs if f.default is not MISSING})
-    args = ', '.join(n if f.default is MISSING else f'{n}=_default_{n}' for n, f in zip(names, fs, strict=True))
-    body = ''.join(f'    obj.{n} = {n}\n' for n in names)
-    exec(f'def build({args}):\n    obj = _new(_twin)\n{body}    obj.__class__ = _cls\n    return obj\n', env)
+    unknown = set(values) - {f.name for f in fs}
+    if unknown:
+        raise TypeError(f'{cls.__name__} has no field {sorted(unknown)}')
+    if cls.__bases__ != (object,):
+        raise TypeError(f'{cls.__name__}: frozen_builder needs a dataclass without base classes')
+    k = len(env)  # a number for this construction's names (every construction adds names to env: unique)
+    env[f'_twin{k}'] = type(f'_{cls.__name__}Twin', (), {'__slots__': cls.__slots__})
+    env[f'_cls{k}'] = cls
+    lines: list[str] = []
+    stores: list[str] = []
+    for f in fs:
+        src = values.get(f.name)
+        if isinstance(src, tuple):
+            sub = f'_obj{k}_{f.name}'  # this construction's number, then a field name: unique
+            lines += _construction(src[0], src[1], env, sub, pad)
+            src = sub
+        elif src is None:
+            if f.default is MISSING:
+                raise TypeError(f'{cls.__name__}: no value for {f.name}')
+            src = f'_default{k}_{f.name}'
+            env[src] = f.default
+        stores.append(f'{pad}{target}.{f.name} = {src}')
+    return [*lines, f'{pad}{target} = _twin{k}()', *stores, f'{pad}{target}.__class__ = _cls{k}']
+
+
+def frozen_builder(cls: type[_T]) -> Callable[..., _T]:
+    """A constructor of the frozen, slotted dataclass ``cls`` (its fields in order, defaults kept), 2-3x faster than
+    its ``__init__`` (see ``_construction``): the same object."""
+    fs = fields(cls)  # type: ignore[arg-type]
+    env: dict[str, Any] = {f'_arg_{f.name}': f.default for f in fs if f.default is not MISSING}
+    args = ', '.join(f.name if f.default is MISSING else f'{f.name}=_arg_{f.name}' for f in fs)
+    body = _construction(cls, {f.name: f.name for f in fs}, env, 'obj', '    ')
+    exec(f'def build({args}):\n' + '\n'.join(body) + '\n    return obj\n', env)  # generated once per class
     build = env['build']
     build.__doc__ = f'A {cls.__name__} from every field, in order (the dataclass __init__ without its per-field cost).'
     return build  # type: ignore[no-any-return]
+
+
+def frozen_rows(
+    cls: type[_T], values: Mapping[str, Source], env: Mapping[str, Any] | None = None
+) -> Callable[[Iterable[Any]], list[_T]]:
+    """A function from rows (e.g. ``struct`` value tuples) to a list of ``cls``: each field ``f`` is the Python
+    expression ``values[f]`` of the row ``v`` (names it uses from ``env``), or a nested construction (class, values);
+    the others their defaults. ``frozen_builder``'s construction written out in the loop: no call per object."""
+    names: dict[str, Any] = dict(env or {})
+    body = _construction(cls, values, names, 'obj', '        ')
+    src = 'def rows(values):\n    out = []\n    add = out.append\n    for v in values:\n'
+    exec(src + '\n'.join(body) + '\n        add(obj)\n    return out\n', names)  # generated once per layout
+    return names['rows']  # type: ignore[no-any-return]
+
+
+def frozen_row(cls: type[_T], values: Mapping[str, Source], params: str = 'v') -> Callable[..., _T]:
+    """``frozen_rows`` for one row: a function of ``params`` (its parameter list, source) to one ``cls``."""
+    names: dict[str, Any] = {}
+    body = _construction(cls, values, names, 'obj', '    ')
+    exec(f'def row({params}):\n' + '\n'.join(body) + '\n    return obj\n', names)  # generated once per class
+    return names['row']  # type: ignore[no-any-return]
+
+
+def pick_source(pick: int | slice, row: str = 'v') -> str:
+    """The source of ``row[pick]`` (an index, or a slice with start and stop) for ``frozen_rows``: a slice as the
+    tuple of its items (Python 3.11 builds a slice object for ``v[a:b]``; the tuple display is faster)."""
+    if isinstance(pick, int):
+        return f'{row}[{pick}]'
+    return '(' + ''.join(f'{row}[{i}], ' for i in range(pick.start, pick.stop)) + ')'
 
 
 #: frames decoded in one go, the buffer index each one ends at, their kind when they are all of one (else '')

@@ -21,7 +21,6 @@ import math
 import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import astuple, dataclass, fields
-from operator import itemgetter
 from typing import Any, ClassVar
 
 from drivers.framing import (
@@ -31,8 +30,12 @@ from drivers.framing import (
     LineRules,
     Need,
     Run,
+    Source,
     StreamDecoder,
     frozen_builder,
+    frozen_row,
+    frozen_rows,
+    pick_source,
     sum16,
     sum16_run,
 )
@@ -148,10 +151,6 @@ class Pd5Extra:
     ref_dmg: tuple[int, int, int, int]
 
 
-_pd45 = frozen_builder(Pd45)
-_pd5_extra = frozen_builder(Pd5Extra)
-
-
 def _ranges_m(ranges_cm: Sequence[int]) -> tuple[float | None, ...]:
     """cm -> m per beam; None for 0 (no bottom detection)."""
     return tuple(None if r == 0 else r / 100.0 for r in ranges_cm)
@@ -192,27 +191,36 @@ _WHOLE = {
     PD5_ID: struct.Struct(PD4_STRUCT.format + PD5_EXTRA_STRUCT.format[1:] + '2x'),
 }
 # struct values -> the dataclasses' fields (a scalar or a tuple each)
-_PD4_PICK = itemgetter(3, slice(4, 8), slice(8, 12), 12, slice(13, 17), 17, 18, 19, slice(20, 24), 24, 25, 26)
-_PD5_PICK = itemgetter(0, 1, 2, 3, 4, slice(5, 9), slice(9, 13))
+_PD4_FIELDS = (3, slice(4, 8), slice(8, 12), 12, slice(13, 17), 17, 18, 19, slice(20, 24), 24, 25, 26)
+_PD5_FIELDS = (0, 1, 2, 3, 4, slice(5, 9), slice(9, 13))  # of the values after the PD4 part's
 _PD4_VALUES = len(PD4_STRUCT.unpack(bytes(PD4_STRUCT.size)))  # values of the PD4 part (a PD5's extra follow)
+
+
+def _field_sources(cls: type, picks: tuple[int | slice, ...], shift: int = 0) -> dict[str, Source]:
+    """``frozen_rows`` values of ``cls``'s first fields: the struct values ``picks`` (shifted by ``shift``)."""
+    moved = [p + shift if isinstance(p, int) else slice(p.start + shift, p.stop + shift) for p in picks]
+    return {f.name: pick_source(p) for f, p in zip(fields(cls), moved, strict=False)}
+
+
+#: whole ensembles' struct values -> their Pd45 (a PD5's with its Pd5Extra), per structure id
+_PD45_ROWS = {
+    PD4_ID: frozen_rows(Pd45, _field_sources(Pd45, _PD4_FIELDS)),
+    PD5_ID: frozen_rows(
+        Pd45,
+        {**_field_sources(Pd45, _PD4_FIELDS), 'pd5': (Pd5Extra, _field_sources(Pd5Extra, _PD5_FIELDS, _PD4_VALUES))},
+    ),
+}
 
 
 def _pd45_run(buf: bytearray, start: int, count: int, sid: int, length: int) -> list[Pd45]:
     """``count`` back-to-back ensembles from ``start``, all checked: ``unpack_pd45`` of each, one unpacking pass."""
     with memoryview(buf) as view:  # released before the decoder's buffer is resized
-        values = _WHOLE[sid].iter_unpack(view[start : start + count * length])
-        if sid == PD4_ID:
-            return [_pd45(*_PD4_PICK(v), None) for v in values]
-        n = _PD4_VALUES
-        return [_pd45(*_PD4_PICK(v), _pd5_extra(*_PD5_PICK(v[n:]))) for v in values]
+        return _PD45_ROWS[sid](_WHOLE[sid].iter_unpack(view[start : start + count * length]))
 
 
 def unpack_pd45(buf: bytes | bytearray | memoryview, start: int, sid: int) -> Pd45:
     """The PD4 (``sid`` PD4_ID) or PD5 ensemble at ``start`` in ``buf``, its header and checksum already checked."""
-    extra = None
-    if sid == PD5_ID:
-        extra = _pd5_extra(*_PD5_PICK(PD5_EXTRA_STRUCT.unpack_from(buf, start + PD4_NBYTES)))
-    return _pd45(*_PD4_PICK(PD4_STRUCT.unpack_from(buf, start)), extra)
+    return _PD45_ROWS[sid]((_WHOLE[sid].unpack_from(buf, start),))[0]  # the run's construction, for one
 
 
 def encode_pd45(frame: Pd45) -> bytes:
@@ -451,10 +459,10 @@ def _unpack_pd0(buf: bytes, start: int, nbytes: int, offsets: list[int] | None =
             fixed = _pd0_fixed(_FIXED.unpack_from(buf, a)[1:])
         elif tid == ID_VARIABLE and length >= _VARIABLE_HEAD.size:
             variable = _pd0_variable(
-                *_VARIABLE_PICK(_VARIABLE_HEAD.unpack_from(buf, a)), bytes(buf[a + _VARIABLE_HEAD.size : a + length])
+                _VARIABLE_HEAD.unpack_from(buf, a), bytes(buf[a + _VARIABLE_HEAD.size : a + length])
             )
         elif tid == ID_BOTTOM and length >= _BOTTOM.size:
-            bottom = _pd0_bottom(*_BOTTOM_PICK(_BOTTOM.unpack_from(buf, a)))
+            bottom = _pd0_bottom(_BOTTOM.unpack_from(buf, a))
         elif tid in (ID_FIXED, ID_VARIABLE, ID_BOTTOM):
             raise FrameError(f'PD0 data type 0x{tid:04X} too short ({length} bytes)')
         else:
@@ -463,15 +471,15 @@ def _unpack_pd0(buf: bytes, start: int, nbytes: int, offsets: list[int] | None =
 
 
 # struct values -> the dataclasses' fields (the data type's ID, value 0, left out)
-_VARIABLE_PICK = itemgetter(1, slice(2, 9), 9, 10, 11, 12, 13, 14, 15, 16, 17)
-_BOTTOM_PICK = itemgetter(
+_VARIABLE_FIELDS = (1, slice(2, 9), 9, 10, 11, 12, 13, 14, 15, 16, 17)
+_BOTTOM_FIELDS = (
     1, 2, 3, 4, 5, 6, 7, 8, slice(9, 13), slice(13, 17), slice(17, 21), slice(21, 25), slice(25, 29),
     29, 30, 31, slice(32, 36), slice(36, 40), slice(40, 44), slice(44, 48), 48, slice(49, 53), 53, slice(54, 58),
 )  # fmt: skip
 _pd0 = frozen_builder(Pd0)
 _pd0_fixed = frozen_builder(Pd0Fixed)
-_pd0_variable = frozen_builder(Pd0Variable)
-_pd0_bottom = frozen_builder(Pd0Bottom)
+_pd0_variable = frozen_row(Pd0Variable, {**_field_sources(Pd0Variable, _VARIABLE_FIELDS), 'tail': 'tail'}, 'v, tail')
+_pd0_bottom = frozen_row(Pd0Bottom, _field_sources(Pd0Bottom, _BOTTOM_FIELDS))
 
 
 def encode_pd0(

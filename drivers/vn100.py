@@ -32,7 +32,9 @@ from drivers.framing import (
     all_finite,
     crc16_xmodem,
     frozen_builder,
+    frozen_rows,
     hex_checksum,
+    pick_source,
     xor8,
 )
 from proc_control.messages.convert import wxyz_from_xyzw, xyzw_from_wxyz
@@ -183,9 +185,6 @@ class VnBinary:
         }
 
 
-_vn_binary = frozen_builder(VnBinary)
-
-
 @dataclass(frozen=True, slots=True)
 class BinaryLayout:
     """The structure of a binary frame for one groups byte and its masks (what the header announces)."""
@@ -218,10 +217,9 @@ def _frames_builder(
 ) -> Callable[[Iterable[tuple[Any, ...]]], list[VnBinary]]:
     """The frames of one layout from their payload values: the fields dict written out as a display (generated
     once per layout: 2.5x faster than a comprehension over the slices, which was most of a frame's decoding)."""
-    items = ', '.join(f'{name!r}: v[{i}]' if n == 1 else f'{name!r}: v[{i}:{i + n}]' for name, i, n in slices)
-    env: dict[str, Any] = {'_new': _vn_binary, '_groups': groups, '_masks': masks}
-    exec(f'def build(values):\n    return [_new(_groups, _masks, {{{items}}}) for v in values]\n', env)
-    return env['build']  # type: ignore[no-any-return]
+    items = ', '.join(f'{name!r}: {pick_source(i if n == 1 else slice(i, i + n))}' for name, i, n in slices)
+    values = {'groups': '_groups', 'masks': '_masks', 'fields': f'{{{items}}}'}
+    return frozen_rows(VnBinary, values, {'_groups': groups, '_masks': masks})
 
 
 def binary_layout(groups: int, masks: Sequence[int]) -> BinaryLayout:

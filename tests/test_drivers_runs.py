@@ -16,7 +16,18 @@ import numpy as np
 import pytest
 
 from drivers import adversarial, cmd_decode, depth, framing, pathfinder, rs485, vn100
-from drivers.framing import FrameError, Rejected, StreamDecoder, decode_all, frozen_builder, sum16_run, xor8
+from drivers.framing import (
+    FrameError,
+    Rejected,
+    StreamDecoder,
+    decode_all,
+    frozen_builder,
+    frozen_row,
+    frozen_rows,
+    pick_source,
+    sum16_run,
+    xor8,
+)
 from proc_control.cli_support import print_json
 from proc_control.output import jsonable
 
@@ -141,6 +152,49 @@ def test_frozen_builder_builds_the_same_frozen_objects():
     for cls in (NoSlots, Checked):
         with pytest.raises(TypeError, match='slotted dataclass without __post_init__'):
             frozen_builder(cls)
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class _Inner:
+    a: int
+    b: tuple[int, ...] = (0,)
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class _Outer:
+    x: int
+    inner: _Inner | None = None
+    tag: str = 'outer'
+
+
+def test_frozen_rows_and_row_build_what_the_classes_build():
+    rows = frozen_rows(
+        _Outer,
+        {'x': pick_source(0), 'inner': (_Inner, {'a': 'v[1] + _off', 'b': pick_source(slice(2, 4))})},
+        {'_off': 10},
+    )
+    got = rows([(1, 2, 3, 4), (5, 6, 7, 8)])
+    assert got == [_Outer(1, _Inner(12, (3, 4))), _Outer(5, _Inner(16, (7, 8)))]
+    assert [repr(x) for x in got] == [repr(_Outer(1, _Inner(12, (3, 4)))), repr(_Outer(5, _Inner(16, (7, 8))))]
+    assert (
+        type(got[0]) is _Outer and type(got[0].inner) is _Inner and hash(got[0]) == hash(_Outer(1, _Inner(12, (3, 4))))
+    )
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        got[0].x = 2  # type: ignore[misc]
+    assert frozen_rows(_Outer, {'x': 'v'})([7]) == [_Outer(7)]  # defaults: None and 'outer'
+    one = frozen_row(_Inner, {'a': 'a', 'b': 'b'}, 'a, b')
+    assert one(3, (4, 5)) == _Inner(3, (4, 5)) and type(one(3, ())) is _Inner
+    with pytest.raises(TypeError, match='has no field'):
+        frozen_rows(_Inner, {'a': 'v', 'c': 'v'})
+    with pytest.raises(TypeError, match='no value for a'):
+        frozen_rows(_Inner, {'b': 'v'})
+
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Derived(_Inner):
+        c: int = 0
+
+    with pytest.raises(TypeError, match='without base classes'):
+        frozen_rows(Derived, {'a': 'v'})
 
 
 def test_public_protocol_api_is_what_the_decoders_use():
