@@ -53,6 +53,37 @@ class IsdDepth:
 
 def parse_isdpt(line: bytes | bytearray, require_checksum: bool = False) -> IsdDepth:
     """One sentence (end of line optional); FrameError says what is wrong."""
+    # The sentence as the sensor sends it ('$ISDPT,...*XX\r\n', its only '*' there, checksum good, no '_'), checked
+    # and converted on the bytes in one go; anything else (or any doubt) goes through the field by field parse
+    # below, which says why. float() of bytes takes a subset of what float() of their str takes (no non-ASCII byte,
+    # nor \x1c-\x1f as spaces), with the same values; the other fields are compared whole: same result.
+    star = len(line) - 5
+    if line.find(b'*') == star and line.startswith(_HEAD) and line.endswith(b'\r\n'):
+        text = bytes(line)  # bytes: their comparisons and searches are cheaper than a bytearray's
+        want = _HEX_PAIRS.get(text[star + 1 : star + 3])
+        body = text[1:star]
+        if want is not None and xor8(body) == want and body.find(b'_') < 0:
+            parts = body.split(b',')
+            if len(parts) == 7 and parts[6] == b'C':
+                del parts[6]
+            if len(parts) == 6 and parts[2] == b'M' and parts[4] == b'B':
+                try:
+                    depth, pressure, temperature = float(parts[1]), float(parts[3]), float(parts[5])
+                except ValueError:
+                    pass
+                else:
+                    if math.isfinite(depth + pressure + temperature):  # a finite sum: all three finite
+                        return _isd_depth(depth, pressure, temperature, 'xor')
+    return _parse_isdpt_fields(line, require_checksum)
+
+
+_HEAD = b'$' + TALKER.encode('ascii') + b','
+#: the checksums hex_checksum takes (2 uppercase hex digits) -> their value
+_HEX_PAIRS = {f'{i:02X}'.encode('ascii'): i for i in range(256)}
+
+
+def _parse_isdpt_fields(line: bytes | bytearray, require_checksum: bool) -> IsdDepth:
+    """``parse_isdpt`` field by field: every check in turn, and the error of the first that fails."""
     text = bytes(line).rstrip(b'\r\n')
     if not text.startswith(SYNC):
         raise FrameError('depth sentence does not start with $')

@@ -165,14 +165,16 @@ def frozen_builder(cls: type[_T]) -> Callable[..., _T]:
 
 
 def frozen_rows(
-    cls: type[_T], values: Mapping[str, Source], env: Mapping[str, Any] | None = None
+    cls: type[_T], values: Mapping[str, Source], env: Mapping[str, Any] | None = None, target: str = 'v'
 ) -> Callable[[Iterable[Any]], list[_T]]:
     """A function from rows (e.g. ``struct`` value tuples) to a list of ``cls``: each field ``f`` is the Python
     expression ``values[f]`` of the row ``v`` (names it uses from ``env``), or a nested construction (class, values);
-    the others their defaults. ``frozen_builder``'s construction written out in the loop: no call per object."""
+    the others their defaults. ``frozen_builder``'s construction written out in the loop: no call per object.
+    ``target``: the loop target (source), e.g. ``a, b, c,`` to name a row's items (locals: cheaper to read than
+    items of ``v``)."""
     names: dict[str, Any] = dict(env or {})
     body = _construction(cls, values, names, 'obj', '        ')
-    src = 'def rows(values):\n    out = []\n    add = out.append\n    for v in values:\n'
+    src = f'def rows(values):\n    out = []\n    add = out.append\n    for {target} in values:\n'
     exec(src + '\n'.join(body) + '\n        add(obj)\n    return out\n', names)  # generated once per layout
     return names['rows']  # type: ignore[no-any-return]
 
@@ -314,7 +316,7 @@ class StreamDecoder:
                     stats.candidates += k
                     stats.frames += k
                     by_type = stats.by_type
-                    for kind, count in ((one_kind, k),) if one_kind else Counter(map(_kind, frames)).items():
+                    for kind, count in ((one_kind, k),) if one_kind else self._run_kinds(frames):
                         by_type[kind] = by_type.get(kind, 0) + count
                     if self.spans is not None:
                         off = self._offset
@@ -370,6 +372,11 @@ class StreamDecoder:
             del buf[:pos]
             self._offset += pos
         return out
+
+    def _run_kinds(self, frames: Sequence[Any]) -> Iterable[tuple[str, int]]:
+        """(kind, count) of the frames of a run that are not all of one kind (a protocol whose ``kind`` is a
+        computed property may count something cheaper to read)."""
+        return Counter(map(_kind, frames)).items()
 
     def _run_at(self, buf: bytearray, start: int) -> Run:
         """Back-to-back frames from ``start`` (a sync) that ``_decode_at`` would accept one after the other, each
@@ -515,6 +522,10 @@ def xor8(data: bytes | bytearray | memoryview) -> int:
 def crc16_xmodem(data: bytes | bytearray | memoryview, crc: int = 0) -> int:
     """CRC-16/XMODEM (poly 0x1021, init 0, no reflection, no final XOR): ``binascii.crc_hqx``."""
     return binascii.crc_hqx(data, crc)
+
+
+#: :func:`crc16_xmodem` itself, ``(data, crc)`` both required: for loops over frames (no Python call per frame)
+crc16_xmodem_c = binascii.crc_hqx
 
 
 def sum16(data: bytes | bytearray | memoryview) -> int:

@@ -19,8 +19,10 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Mapping, Sequence
+from collections import Counter
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import astuple, dataclass, fields
+from operator import attrgetter
 from typing import Any, ClassVar
 
 from drivers.framing import (
@@ -592,7 +594,7 @@ class Pd6Line:
 def parse_pd6_line(line: bytes | bytearray) -> Pd6Line:
     """``:XX,f1,...\\r\\n`` (end of line optional); FrameError says what is wrong."""
     try:
-        text = str(line, 'ascii').strip('\r\n')
+        text = str(line, 'ascii')
     except UnicodeDecodeError:
         raise FrameError('non-ASCII byte in a PD6 line') from None
     args = text[1:].split(',')
@@ -601,12 +603,16 @@ def parse_pd6_line(line: bytes | bytearray) -> Pd6Line:
     if ints is not None and len(args) == ints + 2 and text[:1] == ':' and '_' not in text:
         # A velocity line: integers then the status. int() strips the whitespace str.strip() strips and takes what
         # _is_int takes but '_' (none here); what it refuses goes through the field by field check, which says why.
+        # The end of line is still on the status (and nowhere else): strip() takes it off with the rest.
         status = args[-1].strip()
         if status in _STATUSES:
             try:
                 return _pd6_line(lid, (*map(int, args[1:-1]), status))
             except ValueError:
                 pass
+    text = text.strip('\r\n')
+    args = text[1:].split(',')
+    lid = args[0].strip()
     if not text.startswith(':') or len(text) < 3:
         raise FrameError('PD6 line does not start with :XX')
     del args[0]
@@ -651,6 +657,7 @@ _PD6_KINDS: Mapping[str, tuple[tuple[str, str], ...]] = {
     for lid, names in PD6_LINES.items()
 }  # fmt: skip
 _pd6_line = frozen_builder(Pd6Line)
+_pd6_id = attrgetter('line')
 
 
 def _is_int(a: str) -> bool:
@@ -713,6 +720,11 @@ class PathfinderDecoder(StreamDecoder):
             ends = range(start + length, start + count * length + 1, length)
             return _pd45_run(buf, start, count, sid, length), ends, f'PD{4 + sid}'
         return self._pd0_run(buf, start)
+
+    def _run_kinds(self, frames: Sequence[Any]) -> Iterable[tuple[str, int]]:
+        # Only a run of PD6 lines has frames of several kinds (the binary runs say their one kind): counted by
+        # their line id, a slot read in C (Pd6Line.kind is a property that builds its string per frame).
+        return (('PD6:' + lid, count) for lid, count in Counter(map(_pd6_id, frames)).items())
 
     def _pd0_run(self, buf: bytearray, start: int) -> Run:
         """Ensembles with the same header as the one at ``start`` (so the same header checks) and good sums."""

@@ -31,10 +31,10 @@ from drivers.framing import (
     StreamDecoder,
     all_finite,
     crc16_xmodem,
+    crc16_xmodem_c,
     frozen_builder,
     frozen_rows,
     hex_checksum,
-    pick_source,
     xor8,
 )
 from proc_control.messages.convert import wxyz_from_xyzw, xyzw_from_wxyz
@@ -198,6 +198,8 @@ class BinaryLayout:
     slices: tuple[tuple[str, int, int], ...]  # field name, first value index, value count (1 = scalar)
     #: payload values tuples -> their frames
     build: Callable[[Iterable[tuple[Any, ...]]], list[VnBinary]] = field(repr=False, compare=False)
+    #: the frame's first bytes: sync, groups, masks
+    head: bytes = field(repr=False, compare=False)
 
     def __deepcopy__(self, memo: dict[int, Any]) -> BinaryLayout:
         return self  # immutable (a decoder copied with its layout cache shares them)
@@ -211,15 +213,32 @@ class BinaryLayout:
         with memoryview(buf) as view:  # released before the decoder's buffer is resized
             return self.build(self.whole.iter_unpack(view[start : start + count * self.length]))
 
+    def checked(self, buf: bytearray, start: int) -> int:
+        """How many back-to-back frames from ``start`` have this layout's header and a good CRC, up to the first
+        that has not (``_binary_at``'s checks, one frame after the other)."""
+        length = self.length
+        head = self.head
+        crc = crc16_xmodem_c
+        starts = range(start, len(buf) - length + 1, length)
+        for s in starts:  # a for loop over the starts: cheaper than while + s += length
+            if not buf.startswith(head, s) or crc(buf[s + 1 : s + length], 0):
+                return (s - start) // length
+        return len(starts)
+
 
 def _frames_builder(
     groups: int, masks: tuple[int, ...], slices: Sequence[tuple[str, int, int]]
 ) -> Callable[[Iterable[tuple[Any, ...]]], list[VnBinary]]:
     """The frames of one layout from their payload values: the fields dict written out as a display (generated
-    once per layout: 2.5x faster than a comprehension over the slices, which was most of a frame's decoding)."""
-    items = ', '.join(f'{name!r}: {pick_source(i if n == 1 else slice(i, i + n))}' for name, i, n in slices)
+    once per layout: 2.5x faster than a comprehension over the slices, which was most of a frame's decoding),
+    each value a loop variable (reading a local is cheaper than an item of the row)."""
+    target = ''.join(f'_v{i}, ' for i in range(sum(n for _, _, n in slices)))
+    items = ', '.join(
+        f'{name!r}: ' + (f'_v{i}' if n == 1 else '(' + ''.join(f'_v{j}, ' for j in range(i, i + n)) + ')')
+        for name, i, n in slices
+    )
     values = {'groups': '_groups', 'masks': '_masks', 'fields': f'{{{items}}}'}
-    return frozen_rows(VnBinary, values, {'_groups': groups, '_masks': masks})
+    return frozen_rows(VnBinary, values, {'_groups': groups, '_masks': masks}, target)
 
 
 def binary_layout(groups: int, masks: Sequence[int]) -> BinaryLayout:
@@ -250,7 +269,8 @@ def binary_layout(groups: int, masks: Sequence[int]) -> BinaryLayout:
     whole = struct.Struct(f'<{header}x{fmt[1:]}2x')
     masks = tuple(masks)
     build = _frames_builder(groups, masks, slices)
-    return BinaryLayout(groups, header + s.size + 2, header, masks, s, whole, tuple(slices), build)
+    head = struct.pack(f'<BB{len(masks)}H', BINARY_SYNC, groups, *masks)
+    return BinaryLayout(groups, header + s.size + 2, header, masks, s, whole, tuple(slices), build, head)
 
 
 class Vn100Decoder(StreamDecoder):
@@ -287,17 +307,12 @@ class Vn100Decoder(StreamDecoder):
         if self._last is None:
             return NO_RUN
         # Frames with the last good header and a good CRC, as _binary_at accepts them.
-        key, layout = self._last
-        length = layout.length
-        last = len(buf) - length
-        s = start
-        while s <= last and buf[s] == BINARY_SYNC and buf.startswith(key, s + 1):
-            if crc16_xmodem(buf[s + 1 : s + length]) != 0:
-                break
-            s += length
-        if s == start:
+        layout = self._last[1]
+        count = layout.checked(buf, start)
+        if not count:
             return NO_RUN
-        return layout.frames(buf, start, (s - start) // length), range(start + length, s + 1, length), 'binary'
+        length = layout.length
+        return layout.frames(buf, start, count), range(start + length, start + count * length + 1, length), 'binary'
 
     def _parse_line(self, line: bytearray) -> VnAscii | VnError | VnReply:
         return parse_ascii(bytes(line), self.accept_unchecked)

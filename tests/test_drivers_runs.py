@@ -182,6 +182,7 @@ def test_frozen_rows_and_row_build_what_the_classes_build():
     with pytest.raises(dataclasses.FrozenInstanceError):
         got[0].x = 2  # type: ignore[misc]
     assert frozen_rows(_Outer, {'x': 'v'})([7]) == [_Outer(7)]  # defaults: None and 'outer'
+    assert frozen_rows(_Outer, {'x': 'a * 10 + b'}, target='a, b')([(1, 2), (3, 4)]) == [_Outer(12), _Outer(34)]
     one = frozen_row(_Inner, {'a': 'a', 'b': 'b'}, 'a, b')
     assert one(3, (4, 5)) == _Inner(3, (4, 5)) and type(one(3, ())) is _Inner
     with pytest.raises(TypeError, match='has no field'):
@@ -302,6 +303,43 @@ def test_pd6_velocity_fast_path_gives_the_field_by_field_parse(monkeypatch):
     monkeypatch.setattr(pathfinder, '_PD6_INTS', {})
     assert fast == outcomes()
     assert sum(isinstance(x, str) for x in fast) > 150 and sum(isinstance(x, tuple) for x in fast) > 1000
+
+
+def test_isdpt_fast_path_gives_the_field_by_field_parse():
+    """parse_isdpt's checks on the bytes of a whole sentence give what the field by field parse gives, error
+    included: mutated sentences (digits, separators, '_', non-ASCII, checksums, ends of line) through both."""
+    rng = random.Random(11)
+    pieces = [b'1.5', b'-0', b'1_0', b'inf', b'nan', b'1e3', b'\x1c2', b' 3 ', b'', b'M', b'B', b'C', b'*', b'\xe9',
+              b'$ISDPT', b'ISDPT', b'00', b'ff', b'FF', b'\r', b'\n', b',']  # fmt: skip
+    good = [depth.encode_isdpt(0.01 * i, temperature=t) for i in (0, 7, -3) for t in (20.0, -1.5)]
+    good.append(b'$ISDPT,1.000,M,1.1,B,20.00,C*' + f'{xor8(b"ISDPT,1.000,M,1.1,B,20.00,C"):02X}'.encode() + b'\r\n')
+    lines = list(good)
+    for _ in range(4000):
+        line = bytearray(rng.choice(good))
+        if rng.random() < 0.5:  # a field (or the talker) replaced: the sentence keeps its layout, mostly
+            parts = line.split(b',')
+            parts[rng.randrange(len(parts))] = rng.choice(pieces)
+            line = bytearray(b','.join(parts))
+        else:
+            for _ in range(rng.randrange(1, 3)):
+                i = rng.randrange(len(line) + 1)
+                line[i : i + rng.randrange(3)] = rng.choice(pieces)
+        if rng.random() < 0.7:  # most with a checksum that matches what they hold, to reach the conversions
+            star = line.find(b'*')
+            body = line[1:star] if star >= 0 else line[1:].rstrip(b'\r\n')
+            line = bytearray(b'$' + body + b'*' + f'{xor8(body):02X}'.encode() + rng.choice([b'\r\n', b'\n', b'']))
+        lines.append(bytes(line))
+
+    def outcome(parse, line: bytes) -> object:
+        try:
+            return repr(parse(bytearray(line)))
+        except FrameError as exc:
+            return (exc.kind, str(exc))
+
+    fast = [outcome(depth.parse_isdpt, x) for x in lines]
+    fields = [outcome(lambda b: depth._parse_isdpt_fields(b, False), x) for x in lines]
+    assert fast == fields
+    assert sum(isinstance(x, str) for x in fast) > 300 and sum(isinstance(x, tuple) for x in fast) > 1000
 
 
 # -- the run check's work: linear in the input whatever follows a run -----------------------------------------
