@@ -200,6 +200,10 @@ class BinaryLayout:
     build: Callable[[Iterable[tuple[Any, ...]]], list[VnBinary]] = field(repr=False, compare=False)
     #: the frame's first bytes: sync, groups, masks
     head: bytes = field(repr=False, compare=False)
+    #: the CRC-16 of ``head`` after the sync (where the CRC of the rest of a frame with this header starts)
+    head_crc: int = field(repr=False, compare=False)
+    #: a frame as (header, rest): what ``checked`` checks
+    split: struct.Struct = field(repr=False, compare=False)
 
     def __deepcopy__(self, memo: dict[int, Any]) -> BinaryLayout:
         return self  # immutable (a decoder copied with its layout cache shares them)
@@ -215,15 +219,24 @@ class BinaryLayout:
 
     def checked(self, buf: bytearray, start: int) -> int:
         """How many back-to-back frames from ``start`` have this layout's header and a good CRC, up to the first
-        that has not (``_binary_at``'s checks, one frame after the other)."""
-        length = self.length
+        that has not (``_binary_at``'s checks, one frame after the other).
+
+        Each frame comes out of one C iterator as (header, rest): the header compared whole, the CRC of the rest
+        chained from the CRC of the header's bytes after the sync (crc_hqx's own chaining: the frame's CRC when
+        the header is this one). No slice nor method call per frame; the iterator is lazy: the frames after the
+        first that fails are not read."""
+        count = (len(buf) - start) // self.length
         head = self.head
+        init = self.head_crc
         crc = crc16_xmodem_c
-        starts = range(start, len(buf) - length + 1, length)
-        for s in starts:  # a for loop over the starts: cheaper than while + s += length
-            if not buf.startswith(head, s) or crc(buf[s + 1 : s + length], 0):
-                return (s - start) // length
-        return len(starts)
+        done = 0
+        # Both views are released before the decoder's buffer may be resized (the iterator is gone by then).
+        with memoryview(buf) as view, view[start : start + count * self.length] as part:
+            for header, rest in self.split.iter_unpack(part):
+                if header != head or crc(rest, init):
+                    break
+                done += 1
+        return done
 
 
 def _frames_builder(
@@ -270,7 +283,11 @@ def binary_layout(groups: int, masks: Sequence[int]) -> BinaryLayout:
     masks = tuple(masks)
     build = _frames_builder(groups, masks, slices)
     head = struct.pack(f'<BB{len(masks)}H', BINARY_SYNC, groups, *masks)
-    return BinaryLayout(groups, header + s.size + 2, header, masks, s, whole, tuple(slices), build, head)
+    split = struct.Struct(f'<{header}s{s.size + 2}s')
+    length = header + s.size + 2
+    return BinaryLayout(
+        groups, length, header, masks, s, whole, tuple(slices), build, head, crc16_xmodem(head[1:]), split
+    )
 
 
 class Vn100Decoder(StreamDecoder):
