@@ -408,6 +408,7 @@ class StreamDecoder:
         add_end = ends.append
         s = start
         top = -1  # the end of the bytes searched below (none yet)
+        windows = self._parse_text is not None
         while True:
             try:
                 add_frame(parse(buf[s : nl + 1]))
@@ -417,6 +418,11 @@ class StreamDecoder:
             add_end(s)
             if s >= limit or buf[s] != sync:
                 break
+            if windows and len(ends) >= _LINES_ONE_BY_ONE:
+                top, s = self._line_windows(buf, s, limit, frames, ends)
+                if top >= 0:
+                    break
+                windows = False  # a non-ASCII byte ahead: on line by line from s (its line's parse says why)
             # The next end of line within reach, searched directly: if there is none, _line_at's search from s
             # covers these bytes again (once per run).
             bound = s + max_len
@@ -430,6 +436,47 @@ class StreamDecoder:
         if top >= 0:  # the searches ran contiguously from the end of the first line
             self.stats.scanned += top - ends[0]
         return frames, ends, ''
+
+    def _line_windows(self, buf: bytearray, s: int, limit: int, frames: list[Any], ends: list[int]) -> tuple[int, int]:
+        """``_line_run``'s loop from ``s`` (a line's sync, before ``limit``) for a protocol with ``_parse_text``: the
+        lines come out of windows of the buffer decoded as ASCII and split at each end of line (in C: one decode
+        and one split per window instead of a slice, a search and a decode per line), each checked and parsed as
+        the loop would, with the same frames and ends appended. Returns (the end of the bytes the loop's
+        searches would have covered, s) when the run ends, or (-1, the line start reached) at a window holding a
+        non-ASCII byte. Windows start at the bytes the run consumed so far (at least one longest line) and
+        double: what is read past the run's end stays within twice what it consumed."""
+        max_len = self.line_rules.max_len  # type: ignore[union-attr]
+        parse: Callable[[str], Any] = self._parse_text  # type: ignore[assignment]
+        sync = buf[s]
+        add_frame = frames.append
+        add_end = ends.append
+        width = max(s - ends[0], max_len)
+        while True:
+            stop = min(limit, s + width)
+            try:
+                lines = buf[s:stop].decode('ascii').split('\n')  # ASCII: one character per byte, same offsets
+            except UnicodeDecodeError:
+                return -1, s
+            rest = lines.pop()  # after the window's last end of line (all of it if it has none)
+            for line in lines:  # each one at s, a sync before limit (checked below, or by the caller)
+                k = len(line)
+                if k >= max_len:  # its end of line is not within max_len: the search up to there finds none
+                    return min(s + max_len, limit), s
+                try:
+                    add_frame(parse(line))
+                except FrameError:
+                    return s + k + 1, s  # _line_at rejects it
+                s += k + 1
+                add_end(s)
+                if s >= limit or buf[s] != sync:
+                    return s, s
+            if len(rest) >= max_len or stop >= limit:  # no end of line within max_len, or before limit
+                return min(s + max_len, limit), s
+            width *= 2
+
+    #: the text line parser without its end of line, given the line decoded as ASCII (a protocol that has one
+    #: gives what ``_parse_line`` gives for the bytes of that line with its end of line; ``_line_windows``)
+    _parse_text: Callable[[str], Any] | None = None
 
     def _parse_line(self, line: bytearray) -> Any:  # pragma: no cover
         """One whole line (end of line included) -> a frame; FrameError says what is wrong."""
@@ -493,6 +540,9 @@ class StreamDecoder:
         return Rejected(kind, reason, self._offset + a, bytes(buf[a:b]))
 
 
+#: lines of a run parsed one by one before ``StreamDecoder._line_windows`` takes over (a run that ends sooner costs
+#: no window: an alternation of good and bad lines reads nothing past them)
+_LINES_ONE_BY_ONE = 16
 #: what ``StreamDecoder._run_at`` returns when no run starts there
 NO_RUN: Run = ((), (), '')
 _kind = attrgetter('kind')

@@ -597,22 +597,24 @@ def parse_pd6_line(line: bytes | bytearray) -> Pd6Line:
         text = str(line, 'ascii')
     except UnicodeDecodeError:
         raise FrameError('non-ASCII byte in a PD6 line') from None
+    return _parse_pd6_text(text)
+
+
+def _parse_pd6_text(text: str) -> Pd6Line:
+    """``parse_pd6_line`` of the line decoded as ASCII, with or without its end of line (stripped off first)."""
+    text = text.strip('\r\n')
     args = text[1:].split(',')
     lid = args[0].strip()
     ints = _PD6_INTS.get(lid)
     if ints is not None and len(args) == ints + 2 and text[:1] == ':' and '_' not in text:
         # A velocity line: integers then the status. int() strips the whitespace str.strip() strips and takes what
         # _is_int takes but '_' (none here); what it refuses goes through the field by field check, which says why.
-        # The end of line is still on the status (and nowhere else): strip() takes it off with the rest.
         status = args[-1].strip()
         if status in _STATUSES:
             try:
                 return _pd6_line(lid, (*map(int, args[1:-1]), status))
             except ValueError:
                 pass
-    text = text.strip('\r\n')
-    args = text[1:].split(',')
-    lid = args[0].strip()
     if not text.startswith(':') or len(text) < 3:
         raise FrameError('PD6 line does not start with :XX')
     del args[0]
@@ -798,3 +800,4 @@ class PathfinderDecoder(StreamDecoder):
         return self._reject('truncated', 'frame cut short', buf, start, len(buf)), len(buf)
 
     _parse_line = staticmethod(parse_pd6_line)
+    _parse_text = staticmethod(_parse_pd6_text)

@@ -221,22 +221,37 @@ class BinaryLayout:
         """How many back-to-back frames from ``start`` have this layout's header and a good CRC, up to the first
         that has not (``_binary_at``'s checks, one frame after the other).
 
-        Each frame comes out of one C iterator as (header, rest): the header compared whole, the CRC of the rest
-        chained from the CRC of the header's bytes after the sync (crc_hqx's own chaining: the frame's CRC when
-        the header is this one). No slice nor method call per frame; the iterator is lazy: the frames after the
-        first that fails are not read."""
-        count = (len(buf) - start) // self.length
+        The first frames one by one (a run that ends there, as on a corrupted stream, costs no iterator set-up),
+        the rest out of one C iterator as (header, rest): the header compared whole, the CRC of the rest chained
+        from the CRC of the header's bytes after the sync (crc_hqx's own chaining: the frame's CRC when the header
+        is this one). No slice nor method call per frame; the iterator is lazy: the frames after the first that
+        fails are not read."""
+        length = self.length
+        count = (len(buf) - start) // length
         head = self.head
-        init = self.head_crc
         crc = crc16_xmodem_c
+        first = min(count, _ONE_BY_ONE)
         done = 0
+        s = start
+        while done < first:
+            if not buf.startswith(head, s) or crc(buf[s + 1 : s + length], 0):
+                return done
+            done += 1
+            s += length
+        if done == count:
+            return done
+        init = self.head_crc
         # Both views are released before the decoder's buffer may be resized (the iterator is gone by then).
-        with memoryview(buf) as view, view[start : start + count * self.length] as part:
+        with memoryview(buf) as view, view[s : start + count * length] as part:
             for header, rest in self.split.iter_unpack(part):
                 if header != head or crc(rest, init):
                     break
                 done += 1
         return done
+
+
+#: frames of a run checked one by one before ``BinaryLayout.checked``'s iterator (its set-up costs about as much)
+_ONE_BY_ONE = 4
 
 
 def _frames_builder(

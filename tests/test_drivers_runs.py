@@ -342,6 +342,57 @@ def test_isdpt_fast_path_gives_the_field_by_field_parse():
     assert sum(isinstance(x, str) for x in fast) > 300 and sum(isinstance(x, tuple) for x in fast) > 1000
 
 
+def test_pd6_line_windows_give_the_line_by_line_run():
+    """PathfinderDecoder's PD6 runs through _line_windows (ASCII windows split in C) give what _line_run's line by
+    line loop gives: frames, rejections, spans and every counter, the search count included; long runs broken at
+    every place a window may end or meet something (non-ASCII, a line too long, a bad line, a missing ':', a
+    binary ensemble, the end of the buffer)."""
+
+    class LineByLine(pathfinder.PathfinderDecoder):
+        _parse_text = None
+
+    calls = []
+
+    class Windows(pathfinder.PathfinderDecoder):
+        def _line_windows(self, *args):
+            calls.append(1)
+            return super()._line_windows(*args)
+
+    def run(make, data: bytes, step: int) -> tuple[list[str], dict, list]:
+        dec = make()
+        dec.spans = []
+        out = []
+        for i in range(0, len(data), step):
+            out += dec.feed(data[i : i + step])
+        out += dec.flush()
+        return [repr(x) for x in out], dec.stats.to_dict(), dec.spans
+
+    rng = random.Random(23)
+    lines = [pathfinder.encode_pd6_line('BI', [i, -6, -20, -4, 'A']) for i in range(50)]
+    lines += [pathfinder.encode_pd6_line('SA', [1.5, -2.25, 359.0]), pathfinder.encode_pd6_line('BS', [1, 2, 3, 'V'])]
+    pd4 = pathfinder.encode_pd45(pathfinder.pd4_from_velocity((0.1, 0.2, 0.0)))
+    breaks = [
+        b'\xe9',
+        b':BI,1,2,3,4,A' + b' ' * 130 + b'\r\n',
+        b':BI,1,2,3,x,A\r\n',
+        b'BI,1,2,3,4,A\r\n',
+        pd4,
+        b'::',
+        b'',
+    ]
+    for case in range(120):
+        parts = [rng.choice(lines) for _ in range(rng.randrange(1, 400))]
+        for _ in range(rng.randrange(4)):
+            parts.insert(rng.randrange(len(parts) + 1), rng.choice(breaks))
+        data = b''.join(parts)
+        if rng.random() < 0.3:
+            data = data[: rng.randrange(len(data) + 1)]  # cut anywhere: the last line may be partial
+        step = (len(data) or 1, 4096, 997, 64)[case % 4]
+        got, want = run(Windows, data, step), run(LineByLine, data, step)
+        assert got == want, (case, step)
+    assert len(calls) > 200  # the windows did run
+
+
 # -- the run check's work: linear in the input whatever follows a run -----------------------------------------
 
 
