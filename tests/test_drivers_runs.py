@@ -94,7 +94,9 @@ def damaged(rng: random.Random, frame: bytes, syncs: tuple[bytes, ...]) -> bytes
     return bytes(data)
 
 
-def decode(make, data: bytes, step: int) -> tuple[list[str], dict, list]:
+def decode(make, data: bytes, step: int, scanned: bool = False) -> tuple[list[str], dict, list]:
+    """Frames (repr), counters and spans of ``data`` fed ``step`` bytes at a time; the work counter ``scanned`` only
+    when asked (the fast paths search less)."""
     dec = make()
     dec.spans = []
     out = []
@@ -102,7 +104,8 @@ def decode(make, data: bytes, step: int) -> tuple[list[str], dict, list]:
         out += dec.feed(data[i : i + step])
     out += dec.flush()
     stats = dec.stats.to_dict()
-    del stats['scanned']  # the work counter: the fast paths search less
+    if not scanned:
+        del stats['scanned']
     return [repr(x) for x in out], stats, dec.spans
 
 
@@ -358,15 +361,6 @@ def test_pd6_line_windows_give_the_line_by_line_run():
             calls.append(1)
             return super()._line_windows(*args)
 
-    def run(make, data: bytes, step: int) -> tuple[list[str], dict, list]:
-        dec = make()
-        dec.spans = []
-        out = []
-        for i in range(0, len(data), step):
-            out += dec.feed(data[i : i + step])
-        out += dec.flush()
-        return [repr(x) for x in out], dec.stats.to_dict(), dec.spans
-
     rng = random.Random(23)
     lines = [pathfinder.encode_pd6_line('BI', [i, -6, -20, -4, 'A']) for i in range(50)]
     lines += [pathfinder.encode_pd6_line('SA', [1.5, -2.25, 359.0]), pathfinder.encode_pd6_line('BS', [1, 2, 3, 'V'])]
@@ -388,7 +382,7 @@ def test_pd6_line_windows_give_the_line_by_line_run():
         if rng.random() < 0.3:
             data = data[: rng.randrange(len(data) + 1)]  # cut anywhere: the last line may be partial
         step = (len(data) or 1, 4096, 997, 64)[case % 4]
-        got, want = run(Windows, data, step), run(LineByLine, data, step)
+        got, want = decode(Windows, data, step, scanned=True), decode(LineByLine, data, step, scanned=True)
         assert got == want, (case, step)
     assert len(calls) > 200  # the windows did run
 
