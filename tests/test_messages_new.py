@@ -123,6 +123,17 @@ def test_keyword_field_names_are_built_without_generated_code() -> None:
         extended.new('odd_msgs/Odd', y=1)
 
 
+def test_keyword_field_names_go_through_the_wire_both_ways() -> None:
+    # the generated encoder wrote m.from (a SyntaxError at the first serialise): such a type is left to rosbags
+    odd = 'int32 from\nfloat64[] lambda\nstd_msgs/Header import\nint8 x\n'
+    extended = TYPES.with_definitions({'odd_msgs/Odd': odd})
+    msg = extended.new('odd_msgs/Odd', x=3, **{'from': 7, 'lambda': np.array([1.5, -2.0])})
+    data = extended.serialize(msg, 'odd_msgs/Odd')
+    assert data == bytes(extended.store.serialize_ros1(msg, 'odd_msgs/msg/Odd'))
+    back = extended.deserialize(data, 'odd_msgs/Odd')
+    assert (back.from_, back.x, back.lambda_.tolist()) == (7, 3, [1.5, -2.0])
+
+
 def test_names_of_the_generated_code_are_not_used_as_parameters() -> None:
     # rosbags refuses a leading underscore today; a plan with such names (_cls, _unset, _d0) still gets the plan path
     @dataclasses.dataclass

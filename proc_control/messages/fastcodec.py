@@ -18,6 +18,7 @@ tests/test_messages.py checks both against rosbags on random messages of every k
 
 from __future__ import annotations
 
+import keyword
 import struct
 from collections.abc import Callable
 from typing import Any
@@ -233,6 +234,9 @@ class _Encoder(_Source):
             raise _UnsupportedError('empty message')
         if not fields:
             return
+        if any(keyword.iskeyword(fname) or not fname.isidentifier() for fname, _ in fields):
+            # rosbags' class renames such a field (from -> from_): its own encoder knows how
+            raise _UnsupportedError('a field name that is not a Python identifier')
         obj = self.var('m')
         self.lines.append(f'{obj} = {expr}')
         for fname, (kind, detail) in fields:
