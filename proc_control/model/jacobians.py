@@ -12,6 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from proc_control.model.dynamics import _nu_dot, _vector
+from proc_control.model.quaternion import _rotation
 from proc_control.model.state import N_STATES, POSE, QUATERNION, VELOCITY
 from proc_control.model.vehicle import ModelError, VehicleModel
 
@@ -238,14 +239,3 @@ class ErrorStateJacobian:
         _, _, _, qw, qx, qy, qz, u, v, w, p, q, r = xs
         k0, k1, k2 = _rotation(qw, qx, qy, qz)[6:]
         return _nu_dot(self.model.consts, k0, k1, k2, u, v, w, p, q, r, tau, self.buoyancy)
-
-
-def _rotation(qw: float, qx: float, qy: float, qz: float) -> tuple[float, ...]:
-    """R(q) row-major (9 floats) of a unit quaternion, in the operations of `dynamics.f` (seed §4.5.2)."""
-    xx, yy, zz = qx * qx, qy * qy, qz * qz
-    xy, xz, yz, wx, wy, wz = qx * qy, qx * qz, qy * qz, qw * qx, qw * qy, qw * qz
-    return (
-        1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
-        2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
-        2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy),
-    )  # fmt: skip
