@@ -557,6 +557,11 @@ PD6_COORDINATES = {'BI': 'instrument', 'BS': 'ship', 'BE': 'earth', 'WI': 'instr
 MAX_PD6 = 128
 
 
+def _pd6_kind(line: str) -> str:
+    """The frame kind of a PD6/PD13 line by its two-letter id (`Pd6Line.kind`, decoder stats)."""
+    return 'PD6:' + line
+
+
 @dataclass(frozen=True, slots=True)
 class Pd6Line:
     """One PD6/PD13 line (``:BI, +24, -6, -20, -4,A``): its two-letter id and the fields as sent."""
@@ -566,7 +571,7 @@ class Pd6Line:
 
     @property
     def kind(self) -> str:
-        return 'PD6:' + self.line
+        return _pd6_kind(self.line)
 
     @property
     def fields(self) -> dict[str, Any]:
@@ -726,7 +731,7 @@ class PathfinderDecoder(StreamDecoder):
     def _run_kinds(self, frames: Sequence[Any]) -> Iterable[tuple[str, int]]:
         # Only a run of PD6 lines has frames of several kinds (the binary runs say their one kind): counted by
         # their line id, a slot read in C (Pd6Line.kind is a property that builds its string per frame).
-        return (('PD6:' + lid, count) for lid, count in Counter(map(_pd6_id, frames)).items())
+        return ((_pd6_kind(lid), count) for lid, count in Counter(map(_pd6_id, frames)).items())
 
     def _pd0_run(self, buf: bytearray, start: int) -> Run:
         """Ensembles with the same header as the one at ``start`` (so the same header checks) and good sums."""
