@@ -150,3 +150,14 @@ def test_names_of_the_generated_code_are_not_used_as_parameters() -> None:
     assert made._unset is not fresh.new('odd_msgs/Clash')._unset
     with pytest.raises(MessageError, match=r'^odd_msgs/Clash has no field\(s\) _m0$'):
         fresh.new('odd_msgs/Clash', _m0=1)
+
+
+def test_fields_named_like_the_parameters_of_new() -> None:
+    # new(typename, **fields) took a field named typename (or self) as its own argument: a TypeError
+    odd = 'string typename\nint32 self\nint8 x\n'
+    extended = TYPES.with_definitions({'odd_msgs/Named': odd})
+    msg = extended.new('odd_msgs/Named', typename='sensor', self=4, x=1)
+    assert (msg.typename, msg.self, msg.x) == ('sensor', 4, 1)
+    assert _same(msg, extended._new_from_plan('odd_msgs/Named', typename='sensor', self=4, x=1))
+    empty = extended.new('odd_msgs/Named')
+    assert (empty.typename, empty.self) == ('', 0)

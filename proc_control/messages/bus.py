@@ -242,5 +242,5 @@ class Bus:
                 self._waiters -= 1
             return self.pending() > 0
 
-    def new(self, typename: str, **fields: Any) -> Any:
+    def new(self, typename: str, /, **fields: Any) -> Any:
         return self.types.new(typename, **fields)

@@ -153,8 +153,9 @@ class MessageTypes:
         return decoder
 
     # -- construction -------------------------------------------------------------------------------------
-    def new(self, typename: str, **fields: Any) -> Any:
-        """A message with every field defaulted (zeros, empty strings and sequences) and ``fields`` applied."""
+    def new(self, typename: str, /, **fields: Any) -> Any:
+        """A message with every field defaulted (zeros, empty strings and sequences) and ``fields`` applied (a field
+        may be named ``typename`` or ``self``: the two parameters are positional only)."""
         maker = self._makers.get(typename)
         if maker is None:
             maker = self._maker(typename)
@@ -194,7 +195,7 @@ class MessageTypes:
         self._makers[typename] = maker
         return maker
 
-    def _new_from_plan(self, typename: str, **fields: Any) -> Any:
+    def _new_from_plan(self, typename: str, /, **fields: Any) -> Any:
         """new() without generated code: for a type whose field names `_maker` cannot use."""
         cls, names, defaults = self._plans[typename]
         if not names.issuperset(fields):
