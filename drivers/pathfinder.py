@@ -253,14 +253,22 @@ def pd4_from_velocity(
 ) -> Pd45:
     """A PD4 (or PD5) ensemble from the vessel's velocity (m/s, X Y Z [error]; None = invalid) and ranges (m)."""
     vel = list(velocity_m_s) + [0.0] * (4 - len(velocity_m_s))
-    mm = tuple(INVALID if v is None or not math.isfinite(v) else _i16(round(v * 1000.0)) for v in vel[:4])
-    cm = tuple(0 if r is None or not math.isfinite(r) else max(0, min(0xFFFF, round(r * 100.0))) for r in ranges_m)
+    mm = _beams(INVALID if v is None or not math.isfinite(v) else _i16(round(v * 1000.0)) for v in vel[:4])
+    cm = _beams(0 if r is None or not math.isfinite(r) else max(0, min(0xFFFF, round(r * 100.0))) for r in ranges_m)
     if coordinates not in COORDINATES:
         raise FrameError(f'coordinates must be one of {COORDINATES}')
     config = COORDINATES.index(coordinates) << 6
     return Pd45(
         config, mm, cm, 0, (INVALID,) * 4, 0, 0, 0, (0, 0, 0, 0), 0, speed_of_sound, round(temperature_c * 100), pd5
-    )  # type: ignore[arg-type]
+    )
+
+
+def _beams(values: Iterable[int]) -> tuple[int, int, int, int]:
+    """One value per beam: exactly four (a frame of another count would only fail later, at its encoding)."""
+    four = tuple(values)
+    if len(four) != 4:
+        raise FrameError(f'4 values (one per beam) expected, got {len(four)}')
+    return four[0], four[1], four[2], four[3]
 
 
 def _i16(v: int) -> int:
@@ -359,7 +367,7 @@ class Pd0Bottom:
     def vessel_velocity(self) -> tuple[int, int, int, int]:
         """The vessel's motion (mm/s): PD0's bottom velocity with the sign flipped (error velocity kept)."""
         x, y, z, e = self.velocity
-        return (_flip(x), _flip(y), _flip(z), e)  # type: ignore[return-value]
+        return (_flip(x), _flip(y), _flip(z), e)
 
     @property
     def ranges_m(self) -> tuple[float | None, ...]:
@@ -529,13 +537,13 @@ def bottom_from_velocity(
     """A PD0 bottom-track record for a vessel moving at ``vessel_velocity_m_s`` (sign flipped as PD0 sends it)."""
     vel = list(vessel_velocity_m_s) + [0.0] * (4 - len(vessel_velocity_m_s))
     mm = [INVALID if v is None or not math.isfinite(v) else _i16(round(v * 1000.0)) for v in vel[:4]]
-    bottom_mm = (*tuple(_flip(m) for m in mm[:3]), mm[3])
-    cm = [0 if r is None else max(0, min(0xFFFFFF, round(r * 100.0))) for r in ranges_m]
+    bottom_mm = (_flip(mm[0]), _flip(mm[1]), _flip(mm[2]), mm[3])  # error velocity unflipped
+    cm = _beams(0 if r is None else max(0, min(0xFFFFFF, round(r * 100.0))) for r in ranges_m)
     z4 = (0, 0, 0, 0)
     return Pd0Bottom(
-        1, 0, 220, 30, 0, 5, 1000, b'\0\0\0\0', tuple(c & 0xFFFF for c in cm), bottom_mm, z4, z4, (100,) * 4,
-        20, 80, 160, (INVALID,) * 4, z4, z4, z4, 0, z4, 0, tuple(c >> 16 for c in cm),
-    )  # type: ignore[arg-type]  # fmt: skip
+        1, 0, 220, 30, 0, 5, 1000, b'\0\0\0\0', _beams(c & 0xFFFF for c in cm), bottom_mm, z4, z4, (100,) * 4,
+        20, 80, 160, (INVALID,) * 4, z4, z4, z4, 0, z4, 0, _beams(c >> 16 for c in cm),
+    )  # fmt: skip
 
 
 # -- PD6 / PD13 ASCII -----------------------------------------------------------------------------------------

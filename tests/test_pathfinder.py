@@ -231,6 +231,17 @@ def test_pd0_and_pd4_agree_on_the_vessel_velocity():
     assert (a.xVelBtm, a.yVelBtm, a.zVelBtm) == (b.xVelBtm, b.yVelBtm, b.zVelBtm) == (0.31, -0.07, 0.02)
 
 
+def test_builders_take_one_range_per_beam():
+    """Four beams, four ranges: another count is refused when the frame is built (it used to make a frame whose
+    encoding failed later, for PD0 with a bare struct.error); four ranges land on their beams, in cm."""
+    vel = (0.1, 0.0, 0.0)
+    for build in (pf.pd4_from_velocity, pf.bottom_from_velocity):
+        with pytest.raises(FrameError, match='4 values'):
+            build(vel, (1.0, 2.0))
+    assert pf.pd4_from_velocity(vel, (1.0, 2.0, None, 700.0)).ranges == (100, 200, 0, 0xFFFF)
+    assert pf.bottom_from_velocity(vel, (1.0, 2.0, None, 700.0)).ranges == (100, 200, 0, 70000)  # 24-bit ranges
+
+
 def test_pd0_every_single_bit_flip_is_rejected():
     good = pd0_bytes()
     for i in range(0, len(good)):
