@@ -27,7 +27,7 @@ from __future__ import annotations
 import copy
 import re
 import struct
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -56,7 +56,9 @@ def struct_dtype(fmt: str, offset: int = 0) -> np.dtype:
     """A structured dtype with one field ``v<i>`` per value ``struct.unpack(fmt)`` returns, in order."""
     if fmt[:1] not in '<':
         raise BatchError(f'struct format {fmt!r} is not little-endian standard-size')
-    names, formats, offsets = [], [], []
+    names: list[str] = []
+    formats: list[str] = []
+    offsets: list[int] = []
     pos = offset
     for count, char in re.findall(r'(\d*)([a-zA-Z?])', fmt[1:]):
         if char not in _NP:
@@ -185,7 +187,7 @@ def vn100_binary_format(data: bytes, probe: int = 256) -> FixedFormat | None:
 
 def _with_itemsize(dtype: np.dtype, itemsize: int) -> np.dtype:
     names = list(dtype.names or ())
-    fields = dtype.fields or {}
+    fields: Mapping[str, tuple[Any, ...]] = dtype.fields or {}
     return np.dtype({'names': names, 'formats': [fields[n][0] for n in names],
                      'offsets': [fields[n][1] for n in names], 'itemsize': itemsize})  # fmt: skip
 

@@ -20,7 +20,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -60,7 +60,10 @@ def imu_message(
 ) -> Any | None:
     """sensor_msgs/Imu from a VN-100 output, or None for frames without attitude or rates (errors, replies)."""
     cov = cov or ImuCovariance()
-    q = gyro = accel = None
+    q: Sequence[float] | None = None
+    gyro: Sequence[float] | None = None
+    accel: Sequence[float] | None = None
+    f: Mapping[str, Any]  # an ASCII frame's floats, or a binary frame's groups (a float or a tuple each)
     if isinstance(frame, VnAscii):
         f = frame.fields
         if 'qw' in f:
@@ -115,6 +118,8 @@ def _mm(v: int) -> float:
 
 def dvl_message(types: MessageTypes, frame: Any, t: float) -> Any | None:
     """sonia_common/BodyVelocityDVL from PD4/PD5, PD0 (with bottom track) or a PD6 bottom-velocity line."""
+    vel: Sequence[int]  # X, Y, Z, error (mm/s)
+    ref: Sequence[int]
     if isinstance(frame, pf.Pd45):
         vel, ref = frame.velocity, frame.ref_velocity
         frame_id = pf.SONIA_FRAME_IDS[frame.system_config >> 6 & 3]

@@ -81,7 +81,9 @@ def _decode(decoder, stream: BinaryIO, args: argparse.Namespace) -> int:
 def line_encoder() -> Callable[[dict[str, Any]], str]:
     """``d`` -> the text ``print_json(jsonable(d))`` writes, without its newline: the C encoder made once (one
     JSONEncoder.encode builds it again per call, and print_json's json.dump runs the pure-Python one)."""
-    make = json.encoder.c_make_encoder
+    # getattr: typeshed does not declare the C encoder (json.encoder sets it to None without the accelerator)
+    make = getattr(json.encoder, 'c_make_encoder', None)
+    chunks: Callable[[dict[str, Any]], Iterable[str]]
     if make is None:  # a Python without the _json accelerator
         chunks = functools.partial(
             json.JSONEncoder(separators=(',', ':'), allow_nan=False, default=jsonable).iterencode, _one_shot=True
@@ -90,8 +92,10 @@ def line_encoder() -> Callable[[dict[str, Any]], str]:
         # markers None: no circular check (a decoded frame's dict holds no cycle); no indent, no key sorting.
         encode = make(None, jsonable, json.encoder.encode_basestring_ascii, None, ':', ',', False, False, False)
 
-        def chunks(d: dict[str, Any]) -> Any:
+        def c_chunks(d: dict[str, Any]) -> Any:
             return encode(d, 0)
+
+        chunks = c_chunks
 
     def dumps(d: dict[str, Any]) -> str:
         # The dict as is gives print_json's text (string keys, finite floats); a NaN or an infinity (refused here)

@@ -116,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
     bus.add_tap(tap)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: done.set())  # docker stop / kill: stop cleanly
+    reader: SerialReader | UdpReader
     if args.port:
         reader = SerialReader(args.port, device.decoder(), driver.handle, baud=args.baud)
     else:

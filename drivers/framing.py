@@ -121,7 +121,8 @@ def _construction(cls: type, values: Mapping[str, Source], env: dict[str, Any], 
     interpreter's fast slot stores (the dataclass ``__init__`` goes through ``object.__setattr__`` once per field),
     then given its class: ``__class__`` assignment, which CPython allows between classes of the same layout. Same
     object as ``cls(...)`` (no ``__post_init__`` exists to skip: refused if the class has one)."""
-    if hasattr(cls, '__post_init__') or not getattr(cls, '__slots__', None):
+    slots = getattr(cls, '__slots__', None)
+    if hasattr(cls, '__post_init__') or not slots:
         raise TypeError(f'{cls.__name__}: frozen_builder needs a slotted dataclass without __post_init__')
     fs = fields(cls)
     if any(f.default_factory is not MISSING for f in fs):
@@ -132,7 +133,7 @@ def _construction(cls: type, values: Mapping[str, Source], env: dict[str, Any], 
     if cls.__bases__ != (object,):
         raise TypeError(f'{cls.__name__}: frozen_builder needs a dataclass without base classes')
     k = len(env)  # a number for this construction's names (every construction adds names to env: unique)
-    env[f'_twin{k}'] = type(f'_{cls.__name__}Twin', (), {'__slots__': cls.__slots__})
+    env[f'_twin{k}'] = type(f'_{cls.__name__}Twin', (), {'__slots__': slots})
     env[f'_cls{k}'] = cls
     lines: list[str] = []
     stores: list[str] = []
@@ -159,9 +160,9 @@ def frozen_builder(cls: type[_T]) -> Callable[..., _T]:
     args = ', '.join(f.name if f.default is MISSING else f'{f.name}=_arg_{f.name}' for f in fs)
     body = _construction(cls, {f.name: f.name for f in fs}, env, 'obj', '    ')
     exec(f'def build({args}):\n' + '\n'.join(body) + '\n    return obj\n', env)  # generated once per class
-    build = env['build']
+    build: Callable[..., _T] = env['build']
     build.__doc__ = f'A {cls.__name__} from every field, in order (the dataclass __init__ without its per-field cost).'
-    return build  # type: ignore[no-any-return]
+    return build
 
 
 def frozen_rows(
@@ -176,7 +177,8 @@ def frozen_rows(
     body = _construction(cls, values, names, 'obj', '        ')
     src = f'def rows(values):\n    out = []\n    add = out.append\n    for {target} in values:\n'
     exec(src + '\n'.join(body) + '\n        add(obj)\n    return out\n', names)  # generated once per layout
-    return names['rows']  # type: ignore[no-any-return]
+    rows: Callable[[Iterable[Any]], list[_T]] = names['rows']
+    return rows
 
 
 def frozen_row(cls: type[_T], values: Mapping[str, Source], params: str = 'v') -> Callable[..., _T]:
@@ -184,7 +186,8 @@ def frozen_row(cls: type[_T], values: Mapping[str, Source], params: str = 'v') -
     names: dict[str, Any] = {}
     body = _construction(cls, values, names, 'obj', '    ')
     exec(f'def row({params}):\n' + '\n'.join(body) + '\n    return obj\n', names)  # generated once per class
-    return names['row']  # type: ignore[no-any-return]
+    row: Callable[..., _T] = names['row']
+    return row
 
 
 def pick_source(pick: int | slice, row: str = 'v') -> str:

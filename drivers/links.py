@@ -162,7 +162,8 @@ class SerialReader(_Reader):
         try:
             ser = serial.Serial(self.port, self.baud, timeout=self.poll, write_timeout=self.write_timeout)
         except (serial.SerialException, OSError, ValueError) as exc:
-            reason = os.strerror(exc.errno) if getattr(exc, 'errno', None) else str(exc)
+            code = getattr(exc, 'errno', None)  # a ValueError (bad settings) has none
+            reason = os.strerror(code) if code else str(exc)
             if self._down_said:
                 log.debug('serial port %s still unavailable (%s)', self.port, reason)
             else:
