@@ -228,8 +228,8 @@ class Walker:
         plan = self._plans.get(name)
         if plan is None:
             plan = self._plans[name] = []
-            for fname, (kind, detail) in self.types.store.fielddefs[name][1]:
-                kind = int(kind)
+            for fname, (nodetype, detail) in self.types.store.fielddefs[name][1]:
+                kind = int(nodetype)
                 if kind == 1:
                     if detail[0] in _FLOATS:
                         plan.append((fname, 'f', None))

@@ -365,7 +365,7 @@ def identify(
     norms = np.linalg.norm((Phi * weight[None, :, None]).reshape(-1, len(params)), axis=0)
     empty = norms < 1e-12
     free = [i for i in range(len(params)) if not empty[i]]
-    notes: dict[int, str] = {i: 'no excitation in the data (its regressor is zero)' for i in np.flatnonzero(empty)}
+    notes: dict[int, str] = {int(i): 'no excitation in the data (its regressor is zero)' for i in np.flatnonzero(empty)}
     cond_all = math.nan
     theta = prior.copy()
     cov = np.zeros((len(params), len(params)))

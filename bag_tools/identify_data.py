@@ -155,11 +155,11 @@ def read_recording(path: str | Path, cfg: VehicleConfig, voltage: float | None =
         if any(names[k] not in present for k in SENSOR_KEYS) or thrust_key is None:
             raise _missing_refusal(src, present, topics)
         decoder = Decoder(types, reader.connections)
-        for key in (*SENSOR_KEYS, thrust_key):
-            cids = [c for c, conn in reader.connections.items() if conn.topic == names[key]]
+        for needed in (*SENSOR_KEYS, thrust_key):
+            cids = [c for c, conn in reader.connections.items() if conn.topic == names[needed]]
             if not any(decoder.can_decode(c) for c in cids):
                 detail = '; '.join(decoder.checks[c].detail for c in cids)
-                raise IdentifyError(f'{src}: {names[key]}: cannot decode ({detail})')
+                raise IdentifyError(f'{src}: {names[needed]}: cannot decode ({detail})')
         topic_of = {cid: conn.topic for cid, conn in reader.connections.items()}
         key_of = {v: k for k, v in names.items()}
         imu: list[tuple[float, tuple[float, ...], tuple[float, float, float]]] = []
@@ -260,8 +260,8 @@ def usable_intervals(
     start = max(rec.imu_t[0], rec.dvl_t[0], rec.depth_t[0], rec.thrust_t[0])
     end = min(rec.imu_t[-1], rec.dvl_t[-1], rec.depth_t[-1], rec.thrust_t[-1])
     cuts: list[tuple[float, float, str]] = []
-    for name, t in (('IMU', rec.imu_t), ('DVL', rec.dvl_t), ('depth', rec.depth_t), ('thrust', rec.thrust_t)):
-        for a, b in _gaps(t):
+    for name, times in (('IMU', rec.imu_t), ('DVL', rec.dvl_t), ('depth', rec.depth_t), ('thrust', rec.thrust_t)):
+        for a, b in _gaps(times):
             cuts.append((a - CUT_MARGIN_S, b + CUT_MARGIN_S, f'{name} gap of {b - a:.2f} s'))
     killed_since: float | None = None
     for t, killed in rec.kills:

@@ -167,13 +167,13 @@ def _command_figure(
     cmp = summary.get('comparison', {}).get(key, {})
     t0 = summary.get('clock_start', 0.0)
     tn, vn = np.array(new.t), np.array(new.v, dtype=float)
-    has_rec = recorded is not None and bool(recorded.t)
+    rec = recorded if recorded is not None and recorded.t else None  # no recorded commands: replay alone
     n = vn.shape[1]
     rows = (n + 1) // 2
     fig, axes = plt.subplots(rows, 2, figsize=(13, 2.6 * rows + 1), sharex=True, squeeze=False)
     for i, ax in enumerate(axes.flat[:n]):
-        if has_rec:
-            tr, vr = np.array(recorded.t), np.array(recorded.v, dtype=float)
+        if rec is not None:
+            tr, vr = np.array(rec.t), np.array(rec.v, dtype=float)
             ax.plot(tr - t0, vr[:, i], color='0.55', lw=1.6, label='recorded')
         ax.plot(tn - t0, vn[:, i], color='C0', lw=0.9, label='replay')
         if sat:
@@ -198,7 +198,9 @@ def _command_figure(
     for ax in axes[-1]:
         ax.set_xlabel('time from start (s)')
     limits = f' (limits dashed: {sat["limits"][0]:g} / {sat["limits"][1]:g} {unit})' if sat else ''
-    fig.suptitle(title + (': recorded vs replayed' if has_rec else ' (replay; none recorded)') + limits, fontsize=12)
+    fig.suptitle(
+        title + (': recorded vs replayed' if rec is not None else ' (replay; none recorded)') + limits, fontsize=12
+    )
     fig.tight_layout()
     return fig
 
