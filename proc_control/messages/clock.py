@@ -24,7 +24,7 @@ class _Timer:
     due: float
     order: int  # registration order: timers due at the same time fire in the order they were added
     period: float = field(compare=False)
-    callback: Callable[[float], None] = field(compare=False)
+    callback: Callable[[float], object] = field(compare=False)
     start: float = field(default=0.0, compare=False)
     count: int = field(default=0, compare=False)
     cancelled: bool = field(default=False, compare=False)
@@ -60,8 +60,9 @@ class Clock:
     def now(self) -> float:
         raise NotImplementedError
 
-    def add_timer(self, period: float, callback: Callable[[float], None], start: float | None = None) -> Timer:
-        """Call ``callback(t)`` every ``period`` seconds, first at ``start`` (default: now + period)."""
+    def add_timer(self, period: float, callback: Callable[[float], object], start: float | None = None) -> Timer:
+        """Call ``callback(t)`` every ``period`` seconds, first at ``start`` (default: now + period); what it returns
+        is ignored (e.g. the plant's tick returns the state)."""
         if not period > 0:
             raise ClockError(f'timer period must be positive, got {period!r}')
         due = self.now() + period if start is None else start
@@ -74,7 +75,7 @@ class Clock:
             heapq.heappop(self._timers)
         return self._timers[0].due if self._timers else None
 
-    def pop_due(self, t: float) -> tuple[float, Callable[[float], None]] | None:
+    def pop_due(self, t: float) -> tuple[float, Callable[[float], object]] | None:
         """The earliest timer due at or before ``t`` (rescheduled), or None."""
         due = self.next_due()
         if due is None or due > t + 1e-12:
