@@ -45,7 +45,7 @@ import shlex
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -305,7 +305,7 @@ def _scenarios(source: str, value: Any, base: Path | None) -> tuple[str, ...]:
 
 
 def _seeds(source: str, value: Any) -> tuple[tuple[int, ...], bool]:
-    def integer(v: Any) -> bool:
+    def integer(v: Any) -> TypeGuard[int]:
         return isinstance(v, int) and not isinstance(v, bool) and v >= 0
 
     if isinstance(value, Mapping):
@@ -526,7 +526,8 @@ def log_bytes(log: Any) -> bytes:
             a = a.astype(np.float32)
         arrays[name] = a
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    # allow_pickle: numpy's default, spelled out (else mypy takes **arrays as a candidate for that bool)
+    np.savez_compressed(buf, allow_pickle=True, **arrays)
     return buf.getvalue()
 
 

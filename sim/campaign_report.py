@@ -206,13 +206,13 @@ def render(folder: Path) -> str:
     if meta['variant_kind'] == 'random' and meta['parameters']:
         parts.append('<h2>Sensitivity to the plant parameters</h2>')
         for metric in (meta['worst']['by'], 'rms_position_error_m'):
-            fig = sensitivity_figure(metric, rows, meta['parameters'])
-            if fig is not None:
-                parts.append(f'<p><img alt="{html.escape(metric)} against the parameters" src="{png_uri(fig)}"></p>')
+            sens = sensitivity_figure(metric, rows, meta['parameters'])
+            if sens is not None:
+                parts.append(f'<p><img alt="{html.escape(metric)} against the parameters" src="{png_uri(sens)}"></p>')
             if metric == 'rms_position_error_m':
                 break
 
-    failed_rows = [r for r in rows if failed(r)]
+    failed_rows: list[Mapping[str, Any]] = [r for r in rows if failed(r)]
     parts.append(f'<h2>Failed runs ({len(failed_rows)})</h2>')
     if failed_rows:
         table = []

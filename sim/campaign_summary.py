@@ -35,7 +35,7 @@ def load_campaign_dir(folder: Path) -> tuple[dict[str, Any], list[dict[str, Any]
     return meta, read_results(folder / RESULTS)
 
 
-def stat(values: Sequence[float], name: str) -> float | None:
+def stat(values: Sequence[object], name: str) -> float | None:
     v = np.asarray([x for x in values if isinstance(x, (int, float)) and not isinstance(x, bool)], dtype=float)
     v = v[np.isfinite(v)]
     if v.size == 0:

@@ -14,7 +14,7 @@ import html
 import json
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -39,7 +39,7 @@ def kind_of(folder: Path) -> str:
     raise CompareError(f'{folder}: neither a run (metrics.json) nor a campaign folder (plan.json, results.csv)')
 
 
-def _scalar(v: Any) -> bool:
+def _scalar(v: Any) -> TypeGuard[float]:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
@@ -85,10 +85,11 @@ def compare_runs(a: Path, b: Path) -> dict[str, Any]:
 
 
 def run_figures(a: Path, b: Path, lead: float) -> list[Figure]:
-    logs = [load_run(a)[1], load_run(b)[1]]
+    log_a, log_b = load_run(a)[1], load_run(b)[1]
     names = [a.name, b.name] if a.name != b.name else [str(a), str(b)]
-    if any(log is None for log in logs):
+    if log_a is None or log_b is None:
         return []
+    logs = [log_a, log_b]
     fig = Figure(figsize=(10, 6), layout='constrained')
     e1, e2 = fig.subplots(2, 1, sharex=True)
     for log, name, color in zip(logs, names, COLORS, strict=True):

@@ -42,7 +42,7 @@ from drivers import pathfinder as pf
 from drivers import vn100
 from drivers.framing import FrameError
 from drivers.rs485 import Rs485Decoder, Rs485Frame, Rs485Ids
-from proc_control.model.quaternion import euler_from_quat, rotation_matrix
+from proc_control.model.quaternion import ArrayLike, euler_from_quat, rotation_matrix
 
 #: Earth's field in NED at Montréal, Gauss (order of magnitude: 0.54 G, inclination 70°, declination −14°). The
 #: control node does not use the magnetometer; the VN-100 output carries it, so it is not left at zero.
@@ -379,7 +379,7 @@ class Vn100Emulator:
                     out.append((f'binary{n}', b.rate_hz))
             return out
 
-    def frame(self, output: str, q_wxyz: Sequence[float], gyro: Sequence[float], accel: Sequence[float],
+    def frame(self, output: str, q_wxyz: ArrayLike, gyro: ArrayLike, accel: ArrayLike,
               time_ns: int = 0) -> bytes:  # fmt: skip
         """The bytes of ``output`` ('ascii' or 'binaryN') for attitude q (scalar first), ω (rad/s), f (m/s²)."""
         if output == 'ascii':
@@ -391,14 +391,14 @@ class Vn100Emulator:
             raise EmulatorError(f'{output} is off')
         return self._binary_frame(b, q_wxyz, gyro, accel, time_ns)
 
-    def _values(self, q_wxyz: Sequence[float], gyro: Sequence[float], accel: Sequence[float]) -> dict[str, Any]:
+    def _values(self, q_wxyz: ArrayLike, gyro: ArrayLike, accel: ArrayLike) -> dict[str, Any]:
         """Every value an output may carry, in the sensor's units and conventions (quaternion scalar last)."""
         q = [float(a) for a in q_wxyz]
         mag = tuple(float(v) for v in rotation_matrix(q).T @ self.mag_ned)  # the field seen from the body
         g3, a3 = tuple(float(v) for v in gyro), tuple(float(v) for v in accel)
         return {'quat': vn100.quat_vn_from_wxyz(q), 'ypr': ypr_deg(q), 'mag': mag, 'gyro': g3, 'accel': a3}
 
-    def _ascii_frame(self, ador: int, q_wxyz: Sequence[float], gyro: Sequence[float], accel: Sequence[float]) -> bytes:
+    def _ascii_frame(self, ador: int, q_wxyz: ArrayLike, gyro: ArrayLike, accel: ArrayLike) -> bytes:
         kind = next(k for k, v in vn100.ADOR.items() if v == ador)
         v = self._values(q_wxyz, gyro, accel)
         parts = {
@@ -412,8 +412,8 @@ class Vn100Emulator:
             raise EmulatorError(f'the emulated VN-100 does not produce {kind} (fields {missing})')
         return vn100.encode_ascii(kind, [parts[n] for n in names], decimals=ASCII_DECIMALS)
 
-    def _binary_frame(self, b: BinaryOutput, q_wxyz: Sequence[float], gyro: Sequence[float],
-                      accel: Sequence[float], time_ns: int = 0) -> bytes:  # fmt: skip
+    def _binary_frame(self, b: BinaryOutput, q_wxyz: ArrayLike, gyro: ArrayLike,
+                      accel: ArrayLike, time_ns: int = 0) -> bytes:  # fmt: skip
         v = self._values(q_wxyz, gyro, accel)
         v.update(time_ns=int(time_ns), imu=(*v['accel'], *v['gyro']))
         return vn100.encode_binary({name: v[_BINARY_SOURCES[name]] for name in b.fields})
@@ -581,7 +581,7 @@ def _binary_output(values: Sequence[str]) -> BinaryOutput:
     return BinaryOutput(mode, divisor, tuple(names), groups, masks)
 
 
-def ypr_deg(q_wxyz: Sequence[float]) -> tuple[float, float, float]:
+def ypr_deg(q_wxyz: ArrayLike) -> tuple[float, float, float]:
     """Yaw, pitch, roll (ZYX, deg) of the attitude, in the VN-100's and PD5's order."""
     roll, pitch, yaw = np.degrees(euler_from_quat(q_wxyz))
     return float(yaw), float(pitch), float(roll)
@@ -638,7 +638,7 @@ class PathfinderEmulator:
             return reply  # no prompt while pinging
         return reply + b'>'
 
-    def frame(self, velocity_dvl: Sequence[float], depth_m: float, ypr_deg: Sequence[float]) -> bytes:
+    def frame(self, velocity_dvl: ArrayLike, depth_m: float, ypr_deg: ArrayLike) -> bytes:
         """One ensemble: vessel velocity (m/s, in the DVL's frame), beam ranges to the bottom; PD5 adds the
         attitude and the depth."""
         altitude = self.bottom_depth - float(depth_m)

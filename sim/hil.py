@@ -31,6 +31,7 @@ Times: the bus carries wall-clock (epoch) stamps, as a live run; the metrics and
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import queue
@@ -41,7 +42,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -60,8 +61,9 @@ from proc_control.actuation import T200
 from proc_control.config import VehicleConfig
 from proc_control.estimation import dvl_rotation
 from proc_control.messages import Bus, Executor, TopicMap, WallClock, default_types
-from proc_control.messages.bus import Envelope
+from proc_control.messages.bus import Envelope, Subscription
 from proc_control.model import VehicleModel
+from proc_control.model.quaternion import ArrayLike
 from proc_control.model.state import QUATERNION
 from proc_control.node import ControlNode, NodeStatus
 from sim.emulators import (
@@ -83,6 +85,9 @@ from sim.scenario import Scenario, align_target
 from sim.segments import segment_report
 from sim.sensors import SensorImperfections, depth_value, dvl_values, imu_values
 from sim.truth import initial_state
+
+if TYPE_CHECKING:
+    from bag_tools.writer import BagRecorder  # imported by _build only when a bag is recorded
 
 LOG = logging.getLogger('sim.hil')
 FAULT_DEVICES = ('imu', 'dvl', 'depth', 'thrusters')
@@ -209,6 +214,7 @@ class ControlProcess:
                 spec = topics[key]
                 # the vehicle's plausibility limits, as `drivers stream --vehicle` and the node apply them
                 build = DEVICES[device].build
+                assert build is not None  # the three sensor devices have a message builder
                 self.drivers[key] = SensorDriver(bus, spec.name, spec.typename, build, limits=cfg.limits)
             imu = self.drivers['imu']
 
@@ -260,6 +266,8 @@ class ControlProcess:
             done.append(reply.kind)
             if reply.kind == 'VNWRG':
                 written = vn100.parse_ascii(cmd)
+                # a VNWRG sentence parses as a reply with its register (parse_ascii refuses one without)
+                assert isinstance(written, VnReply) and written.register is not None
                 back = self._imu_command(vn100.read_register(written.register))
                 done.append(back.kind)
                 if back.register != written.register or _norm(back.values) != _norm(written.values):
@@ -422,12 +430,12 @@ class HilRig:
         self._lock = threading.Lock()
         self._output_timers: dict[str, Any] = {}
         self._outputs: list[tuple[str, float]] = []
-        self._pwm_sub = None
+        self._pwm_sub: Subscription | None = None
         self._sim_stop = threading.Event()
         self._sim_thread = threading.Thread(target=self._spin_sim, name='hil-sim', daemon=True)
         self._sim_error: BaseException | None = None
         self.close_pwm: list[int] | None = None  # the board's last PWM after the control process closed
-        self.recorder = None
+        self.recorder: BagRecorder | None = None
         try:
             self._build()
         except BaseException:
@@ -504,8 +512,13 @@ class HilRig:
             self.vn = Vn100Emulator(baud=opts.imu_baud)
             self.devices['imu'] = _Device('imu', self._ptys['imu'], self._faults('imu'), self._rng['imu'])
         if self.dvl is not None:
-            link = self._ptys['dvl'] if 'dvl' in self._ptys else UdpSender(control.dvl_address)
-            if isinstance(link, UdpSender):
+            link: PluggedDevice | UdpSender
+            if 'dvl' in self._ptys:
+                link = self._ptys['dvl']
+            else:
+                address = control.dvl_address
+                assert address is not None  # an emulated DVL off a pty sends UDP: the control side has a UdpReader
+                link = UdpSender(address)
                 self._closers.append(link.close)
             self.devices['dvl'] = _Device('dvl', link, self._faults('dvl'), self._rng['dvl'])
         if opts.depth_port is None:
@@ -591,12 +604,13 @@ class HilRig:
         for name, hz in outputs:
             if hz > 0:
                 self._output_timers[name] = self.sim_bus.clock.add_timer(
-                    drift / hz, lambda t, n=name: self._emit_imu(t, n)
+                    drift / hz, functools.partial(self._emit_imu, output=name)
                 )
 
     def _emit_imu(self, t: float, output: str) -> None:
         assert self.vn is not None
         assert self.loop is not None
+        omega: ArrayLike  # as SensorImperfections.gyro types it (an array here)
         q, omega, accel = imu_values(self.loop.x, self.loop.x_prev, self.dt, self.cfg.physics.g)
         if self.noise is not None:
             q, omega, accel = self.noise.imu(q, omega, accel)
@@ -671,6 +685,7 @@ class HilRig:
             # Every timer of the control clock is registered before its executor runs (the heap is not shared).
             cclock = control.bus.clock
             self.t0 = t0 = cclock.now() + SETTLE_S
+            assert self.loop is not None  # built with the control process, by __init__
             events = schedule_events(control.bus, self.topics, self.cfg, s, initial_state(s, self.loop.model), t0)
             events.append(cclock.add_timer(self.cfg.mpc.ts, self._record_status, start=t0))
             kill_t = None

@@ -124,7 +124,8 @@ class SensorNoiseModel:
         self, q: Sequence[float] | np.ndarray, omega: Sequence[float] | np.ndarray, accel: Sequence[float] | np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Noisy (q [w x y z], ω rad/s, specific force m/s²) of one IMU sample."""
-        q_noisy, w, a = self.imu_floats(q, omega, accel)
+        # list(): an array's items as they are (numpy floats), the same values imu_floats unpacks from the array
+        q_noisy, w, a = self.imu_floats(list(q), list(omega), list(accel))
         return np.array(q_noisy), np.array(w), np.array(a)
 
     def imu_floats(

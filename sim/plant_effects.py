@@ -200,7 +200,11 @@ def check_keys(data: Mapping[str, Any], thrusters: tuple[str, ...]) -> None:
             raise PlantSettingsError(f'plant.{path.replace("/", ".")}: unknown key{hint}')
 
 
-def parse_plant(data: Any, cfg_thrusters: tuple[str, ...] = tuple(f'T{i}' for i in range(1, 9))) -> PlantSettings:
+# The default vehicle's thruster names (a constant: mypy 2.5 does not resolve a generator's variable in a default)
+_DEFAULT_THRUSTERS = tuple(f'T{i}' for i in range(1, 9))
+
+
+def parse_plant(data: Any, cfg_thrusters: tuple[str, ...] = _DEFAULT_THRUSTERS) -> PlantSettings:
     """The ``plant:`` mapping -> PlantSettings (PlantSettingsError naming the key)."""
     if data is None:
         return PlantSettings()
@@ -217,10 +221,14 @@ def parse_plant(data: Any, cfg_thrusters: tuple[str, ...] = tuple(f'T{i}' for i 
         raise PlantSettingsError('plant.thrusters: expected a mapping')
     _unknown(th, set(THRUSTER_KEYS), 'thrusters')
     battery = th.get('battery')
+    battery_v: tuple[float, float] | None = None
     if battery is not None:
         if not isinstance(battery, (list, tuple)) or len(battery) != 2:
             raise PlantSettingsError('plant.thrusters.battery: expected [start V, end V]')
-        battery = tuple(_number(v, 'thrusters.battery', 10.0, 20.0) for v in battery)
+        battery_v = (
+            _number(battery[0], 'thrusters.battery', 10.0, 20.0),
+            _number(battery[1], 'thrusters.battery', 10.0, 20.0),
+        )
         if not th.get('pwm'):
             raise PlantSettingsError('plant.thrusters.battery: acts on the PWM path; set plant.thrusters.pwm: true')
     faults = []
@@ -240,7 +248,7 @@ def parse_plant(data: Any, cfg_thrusters: tuple[str, ...] = tuple(f'T{i}' for i 
     path = ThrusterPath(
         pwm=bool(th.get('pwm', False)),
         lag_s=_number(th.get('lag_s', 0.0), 'thrusters.lag_s', 0.0, 5.0),
-        battery_v=battery,  # type: ignore[arg-type]
+        battery_v=battery_v,
         faults=tuple(faults),
         declared_failed=declared,
     )

@@ -14,7 +14,7 @@ half-written PNG. Matplotlib's non-interactive Agg canvas is used directly (no g
 from __future__ import annotations
 
 import io
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,7 +32,7 @@ from sim.scenario import TWIST_AXES, align_target
 TRUE_STYLE = {'color': 'tab:blue', 'lw': 1.6, 'label': 'true state (plant)'}
 REF_STYLE = {'color': 'tab:orange', 'lw': 1.4, 'ls': '--', 'label': 'reference'}
 EST_STYLE = {'color': 'tab:green', 'lw': 0.9, 'alpha': 0.8, 'label': 'estimate (/proc_nav/auv_states)'}
-BOUND_STYLE = {'color': 'tab:red', 'lw': 1.0, 'ls': ':'}
+BOUND_STYLE: Mapping[str, Any] = {'color': 'tab:red', 'lw': 1.0, 'ls': ':'}
 DPI = 110
 
 
@@ -428,8 +428,8 @@ def plot_disturbance_response(log: RunLog, out: Path, name: str, scenario: Any |
     units = ('position − start [m]', 'attitude − start [deg]', 'τ_E force [N]', 'τ_E moment [N·m]')
     for k, seg in enumerate(getattr(scenario, 'twist', ())):
         for ax in axes[:2]:
-            label = f'twist {TWIST_AXES[seg.axis]} {seg.shape} {seg.amplitude:g}' if ax is axes[0] else None
-            ax.axvspan(seg.start, seg.end, color=f'C{3 + k % 6}', alpha=0.12, label=label)
+            span = f'twist {TWIST_AXES[seg.axis]} {seg.shape} {seg.amplitude:g}' if ax is axes[0] else None
+            ax.axvspan(seg.start, seg.end, color=f'C{3 + k % 6}', alpha=0.12, label=span)
     for ax, unit in zip(axes, units, strict=True):
         ax.set_ylabel(unit)
         ax.grid(True, alpha=0.3)

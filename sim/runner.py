@@ -29,7 +29,7 @@ import numpy as np
 
 from bag_tools.writer import BagRecorder
 from proc_control.config import Behaviour, VehicleConfig
-from proc_control.messages import Bus, Executor, SimClock, TopicMap, default_types
+from proc_control.messages import Bus, Executor, Publisher, SimClock, TopicMap, default_types
 from proc_control.messages.clock import Clock, Timer
 from proc_control.messages.convert import quat_to_ros
 from proc_control.model.state import QUATERNION
@@ -71,6 +71,15 @@ def at(clock: Clock, t: float, callback: Callable[[float], None]) -> Timer:
 
     holder.append(clock.add_timer(_ONCE, fire, start=t))
     return holder[0]
+
+
+def publish_at(clock: Clock, t: float, publisher: Publisher, msg: Any) -> Timer:
+    """Publish ``msg`` (bound now) once, at clock time ``t``."""
+
+    def fire(_t: float) -> None:
+        publisher.publish(msg)
+
+    return at(clock, t, fire)
 
 
 def schedule_events(
@@ -116,7 +125,12 @@ def schedule_events(
         return timers
     if behaviour is Behaviour.SINGLE_WAYPOINT:
         add = bus.advertise(topics.name('add_pose'), topics['add_pose'].typename)
-        timers.append(at(clock, t0 + ev.waypoints, lambda _t: [add.publish(addpose_msg(T, w)) for w in s.waypoints]))
+
+        def add_waypoints(_t: float) -> None:
+            for w in s.waypoints:
+                add.publish(addpose_msg(T, w))
+
+        timers.append(at(clock, t0 + ev.waypoints, add_waypoints))
     else:
         multi = bus.advertise(topics.name('multi_addpose'), topics['multi_addpose'].typename)
         msg = T.new(
@@ -201,10 +215,10 @@ def _schedule_segments(bus: Bus, topics: TopicMap, cfg: VehicleConfig, s: Scenar
         timers += schedule_twist(bus, topics, s, t0, twists)
     for seg in s.segments:
         number = T.new('std_msgs/UInt8', data=seg.mode)
-        timers.append(at(clock, t0 + seg.start, lambda _t, m=number: mode.publish(m)))
+        timers.append(publish_at(clock, t0 + seg.start, mode, number))
         if seg.waypoint is not None:
             pose = addpose_msg(T, seg.waypoint)
-            timers.append(at(clock, t0 + seg.start + WAYPOINT_DELAY, lambda _t, m=pose: add.publish(m)))
+            timers.append(publish_at(clock, t0 + seg.start + WAYPOINT_DELAY, add, pose))
     return timers
 
 

@@ -87,7 +87,7 @@ class Segment:
         if self.signal is None:
             base = np.array(self.twist if self.twist is not None else [0.0] * 6, dtype=float)
             return [(self.start, base + trim)]
-        out = []
+        out: list[tuple[float, np.ndarray]] = []
         s = self.signal
         for i, level in enumerate(s.levels):
             tw = trim.copy()
@@ -235,7 +235,7 @@ def segment_report(segments: tuple[Segment, ...], safety: Any, t: np.ndarray, x:
             continue
         xs = x[sel]
         euler = np.degrees(euler_from_quat_batch(xs[:, 3:7]))
-        row = {
+        row: dict[str, Any] = {
             'name': seg.name,
             'start_s': round(seg.start, 3),
             'mode': seg.mode,

@@ -131,8 +131,8 @@ class SensorImperfections:
         fx = self.effects
         return {'imu': fx.imu_latency, 'dvl': fx.dvl_latency, 'depth': fx.depth_latency}[sensor]
 
-    def gyro(self, omega: np.ndarray, dt: float) -> np.ndarray:
-        """``omega`` plus the bias, which first walks for ``dt`` s."""
+    def gyro(self, omega: Sequence[float] | np.ndarray, dt: float) -> Sequence[float] | np.ndarray:
+        """``omega`` plus the bias, which first walks for ``dt`` s (``omega`` as it is without a walk)."""
         walk = self.effects.gyro_bias_walk
         if not walk:
             return omega
@@ -263,6 +263,9 @@ class EmulatedSensors:
         )
 
     def imu_message(self, t: float, x: np.ndarray, x_prev: np.ndarray | None) -> Any:
+        q: Sequence[float]
+        omega: Sequence[float] | np.ndarray  # plain floats, or an array once the gyro bias walks
+        accel: Sequence[float]
         q, omega, accel = imu_floats(x.tolist(), None if x_prev is None else x_prev.tolist(), self._dt, self._g)
         if self._noise is not None:
             q, omega, accel = self._noise.imu_floats(q, omega, accel)
