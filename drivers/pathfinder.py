@@ -243,6 +243,11 @@ def encode_pd45(frame: Pd45) -> bytes:
     return body + sum16(body).to_bytes(2, 'little')
 
 
+def _range_cm(r: float | None, most: int) -> int:
+    """A beam range (m) as the frame's cm, saturated at ``most``; None, NaN or ±inf is 0, the DVL's "no detection"."""
+    return 0 if r is None or not math.isfinite(r) else max(0, min(most, round(r * 100.0)))
+
+
 def pd4_from_velocity(
     velocity_m_s: Sequence[float | None],
     ranges_m: Sequence[float | None] = (None, None, None, None),
@@ -254,7 +259,7 @@ def pd4_from_velocity(
     """A PD4 (or PD5) ensemble from the vessel's velocity (m/s, X Y Z [error]; None = invalid) and ranges (m)."""
     vel = list(velocity_m_s) + [0.0] * (4 - len(velocity_m_s))
     mm = _beams(INVALID if v is None or not math.isfinite(v) else _i16(round(v * 1000.0)) for v in vel[:4])
-    cm = _beams(0 if r is None or not math.isfinite(r) else max(0, min(0xFFFF, round(r * 100.0))) for r in ranges_m)
+    cm = _beams(_range_cm(r, 0xFFFF) for r in ranges_m)
     if coordinates not in COORDINATES:
         raise FrameError(f'coordinates must be one of {COORDINATES}')
     config = COORDINATES.index(coordinates) << 6
@@ -538,7 +543,7 @@ def bottom_from_velocity(
     vel = list(vessel_velocity_m_s) + [0.0] * (4 - len(vessel_velocity_m_s))
     mm = [INVALID if v is None or not math.isfinite(v) else _i16(round(v * 1000.0)) for v in vel[:4]]
     bottom_mm = (_flip(mm[0]), _flip(mm[1]), _flip(mm[2]), mm[3])  # error velocity unflipped
-    cm = _beams(0 if r is None else max(0, min(0xFFFFFF, round(r * 100.0))) for r in ranges_m)
+    cm = _beams(_range_cm(r, 0xFFFFFF) for r in ranges_m)
     z4 = (0, 0, 0, 0)
     return Pd0Bottom(
         1, 0, 220, 30, 0, 5, 1000, b'\0\0\0\0', _beams(c & 0xFFFF for c in cm), bottom_mm, z4, z4, (100,) * 4,

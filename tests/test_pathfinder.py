@@ -242,6 +242,14 @@ def test_builders_take_one_range_per_beam():
     assert pf.bottom_from_velocity(vel, (1.0, 2.0, None, 700.0)).ranges == (100, 200, 0, 70000)  # 24-bit ranges
 
 
+def test_builders_take_a_non_finite_range_as_no_detection():
+    # PD4 took NaN and inf as 0 (no bottom); PD0 raised ValueError / OverflowError from round()
+    vel = (0.1, 0.0, 0.0)
+    ranges = (math.nan, math.inf, -math.inf, 3.0)
+    assert pf.pd4_from_velocity(vel, ranges).ranges == (0, 0, 0, 300)
+    assert pf.bottom_from_velocity(vel, ranges).ranges == (0, 0, 0, 300)
+
+
 def test_pd0_every_single_bit_flip_is_rejected():
     good = pd0_bytes()
     for i in range(0, len(good)):
