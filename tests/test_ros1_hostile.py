@@ -6,9 +6,11 @@ connections: the node's threads stay bounded, its real connections keep deliveri
 
 from __future__ import annotations
 
+import os
 import socket
 import threading
 import time
+import urllib.parse
 import xmlrpc.client
 from collections.abc import Callable
 from typing import Any
@@ -191,3 +193,41 @@ def test_idle_tcp_connections_are_bounded_and_the_subscriber_keeps_receiving(
             s.close()
         stop.set()
         talker.join()
+
+
+BURST = 40  # more than MAX_REQUESTS and MAX_HANDSHAKES: rosbag record -a asks for all of a node's ~20 topics at once
+
+
+def test_a_burst_of_real_requests_is_served_not_refused(nodes: Callable[..., Ros1Node]) -> None:
+    """A burst beyond the threads (issue 19's bound) waits its turn: `rosbag record -a` asks for every topic at once,
+    roscpp does not ask again for a topic whose requestTopic was closed, and the live recording had no IMU. Here 40
+    XML-RPC clients and 40 TCPROS subscribers connect first and only then speak: each is answered."""
+    import http.client
+
+    from proc_control.ros1.header import encode_header, read_header
+
+    node = nodes('burst_pub')
+    node.advertise('/chatter', 'std_msgs/String')
+    node.start()
+    host, port = node.tcpros_address
+    slave = urllib.parse.urlsplit(node.uri)
+    clients = [http.client.HTTPConnection(slave.hostname, slave.port, timeout=10) for _ in range(BURST)]
+    subscribers = [socket.create_connection((host, port), timeout=10) for _ in range(BURST)]
+    try:
+        for c in clients:
+            c.connect()  # all connected, none has sent its request yet
+        for i, c in enumerate(clients):
+            c.request('POST', '/RPC2', xmlrpc.client.dumps((f'/burst{i}',), 'getPid'), {'Content-Type': 'text/xml'})
+        pids = [xmlrpc.client.loads(c.getresponse().read())[0][0] for c in clients]
+        assert pids == [[1, '', os.getpid()]] * BURST
+        for i, s in enumerate(subscribers):
+            s.sendall(encode_header({'callerid': f'/burst{i}', 'topic': '/chatter', 'md5sum': '*', 'type': '*'}))
+        answers = [read_header(s) for s in subscribers]
+        assert all('error' not in a and a.get('type') == 'std_msgs/String' for a in answers), answers
+        assert node._tcpros.busy_refused == 0 and node._slave._server.busy_refused == 0
+        assert wait_for(lambda: len(node.publications()[0].connections) == BURST, 10, 'the 40 subscribers')
+    finally:
+        for c in clients:
+            c.close()
+        for s in subscribers:
+            s.close()

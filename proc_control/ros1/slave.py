@@ -2,8 +2,10 @@
 
 Arguments are checked as rospy's ``apivalidate`` does (rospy/impl/masterslave.py): a wrong arity, a caller_id or
 topic that is not a string, publishers that are not a list of URIs answer ``[-1, reason, value]`` with rospy's
-wording, and nothing is done. The server serves at most MAX_REQUESTS requests at once (further connections are
-closed) and drops a client that sends nothing for REQUEST_TIMEOUT seconds.
+wording, and nothing is done. The server serves at most MAX_REQUESTS requests at once; up to WAITING_REQUESTS more
+connections wait their turn without a thread (a peer's burst: `rosbag record -a` asks for every topic at once, see
+proc_control.ros1.workers), further ones are closed, and a client that sends nothing for REQUEST_TIMEOUT seconds
+(waiting included) is dropped.
 """
 
 from __future__ import annotations
@@ -11,13 +13,14 @@ from __future__ import annotations
 import functools
 import logging
 import os
-import socketserver
 import threading
+import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 from xmlrpc.server import SimpleXMLRPCRequestHandler, SimpleXMLRPCServer
 
 from proc_control.ros1.tcpros import is_publisher_uri
+from proc_control.ros1.workers import BoundedWorkers
 
 if TYPE_CHECKING:
     from proc_control.ros1.node import Ros1Node
@@ -25,41 +28,52 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-MAX_REQUESTS = 16  # XML-RPC requests served at once
+MAX_REQUESTS = 16  # XML-RPC requests served at once (a thread each)
+WAITING_REQUESTS = 128  # connections waiting for one of them (no thread); beyond, closed at once
 REQUEST_TIMEOUT = 5.0  # s for a client to send its request
 LOUD_REFUSALS = 10  # refused calls logged as warnings; the ones after at debug level (a flood must not flood)
 
 
-class _Server(socketserver.ThreadingMixIn, SimpleXMLRPCServer):
-    daemon_threads = True
+class _Server(SimpleXMLRPCServer):
+    """SimpleXMLRPCServer with each request on one of MAX_REQUESTS threads (socketserver.ThreadingMixIn's work, on
+    BoundedWorkers instead of a thread per connection)."""
+
     allow_reuse_address = True
-    block_on_close = False
+    request_queue_size = 64  # listen backlog (socketserver's 5: connections of a burst beyond it wait SYN retries)
 
     def __init__(self, *args: Any, **kw: Any) -> None:
         super().__init__(*args, **kw)
-        self._slots = threading.BoundedSemaphore(MAX_REQUESTS)
+        self._workers = BoundedWorkers(MAX_REQUESTS, WAITING_REQUESTS, 'ros1-slave-request')
         self.busy_refused = 0
 
     def process_request(self, request: Any, client_address: Any) -> None:
-        if not self._slots.acquire(blocking=False):
-            self.busy_refused += 1
-            log.log(
-                logging.WARNING if self.busy_refused == 1 else logging.DEBUG,
-                'XML-RPC connection from %s closed: %d requests in progress (the limit)', client_address, MAX_REQUESTS,
-            )  # fmt: skip
-            self.shutdown_request(request)
+        deadline = time.monotonic() + REQUEST_TIMEOUT
+        if self._workers.submit(
+            lambda: self._serve(request, client_address, deadline), lambda: self.shutdown_request(request)
+        ):
             return
-        try:
-            super().process_request(request, client_address)
-        except BaseException:
-            self._slots.release()
-            raise
+        self.busy_refused += 1
+        log.log(
+            logging.WARNING if self.busy_refused == 1 else logging.DEBUG,
+            'XML-RPC connection from %s closed: %d requests in progress and %d waiting (the limit)',
+            client_address, MAX_REQUESTS, WAITING_REQUESTS,
+        )  # fmt: skip
+        self.shutdown_request(request)
 
-    def process_request_thread(self, request: Any, client_address: Any) -> None:
+    def _serve(self, request: Any, client_address: Any, deadline: float) -> None:
+        """socketserver.ThreadingMixIn.process_request_thread, for a connection that did not wait past its
+        deadline (an idle one picked after REQUEST_TIMEOUT s in the line is closed, not given a fresh timeout)."""
         try:
-            super().process_request_thread(request, client_address)
+            if time.monotonic() < deadline:
+                self.finish_request(request, client_address)
+        except Exception:
+            self.handle_error(request, client_address)
         finally:
-            self._slots.release()
+            self.shutdown_request(request)
+
+    def server_close(self) -> None:
+        self._workers.close()
+        super().server_close()
 
 
 class _QuietHandler(SimpleXMLRPCRequestHandler):

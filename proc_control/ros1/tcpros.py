@@ -15,6 +15,7 @@ plausible values pinned the estimate): see Subscription.
 from __future__ import annotations
 
 import contextlib
+import functools
 import itertools
 import logging
 import socket
@@ -30,6 +31,7 @@ from proc_control.ros1.duty import ReadBudget, ReadGuard, ReadMeter
 from proc_control.ros1.errors import HeaderError, Ros1Error
 from proc_control.ros1.header import encode_header, frame, read_header, split_frames
 from proc_control.ros1.peers import PeerEvent
+from proc_control.ros1.workers import BoundedWorkers
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +46,8 @@ MAX_PUBLISHERS = 32  # publisher connections per subscribed topic; further URIs 
 CONNECT_ATTEMPTS = 6  # consecutive failures (backoff 0.1 s doubling to 2 s) before a publisher is given up
 CONNECT_SLOTS = 4  # connection attempts running at once per subscription; the others wait their turn
 MAX_SUBSCRIBERS = 64  # subscriber connections per published topic; more are refused with an error header
-MAX_HANDSHAKES = 16  # inbound connections still sending their header; more are closed at once
+MAX_HANDSHAKES = 16  # inbound connections read at once (a thread each) until their header is in
+WAITING_HANDSHAKES = 128  # accepted connections waiting for one of them (no thread); beyond, closed at once
 HANDSHAKE_TIMEOUT = 3.0  # s for a connecting peer to send its header
 _conn_ids = itertools.count(1)
 _MISMATCH_WORDS = ('md5sum', 'datatype', 'types do not match')  # in rospy's (and our) refusal messages
@@ -643,8 +646,10 @@ class TcprosServer:
         self.host = host
         self.port = self._sock.getsockname()[1]
         self._closed = False
-        self._handshakes = threading.BoundedSemaphore(MAX_HANDSHAKES)
-        self.busy_refused = 0  # connections closed at once: MAX_HANDSHAKES already in progress
+        # a burst of subscribers (rosbag record -a connects to every topic at once) waits its turn; a flood of
+        # connections that say nothing holds at most MAX_HANDSHAKES threads, each for HANDSHAKE_TIMEOUT s
+        self._workers = BoundedWorkers(MAX_HANDSHAKES, WAITING_HANDSHAKES, 'tcpros-handshake')
+        self.busy_refused = 0  # connections closed at once: MAX_HANDSHAKES in progress and WAITING_HANDSHAKES waiting
         self.failed_handshakes = 0
         self._thread = threading.Thread(target=self._accept, name='tcpros-server', daemon=True)
 
@@ -657,21 +662,23 @@ class TcprosServer:
                 sock, addr = self._sock.accept()
             except OSError:
                 return
-            if not self._handshakes.acquire(blocking=False):
-                # A flood of connections that say nothing: no thread each, close them (a real peer retries).
+            deadline = time.monotonic() + HANDSHAKE_TIMEOUT  # waiting in the line included
+            if not self._workers.submit(functools.partial(self._handshake, sock, addr, deadline), sock.close):
                 self.busy_refused += 1
                 log.log(
                     logging.WARNING if self.busy_refused == 1 else logging.DEBUG,
-                    'inbound TCPROS connection from %s closed: %d handshakes in progress (the limit)',
-                    addr, MAX_HANDSHAKES,
+                    'inbound TCPROS connection from %s closed: %d handshakes in progress and %d waiting (the limit)',
+                    addr, MAX_HANDSHAKES, WAITING_HANDSHAKES,
                 )  # fmt: skip
                 sock.close()
-                continue
-            threading.Thread(target=self._handshake, args=(sock, addr), name='tcpros-handshake', daemon=True).start()
 
-    def _handshake(self, sock: socket.socket, addr: tuple) -> None:
+    def _handshake(self, sock: socket.socket, addr: tuple, deadline: float) -> None:
         try:
-            sock.settimeout(HANDSHAKE_TIMEOUT)  # a peer that connects and says nothing must not hold a thread
+            # a peer that connects and says nothing must not hold a thread: HANDSHAKE_TIMEOUT s from its connect
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                raise TimeoutError(f'no header within {HANDSHAKE_TIMEOUT} s (waited for a free handshake)')
+            sock.settimeout(remaining)
             header = read_header(sock)
         except (OSError, HeaderError) as exc:
             self.failed_handshakes += 1
@@ -681,9 +688,7 @@ class TcprosServer:
                 'inbound TCPROS connection from %s failed: %s', addr, exc,
             )  # fmt: skip
             sock.close()
-            self._handshakes.release()
             return
-        self._handshakes.release()
         if 'service' in header:
             log.error('refused service call from %s: this node offers no services', header.get('callerid', addr))
             _send_error(sock, f'{self._caller_id} offers no services')
@@ -703,6 +708,7 @@ class TcprosServer:
 
     def close(self) -> None:
         self._closed = True
+        self._workers.close()
         with contextlib.suppress(OSError):
             self._sock.shutdown(socket.SHUT_RDWR)
         self._sock.close()
