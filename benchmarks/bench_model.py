@@ -55,6 +55,23 @@ def fd_jacobians(model: VehicleModel, x: np.ndarray, u: np.ndarray) -> tuple[np.
     return A, B
 
 
+def sample_inputs() -> tuple[np.ndarray, np.ndarray]:
+    """256 random states (unit quaternions) and thrusts, the same on every run (seed 0)."""
+    rng = np.random.default_rng(0)
+    xs = np.zeros((256, 13))
+    xs[:, :3] = rng.uniform(-5, 5, (256, 3))
+    q = rng.normal(size=(256, 4))
+    xs[:, 3:7] = q / np.linalg.norm(q, axis=1, keepdims=True)
+    xs[:, 7:] = rng.uniform(-1, 1, (256, 6))
+    us = rng.uniform(-25, 30, (256, 8))
+    return xs, us
+
+
+def f_timings(model: VehicleModel, xs: np.ndarray, us: np.ndarray, n: int) -> dict[str, float]:
+    """The f of this script (the machine's speed, by which issue 17 scales its targets)."""
+    return timings(lambda i: f(model, xs[i & 255], us[i & 255]), n)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--vehicle', default='auv8')
@@ -64,13 +81,7 @@ def main() -> int:
 
     cfg = load_vehicle(args.vehicle)
     model = VehicleModel.from_physics(cfg.physics)
-    rng = np.random.default_rng(0)
-    xs = np.zeros((256, 13))
-    xs[:, :3] = rng.uniform(-5, 5, (256, 3))
-    q = rng.normal(size=(256, 4))
-    xs[:, 3:7] = q / np.linalg.norm(q, axis=1, keepdims=True)
-    xs[:, 7:] = rng.uniform(-1, 1, (256, 6))
-    us = rng.uniform(-25, 30, (256, 8))
+    xs, us = sample_inputs()
     n = args.n
     plant = Plant(
         model,
@@ -81,7 +92,7 @@ def main() -> int:
     )
 
     results = {
-        'f': timings(lambda i: f(model, xs[i & 255], us[i & 255]), n),
+        'f': f_timings(model, xs, us, n),
         'f_textbook_numpy': timings(lambda i: textbook_f(model, xs[i & 255], us[i & 255]), n),
         'jacobians': timings(lambda i: jacobians(model, xs[i & 255], us[i & 255]), n),
         'jacobians_finite_differences': timings(
