@@ -23,7 +23,10 @@ if [ "${1:-}" = test ]; then
     "$VENV/bin/python" -m pip install -q -e '.[test]'
     if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
         missing=""
-        for p in $ROS1_DEBS; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
+        # installed, not only known: dpkg -s also succeeds for a removed package whose config files remain ("rc")
+        for p in $ROS1_DEBS; do
+            [ "$(dpkg-query -W -f='${db:Status-Status}' "$p" 2>/dev/null)" = installed ] || missing="$missing $p"
+        done
         if [ -n "$missing" ]; then
             echo "setup: installing the Debian test packages (real ROS 1 peers, chromium):$missing" >&2
             apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null
