@@ -3,20 +3,11 @@
 from __future__ import annotations
 
 import threading
-import time
 
 import pytest
 
+from conftest import wait_for
 from proc_control.ros1.workers import BoundedWorkers
-
-
-def _wait(predicate, timeout: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return bool(predicate())
 
 
 def test_jobs_beyond_the_threads_wait_their_turn_in_order_and_beyond_the_line_are_refused() -> None:
@@ -31,14 +22,16 @@ def test_jobs_beyond_the_threads_wait_their_turn_in_order_and_beyond_the_line_ar
         order.append(i)
 
     baseline = threading.active_count()
-    accepted = [pool.submit(lambda i=i: job(i), lambda: None) for i in range(7)]
-    assert accepted == [True] * 5 + [False] * 2  # 2 running, 3 waiting, the rest refused
+    dropped: list[int] = []
+    accepted = [pool.submit(lambda i=i: job(i), lambda i=i: dropped.append(i), ('peer', i)) for i in range(7)]
+    assert accepted == [True] * 5 + [False] * 2  # 2 running, 3 waiting, the rest refused: dropped at once, counted
+    assert dropped == [5, 6] and pool.refused == 2
     assert (pool.running, pool.queued) == (2, 3)
     assert threading.active_count() == baseline + 2  # no thread for a waiting job
     gate.set()
-    assert _wait(lambda: len(order) == 5 and pool.running == 0)
+    assert wait_for(lambda: len(order) == 5 and pool.running == 0)
     assert sorted(order) == [0, 1, 2, 3, 4] and peak[0] <= 2 and pool.queued == 0
-    assert _wait(lambda: threading.active_count() == baseline)  # no thread idles once nothing waits
+    assert wait_for(lambda: threading.active_count() == baseline)  # no thread idles once nothing waits
     assert pool.submit(lambda: None, lambda: None)  # and the pool takes jobs again
 
 
@@ -49,7 +42,7 @@ def test_the_waiting_jobs_run_in_their_order() -> None:
     for i in range(10):
         assert pool.submit(lambda i=i: order.append(i), lambda: None)
     gate.set()
-    assert _wait(lambda: len(order) == 10) and order == list(range(10))
+    assert wait_for(lambda: len(order) == 10) and order == list(range(10))
 
 
 def test_a_failing_job_does_not_stop_the_waiting_ones() -> None:
@@ -63,7 +56,7 @@ def test_a_failing_job_does_not_stop_the_waiting_ones() -> None:
     assert pool.submit(boom, lambda: None)
     assert pool.submit(lambda: done.append('a'), lambda: None) and pool.submit(lambda: done.append('b'), lambda: None)
     gate.set()
-    assert _wait(lambda: done == ['a', 'b'] and pool.running == 0)
+    assert wait_for(lambda: done == ['a', 'b'] and pool.running == 0)
 
 
 def test_close_drops_the_waiting_jobs_and_refuses_new_ones() -> None:
@@ -75,8 +68,9 @@ def test_close_drops_the_waiting_jobs_and_refuses_new_ones() -> None:
     pool.close()
     assert dropped == [1, 2] and pool.queued == 0
     assert not pool.submit(lambda: ran.append(3), lambda: dropped.append(3))
+    assert dropped == [1, 2, 3] and pool.refused == 1
     gate.set()
-    assert _wait(lambda: ran == [0] and pool.running == 0)  # the running job finished, nothing else ran
+    assert wait_for(lambda: ran == [0] and pool.running == 0)  # the running job finished, nothing else ran
 
 
 def test_bad_sizes_are_refused() -> None:

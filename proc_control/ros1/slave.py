@@ -43,22 +43,19 @@ class _Server(SimpleXMLRPCServer):
 
     def __init__(self, *args: Any, **kw: Any) -> None:
         super().__init__(*args, **kw)
-        self._workers = BoundedWorkers(MAX_REQUESTS, WAITING_REQUESTS, 'ros1-slave-request')
-        self.busy_refused = 0
+        self._workers = BoundedWorkers(MAX_REQUESTS, WAITING_REQUESTS, 'ros1-slave-request', 'XML-RPC connection')
+
+    @property
+    def busy_refused(self) -> int:
+        """Connections closed at once: MAX_REQUESTS in progress and WAITING_REQUESTS waiting."""
+        return self._workers.refused
 
     def process_request(self, request: Any, client_address: Any) -> None:
         deadline = time.monotonic() + REQUEST_TIMEOUT
-        if self._workers.submit(
-            lambda: self._serve(request, client_address, deadline), lambda: self.shutdown_request(request)
-        ):
-            return
-        self.busy_refused += 1
-        log.log(
-            logging.WARNING if self.busy_refused == 1 else logging.DEBUG,
-            'XML-RPC connection from %s closed: %d requests in progress and %d waiting (the limit)',
-            client_address, MAX_REQUESTS, WAITING_REQUESTS,
+        self._workers.submit(
+            lambda: self._serve(request, client_address, deadline), lambda: self.shutdown_request(request),
+            client_address,
         )  # fmt: skip
-        self.shutdown_request(request)
 
     def _serve(self, request: Any, client_address: Any, deadline: float) -> None:
         """socketserver.ThreadingMixIn.process_request_thread, for a connection that did not wait past its

@@ -648,8 +648,7 @@ class TcprosServer:
         self._closed = False
         # a burst of subscribers (rosbag record -a connects to every topic at once) waits its turn; a flood of
         # connections that say nothing holds at most MAX_HANDSHAKES threads, each for HANDSHAKE_TIMEOUT s
-        self._workers = BoundedWorkers(MAX_HANDSHAKES, WAITING_HANDSHAKES, 'tcpros-handshake')
-        self.busy_refused = 0  # connections closed at once: MAX_HANDSHAKES in progress and WAITING_HANDSHAKES waiting
+        self._workers = BoundedWorkers(MAX_HANDSHAKES, WAITING_HANDSHAKES, 'tcpros-handshake', 'TCPROS connection')
         self.failed_handshakes = 0
         self._thread = threading.Thread(target=self._accept, name='tcpros-server', daemon=True)
 
@@ -663,14 +662,12 @@ class TcprosServer:
             except OSError:
                 return
             deadline = time.monotonic() + HANDSHAKE_TIMEOUT  # waiting in the line included
-            if not self._workers.submit(functools.partial(self._handshake, sock, addr, deadline), sock.close):
-                self.busy_refused += 1
-                log.log(
-                    logging.WARNING if self.busy_refused == 1 else logging.DEBUG,
-                    'inbound TCPROS connection from %s closed: %d handshakes in progress and %d waiting (the limit)',
-                    addr, MAX_HANDSHAKES, WAITING_HANDSHAKES,
-                )  # fmt: skip
-                sock.close()
+            self._workers.submit(functools.partial(self._handshake, sock, addr, deadline), sock.close, addr)
+
+    @property
+    def busy_refused(self) -> int:
+        """Connections closed at once: MAX_HANDSHAKES in progress and WAITING_HANDSHAKES waiting."""
+        return self._workers.refused
 
     def _handshake(self, sock: socket.socket, addr: tuple, deadline: float) -> None:
         try:

@@ -26,10 +26,11 @@ class BoundedWorkers:
     fewer than ``workers`` run, and it ends when nothing waits. Each job comes with a ``drop`` that `close` calls for
     the jobs still waiting (closing their socket)."""
 
-    def __init__(self, workers: int, waiting: int, name: str) -> None:
+    def __init__(self, workers: int, waiting: int, name: str, what: str = 'job') -> None:
         if workers < 1 or waiting < 0:
             raise ValueError(f'BoundedWorkers: need workers ≥ 1 and waiting ≥ 0, got {workers} and {waiting}')
-        self.workers, self.waiting, self.name = workers, waiting, name
+        self.workers, self.waiting, self.name, self.what = workers, waiting, name, what
+        self.refused = 0  # jobs refused (dropped at once): workers running and the line full, or closed
         self._lock = threading.Lock()
         self._queue: deque[tuple[Job, Job]] = deque()
         self._running = 0
@@ -45,18 +46,27 @@ class BoundedWorkers:
         """Jobs waiting for a thread now."""
         return len(self._queue)
 
-    def submit(self, job: Job, drop: Job) -> bool:
-        """Run ``job`` on a thread now, or later when one is free; False (nothing is done: the caller refuses) when
-        ``workers`` run and ``waiting`` jobs wait already, or after `close`."""
+    def submit(self, job: Job, drop: Job, source: object = None) -> bool:
+        """Run ``job`` on a thread now, or later when one is free. When ``workers`` run and ``waiting`` jobs wait
+        already, or after `close`, call ``drop`` instead, count it in `refused`, log it (``source``: where the job
+        came from; a warning the first time, then at debug level: a flood must not flood the log) and return False."""
         with self._lock:
-            if self._closed:
-                return False
-            if self._running >= self.workers:
-                if len(self._queue) >= self.waiting:
-                    return False
+            accepted = not self._closed and (self._running < self.workers or len(self._queue) < self.waiting)
+            if not accepted:
+                self.refused += 1
+            elif self._running >= self.workers:
                 self._queue.append((job, drop))
                 return True
-            self._running += 1
+            else:
+                self._running += 1
+        if not accepted:
+            log.log(
+                logging.WARNING if self.refused == 1 else logging.DEBUG,
+                '%s from %s refused: %d in progress and %d waiting (the limit)%s',
+                self.what, source, self.workers, self.waiting, ' (closed)' if self._closed else '',
+            )  # fmt: skip
+            drop()
+            return False
         try:
             threading.Thread(target=self._run, args=(job,), name=self.name, daemon=True).start()
         except BaseException:
