@@ -593,41 +593,28 @@ _NUMPY_SUM = 256  # below this, the builtin is faster than numpy's call overhead
 
 def sum16_run(buf: bytearray, start: int, length: int, head: bytes) -> int:
     """How many back-to-back frames of ``length`` bytes from ``start`` begin with ``head`` and end with the u16 LE
-    :func:`sum16` of their other bytes: the PD0/PD4/PD5 check of a run at once (numpy over a long run: 4x faster)."""
+    :func:`sum16` of their other bytes, up to the first that does not: the PD0/PD4/PD5 check of a run at once.
+
+    The first frames one by one (a run that ends there costs no numpy call), the rest by numpy (4x faster over a
+    long run) over windows that double, so the work stays within a first window plus twice what the run consumed
+    whatever follows it (checking all the buffer at every run made good/bad alternations quadratic)."""
     nbytes = length - 2
-
-    def one(s: int) -> bool:
-        return buf.startswith(head, s) and sum16(buf[s : s + nbytes]) == (buf[s + nbytes] | buf[s + nbytes + 1] << 8)
-
-    def rows_ok(rows: np.ndarray) -> np.ndarray:
-        ok: np.ndarray = (rows[:, : len(head)] == np.frombuffer(head, np.uint8)).all(axis=1)
-        ok &= rows[:, :nbytes].sum(axis=1, dtype=np.uint16) == rows[:, nbytes:].copy().view('<u2')[:, 0]
-        return ok
-
-    return _checked_run(buf, start, length, one, rows_ok)
-
-
-def _checked_run(
-    buf: bytearray, start: int, length: int, one: Callable[[int], bool], rows_ok: Callable[[np.ndarray], np.ndarray]
-) -> int:
-    """How many of the back-to-back frames of ``length`` bytes from ``start`` pass, up to the first that fails:
-    ``one(s)`` checks the frame at ``s``, ``rows_ok`` a (frames, length) array of them at once. The first frames one
-    by one (a run that ends there costs no numpy call), the rest by numpy over windows that double, so the work stays
-    within a first window plus twice what the run consumed whatever follows it (checking all the buffer at every
-    run made good/bad alternations quadratic)."""
     count = (len(buf) - start) // length
     done = 0
     first = min(count, _NUMPY_RUN if count < _NUMPY_RUN else _ONE_BY_ONE)
-    while done < first and one(start + done * length):
+    while done < first:
+        s = start + done * length
+        if not (buf.startswith(head, s) and sum16(buf[s : s + nbytes]) == (buf[s + nbytes] | buf[s + nbytes + 1] << 8)):
+            return done
         done += 1
-    if done < first:
-        return done
     window = max(_NUMPY_RUN, _FIRST_WINDOW // length)
+    want = np.frombuffer(head, np.uint8)
     while done < count:
         w = min(window, count - done)
         with memoryview(buf) as view:  # every array on it is gone before it is released (the buffer may then resize)
             rows = np.frombuffer(view, np.uint8, w * length, start + done * length).reshape(w, length)
-            ok = rows_ok(rows)
+            ok = (rows[:, : len(head)] == want).all(axis=1)
+            ok &= rows[:, :nbytes].sum(axis=1, dtype=np.uint16) == rows[:, nbytes:].copy().view('<u2')[:, 0]
             del rows
         if not ok.all():
             return done + int(ok.argmin())
